@@ -1,0 +1,1 @@
+"""The scoring protocol across shift levels, the results store, aggregation, tables and figures; the CLI."""

@@ -1,0 +1,1 @@
+"""The ShiftBench env families, one per file."""

@@ -1,0 +1,163 @@
+"""What every ShiftBench env shares: the task drawn from a distribution, action sanitising, argument checks.
+
+The 2-D navigation families keep their physics in a batched numpy class (:class:`NavPhysics`) that the plain
+env steps with one row and the native vector env with ``N`` rows, so both produce the same numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from abc import ABC, abstractmethod
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from shiftbench.distributions import Distribution, check_distribution
+
+__all__ = ["NavEnv", "NavPhysics", "TaskEnv", "positive", "sanitize_action", "task_vector"]
+
+
+def positive(name: str, value: Any) -> float:
+    """``value`` as a float if it is a finite number > 0, else a ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    return float(value)
+
+
+def task_vector(value: Any, name: str = "task") -> np.ndarray:
+    """``value`` as a finite float64 task vector of shape ``(2,)``, else a ``ValueError`` naming ``name``."""
+    try:
+        x = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name} must be a finite array of shape (2,), got {value!r}") from e
+    if x.shape != (2,) or not np.all(np.isfinite(x)):
+        raise ValueError(f"{name} must be a finite array of shape (2,), got {value!r}")
+    return x
+
+
+def sanitize_action(action: Any, space: gym.spaces.Box, batch: int | None = None) -> np.ndarray:
+    """The action as float64, NaN replaced by 0 and clipped to ``space``: no input gives a non-finite state.
+
+    Args:
+        action: shape ``space.shape``, or ``(batch, *space.shape)`` when ``batch`` is given.
+        space: the (single-env) action space.
+        batch: number of envs for a batched action.
+
+    Raises:
+        ValueError: when the action does not have the expected shape.
+    """
+    shape = space.shape if batch is None else (batch, *space.shape)
+    try:
+        a = np.asarray(action, dtype=np.float64)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"action must be a numeric array of shape {shape}, got {action!r}") from e
+    if a.shape != shape:
+        raise ValueError(f"action must have shape {shape}, got {a.shape}")
+    return np.clip(np.nan_to_num(a, nan=0.0), space.low, space.high)
+
+
+class TaskEnv(gym.Env):
+    """Base of every ShiftBench env: holds the task distribution and picks the task at reset.
+
+    ``reset()`` draws the task from ``task_distribution`` with ``self.np_random``; ``reset(options={"task": x})``
+    fixes it; ``info["task"]`` always reports it.
+    """
+
+    def __init__(self, task_distribution: Distribution) -> None:
+        self.task_distribution = check_distribution(task_distribution)
+        self.task = np.zeros(2)
+
+    def _reset_task(self, seed: int | None, options: dict[str, Any] | None) -> np.ndarray:
+        super().reset(seed=seed)
+        if options is not None and options.get("task") is not None:
+            self.task = task_vector(options["task"], 'options["task"]')
+        else:
+            self.task = np.asarray(self.task_distribution.sample(self.np_random, 1)[0], dtype=np.float64)
+        return self.task
+
+
+class NavPhysics(ABC):
+    """Batched physics of a 2-D navigation family: ``n`` copies stepped in a few numpy operations.
+
+    The state is the position, shape ``(n, 2)``; the task is a vector per copy, shape ``(n, 2)``.
+    """
+
+    obs_dim = 2
+    action_dim = 2
+
+    def initial_state(self, n: int) -> np.ndarray:
+        """Start positions ``(0, 0)``, shape ``(n, 2)``."""
+        return np.zeros((n, 2))
+
+    @staticmethod
+    def observation(state: np.ndarray) -> np.ndarray:
+        """The observation of each copy (its position), shape ``(n, 2)``, float32."""
+        return state.astype(np.float32)
+
+    @abstractmethod
+    def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(next_state (n, 2), reward (n,), success (n,) bool)`` for sanitised actions ``(n, 2)``."""
+
+    @abstractmethod
+    def goal(self, task: np.ndarray) -> np.ndarray:
+        """Where the reward is, per copy, shape ``(n, 2)``."""
+
+    @abstractmethod
+    def oracle_action(self, state: np.ndarray, task: np.ndarray) -> np.ndarray:
+        """The action of a controller told the task: it reaches the goal and stays there, shape ``(n, 2)``."""
+
+
+class NavEnv(TaskEnv):
+    """A plain (single-episode) 2-D navigation env over a :class:`NavPhysics`; no time limit of its own."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+    physics_cls: type[NavPhysics]
+    #: Half-width of the square the ``rgb_array`` frame shows, in world units, and its centre.
+    view_half_width = 1.0
+    view_centre = (0.0, 0.0)
+
+    def __init__(self, task_distribution: Distribution, render_mode: str | None = None, **physics: Any) -> None:
+        super().__init__(task_distribution)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.physics = self.physics_cls(**physics)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.physics.obs_dim,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (self.physics.action_dim,), np.float32)
+        self._state = self.physics.initial_state(1)
+
+    def _info(self, success: bool) -> dict[str, Any]:
+        return {"task": self.task.copy(), "is_success": success}
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self._reset_task(seed, options)
+        self._state = self.physics.initial_state(1)
+        return self.physics.observation(self._state)[0], self._info(False)
+
+    def step(self, action):
+        a = sanitize_action(action, self.action_space)[None]
+        self._state, reward, success = self.physics.step(self._state, a, self.task[None])
+        return self.physics.observation(self._state)[0], float(reward[0]), False, False, self._info(bool(success[0]))
+
+    def oracle_action(self) -> np.ndarray:
+        """What a controller told the task does now, shape ``(2,)``."""
+        return self.physics.oracle_action(self._state, self.task[None])[0]
+
+    def render(self) -> np.ndarray | None:
+        """A top-down ``(256, 256, 3)`` uint8 frame: train-disc rings (grey), goal (green), agent (blue)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")
+            return None
+        from shiftbench.envs._canvas import Canvas
+
+        canvas = Canvas(self.view_centre, self.view_half_width)
+        for radius in self._rings():
+            canvas.ring((0.0, 0.0), radius, (190, 190, 190))
+        canvas.disc(self.physics.goal(self.task[None])[0], self.physics.goal_radius, (120, 200, 120))
+        canvas.disc(self._state[0], 0.03, (40, 80, 220))
+        return canvas.image
+
+    def _rings(self) -> tuple[float, ...]:
+        return ()

@@ -1,0 +1,129 @@
+"""WindNav: a linear-system robot reaches a fixed target against an unobserved wind (appendix D, Tables 1 and 2)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from shiftbench.distributions import Distribution
+from shiftbench.envs.base import NavEnv, NavPhysics, positive, task_vector
+
+__all__ = ["WindNavEnv", "WindNavPhysics"]
+
+DEFAULT_TARGET = (1.0 / math.sqrt(2.0), 1.0 / math.sqrt(2.0))
+
+
+class WindNavPhysics(NavPhysics):
+    """``s' = s + step_size * a + w_T``; reward 1 when ``||s' - target|| <= goal_radius``.
+
+    Args:
+        step_size: distance moved per unit action per step (world units), default 0.2.
+        goal_radius: success radius around the target (world units), default 0.1.
+        target: the fixed target (world units), default ``(1/sqrt 2, 1/sqrt 2)``.
+    """
+
+    def __init__(
+        self, step_size: float = 0.2, goal_radius: float = 0.1, target: tuple[float, float] = DEFAULT_TARGET
+    ) -> None:
+        self.step_size = positive("step_size", step_size)
+        self.goal_radius = positive("goal_radius", goal_radius)
+        self.target = task_vector(target, "target")
+
+    def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
+        next_state = state + self.step_size * action + task
+        dx, dy = next_state[:, 0] - self.target[0], next_state[:, 1] - self.target[1]
+        success = np.hypot(dx, dy) <= self.goal_radius
+        return next_state, success.astype(np.float64), success
+
+    def goal(self, task: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self.target, task.shape)
+
+    def oracle_action(self, state: np.ndarray, task: np.ndarray) -> np.ndarray:
+        # Cancel the wind and head for the target; lands on it exactly once within one step's reach.
+        return np.clip((self.target - state - task) / self.step_size, -1.0, 1.0)
+
+
+class WindNavEnv(NavEnv):
+    """
+    ## Description
+
+    A linear-system robot starts at the origin and must reach the fixed target ``(1/sqrt 2, 1/sqrt 2)`` and
+    stay there, while an unobserved wind ``w_T`` pushes it every step. With one episode per meta-episode
+    (``k = 1``) the agent must infer the wind from its own drift within the episode and cancel it. The action
+    scale makes every task solvable: against the strongest test wind (0.09) the robot still gains at least
+    0.11 per step along each axis toward the target, and reaches it in under 10 of the 25 steps.
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``: the velocity command; the robot moves ``step_size * a + w_T`` per step.
+    Actions are clipped to ``[-1, 1]`` and NaN entries are treated as 0.
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (2,), float32)``; the wind is never observed.
+
+    | Num | Observation | Min  | Max |
+    |-----|-------------|------|-----|
+    | 0   | x position  | -Inf | Inf |
+    | 1   | y position  | -Inf | Inf |
+
+    ## Rewards
+
+    1 on every step whose next position is within ``goal_radius`` of the target, else 0 (sparse).
+    ``info["is_success"]`` is that same test.
+
+    ## Starting State
+
+    The robot starts at ``(0, 0)``. The wind is drawn from ``task_distribution`` with ``self.np_random`` at every
+    ``reset()``, unless ``reset(options={"task": w_T})`` fixes it; ``info["task"]`` reports it.
+
+    ## Episode End
+
+    The env never terminates. Registered IDs add the time limit ``H = 25`` (``meta_episode=False``), or the
+    meta-episode of ``k = 1`` inner episode (the default).
+
+    ## Arguments
+
+    ```python
+    import gymnasium as gym
+    import shiftbench
+
+    env = gym.make("ShiftBench/WindNav-OOS-v0", split="test-4")
+    plain = gym.make("ShiftBench/WindNav-IS-v0", meta_episode=False, step_size=0.2, goal_radius=0.1)
+    ```
+
+    * ``task_distribution``: a :class:`shiftbench.Distribution` of winds (world units per step).
+    * ``step_size`` = 0.2: world units per step per unit action.
+    * ``goal_radius`` = 0.1: success radius in world units.
+    * ``target`` = ``(1/sqrt 2, 1/sqrt 2)``: the fixed target in world units.
+    * ``render_mode``: ``None`` or ``"rgb_array"``.
+
+    ## Shift
+
+    The wind ``w_T = (D cos t, D sin t)``, ``t ~ U(0, 2 pi)``, a dynamics shift. Train: ``D ~ U(0, 0.05)`` (OOS)
+    or ``D ~ Exp(40)`` (IS); test splits: ``D ~ U(0, 0.05), U(0.05, 0.06), U(0.06, 0.07), U(0.07, 0.08),
+    U(0.08, 0.09)``.
+
+    ## Version History
+
+    * v0: initial version.
+    """
+
+    physics_cls = WindNavPhysics
+    view_half_width = 0.85
+    view_centre = (0.35, 0.35)
+
+    def __init__(
+        self,
+        task_distribution: Distribution | None = None,
+        render_mode: str | None = None,
+        step_size: float = 0.2,
+        goal_radius: float = 0.1,
+        target: tuple[float, float] = DEFAULT_TARGET,
+    ) -> None:
+        if task_distribution is None:
+            from shiftbench.suites import suite
+
+            task_distribution = suite("WindNav-OOS").train
+        super().__init__(task_distribution, render_mode, step_size=step_size, goal_radius=goal_radius, target=target)

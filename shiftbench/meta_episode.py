@@ -1,0 +1,175 @@
+"""The meta-episode: ``k`` inner episodes of ``H`` steps on one task, observed as ``[obs, prev_action, prev_reward, flag]``.
+
+One batched bookkeeping class, :class:`MetaEpisodeTracker`, implements the semantics; the
+:class:`MetaEpisode` wrapper (any env) and the native vector env (``N`` copies) both run on it.
+"""
+
+from __future__ import annotations
+
+import numbers
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from shiftbench.envs.base import sanitize_action
+
+__all__ = ["MetaEpisode", "MetaEpisodeTracker", "check_count", "meta_observation_space"]
+
+
+def check_count(name: str, value: Any) -> int:
+    """``value`` as an int if it is an integer >= 1, else a ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
+
+
+def meta_observation_space(observation_space: gym.spaces.Box, action_space: gym.spaces.Box) -> gym.spaces.Box:
+    """The space of ``[obs, prev_action, prev_reward, inner_done_flag]``, float32."""
+    low = np.concatenate([observation_space.low, action_space.low, [-np.inf, 0.0]])
+    high = np.concatenate([observation_space.high, action_space.high, [np.inf, 1.0]])
+    return gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+
+
+class MetaEpisodeTracker:
+    """Bookkeeping of ``n`` meta-episodes at once: counters, returns, successes and the observation extras.
+
+    Semantics (DESIGN.md, "The meta-episode"): an inner episode ends after ``horizon`` steps or when the inner
+    env terminates or truncates; the step that ends it returns the *next* inner episode's first observation
+    with the flag set to 1 and that step's action and reward as ``prev_action``/``prev_reward``. The
+    meta-episode ends with the ``k``-th inner episode: ``terminated`` if that inner episode terminated,
+    else ``truncated``.
+
+    Args:
+        n: number of meta-episodes tracked.
+        k: inner episodes per meta-episode.
+        horizon: ``H``, steps of one inner episode.
+        action_dim: dimension of the action.
+    """
+
+    def __init__(self, n: int, k: int, horizon: int, action_dim: int) -> None:
+        self.n, self.k, self.horizon = n, check_count("k", k), check_count("horizon", horizon)
+        self.inner_episode = np.zeros(n, dtype=np.int64)
+        self.inner_step = np.zeros(n, dtype=np.int64)
+        self.inner_returns = np.zeros((n, self.k))
+        self.inner_successes = np.zeros((n, self.k), dtype=bool)
+        self.prev_action = np.zeros((n, action_dim))
+        self.prev_reward = np.zeros(n)
+        self.flag = np.zeros(n)
+        self._rows = np.arange(n)
+
+    def start(self, rows: np.ndarray | slice = slice(None)) -> None:
+        """Begin new meta-episodes for ``rows``."""
+        for array in (self.inner_episode, self.inner_step, self.inner_returns, self.inner_successes):
+            array[rows] = 0
+        for array in (self.prev_action, self.prev_reward, self.flag):
+            array[rows] = 0.0
+
+    def record(
+        self, action: np.ndarray, reward: np.ndarray, success: np.ndarray, inner_end: np.ndarray,
+        inner_terminated: np.ndarray, rows: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Record one step of ``rows`` (all when ``None``).
+
+        Args:
+            action: sanitised actions, ``(len(rows), action_dim)``.
+            reward, success, inner_end, inner_terminated: ``(len(rows),)``; ``inner_end`` is the inner env's
+                ``terminated | truncated``.
+
+        Returns:
+            ``(next_inner, terminated, truncated)``, each ``(len(rows),)`` bool: whether the caller must reset
+            the inner env (same task) for the next inner episode, and the meta-episode's end flags.
+        """
+        rows = self._rows if rows is None else rows
+        episode = self.inner_episode[rows]
+        self.inner_returns[rows, episode] += reward
+        self.inner_successes[rows, episode] |= success
+        self.inner_step[rows] += 1
+        self.prev_action[rows] = action
+        self.prev_reward[rows] = reward
+        inner_done = (self.inner_step[rows] >= self.horizon) | inner_end
+        meta_done = inner_done & (episode == self.k - 1)
+        next_inner = inner_done & ~meta_done
+        self.inner_episode[rows] = episode + next_inner
+        self.inner_step[rows] = np.where(inner_done, 0, self.inner_step[rows])
+        self.flag[rows] = inner_done
+        terminated = meta_done & inner_terminated
+        return next_inner, terminated, meta_done & ~terminated
+
+    def observation(self, obs: np.ndarray, rows: np.ndarray | slice = slice(None)) -> np.ndarray:
+        """``[obs, prev_action, prev_reward, flag]`` of ``rows`` for inner observations ``obs``, float32."""
+        extras = (self.prev_action[rows], self.prev_reward[rows, None], self.flag[rows, None])
+        return np.concatenate([np.asarray(obs, dtype=np.float32), *(e.astype(np.float32) for e in extras)], axis=1)
+
+    def info(self, row: int, task: np.ndarray) -> dict[str, Any]:
+        """The ``info`` of one meta-episode: task, inner-episode index, per-inner-episode returns/successes,
+        ``success`` (target reached in the last inner episode) and ``score`` (eq. 14, so far)."""
+        returns = self.inner_returns[row].copy()
+        successes = self.inner_successes[row].copy()
+        return {
+            "task": np.array(task, dtype=np.float64),
+            "inner_episode": int(self.inner_episode[row]),
+            "inner_returns": returns,
+            "inner_successes": successes,
+            "success": bool(successes[-1]),
+            "score": float(returns.sum() / self.k),
+        }
+
+    def infos(self, task: np.ndarray) -> dict[str, Any]:
+        """:meth:`info` of every row, batched as Gymnasium's vector envs batch infos (``_key`` masks)."""
+        out = {
+            "task": np.array(task, dtype=np.float64),
+            "inner_episode": self.inner_episode.copy(),
+            "inner_returns": self.inner_returns.copy(),
+            "inner_successes": self.inner_successes.copy(),
+            "success": self.inner_successes[:, -1].copy(),
+            "score": self.inner_returns.sum(axis=1) / self.k,
+        }
+        for key in list(out):
+            out[f"_{key}"] = np.ones(self.n, dtype=bool)
+        return out
+
+
+class MetaEpisode(gym.Wrapper):
+    """Turns a ShiftBench env into its meta-episode env (what ``gym.make`` returns by default).
+
+    ``k`` inner episodes of ``horizon`` steps on one task; the inner env is reset with
+    ``options={"task": task}`` between them, so its state resets and the task does not. The observation is
+    ``[obs, prev_action, prev_reward, inner_done_flag]`` (float32); ``terminated``/``truncated`` are only
+    reported at the meta-episode's end. See :class:`MetaEpisodeTracker` for the exact semantics.
+
+    Args:
+        env: a plain ShiftBench env (no time limit; reports ``info["task"]`` and ``info["is_success"]``).
+        k: inner episodes per meta-episode (>= 1).
+        horizon: ``H``, steps of one inner episode (>= 1).
+    """
+
+    def __init__(self, env: gym.Env, k: int, horizon: int) -> None:
+        super().__init__(env)
+        self.k, self.horizon = check_count("k", k), check_count("horizon", horizon)
+        self.observation_space = meta_observation_space(env.observation_space, env.action_space)
+        self._tracker = MetaEpisodeTracker(1, self.k, self.horizon, env.action_space.shape[0])
+        self._task = np.zeros(2)
+
+    @property
+    def spec(self):
+        # The registered entry point applies this wrapper itself: the inner spec recreates it.
+        return self.env.spec
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._task = np.array(info["task"], dtype=np.float64)
+        self._tracker.start()
+        return self._tracker.observation(obs[None])[0], self._tracker.info(0, self._task)
+
+    def step(self, action):
+        a = sanitize_action(action, self.env.action_space)
+        obs, reward, terminated, truncated, inner_info = self.env.step(a)
+        next_inner, meta_terminated, meta_truncated = self._tracker.record(
+            a[None], np.array([reward]), np.array([bool(inner_info.get("is_success", False))]),
+            np.array([terminated or truncated]), np.array([terminated]),
+        )
+        if next_inner[0]:
+            obs, _ = self.env.reset(options={"task": self._task})
+        info = self._tracker.info(0, self._task)
+        return self._tracker.observation(obs[None])[0], reward, bool(meta_terminated[0]), bool(meta_truncated[0]), info

@@ -1,0 +1,181 @@
+"""The registry of env families (Table 1) and suites with their splits (Table 2): the single source of truth.
+
+Tests, benchmarks, the leaderboard and ``shiftbench list`` loop over :func:`suites`, never over a hand-written list.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from shiftbench.distributions import Exponential, MagnitudeLaw, TaskDistribution, Uniform
+
+__all__ = ["FAMILIES", "Family", "Suite", "suite", "suites"]
+
+#: Number of held-out tasks per split used for scoring, and of empirical train tasks ``n_tr`` (appendix B).
+N_HELDOUT = 100
+N_EMPIRICAL_TRAIN = 200
+
+
+@dataclass(frozen=True)
+class Family:
+    """One env family of Table 1.
+
+    Attributes:
+        name: family name used in IDs (``PointNav``).
+        obs_dim: dimension of the plain env's observation (before the meta-episode's additions).
+        action_dim: dimension of the action.
+        horizon: ``H``, steps of one inner episode.
+        frame_skip: simulator steps per env step.
+        k: inner episodes per meta-episode.
+        shifts: ``"reward"`` (the task is a target ``s_T``) or ``"dynamics"`` (the task is a wind ``w_T``).
+        entry_point: ``"module:Class"`` of the plain env, ``None`` while the family has no env yet.
+        physics_entry_point: ``"module:Class"`` of its batched numpy physics (native vector env), if any.
+    """
+
+    name: str
+    obs_dim: int
+    action_dim: int
+    horizon: int
+    frame_skip: int
+    k: int
+    shifts: str
+    entry_point: str | None = None
+    physics_entry_point: str | None = None
+
+    @property
+    def meta_obs_dim(self) -> int:
+        """Dimension of the meta-episode observation ``[obs, prev_action, prev_reward, flag]``."""
+        return self.obs_dim + self.action_dim + 2
+
+
+@dataclass(frozen=True)
+class Suite:
+    """A family with a train split and its shifted test splits ``test-0 ... test-(K-1)`` (Table 2).
+
+    Example:
+        >>> import shiftbench
+        >>> s = shiftbench.suite("PointNav-OOS")
+        >>> s.split_names[:2], str(s.split("test-1").magnitude)
+        (('train', 'test-0'), 'U(0.5, 0.55)')
+        >>> s.heldout_tasks("test-1").shape
+        (100, 2)
+    """
+
+    family: Family
+    support: str  # "OOS" (out-of-support shifts) or "IS" (in-support shifts)
+    train: TaskDistribution
+    tests: tuple[TaskDistribution, ...]
+
+    @property
+    def name(self) -> str:
+        return f"{self.family.name}-{self.support}"
+
+    @property
+    def env_id(self) -> str:
+        return f"ShiftBench/{self.name}-v0"
+
+    @property
+    def has_env(self) -> bool:
+        return self.family.entry_point is not None
+
+    @property
+    def split_names(self) -> tuple[str, ...]:
+        return ("train",) + tuple(f"test-{i}" for i in range(len(self.tests)))
+
+    def split(self, name: str) -> TaskDistribution:
+        """The task distribution of split ``name`` (``"train"``, ``"test-0"``, ...)."""
+        names = self.split_names
+        if name not in names:
+            raise ValueError(f"split must be one of {', '.join(names)} for {self.name}, got {name!r}")
+        return self.train if name == "train" else self.tests[names.index(name) - 1]
+
+    def _rng(self, purpose: str) -> np.random.Generator:
+        # A stable seed per (suite, purpose): two people scoring the same agent see the same tasks.
+        return np.random.default_rng(zlib.crc32(f"shiftbench/{self.name}/{purpose}".encode()))
+
+    def heldout_tasks(self, split: str, n: int = N_HELDOUT) -> np.ndarray:
+        """The fixed, seeded held-out tasks of ``split`` used for scoring, shape ``(n, 2)``."""
+        return self.split(split).sample(self._rng(f"heldout/{split}"), n)
+
+    def empirical_train_tasks(self, n: int = N_EMPIRICAL_TRAIN) -> np.ndarray:
+        """The ``n_tr`` empirical train tasks that in-support reweighting works on (appendix B), ``(n, 2)``."""
+        return self.train.sample(self._rng("empirical-train"), n)
+
+
+def _families() -> dict[str, Family]:
+    point = "shiftbench.envs.point_nav"
+    wind = "shiftbench.envs.wind_nav"
+    rows = [
+        Family("PointNav", 2, 2, 60, 1, 2, "reward", f"{point}:PointNavEnv", f"{point}:PointNavPhysics"),
+        Family("WindNav", 2, 2, 25, 1, 1, "dynamics", f"{wind}:WindNavEnv", f"{wind}:WindNavPhysics"),
+        Family("WheeledNav", 12, 2, 60, 10, 2, "reward"),
+        Family("AntNav", 29, 8, 200, 5, 2, "reward"),
+        Family("DenseAntNav", 29, 8, 200, 5, 2, "reward"),
+        Family("ObjectLoc", 17, 6, 50, 10, 2, "reward"),
+        Family("BlockPush", 10, 4, 60, 10, 2, "reward"),
+    ]
+    return {f.name: f for f in rows}
+
+
+#: Table 1, by family name.
+FAMILIES: dict[str, Family] = _families()
+
+
+def _uniforms(edges: list[float]) -> list[Uniform]:
+    """``U(0, e0), U(e0, e1), ...``: the test laws of Table 2 from their edges."""
+    lows = [0.0] + edges[:-1]
+    return [Uniform(lo, hi) for lo, hi in zip(lows, edges, strict=True)]
+
+
+def _suites() -> dict[str, Suite]:
+    nav_tests = _uniforms([0.5, 0.55, 0.6, 0.65, 0.7])
+    wind_tests = _uniforms([0.05, 0.06, 0.07, 0.08, 0.09])
+    push_tests = _uniforms([0.5, 0.6, 0.7, 0.8, 0.9, 1.0])
+    # (family, support, train law, test laws, theta_max): the rows of Table 2.
+    rows: list[tuple[str, str, MagnitudeLaw, list[Uniform], float]] = [
+        ("PointNav", "OOS", Uniform(0, 0.5), nav_tests, 2 * math.pi),
+        ("PointNav", "IS", Exponential(5), nav_tests, 2 * math.pi),
+        ("WheeledNav", "OOS", Uniform(0, 0.5), nav_tests, 2 * math.pi),
+        ("WheeledNav", "IS", Exponential(5), nav_tests, 2 * math.pi),
+        ("AntNav", "OOS", Uniform(0, 0.5), nav_tests, 2 * math.pi),
+        ("AntNav", "IS", Exponential(5), nav_tests, 2 * math.pi),
+        ("DenseAntNav", "IS", Exponential(5), nav_tests, 2 * math.pi),
+        ("WindNav", "OOS", Uniform(0, 0.05), wind_tests, 2 * math.pi),
+        ("WindNav", "IS", Exponential(40), wind_tests, 2 * math.pi),
+        ("ObjectLoc", "OOS", Uniform(0, 0.1), _uniforms([0.1, 0.12, 0.14, 0.16, 0.18, 0.2]), 2 * math.pi),
+        ("ObjectLoc", "IS", Exponential(20), _uniforms([0.1, 0.12, 0.14, 0.16, 0.18]), 2 * math.pi),
+        ("BlockPush", "OOS", Uniform(0, 0.5), push_tests, math.pi / 2),
+        ("BlockPush", "IS", Exponential(4), push_tests, math.pi / 2),
+    ]
+    out = {}
+    for family, support, train, tests, theta_max in rows:
+        s = Suite(
+            family=FAMILIES[family],
+            support=support,
+            train=TaskDistribution(train, theta_max),
+            tests=tuple(TaskDistribution(law, theta_max) for law in tests),
+        )
+        out[s.name] = s
+    return out
+
+
+_SUITES: dict[str, Suite] = _suites()
+
+
+def suites() -> tuple[Suite, ...]:
+    """Every suite of Table 2, MuJoCo ones included, in Table 2's order."""
+    return tuple(_SUITES.values())
+
+
+def suite(name: str) -> Suite:
+    """The suite called ``name`` (``"PointNav-OOS"``; the env ID ``"ShiftBench/PointNav-OOS-v0"`` works too)."""
+    key = name
+    if isinstance(key, str) and key.startswith("ShiftBench/") and key.endswith("-v0"):
+        key = key[len("ShiftBench/") : -len("-v0")]
+    if key not in _SUITES:
+        raise ValueError(f"suite must be one of {', '.join(_SUITES)}, got {name!r}")
+    return _SUITES[key]

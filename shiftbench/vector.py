@@ -1,0 +1,207 @@
+"""The native numpy vector env of the 2-D navigation families: ``N`` copies stepped in a few array operations.
+
+``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` builds it. For the same seed and
+actions it produces exactly what ``vectorization_mode="sync"`` produces (observations, rewards, flags and
+infos), in each of Gymnasium's autoreset modes, at a fraction of the cost.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode
+from gymnasium.vector.utils import batch_space
+
+from shiftbench.distributions import Distribution
+from shiftbench.envs.base import NavPhysics, sanitize_action, task_vector
+from shiftbench.meta_episode import MetaEpisodeTracker, check_count, meta_observation_space
+
+__all__ = ["NavVectorEnv"]
+
+
+class NavVectorEnv(gym.vector.VectorEnv):
+    """``num_envs`` meta-episodes (or plain episodes) of a :class:`NavPhysics` family, batched.
+
+    Copy ``i`` owns its own generator, seeded with ``seed + i`` exactly as ``SyncVectorEnv`` seeds its
+    ``i``-th env, and draws its tasks from it; everything else is one array operation for all copies.
+
+    Args:
+        physics: the family's batched physics.
+        num_envs: number of copies.
+        task_distribution: the distribution tasks are drawn from at every (auto)reset.
+        k: inner episodes per meta-episode.
+        horizon: ``H``, steps of one inner episode.
+        meta_episode: ``False`` gives plain episodes of ``horizon`` steps (observation without the extras).
+        autoreset_mode: a ``gymnasium.vector.AutoresetMode`` (or its string value), as for ``SyncVectorEnv``.
+
+    ``reset(options={"task": x})`` accepts one task ``(2,)`` for every copy (as ``SyncVectorEnv``) or one per
+    copy ``(num_envs, 2)``; with ``options["reset_mask"]``, rows of the mask.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(
+        self,
+        physics: NavPhysics,
+        num_envs: int,
+        task_distribution: Distribution,
+        k: int,
+        horizon: int,
+        meta_episode: bool = True,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+    ) -> None:
+        self.num_envs = check_count("num_envs", num_envs)
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError as e:
+            allowed = ", ".join(m.value for m in AutoresetMode)
+            raise ValueError(f"autoreset_mode must be one of {allowed}, got {autoreset_mode!r}") from e
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        self.physics = physics
+        self.task_distribution = task_distribution
+        self.meta_episode = bool(meta_episode)
+        self.k = check_count("k", k) if self.meta_episode else 1
+        self.horizon = check_count("horizon", horizon)
+        self.render_mode = None
+
+        self.single_action_space = gym.spaces.Box(-1.0, 1.0, (physics.action_dim,), np.float32)
+        inner_space = gym.spaces.Box(-np.inf, np.inf, (physics.obs_dim,), np.float32)
+        self.single_observation_space = (
+            meta_observation_space(inner_space, self.single_action_space) if self.meta_episode else inner_space
+        )
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+
+        n = self.num_envs
+        self._rngs: list[np.random.Generator | None] = [None] * n
+        self._tasks = np.zeros((n, 2))
+        self._state = physics.initial_state(n)
+        self._tracker = MetaEpisodeTracker(n, self.k, self.horizon, physics.action_dim)
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
+        self._reward = np.zeros(n)
+        self._terminated = np.zeros(n, dtype=bool)
+        self._truncated = np.zeros(n, dtype=bool)
+        self._success = np.zeros(n, dtype=bool)
+
+    # ----------------------------------------------------------------------------------------------- resets
+    def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
+        if seed is None:
+            return [None] * self.num_envs
+        if isinstance(seed, (int, np.integer)):
+            return [int(seed) + i for i in range(self.num_envs)]
+        seeds = list(seed)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"seed must be an int or a list of num_envs={self.num_envs} seeds, got {len(seeds)}")
+        return seeds
+
+    def _given_tasks(self, options: dict[str, Any]) -> np.ndarray | None:
+        task = options.get("task")
+        if task is None:
+            return None
+        x = np.asarray(task, dtype=np.float64)
+        if x.shape == (self.num_envs, 2) and np.all(np.isfinite(x)):
+            return x.copy()
+        return np.broadcast_to(task_vector(task, 'options["task"]'), (self.num_envs, 2)).copy()
+
+    def _start(self, rows: np.ndarray, seeds: list[int | None], tasks: np.ndarray | None) -> None:
+        """Start new (meta-)episodes for ``rows``: (re)seed, draw or set the task, reset physics and counters."""
+        for i in rows:
+            if seeds[i] is not None or self._rngs[i] is None:
+                self._rngs[i], _ = seeding.np_random(seeds[i])
+            if tasks is None:
+                self._tasks[i] = self.task_distribution.sample(self._rngs[i], 1)[0]
+        if tasks is not None:
+            self._tasks[rows] = tasks[rows]
+        self._state[rows] = self.physics.initial_state(len(rows))
+        self._tracker.start(rows)
+        self._success[rows] = False
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
+        options = dict(options or {})
+        seeds = self._seeds(seed)
+        mask = options.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(self.num_envs, dtype=bool)
+        elif not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_ and mask.shape == (self.num_envs,)):
+            raise ValueError(f'options["reset_mask"] must be a bool numpy array of shape ({self.num_envs},)')
+        elif not mask.any():
+            raise ValueError('options["reset_mask"] must contain at least one True value')
+        rows = np.flatnonzero(mask)
+        self._start(rows, seeds, self._given_tasks(options))
+        for array in (self._terminated, self._truncated, self._autoreset):
+            array[rows] = False
+        self._obs[rows] = self._observe()[rows]
+        return self._obs.copy(), self._masked(self._infos(), mask)
+
+    # ------------------------------------------------------------------------------------------------- step
+    def step(self, actions):
+        n = self.num_envs
+        action = sanitize_action(actions, self.single_action_space, batch=n)
+        if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset.any():
+            raise ValueError("autoreset_mode is DISABLED: reset the finished envs (options['reset_mask']) first")
+        restart = self._autoreset if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=bool)
+        stepping = np.flatnonzero(~restart)
+
+        state, reward, success = self.physics.step(self._state[stepping], action[stepping], self._tasks[stepping])
+        self._state[stepping] = state
+        next_inner, terminated, truncated = self._tracker.record(
+            action[stepping], reward, success, np.zeros(len(stepping), dtype=bool),
+            np.zeros(len(stepping), dtype=bool), rows=stepping,
+        )
+        self._reward[:] = 0.0
+        self._reward[stepping] = reward
+        self._success[stepping] = success
+        self._terminated[:] = False
+        self._truncated[:] = False
+        self._terminated[stepping] = terminated
+        self._truncated[stepping] = truncated
+        self._state[stepping[next_inner]] = self.physics.initial_state(int(next_inner.sum()))
+
+        restart_rows = np.flatnonzero(restart)
+        if len(restart_rows):
+            self._start(restart_rows, [None] * n, None)
+        done = self._terminated | self._truncated
+        infos = self._infos()
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
+            done_rows = np.flatnonzero(done)
+            final_obs = np.full(n, None, dtype=object)
+            observed = self._observe()
+            for i in done_rows:
+                final_obs[i] = observed[i]
+            infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
+            infos["final_info"], infos["_final_info"] = self._masked(infos, done), done.copy()
+            self._start(done_rows, [None] * n, None)
+            infos.update(self._infos())
+        self._obs[:] = self._observe()
+        self._autoreset = done
+        return self._obs.copy(), self._reward.copy(), self._terminated.copy(), self._truncated.copy(), infos
+
+    # ------------------------------------------------------------------------------------------- observing
+    def _observe(self) -> np.ndarray:
+        obs = self.physics.observation(self._state)
+        return self._tracker.observation(obs) if self.meta_episode else obs
+
+    def _infos(self) -> dict[str, Any]:
+        if self.meta_episode:
+            return self._tracker.infos(self._tasks)
+        ones = np.ones(self.num_envs, dtype=bool)
+        return {"task": self._tasks.copy(), "_task": ones, "is_success": self._success.copy(), "_is_success": ones.copy()}
+
+    @staticmethod
+    def _masked(infos: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
+        """``infos`` as ``SyncVectorEnv`` batches them when only the envs in ``mask`` reported: zeros elsewhere."""
+        if mask.all():
+            return infos
+        out = {}
+        for key, value in infos.items():
+            if key.startswith("_"):
+                out[key] = mask.copy()
+            else:
+                zeroed = np.zeros_like(value)
+                zeroed[mask] = value[mask]
+                out[key] = zeroed
+        return out
