@@ -17,10 +17,20 @@ def suites_table(markdown: bool = False) -> str:
     rows = []
     for s in shiftbench.suites():
         f = s.family
-        rows.append([
-            s.env_id, str(f.obs_dim), str(f.meta_obs_dim), str(f.action_dim), str(f.horizon), str(f.k), f.shifts,
-            "yes" if s.has_env else "planned", str(s.train), ", ".join(str(t.magnitude) for t in s.tests),
-        ])
+        rows.append(
+            [
+                s.env_id,
+                str(f.obs_dim),
+                str(f.meta_obs_dim),
+                str(f.action_dim),
+                str(f.horizon),
+                str(f.k),
+                f.shifts,
+                "yes" if s.has_env else "planned",
+                str(s.train),
+                ", ".join(str(t.magnitude) for t in s.tests),
+            ]
+        )
     if markdown:
         lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
         return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])

@@ -1,4 +1,4 @@
-"""The meta-episode: ``k`` inner episodes of ``H`` steps on one task, observed as ``[obs, prev_action, prev_reward, flag]``.
+"""The meta-episode: ``k`` inner episodes of ``H`` steps on one task, seen as ``[obs, prev_action, prev_reward, flag]``.
 
 One batched bookkeeping class, :class:`MetaEpisodeTracker`, implements the semantics; the
 :class:`MetaEpisode` wrapper (any env) and the native vector env (``N`` copies) both run on it.
@@ -24,10 +24,14 @@ def check_count(name: str, value: Any) -> int:
     return int(value)
 
 
-def meta_observation_space(observation_space: gym.spaces.Box, action_space: gym.spaces.Box) -> gym.spaces.Box:
+def meta_observation_space(
+    observation_space: gym.spaces.Box,
+    action_space: gym.spaces.Box,
+    reward_bounds: tuple[float, float] = (-np.inf, np.inf),
+) -> gym.spaces.Box:
     """The space of ``[obs, prev_action, prev_reward, inner_done_flag]``, float32."""
-    low = np.concatenate([observation_space.low, action_space.low, [-np.inf, 0.0]])
-    high = np.concatenate([observation_space.high, action_space.high, [np.inf, 1.0]])
+    low = np.concatenate([observation_space.low, action_space.low, [reward_bounds[0], 0.0]])
+    high = np.concatenate([observation_space.high, action_space.high, [reward_bounds[1], 1.0]])
     return gym.spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
 
 
@@ -66,8 +70,13 @@ class MetaEpisodeTracker:
             array[rows] = 0.0
 
     def record(
-        self, action: np.ndarray, reward: np.ndarray, success: np.ndarray, inner_end: np.ndarray,
-        inner_terminated: np.ndarray, rows: np.ndarray | None = None,
+        self,
+        action: np.ndarray,
+        reward: np.ndarray,
+        success: np.ndarray,
+        inner_end: np.ndarray,
+        inner_terminated: np.ndarray,
+        rows: np.ndarray | None = None,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Record one step of ``rows`` (all when ``None``).
 
@@ -147,7 +156,9 @@ class MetaEpisode(gym.Wrapper):
     def __init__(self, env: gym.Env, k: int, horizon: int) -> None:
         super().__init__(env)
         self.k, self.horizon = check_count("k", k), check_count("horizon", horizon)
-        self.observation_space = meta_observation_space(env.observation_space, env.action_space)
+        self.observation_space = meta_observation_space(
+            env.observation_space, env.action_space, getattr(env.unwrapped, "reward_bounds", (-np.inf, np.inf))
+        )
         self._tracker = MetaEpisodeTracker(1, self.k, self.horizon, env.action_space.shape[0])
         self._task = np.zeros(2)
 
@@ -166,8 +177,11 @@ class MetaEpisode(gym.Wrapper):
         a = sanitize_action(action, self.env.action_space)
         obs, reward, terminated, truncated, inner_info = self.env.step(a)
         next_inner, meta_terminated, meta_truncated = self._tracker.record(
-            a[None], np.array([reward]), np.array([bool(inner_info.get("is_success", False))]),
-            np.array([terminated or truncated]), np.array([terminated]),
+            a[None],
+            np.array([reward]),
+            np.array([bool(inner_info.get("is_success", False))]),
+            np.array([terminated or truncated]),
+            np.array([terminated]),
         )
         if next_inner[0]:
             obs, _ = self.env.reset(options={"task": self._task})

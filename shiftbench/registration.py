@@ -84,8 +84,9 @@ def make_vector_env(
 
     s, dist, k = _resolve(suite_name, split, k, task_distribution)
     if render_mode is not None:
-        raise ValueError(f"render_mode must be None for the native vector env (use vectorization_mode='sync'), "
-                         f"got {render_mode!r}")
+        raise ValueError(
+            f"render_mode must be None for the native vector env (use vectorization_mode='sync'), got {render_mode!r}"
+        )
     physics_model = load_env_creator(s.family.physics_entry_point)(**physics)
     return NavVectorEnv(physics_model, num_envs, dist, k, s.family.horizon, meta_episode, autoreset_mode)
 
@@ -98,8 +99,6 @@ def register_all() -> None:
         gym.register(
             id=s.env_id,
             entry_point="shiftbench.registration:make_env",
-            vector_entry_point=(
-                "shiftbench.registration:make_vector_env" if s.family.physics_entry_point else None
-            ),
+            vector_entry_point=("shiftbench.registration:make_vector_env" if s.family.physics_entry_point else None),
             kwargs={"suite_name": s.name},
         )

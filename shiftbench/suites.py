@@ -84,7 +84,7 @@ class Suite:
 
     @property
     def split_names(self) -> tuple[str, ...]:
-        return ("train",) + tuple(f"test-{i}" for i in range(len(self.tests)))
+        return ("train", *tuple(f"test-{i}" for i in range(len(self.tests))))
 
     def split(self, name: str) -> TaskDistribution:
         """The task distribution of split ``name`` (``"train"``, ``"test-0"``, ...)."""
@@ -127,7 +127,7 @@ FAMILIES: dict[str, Family] = _families()
 
 def _uniforms(edges: list[float]) -> list[Uniform]:
     """``U(0, e0), U(e0, e1), ...``: the test laws of Table 2 from their edges."""
-    lows = [0.0] + edges[:-1]
+    lows = [0.0, *edges[:-1]]
     return [Uniform(lo, hi) for lo, hi in zip(lows, edges, strict=True)]
 
 

@@ -68,9 +68,11 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self.render_mode = None
 
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (physics.action_dim,), np.float32)
-        inner_space = gym.spaces.Box(-np.inf, np.inf, (physics.obs_dim,), np.float32)
+        inner_space = physics.observation_space()
         self.single_observation_space = (
-            meta_observation_space(inner_space, self.single_action_space) if self.meta_episode else inner_space
+            meta_observation_space(inner_space, self.single_action_space, physics.reward_bounds)
+            if self.meta_episode
+            else inner_space
         )
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -149,8 +151,12 @@ class NavVectorEnv(gym.vector.VectorEnv):
         state, reward, success = self.physics.step(self._state[stepping], action[stepping], self._tasks[stepping])
         self._state[stepping] = state
         next_inner, terminated, truncated = self._tracker.record(
-            action[stepping], reward, success, np.zeros(len(stepping), dtype=bool),
-            np.zeros(len(stepping), dtype=bool), rows=stepping,
+            action[stepping],
+            reward,
+            success,
+            np.zeros(len(stepping), dtype=bool),
+            np.zeros(len(stepping), dtype=bool),
+            rows=stepping,
         )
         self._reward[:] = 0.0
         self._reward[stepping] = reward
@@ -172,8 +178,9 @@ class NavVectorEnv(gym.vector.VectorEnv):
             observed = self._observe()
             for i in done_rows:
                 final_obs[i] = observed[i]
+            final_info = self._masked(infos, done)
             infos["final_obs"], infos["_final_obs"] = final_obs, done.copy()
-            infos["final_info"], infos["_final_info"] = self._masked(infos, done), done.copy()
+            infos["final_info"], infos["_final_info"] = final_info, done.copy()
             self._start(done_rows, [None] * n, None)
             infos.update(self._infos())
         self._obs[:] = self._observe()
@@ -189,13 +196,18 @@ class NavVectorEnv(gym.vector.VectorEnv):
         if self.meta_episode:
             return self._tracker.infos(self._tasks)
         ones = np.ones(self.num_envs, dtype=bool)
-        return {"task": self._tasks.copy(), "_task": ones, "is_success": self._success.copy(), "_is_success": ones.copy()}
+        return {
+            "task": self._tasks.copy(),
+            "_task": ones,
+            "is_success": self._success.copy(),
+            "_is_success": ones.copy(),
+        }
 
     @staticmethod
     def _masked(infos: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:
         """``infos`` as ``SyncVectorEnv`` batches them when only the envs in ``mask`` reported: zeros elsewhere."""
         if mask.all():
-            return infos
+            return dict(infos)
         out = {}
         for key, value in infos.items():
             if key.startswith("_"):

@@ -62,8 +62,11 @@ class TaskEnv(gym.Env):
     """Base of every ShiftBench env: holds the task distribution and picks the task at reset.
 
     ``reset()`` draws the task from ``task_distribution`` with ``self.np_random``; ``reset(options={"task": x})``
-    fixes it; ``info["task"]`` always reports it.
+    fixes it; ``info["task"]`` always reports it. ``reward_bounds`` is the range of one step's reward (the
+    meta-episode's ``prev_reward`` entry lies in it).
     """
+
+    reward_bounds: tuple[float, float] = (-np.inf, np.inf)
 
     def __init__(self, task_distribution: Distribution) -> None:
         self.task_distribution = check_distribution(task_distribution)
@@ -81,15 +84,23 @@ class TaskEnv(gym.Env):
 class NavPhysics(ABC):
     """Batched physics of a 2-D navigation family: ``n`` copies stepped in a few numpy operations.
 
-    The state is the position, shape ``(n, 2)``; the task is a vector per copy, shape ``(n, 2)``.
+    The state is the position, shape ``(n, 2)``, kept in the square ``|x|, |y| <= arena_half_width``; the task
+    is a vector per copy, shape ``(n, 2)``. Rewards are sparse, in ``reward_bounds``.
     """
 
     obs_dim = 2
     action_dim = 2
+    reward_bounds = (0.0, 1.0)
+    arena_half_width: float
 
     def initial_state(self, n: int) -> np.ndarray:
         """Start positions ``(0, 0)``, shape ``(n, 2)``."""
         return np.zeros((n, 2))
+
+    def observation_space(self) -> gym.spaces.Box:
+        """The single-copy observation space: positions within the arena, float32."""
+        w = self.arena_half_width
+        return gym.spaces.Box(-w, w, (self.obs_dim,), np.float32)
 
     @staticmethod
     def observation(state: np.ndarray) -> np.ndarray:
@@ -124,7 +135,8 @@ class NavEnv(TaskEnv):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
         self.physics = self.physics_cls(**physics)
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.physics.obs_dim,), np.float32)
+        self.reward_bounds = self.physics.reward_bounds
+        self.observation_space = self.physics.observation_space()
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.physics.action_dim,), np.float32)
         self._state = self.physics.initial_state(1)
 

@@ -16,14 +16,17 @@ class PointNavPhysics(NavPhysics):
     Args:
         step_size: distance moved per unit action per step (world units), default 0.1.
         goal_radius: success radius around the target (world units), default 0.2.
+        arena_half_width: positions are clipped to ``|x|, |y| <=`` this (world units), default 2.0.
     """
 
-    def __init__(self, step_size: float = 0.1, goal_radius: float = 0.2) -> None:
+    def __init__(self, step_size: float = 0.1, goal_radius: float = 0.2, arena_half_width: float = 2.0) -> None:
         self.step_size = positive("step_size", step_size)
         self.goal_radius = positive("goal_radius", goal_radius)
+        self.arena_half_width = positive("arena_half_width", arena_half_width)
 
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
-        next_state = state + self.step_size * action
+        w = self.arena_half_width
+        next_state = np.clip(state + self.step_size * action, -w, w)
         success = np.hypot(next_state[:, 0] - task[:, 0], next_state[:, 1] - task[:, 1]) <= self.goal_radius
         return next_state, success.astype(np.float64), success
 
@@ -52,12 +55,13 @@ class PointNavEnv(NavEnv):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (2,), float32)``; the target is never observed.
+    ``Box(-2, 2, (2,), float32)``: positions stay in the arena ``|x|, |y| <= arena_half_width``; the target
+    is never observed.
 
     | Num | Observation | Min  | Max |
     |-----|-------------|------|-----|
-    | 0   | x position  | -Inf | Inf |
-    | 1   | y position  | -Inf | Inf |
+    | 0   | x position  | -2.0 | 2.0 |
+    | 1   | y position  | -2.0 | 2.0 |
 
     ## Rewards
 
@@ -87,6 +91,8 @@ class PointNavEnv(NavEnv):
     * ``task_distribution``: a :class:`shiftbench.Distribution` of targets (world units).
     * ``step_size`` = 0.1: world units per step per unit action.
     * ``goal_radius`` = 0.2: success radius in world units.
+    * ``arena_half_width`` = 2.0: positions are clipped to ``|x|, |y| <=`` this (world units); every goal lies
+      well inside (the farthest test target plus its radius is 0.9 from the start).
     * ``render_mode``: ``None`` or ``"rgb_array"`` (a top-down frame of the unit square around the origin).
 
     ## Shift
@@ -107,12 +113,19 @@ class PointNavEnv(NavEnv):
         render_mode: str | None = None,
         step_size: float = 0.1,
         goal_radius: float = 0.2,
+        arena_half_width: float = 2.0,
     ) -> None:
         if task_distribution is None:
             from shiftbench.suites import suite
 
             task_distribution = suite("PointNav-OOS").train
-        super().__init__(task_distribution, render_mode, step_size=step_size, goal_radius=goal_radius)
+        super().__init__(
+            task_distribution,
+            render_mode,
+            step_size=step_size,
+            goal_radius=goal_radius,
+            arena_half_width=arena_half_width,
+        )
 
     def _rings(self) -> tuple[float, ...]:
         return (0.5, 0.7)  # the train disc and the outermost test ring (Table 2)

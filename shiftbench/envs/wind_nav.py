@@ -21,17 +21,29 @@ class WindNavPhysics(NavPhysics):
         step_size: distance moved per unit action per step (world units), default 0.2.
         goal_radius: success radius around the target (world units), default 0.1.
         target: the fixed target (world units), default ``(1/sqrt 2, 1/sqrt 2)``.
+        arena_half_width: positions are clipped to ``|x|, |y| <=`` this (world units), default 2.0.
     """
 
     def __init__(
-        self, step_size: float = 0.2, goal_radius: float = 0.1, target: tuple[float, float] = DEFAULT_TARGET
+        self,
+        step_size: float = 0.2,
+        goal_radius: float = 0.1,
+        target: tuple[float, float] = DEFAULT_TARGET,
+        arena_half_width: float = 2.0,
     ) -> None:
         self.step_size = positive("step_size", step_size)
         self.goal_radius = positive("goal_radius", goal_radius)
         self.target = task_vector(target, "target")
+        self.arena_half_width = positive("arena_half_width", arena_half_width)
+        if np.any(np.abs(self.target) + self.goal_radius > self.arena_half_width):
+            raise ValueError(
+                f"target must lie inside the arena with its goal radius (|target| + goal_radius <= arena_half_width="
+                f"{self.arena_half_width}), got target={tuple(self.target)}"
+            )
 
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
-        next_state = state + self.step_size * action + task
+        w = self.arena_half_width
+        next_state = np.clip(state + self.step_size * action + task, -w, w)
         dx, dy = next_state[:, 0] - self.target[0], next_state[:, 1] - self.target[1]
         success = np.hypot(dx, dy) <= self.goal_radius
         return next_state, success.astype(np.float64), success
@@ -61,12 +73,13 @@ class WindNavEnv(NavEnv):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (2,), float32)``; the wind is never observed.
+    ``Box(-2, 2, (2,), float32)``: positions stay in the arena ``|x|, |y| <= arena_half_width``; the wind
+    is never observed.
 
     | Num | Observation | Min  | Max |
     |-----|-------------|------|-----|
-    | 0   | x position  | -Inf | Inf |
-    | 1   | y position  | -Inf | Inf |
+    | 0   | x position  | -2.0 | 2.0 |
+    | 1   | y position  | -2.0 | 2.0 |
 
     ## Rewards
 
@@ -97,6 +110,8 @@ class WindNavEnv(NavEnv):
     * ``step_size`` = 0.2: world units per step per unit action.
     * ``goal_radius`` = 0.1: success radius in world units.
     * ``target`` = ``(1/sqrt 2, 1/sqrt 2)``: the fixed target in world units.
+    * ``arena_half_width`` = 2.0: positions are clipped to ``|x|, |y| <=`` this (world units); the target and its
+      radius lie more than 1.1 inside the walls.
     * ``render_mode``: ``None`` or ``"rgb_array"``.
 
     ## Shift
@@ -121,9 +136,17 @@ class WindNavEnv(NavEnv):
         step_size: float = 0.2,
         goal_radius: float = 0.1,
         target: tuple[float, float] = DEFAULT_TARGET,
+        arena_half_width: float = 2.0,
     ) -> None:
         if task_distribution is None:
             from shiftbench.suites import suite
 
             task_distribution = suite("WindNav-OOS").train
-        super().__init__(task_distribution, render_mode, step_size=step_size, goal_radius=goal_radius, target=target)
+        super().__init__(
+            task_distribution,
+            render_mode,
+            step_size=step_size,
+            goal_radius=goal_radius,
+            target=target,
+            arena_half_width=arena_half_width,
+        )

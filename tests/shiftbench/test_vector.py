@@ -1,0 +1,140 @@
+"""The native vector env produces exactly what Gymnasium's SyncVectorEnv produces, in every autoreset mode."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import shiftbench
+
+NATIVE = [s for s in shiftbench.suites() if s.family.physics_entry_point is not None]
+MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP]
+
+
+def ids(param):
+    return param.name if isinstance(param, shiftbench.Suite) else str(param)
+
+
+def pair(s, num_envs, mode, **kwargs):
+    native = gym.make_vec(
+        s.env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kwargs
+    )
+    sync = gym.make_vec(
+        s.env_id, num_envs=num_envs, vectorization_mode="sync", vector_kwargs={"autoreset_mode": mode}, **kwargs
+    )
+    return native, sync
+
+
+def assert_identical(a, b, where=""):
+    """Equal values, shapes and dtypes, recursively through info dicts and object arrays."""
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            assert_identical(a[key], b[key], f"{where}/{key}")
+    elif isinstance(a, tuple):
+        assert isinstance(b, tuple) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_identical(x, y, f"{where}[{i}]")
+    elif isinstance(a, np.ndarray) and a.dtype == object:
+        assert b.dtype == object and a.shape == b.shape, where
+        for x, y in zip(a, b, strict=True):
+            assert (x is None) == (y is None), where
+            if x is not None:
+                assert_identical(x, y, where)
+    else:
+        a, b = np.asarray(a), np.asarray(b)
+        assert a.dtype == b.dtype and a.shape == b.shape, f"{where}: {a.dtype}{a.shape} vs {b.dtype}{b.shape}"
+        np.testing.assert_array_equal(a, b, err_msg=where)
+
+
+def random_actions(rng, steps, num_envs):
+    actions = rng.uniform(-1.5, 1.5, (steps, num_envs, 2))
+    actions[rng.random((steps, num_envs)) < 0.02] = np.nan  # NaN entries are sanitised the same way
+    return actions.astype(np.float32)
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
+@pytest.mark.parametrize("meta_episode", [True, False], ids=["meta", "plain"])
+@pytest.mark.parametrize("s", NATIVE, ids=ids)
+def test_native_equals_sync(s, meta_episode, mode):
+    num_envs = 5
+    native, sync = pair(s, num_envs, mode, split="test-3", meta_episode=meta_episode)
+    assert native.single_observation_space == sync.single_observation_space
+    assert native.single_action_space == sync.single_action_space
+    assert_identical(native.reset(seed=11), sync.reset(seed=11), "reset")
+    steps = int(2.5 * s.family.k * s.family.horizon)
+    for t, action in enumerate(random_actions(np.random.default_rng(0), steps, num_envs)):
+        assert_identical(native.step(action), sync.step(action), f"step {t}")
+    # A second reset with a list of seeds and one task for all copies.
+    options = {"task": np.array([0.2, -0.1])}
+    assert_identical(
+        native.reset(seed=list(range(num_envs)), options=options), sync.reset(seed=list(range(5)), options=options)
+    )
+
+
+@pytest.mark.parametrize("s", NATIVE, ids=ids)
+def test_native_equals_sync_with_reset_mask_when_autoreset_is_disabled(s):
+    native, sync = pair(s, 4, AutoresetMode.DISABLED)
+    assert_identical(native.reset(seed=3), sync.reset(seed=3))
+    rng = np.random.default_rng(1)
+    mask = np.array([True, False, True, False])
+    for t, action in enumerate(random_actions(rng, s.family.k * s.family.horizon + 7, 4)):
+        if t == 5:
+            assert_identical(
+                native.reset(options={"reset_mask": mask.copy()}), sync.reset(options={"reset_mask": mask.copy()})
+            )
+        out_native, out_sync = native.step(action), sync.step(action)
+        assert_identical(out_native, out_sync, f"step {t}")
+        done = out_native[2] | out_native[3]
+        if done.any():
+            assert_identical(
+                native.reset(options={"reset_mask": done}), sync.reset(options={"reset_mask": done.copy()})
+            )
+    with pytest.raises(ValueError, match="reset_mask"):
+        native.reset(options={"reset_mask": np.zeros(4, dtype=bool)})
+
+
+def test_one_task_per_copy_can_be_given():
+    s = shiftbench.suite("PointNav-OOS")
+    tasks = s.heldout_tasks("test-1")[:8]
+    envs = gym.make_vec(s.env_id, num_envs=8, vectorization_mode="vector_entry_point")
+    _, info = envs.reset(seed=0, options={"task": tasks})
+    np.testing.assert_array_equal(info["task"], tasks)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"num_envs": 0}, "num_envs must be an integer >= 1"),
+        ({"autoreset_mode": "Sometimes"}, "autoreset_mode must be one of NextStep, SameStep, Disabled"),
+        ({"split": "test-7"}, "split must be one of"),
+        ({"k": 0}, "k must be an integer >= 1"),
+        ({"render_mode": "rgb_array"}, "render_mode must be None for the native vector env"),
+    ],
+)
+def test_bad_vector_arguments_raise_value_errors(kwargs, message):
+    kwargs = {"num_envs": 2, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        gym.make_vec("ShiftBench/PointNav-OOS-v0", vectorization_mode="vector_entry_point", **kwargs)
+
+
+def test_bad_actions_and_tasks_raise_value_errors():
+    envs = gym.make_vec("ShiftBench/WindNav-OOS-v0", num_envs=3, vectorization_mode="vector_entry_point")
+    envs.reset(seed=0)
+    with pytest.raises(ValueError, match=r"action must have shape \(3, 2\)"):
+        envs.step(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match=r'options\["task"\] must be a finite array of shape \(2,\)'):
+        envs.reset(options={"task": np.ones((2, 2))})
+    with pytest.raises(ValueError, match="seed must be an int or a list of num_envs=3 seeds"):
+        envs.reset(seed=[1, 2])
+
+
+def test_disabled_mode_refuses_to_step_a_finished_env():
+    envs = gym.make_vec(
+        "ShiftBench/WindNav-OOS-v0", num_envs=2, vectorization_mode="vector_entry_point", autoreset_mode="Disabled"
+    )
+    envs.reset(seed=0)
+    for _ in range(25):
+        envs.step(np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="autoreset_mode is DISABLED"):
+        envs.step(np.zeros((2, 2)))
