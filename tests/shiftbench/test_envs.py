@@ -149,7 +149,7 @@ def test_k_is_a_keyword_and_sets_the_meta_episode_length(s):
     env = gym.make(s.env_id, k=3)
     env.reset(seed=0)
     for t in range(3 * s.family.horizon):
-        *_, terminated, truncated, info = env.step(env.action_space.sample())
+        *_, truncated, info = env.step(env.action_space.sample())
         assert truncated is (t == 3 * s.family.horizon - 1)
     assert info["inner_returns"].shape == (3,)
 
@@ -257,7 +257,7 @@ def test_rgb_array_frame_shows_goal_and_agent(s):
         return tuple(frame[row, col])
 
     goal = unwrapped.physics.goal(unwrapped.task[None])[0]
-    assert pixel(goal + [unwrapped.physics.goal_radius * 0.5, 0]) == (120, 200, 120)
+    assert pixel(goal + np.array([unwrapped.physics.goal_radius * 0.5, 0.0])) == (120, 200, 120)
     assert pixel((0.0, 0.0)) == (40, 80, 220)
     assert pixel((unwrapped.view_centre[0] - 0.95 * unwrapped.view_half_width, unwrapped.view_centre[1])) == (
         255,
@@ -269,10 +269,10 @@ def test_rgb_array_frame_shows_goal_and_agent(s):
 def test_async_vector_env_runs_the_meta_episode():
     envs = gym.make_vec("ShiftBench/PointNav-OOS-v0", num_envs=2, vectorization_mode="async")
     try:
-        obs, info = envs.reset(seed=0)
+        obs, _ = envs.reset(seed=0)
         assert obs.shape == (2, 6)
         for _ in range(120):
-            obs, reward, terminated, truncated, info = envs.step(envs.action_space.sample())
+            obs, _, terminated, truncated, _ = envs.step(envs.action_space.sample())
         assert truncated.all() and not terminated.any()
     finally:
         envs.close()
