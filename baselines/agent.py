@@ -1,0 +1,137 @@
+"""The agent interface every method implements and the scorer calls, and the batched meta-episode runner.
+
+An :class:`Agent` acts on a batch of meta-episode observations ``[obs, prev_action, prev_reward, flag]``; its
+memory (a recurrent state, a belief) lives from :meth:`Agent.reset` to the next reset, across inner-episode
+boundaries. :func:`run_meta_episodes` runs one meta-episode per task, all in parallel, and returns the scores
+of appendix eq. 14.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = ["Agent", "Assigned", "MetaEpisodeResults", "run_meta_episodes"]
+
+
+class Agent(ABC):
+    """What the scoring protocol and DiAMetR's selection call.
+
+    * :meth:`reset` starts ``n`` meta-episodes (clears the memory of all ``n``).
+    * :meth:`act` maps observations ``(n, obs_dim)`` to actions ``(n, action_dim)``.
+    * :meth:`adapt` (optional) is test-time adaptation on meta-episodes of the shifted split; the default
+      does nothing.
+    """
+
+    @abstractmethod
+    def reset(self, n: int) -> None:
+        """Start ``n`` new meta-episodes."""
+
+    @abstractmethod
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions ``(n, action_dim)`` for meta-episode observations ``(n, obs_dim)``."""
+
+    def adapt(self, envs: gym.vector.VectorEnv, tasks: np.ndarray) -> list[float]:
+        """Test-time adaptation on meta-episodes of ``tasks``; returns the adaptation curve (empty: none)."""
+        return []
+
+
+class Assigned(Agent):
+    """Copy ``i`` of a batch is played by ``agents[arms[i]]``: a family's members side by side in one batch.
+
+    Args:
+        agents: the members.
+        arms: member index per copy, ``(n,)``.
+    """
+
+    def __init__(self, agents: Sequence[Agent], arms: np.ndarray) -> None:
+        self.agents = list(agents)
+        self.arms = np.asarray(arms, dtype=np.int64)
+        if self.arms.ndim != 1 or np.any(self.arms < 0) or np.any(self.arms >= len(self.agents)):
+            raise ValueError(f"arms must be a 1-D array of member indices in [0, {len(self.agents) - 1}]")
+        self._rows = [np.flatnonzero(self.arms == i) for i in range(len(self.agents))]
+
+    def reset(self, n: int) -> None:
+        if n != len(self.arms):
+            raise ValueError(f"n must equal the number of assigned copies ({len(self.arms)}), got {n}")
+        for agent, rows in zip(self.agents, self._rows, strict=True):
+            if len(rows):
+                agent.reset(len(rows))
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        actions = None
+        for agent, rows in zip(self.agents, self._rows, strict=True):
+            if len(rows):
+                a = agent.act(obs[rows])
+                if actions is None:
+                    actions = np.zeros((len(obs), a.shape[1]), dtype=np.float32)
+                actions[rows] = a
+        return actions
+
+
+@dataclass
+class MetaEpisodeResults:
+    """Per-meta-episode outcomes, one row per task.
+
+    Attributes:
+        tasks: ``(n, 2)``.
+        scores: ``(1/k) sum_i sum_t r_t`` (appendix eq. 14), ``(n,)``.
+        successes: target reached in the last inner episode, ``(n,)`` bool.
+        inner_returns: return of each inner episode, ``(n, k)``.
+    """
+
+    tasks: np.ndarray
+    scores: np.ndarray
+    successes: np.ndarray
+    inner_returns: np.ndarray
+
+
+def _reset_with_tasks(envs: gym.vector.VectorEnv, tasks: np.ndarray, seed: int | None):
+    from shiftbench.vector import NavVectorEnv
+
+    if isinstance(envs.unwrapped, NavVectorEnv):
+        return envs.reset(seed=seed, options={"task": tasks})
+    # Gymnasium's sync/async vector envs pass one options dict to all copies: set the tasks one copy at a time.
+    obs, info = envs.reset(seed=seed)
+    for i, task in enumerate(tasks):
+        mask = np.zeros(envs.num_envs, dtype=bool)
+        mask[i] = True
+        obs_i, _ = envs.reset(options={"reset_mask": mask, "task": task})
+        obs[i] = obs_i[i]
+    return obs, info
+
+
+def run_meta_episodes(
+    agent: Agent, envs: gym.vector.VectorEnv, tasks: np.ndarray, seed: int | None = None
+) -> MetaEpisodeResults:
+    """Run one meta-episode per task, ``envs.num_envs == len(tasks)`` copies in parallel.
+
+    Args:
+        agent: the agent; it is reset for ``len(tasks)`` meta-episodes.
+        envs: a meta-episode vector env of the suite (native, sync or async), autoreset ``NextStep``.
+        tasks: one task per copy, ``(num_envs, 2)``.
+        seed: seeds the envs' own randomness (start states of the MuJoCo families).
+    """
+    tasks = np.asarray(tasks, dtype=np.float64)
+    if tasks.shape != (envs.num_envs, 2):
+        raise ValueError(f"tasks must have shape (num_envs, 2) = ({envs.num_envs}, 2), got {tasks.shape}")
+    n = envs.num_envs
+    obs, _ = _reset_with_tasks(envs, tasks, seed)
+    agent.reset(n)
+    done = np.zeros(n, dtype=bool)
+    scores, successes, inner_returns = np.zeros(n), np.zeros(n, dtype=bool), None
+    while not done.all():
+        obs, _, terminated, truncated, info = envs.step(agent.act(obs))
+        finished = (terminated | truncated) & ~done
+        if finished.any():
+            if inner_returns is None:
+                inner_returns = np.zeros((n, info["inner_returns"].shape[1]))
+            scores[finished] = info["score"][finished]
+            successes[finished] = info["success"][finished]
+            inner_returns[finished] = info["inner_returns"][finished]
+            done |= finished
+    return MetaEpisodeResults(tasks, scores, successes, inner_returns)

@@ -1,0 +1,59 @@
+"""Scripted reference agents that anchor every leaderboard table.
+
+:class:`ScriptedSearcher` knows the train disc, not the target: it searches a circle, stays where the reward
+comes, and goes straight back there in the next inner episodes. It is what a meta-learner should at least match.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from baselines.agent import Agent
+from shiftbench.envs.base import positive
+
+__all__ = ["ScriptedSearcher"]
+
+
+class ScriptedSearcher(Agent):
+    """Circle search for PointNav-like meta-episodes (observation ``[x, y, prev_action (2), prev_reward, flag]``).
+
+    Each inner episode: head out along +x to ``radius``, then circle the origin at ``radius`` until a reward
+    comes, then stay. Once a reward has been found, later inner episodes go straight to where it came.
+    A circle of radius 0.3 (about 22 steps) covers PointNav's train disc (targets within 0.5, goal radius 0.2).
+
+    Args:
+        radius: radius of the search circle (world units), default 0.3.
+        step_size: the env's distance per step per unit action (PointNav: 0.1).
+    """
+
+    def __init__(self, radius: float = 0.3, step_size: float = 0.1) -> None:
+        self.radius = positive("radius", radius)
+        self.step_size = positive("step_size", step_size)
+        self.reset(1)
+
+    def reset(self, n: int) -> None:
+        self.found = np.zeros(n, dtype=bool)
+        self.found_pos = np.zeros((n, 2))
+        self._last_pos = np.zeros((n, 2))
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        pos, prev_action, prev_reward = obs[:, 0:2].astype(np.float64), obs[:, 2:4], obs[:, 4]
+        # Where the last step landed: ``pos`` itself, unless an inner episode just ended and reset the position.
+        boundary = obs[:, 5] > 0.5
+        landed = np.where(boundary[:, None], self._last_pos + self.step_size * prev_action, pos)
+        newly = (prev_reward > 0) & ~self.found
+        self.found_pos[newly] = landed[newly]
+        self.found |= newly
+
+        r = np.hypot(pos[:, 0], pos[:, 1])
+        outward = np.stack([np.minimum(1.0, (self.radius - r) / self.step_size), np.zeros(len(pos))], axis=1)
+        theta = np.arctan2(pos[:, 1], pos[:, 0]) + self.step_size / self.radius
+        on_circle = self.radius * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        search = np.where((r < self.radius - 1e-6)[:, None], outward, (on_circle - pos) / self.step_size)
+        # Stay while on the reward, go back to it in later inner episodes.
+        exploit = (self.found_pos - pos) / self.step_size
+        stay = (prev_reward > 0) & ~boundary
+        action = np.where((self.found | stay)[:, None], exploit, search)
+        action[stay] = 0.0
+        self._last_pos = pos
+        return np.clip(action, -1.0, 1.0).astype(np.float32)
