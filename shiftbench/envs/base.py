@@ -19,10 +19,16 @@ from shiftbench.distributions import Distribution, check_distribution
 __all__ = ["NavEnv", "NavPhysics", "TaskEnv", "positive", "sanitize_action", "task_vector"]
 
 
-def positive(name: str, value: Any) -> float:
-    """``value`` as a float if it is a finite number > 0, else a ``ValueError`` naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+def positive(name: str, value: Any, at_most: float = math.inf) -> float:
+    """``value`` as a float if it is a number in ``(0, at_most]`` (finite), else a ``ValueError`` naming ``name``."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, numbers.Real)
+        or not math.isfinite(value)
+        or not 0 < value <= at_most
+    ):
+        bound = "> 0" if at_most == math.inf else f"in (0, {at_most:g}]"
+        raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
     return float(value)
 
 
@@ -92,6 +98,8 @@ class NavPhysics(ABC):
     action_dim = 2
     reward_bounds = (0.0, 1.0)
     arena_half_width: float
+    #: Largest arena half-width accepted (world units): keeps the observation bounds well inside float32.
+    MAX_ARENA_HALF_WIDTH = 1e6
 
     def initial_state(self, n: int) -> np.ndarray:
         """Start positions ``(0, 0)``, shape ``(n, 2)``."""

@@ -22,7 +22,7 @@ class PointNavPhysics(NavPhysics):
     def __init__(self, step_size: float = 0.1, goal_radius: float = 0.2, arena_half_width: float = 2.0) -> None:
         self.step_size = positive("step_size", step_size)
         self.goal_radius = positive("goal_radius", goal_radius)
-        self.arena_half_width = positive("arena_half_width", arena_half_width)
+        self.arena_half_width = positive("arena_half_width", arena_half_width, self.MAX_ARENA_HALF_WIDTH)
 
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
         w = self.arena_half_width

@@ -34,7 +34,7 @@ class WindNavPhysics(NavPhysics):
         self.step_size = positive("step_size", step_size)
         self.goal_radius = positive("goal_radius", goal_radius)
         self.target = task_vector(target, "target")
-        self.arena_half_width = positive("arena_half_width", arena_half_width)
+        self.arena_half_width = positive("arena_half_width", arena_half_width, self.MAX_ARENA_HALF_WIDTH)
         if np.any(np.abs(self.target) + self.goal_radius > self.arena_half_width):
             raise ValueError(
                 f"target must lie inside the arena with its goal radius (|target| + goal_radius <= arena_half_width="

@@ -200,7 +200,7 @@ def test_a_user_distribution_is_used():
         ),
         ({"step_size": -0.1}, "step_size must be a finite number > 0"),
         ({"goal_radius": float("nan")}, "goal_radius must be a finite number > 0"),
-        ({"arena_half_width": 0}, "arena_half_width must be a finite number > 0"),
+        ({"arena_half_width": 0}, r"arena_half_width must be a finite number in \(0, 1e\+06\]"),
         ({"render_mode": "human"}, "render_mode must be one of"),
     ],
 )
@@ -276,3 +276,23 @@ def test_async_vector_env_runs_the_meta_episode():
         assert truncated.all() and not terminated.any()
     finally:
         envs.close()
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    suite_index=st.integers(0, len(SUITES) - 1),
+    name=st.sampled_from(["step_size", "goal_radius", "arena_half_width", "k"]),
+    value=st.one_of(
+        st.floats(allow_nan=True, allow_infinity=True), st.integers(-3, 5), st.booleans(), st.text(max_size=3)
+    ),
+)
+def test_fuzz_env_constructor_keywords(suite_index, name, value):
+    """Any value either builds a working env or raises a ValueError that names the keyword."""
+    try:
+        env = gym.make(SUITES[suite_index].env_id, **{name: value})
+    except ValueError as e:
+        assert name in str(e)
+        return
+    obs, _ = env.reset(seed=0)
+    obs, *_ = env.step(env.action_space.sample())
+    assert np.all(np.isfinite(obs))
