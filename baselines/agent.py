@@ -121,6 +121,8 @@ def run_meta_episodes(
         raise ValueError(f"tasks must have shape (num_envs, 2) = ({envs.num_envs}, 2), got {tasks.shape}")
     n = envs.num_envs
     obs, _ = _reset_with_tasks(envs, tasks, seed)
+    if getattr(agent, "told_task", False):  # only the Oracle reference is told the tasks
+        agent.tell(tasks)
     agent.reset(n)
     done = np.zeros(n, dtype=bool)
     scores, successes, inner_returns = np.zeros(n), np.zeros(n, dtype=bool), None

@@ -2,6 +2,7 @@
 
 :class:`ScriptedSearcher` knows the train disc, not the target: it searches a circle, stays where the reward
 comes, and goes straight back there in the next inner episodes. It is what a meta-learner should at least match.
+:class:`Oracle` is told the target: the ceiling.
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ import numpy as np
 from baselines.agent import Agent
 from shiftbench.envs.base import positive
 
-__all__ = ["ScriptedSearcher"]
+__all__ = ["Oracle", "ScriptedSearcher"]
 
 
 class ScriptedSearcher(Agent):
@@ -57,3 +58,40 @@ class ScriptedSearcher(Agent):
         action[stay] = 0.0
         self._last_pos = pos
         return np.clip(action, -1.0, 1.0).astype(np.float32)
+
+
+class Oracle(Agent):
+    """Told the task: heads straight for the goal and stays (the ceiling of every table).
+
+    The runner tells it each meta-episode's task (``told_task``); no other agent is told. Works for every family
+    with a native physics (PointNav, WindNav): the action is the physics' ``oracle_action``.
+
+    Args:
+        suite: the suite it plays (its default physics).
+    """
+
+    told_task = True
+
+    def __init__(self, suite: str) -> None:
+        from gymnasium.envs.registration import load_env_creator
+
+        import shiftbench
+
+        family = shiftbench.suite(suite).family
+        if family.physics_entry_point is None:
+            raise ValueError(f"suite must be a 2-D navigation suite for the Oracle, got {suite!r}")
+        self.physics = load_env_creator(family.physics_entry_point)()
+        self.obs_dim = family.obs_dim
+        self.tasks = np.zeros((1, 2))
+
+    def tell(self, tasks: np.ndarray) -> None:
+        """The tasks of the meta-episodes about to start, ``(n, 2)``."""
+        self.tasks = np.asarray(tasks, dtype=np.float64)
+
+    def reset(self, n: int) -> None:
+        if len(self.tasks) != n:
+            raise ValueError(f"the Oracle must be told the {n} tasks before reset(n), got {len(self.tasks)}")
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        position = obs[:, : self.obs_dim].astype(np.float64)
+        return self.physics.oracle_action(position, self.tasks).astype(np.float32)

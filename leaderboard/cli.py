@@ -1,4 +1,4 @@
-"""``shiftbench``: the one console command (``list`` for now; train, score, adapt, reproduce come next)."""
+"""``shiftbench``: the one console command (``list``, ``train``, ``score``, ``reference``; more to come)."""
 
 from __future__ import annotations
 
@@ -45,13 +45,111 @@ def _list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _train(args: argparse.Namespace) -> int:
+    from baselines.rl2.train import RunError, train_rl2
+
+    out = args.out or f"runs/rl2-{args.backbone}-{args.suite}-seed{args.seed}"
+    try:
+        algo = train_rl2(args.suite, out, seed=args.seed, budget=args.budget, resume=args.resume)
+    except RunError as e:
+        print(f"shiftbench train: {e}", file=sys.stderr)
+        return 2
+    print(
+        f"trained RL2 ({args.backbone}) on {algo.suite.name}: {algo.iteration} iterations, "
+        f"{algo.env_steps} env steps -> {out}"
+    )
+    return 0
+
+
+def _split_list(value: str) -> str | list[str]:
+    return "all" if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
+
+
+def _score(args: argparse.Namespace) -> int:
+    from baselines.rl2.train import RunError
+    from leaderboard.protocol import score_run
+
+    try:
+        paths = score_run(args.run_dir, args.results, splits=args.splits, adapt=args.adapt, force=args.force)
+    except (RunError, ValueError) as e:
+        print(f"shiftbench score: {e}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(path)
+    return 0
+
+
+def _reference(args: argparse.Namespace) -> int:
+    from leaderboard.protocol import score_reference
+
+    try:
+        paths = score_reference(args.name, args.suite, args.results, splits=args.splits, force=args.force)
+    except ValueError as e:
+        print(f"shiftbench reference: {e}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(path)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shiftbench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("list", help="list every suite: ID, dims, H, k, train and test laws")
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
     p.set_defaults(func=_list)
+
+    p = sub.add_parser("train", help="train a method on a suite's train split")
+    p.add_argument("method", choices=["rl2"], help="the method to train")
+    p.add_argument("suite", type=_suite_name, help="the suite, e.g. PointNav-OOS (see `shiftbench list`)")
+    p.add_argument("--backbone", choices=["sac"], default="sac", help="RL2's learner: off-policy recurrent SAC")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--budget",
+        choices=["smoke", "default", "paper"],
+        default="default",
+        help="smoke: seconds (tests); default: a laptop run; paper: the appendix's budget",
+    )
+    p.add_argument("--out", help="the run directory (default runs/rl2-BACKBONE-SUITE-seedN)")
+    p.add_argument("--resume", action="store_true", help="continue the run in --out to its total budget")
+    p.set_defaults(func=_train)
+
+    p = sub.add_parser("score", help="score a trained run on every shift level: one result record per split")
+    p.add_argument("run_dir", help="a run directory made by `shiftbench train`")
+    p.add_argument("--splits", type=_split_list, default="all", help="'all' or a comma-separated list of splits")
+    p.add_argument(
+        "--adapt",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="test-time adaptation before scoring (appendix G: 10 iterations x 25 meta-episodes)",
+    )
+    p.add_argument("--results", default="results", help="the results directory (default results/)")
+    p.add_argument(
+        "--force",
+        action="append",
+        default=[],
+        metavar="RECORD",
+        help="replace this existing record (its file name); repeat for several",
+    )
+    p.set_defaults(func=_score)
+
+    p = sub.add_parser("reference", help="score a reference agent (scripted searcher, oracle) by the protocol")
+    p.add_argument("name", choices=["scripted-searcher", "oracle"])
+    p.add_argument("suite", type=_suite_name)
+    p.add_argument("--splits", type=_split_list, default="all")
+    p.add_argument("--results", default="results")
+    p.add_argument("--force", action="append", default=[], metavar="RECORD")
+    p.set_defaults(func=_reference)
     return parser
+
+
+def _suite_name(value: str) -> str:
+    import shiftbench
+
+    try:
+        return shiftbench.suite(value).name
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from e
 
 
 def main(argv: Sequence[str] | None = None) -> int:

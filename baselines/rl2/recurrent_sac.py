@@ -1,0 +1,318 @@
+"""Off-policy RL2: recurrent SAC over whole meta-episodes (the paper's backbone, after pomdp-baselines).
+
+One iteration collects one meta-episode on each of ``num_envs`` copies with the current stochastic actor, stores
+them whole in a sequence replay buffer, then takes ``updates_per_iteration`` gradient steps on batches of whole
+meta-episodes: the GRUs are unrolled from the meta-episode's first step, so the memory is trained end to end.
+SAC's losses (Haarnoja et al. 2018) with twin critics, target critic (Polyak ``tau``) and an auto-tuned entropy
+temperature; sb3's ``polyak_update`` does the target update.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.utils import polyak_update
+
+import shiftbench
+from baselines.agent import Agent
+from baselines.rl2.networks import RecurrentActor, RecurrentCritic
+
+__all__ = ["RL2Agent", "RecurrentSAC", "SACConfig", "SequenceReplayBuffer"]
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    """Hyperparameters of recurrent SAC (defaults per suite and budget live in ``baselines.rl2.config``)."""
+
+    num_envs: int = 32  # copies collecting, one meta-episode each per iteration
+    iterations: int = 300
+    updates_per_iteration: int = 20
+    batch_size: int = 32  # meta-episodes per gradient step
+    gamma: float = 0.9
+    lr: float = 3e-4
+    tau: float = 0.005
+    init_alpha: float = 0.1  # initial entropy temperature (auto-tuned from there)
+    hidden: int = 64
+    layers: tuple[int, ...] = (64, 64)
+    buffer_episodes: int = 10_000
+    warmup_iterations: int = 2  # iterations of uniform random actions before the actor acts
+    eval_every: int = 10  # iterations between evaluations on the train split's held-out tasks (0: never)
+    torch_threads: int = 2
+    memory: bool = True  # False: the memoryless control (no GRU; the policy sees only the current observation)
+
+
+class SequenceReplayBuffer:
+    """Whole meta-episodes, FIFO: observations ``(T+1, obs_dim)``, actions ``(T, A)``, rewards, terminals, mask.
+
+    ``mask`` marks the valid steps of a meta-episode shorter than ``T``; ``terminal`` marks a last step that
+    terminated (no bootstrap); a truncated end bootstraps from the final observation.
+    """
+
+    FIELDS = ("obs", "actions", "rewards", "terminals", "mask")
+
+    def __init__(self, capacity: int, horizon: int, obs_dim: int, action_dim: int) -> None:
+        self.capacity, self.size, self.pos = capacity, 0, 0
+        shapes = {
+            "obs": (horizon + 1, obs_dim),
+            "actions": (horizon, action_dim),
+            "rewards": (horizon,),
+            "terminals": (horizon,),
+            "mask": (horizon,),
+        }
+        self.data = {name: np.zeros((capacity, *shapes[name]), dtype=np.float32) for name in self.FIELDS}
+
+    def add(self, **episodes: np.ndarray) -> None:
+        """Store ``n`` meta-episodes: one array per field, each with a leading dimension ``n``."""
+        n = len(episodes["obs"])
+        rows = (self.pos + np.arange(n)) % self.capacity
+        for name in self.FIELDS:
+            self.data[name][rows] = episodes[name]
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, rng: np.random.Generator, batch: int) -> dict[str, torch.Tensor]:
+        rows = rng.integers(self.size, size=batch)
+        return {name: torch.from_numpy(self.data[name][rows]) for name in self.FIELDS}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"size": self.size, "pos": self.pos, **{n: self.data[n][: self.size].copy() for n in self.FIELDS}}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.size, self.pos = state["size"], state["pos"]
+        for name in self.FIELDS:
+            self.data[name][: self.size] = state[name]
+
+
+class RL2Agent(Agent):
+    """A trained recurrent actor as an :class:`Agent`: its GRU state lives from :meth:`reset` to the next reset.
+
+    Args:
+        actor: the recurrent actor.
+        deterministic: act with ``tanh(mean)`` (scoring) instead of sampling (collection).
+        generator: torch generator for sampled actions.
+    """
+
+    def __init__(self, actor: RecurrentActor, deterministic: bool = True, generator: torch.Generator | None = None):
+        self.actor, self.deterministic, self.generator = actor, deterministic, generator
+        self.state: torch.Tensor | None = None
+
+    def reset(self, n: int) -> None:
+        self.state = torch.zeros(1, n, self.actor.hidden)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        mean, log_std, self.state = self.actor(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(1), self.state)
+        mean, log_std = mean[:, 0], log_std[:, 0]
+        if self.deterministic:
+            return torch.tanh(mean).numpy()
+        noise = torch.randn(mean.shape, generator=self.generator)
+        return torch.tanh(mean + log_std.exp() * noise).numpy()
+
+
+class RecurrentSAC:
+    """Off-policy RL2 on one suite's train split.
+
+    Args:
+        suite: the suite (``"PointNav-OOS"``).
+        config: hyperparameters.
+        seed: seeds torch, the replay sampling and the envs.
+        split: the split whose tasks are collected on (``"train"``; a test split when fine-tuning at test time).
+    """
+
+    def __init__(self, suite: str, config: SACConfig, seed: int = 0, split: str = "train") -> None:
+        self.suite = shiftbench.suite(suite)
+        self.config = config
+        self.seed = seed
+        torch.set_num_threads(config.torch_threads)
+        torch.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self.torch_rng = torch.Generator().manual_seed(seed)
+        family = self.suite.family
+        native = family.physics_entry_point is not None
+        self.split = split
+        self.envs = gym.make_vec(
+            self.suite.env_id,
+            num_envs=config.num_envs,
+            split=split,
+            vectorization_mode="vector_entry_point" if native else "async",
+        )
+        self.horizon = family.k * family.horizon  # steps of one meta-episode
+        obs_dim, action_dim = family.meta_obs_dim, family.action_dim
+        nets = (obs_dim, action_dim, config.hidden, config.layers, config.memory)
+        self.actor = RecurrentActor(*nets)
+        self.critic = RecurrentCritic(*nets)
+        self.critic_target = RecurrentCritic(*nets)
+        self.critic_target.load_state_dict(self.critic.state_dict())
+        self.critic_target.requires_grad_(False)
+        self.log_alpha = torch.full((1,), float(np.log(config.init_alpha)), requires_grad=True)
+        self.target_entropy = -float(action_dim)
+        self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=config.lr)
+        self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.lr)
+        self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.lr)
+        self.buffer = SequenceReplayBuffer(config.buffer_episodes, self.horizon, obs_dim, action_dim)
+        self.iteration = 0
+        self.env_steps = 0
+        self._envs_seeded = False
+
+    # ----------------------------------------------------------------------------------------------- collect
+    def collect(self) -> dict[str, float]:
+        """One meta-episode per copy with the current actor (uniform actions during warm-up); fills the buffer."""
+        n, horizon = self.config.num_envs, self.horizon
+        obs_dim, action_dim = self.buffer.data["obs"].shape[-1], self.buffer.data["actions"].shape[-1]
+        obs_seq = np.zeros((n, horizon + 1, obs_dim), dtype=np.float32)
+        act_seq = np.zeros((n, horizon, action_dim), dtype=np.float32)
+        rew_seq = np.zeros((n, horizon), dtype=np.float32)
+        term_seq = np.zeros((n, horizon), dtype=np.float32)
+        mask = np.zeros((n, horizon), dtype=np.float32)
+        obs, _ = self.envs.reset(seed=None if self._envs_seeded else self.seed)
+        self._envs_seeded = True
+        agent = RL2Agent(self.actor, deterministic=False, generator=self.torch_rng)
+        agent.reset(n)
+        warmup = self.iteration < self.config.warmup_iterations
+        done = np.zeros(n, dtype=bool)
+        scores = np.zeros(n)
+        obs_seq[:, 0] = obs
+        for t in range(horizon):
+            action = self.rng.uniform(-1, 1, (n, action_dim)).astype(np.float32) if warmup else agent.act(obs)
+            obs, reward, terminated, truncated, info = self.envs.step(action)
+            live = ~done
+            act_seq[live, t], rew_seq[live, t], mask[live, t] = action[live], reward[live], 1.0
+            term_seq[live, t] = terminated[live]
+            obs_seq[live, t + 1] = obs[live]
+            finished = (terminated | truncated) & live
+            scores[finished] = info["score"][finished]
+            done |= finished
+            if done.all():
+                break
+        self.buffer.add(obs=obs_seq, actions=act_seq, rewards=rew_seq, terminals=term_seq, mask=mask)
+        self.env_steps += int(mask.sum())
+        return {"rollout/score": float(scores.mean())}
+
+    # -------------------------------------------------------------------------------------------------- update
+    def update(self) -> dict[str, float]:
+        """One SAC gradient step on a batch of whole meta-episodes."""
+        batch = self.buffer.sample(self.rng, self.config.batch_size)
+        x, a, r = batch["obs"], batch["actions"], batch["rewards"]
+        terminal, m = batch["terminals"], batch["mask"]
+        alpha = self.log_alpha.exp().detach()
+        weight = m / m.sum()
+
+        mean, log_std, _ = self.actor(x)  # (B, T+1, A): one pass serves the target and the actor loss
+        with torch.no_grad():
+            a_next, logp_next = RecurrentActor.sample(mean[:, 1:].detach(), log_std[:, 1:].detach())
+            q1_t, q2_t = self.critic_target.heads(self.critic_target.encode(x)[:, 1:], x[:, 1:], a_next)
+            target = r + self.config.gamma * (1 - terminal) * (torch.min(q1_t, q2_t) - alpha * logp_next)
+        h = self.critic.encode(x)
+        q1, q2 = self.critic.heads(h[:, :-1], x[:, :-1], a)
+        critic_loss = (((q1 - target) ** 2 + (q2 - target) ** 2) * weight).sum()
+        self.critic_opt.zero_grad()
+        critic_loss.backward()
+        self.critic_opt.step()
+
+        a_pi, logp = RecurrentActor.sample(mean[:, :-1], log_std[:, :-1])
+        q1_pi, q2_pi = self.critic.heads(h[:, :-1].detach(), x[:, :-1], a_pi)
+        actor_loss = ((alpha * logp - torch.min(q1_pi, q2_pi)) * weight).sum()
+        self.actor_opt.zero_grad()
+        actor_loss.backward()
+        self.actor_opt.step()
+
+        alpha_loss = -(self.log_alpha * ((logp.detach() + self.target_entropy) * weight).sum())
+        self.alpha_opt.zero_grad()
+        alpha_loss.backward()
+        self.alpha_opt.step()
+        polyak_update(self.critic.parameters(), self.critic_target.parameters(), self.config.tau)
+        return {
+            "losses/critic": float(critic_loss.detach()),
+            "losses/actor": float(actor_loss.detach()),
+            "losses/alpha": float(alpha),
+            "losses/entropy": float(-(logp.detach() * weight).sum()),
+        }
+
+    def train_iteration(self) -> dict[str, float]:
+        """Collect, then update ``updates_per_iteration`` times; returns the iteration's logged values."""
+        logs = self.collect()
+        losses = [self.update() for _ in range(self.config.updates_per_iteration)]
+        logs.update({key: float(np.mean([loss[key] for loss in losses])) for key in losses[0]})
+        self.iteration += 1
+        return logs
+
+    def fine_tune(self, split: str, iterations: int = 10, meta_episodes: int = 25, seed: int = 0) -> tuple:
+        """Test-time fine-tuning of RL2 with its own learner (appendix G): ``iterations`` x (``meta_episodes``
+        collected on fresh tasks of ``split``, then ``updates_per_iteration`` SAC steps on them).
+
+        The trained networks, temperature and optimiser states are copied; the replay buffer holds only the
+        split's meta-episodes. This learner is left unchanged.
+
+        Returns:
+            ``(tuned, curve)``: the fine-tuned learner and the mean score of each iteration's meta-episodes.
+        """
+        config = replace(
+            self.config,
+            num_envs=meta_episodes,
+            buffer_episodes=iterations * meta_episodes,
+            batch_size=min(self.config.batch_size, meta_episodes),
+        )
+        tuned = RecurrentSAC(self.suite.name, config, seed=seed, split=split)
+        state = self.state_dict()
+        for name in ("actor", "critic", "critic_target", "actor_opt", "critic_opt", "alpha_opt"):
+            getattr(tuned, name).load_state_dict(state[name])
+        with torch.no_grad():
+            tuned.log_alpha.copy_(state["log_alpha"])
+        tuned.iteration = self.config.warmup_iterations  # no random warm-up at test time
+        curve = [tuned.train_iteration()["rollout/score"] for _ in range(iterations)]
+        return tuned, curve
+
+    def agent(self) -> RL2Agent:
+        """The deterministic scoring agent of the current actor."""
+        return RL2Agent(self.actor, deterministic=True)
+
+    # ------------------------------------------------------------------------------------------- checkpoint
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs to continue exactly: networks, optimisers, buffer, RNGs, counters."""
+        return {
+            "suite": self.suite.name,
+            "config": asdict(self.config),
+            "seed": self.seed,
+            "iteration": self.iteration,
+            "env_steps": self.env_steps,
+            "actor": self.actor.state_dict(),
+            "critic": self.critic.state_dict(),
+            "critic_target": self.critic_target.state_dict(),
+            "log_alpha": self.log_alpha.detach().clone(),
+            "actor_opt": self.actor_opt.state_dict(),
+            "critic_opt": self.critic_opt.state_dict(),
+            "alpha_opt": self.alpha_opt.state_dict(),
+            "buffer": self.buffer.state_dict(),
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": self.torch_rng.get_state(),
+            "torch_global_rng": torch.get_rng_state(),
+            "env_rngs": [
+                None if g is None else g.bit_generator.state for g in getattr(self.envs.unwrapped, "_rngs", [])
+            ],
+            "envs_seeded": self._envs_seeded,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.iteration, self.env_steps = state["iteration"], state["env_steps"]
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.critic_target.load_state_dict(state["critic_target"])
+        with torch.no_grad():
+            self.log_alpha.copy_(state["log_alpha"])
+        self.actor_opt.load_state_dict(state["actor_opt"])
+        self.critic_opt.load_state_dict(state["critic_opt"])
+        self.alpha_opt.load_state_dict(state["alpha_opt"])
+        self.buffer.load_state_dict(state["buffer"])
+        self.rng.bit_generator.state = state["rng"]
+        self.torch_rng.set_state(state["torch_rng"])
+        torch.set_rng_state(state["torch_global_rng"])
+        rngs = self.envs.unwrapped._rngs
+        for i, g_state in enumerate(state["env_rngs"]):
+            if g_state is not None:
+                rngs[i] = np.random.Generator(getattr(np.random, g_state["bit_generator"])())
+                rngs[i].bit_generator.state = g_state
+        self._envs_seeded = state["envs_seeded"]

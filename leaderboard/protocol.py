@@ -1,0 +1,154 @@
+"""The scoring protocol (DESIGN.md, Leaderboard/Protocol): adapt on a split (optional), score on its held-out tasks.
+
+For a trained run and each split: the method's test-time adaptation if it has one (appendix G's budget, 10
+iterations x 25 meta-episodes on fresh tasks of the split, never its held-out tasks), then one deterministic
+meta-episode on each of the split's 100 held-out tasks: per-meta-episode score ``(1/k) sum_i sum_t r_t``
+(eq. 14) and success. One record per (suite, split, method, seed).
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+from collections.abc import Sequence
+
+import gymnasium as gym
+
+import shiftbench
+from baselines.agent import Agent, MetaEpisodeResults, run_meta_episodes
+from leaderboard.records import RecordError, make_record, record_name, write_record
+
+__all__ = ["ADAPT_ITERATIONS", "ADAPT_META_EPISODES", "score_agent", "score_reference", "score_run"]
+
+#: Appendix G: test-time adaptation budget.
+ADAPT_ITERATIONS, ADAPT_META_EPISODES = 10, 25
+
+
+def score_agent(agent: Agent, suite: str, split: str) -> MetaEpisodeResults:
+    """One meta-episode of ``agent`` on each held-out task of ``split``, all in parallel."""
+    s = shiftbench.suite(suite)
+    tasks = s.heldout_tasks(split)
+    mode = "vector_entry_point" if s.family.physics_entry_point else "async"
+    envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode=mode, split=split)
+    try:
+        return run_meta_episodes(agent, envs, tasks, seed=0)
+    finally:
+        envs.close()
+
+
+def _splits(suite: shiftbench.Suite, splits: str | Sequence[str]) -> list[str]:
+    if splits == "all":
+        return list(suite.split_names)
+    chosen = [splits] if isinstance(splits, str) else list(splits)
+    for split in chosen:
+        suite.split(split)
+    return chosen
+
+
+def _check_free(results_dir: pathlib.Path, names: list[str], force: Sequence[str]) -> None:
+    """Refuse before any work when a record to be written exists and ``force`` does not name it."""
+    unknown = set(force) - set(names)
+    if unknown:
+        raise RecordError(f"--force names records this scoring does not write: {', '.join(sorted(unknown))}")
+    taken = [n for n in names if (results_dir / n).exists() and n not in force]
+    if taken:
+        raise RecordError(
+            f"records already exist in {results_dir}: {', '.join(taken)}; pass --force NAME for each to replace"
+        )
+
+
+def score_run(
+    run_dir: str | os.PathLike,
+    results_dir: str | os.PathLike,
+    splits: str | Sequence[str] = "all",
+    adapt: bool = True,
+    force: Sequence[str] = (),
+    adapt_iterations: int = ADAPT_ITERATIONS,
+    adapt_meta_episodes: int = ADAPT_META_EPISODES,
+) -> list[pathlib.Path]:
+    """Score a trained RL2 run on ``splits``; write one record per split into ``results_dir``.
+
+    With ``adapt``, RL2 fine-tunes with its own learner on each split first (appendix G), from the trained
+    weights every time; the record keeps the adaptation curve.
+    """
+    from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
+    from baselines.rl2.train import load_run
+
+    config, checkpoint = load_run(run_dir)
+    if checkpoint is None:
+        raise RecordError(f"{run_dir} has no checkpoint yet: train it first")
+    if checkpoint["iteration"] < config["sac"]["iterations"]:
+        raise RecordError(
+            f"{run_dir} is not finished ({checkpoint['iteration']}/{config['sac']['iterations']} iterations); "
+            "resume its training first"
+        )
+    s = shiftbench.suite(config["suite"])
+    method = f"rl2-{config['backbone']}"
+    chosen = _splits(s, splits)
+    results_dir = pathlib.Path(results_dir)
+    names = [record_name(s.name, split, method, config["seed"]) for split in chosen]
+    _check_free(results_dir, names, force)
+
+    sac = SACConfig(**{**config["sac"], "layers": tuple(config["sac"]["layers"])})
+    algo = RecurrentSAC(s.name, sac, seed=config["seed"])
+    algo.load_state_dict(checkpoint)
+    paths = []
+    for split, name in zip(chosen, names, strict=True):
+        curve = None
+        agent = algo.agent()
+        if adapt:
+            tuned, curve = algo.fine_tune(split, adapt_iterations, adapt_meta_episodes, seed=config["seed"])
+            agent = tuned.agent()
+        result = score_agent(agent, s.name, split)
+        record = make_record(
+            suite=s.name,
+            split=split,
+            method=method,
+            seed=config["seed"],
+            scores=result.scores,
+            successes=result.successes,
+            inner_returns=result.inner_returns,
+            budget=config["budget"],
+            adaptation_curve=curve,
+            adaptation_budget=(adapt_iterations, adapt_meta_episodes) if adapt else None,
+            run=str(pathlib.Path(run_dir).resolve()),
+        )
+        paths.append(write_record(record, results_dir, force=name in force))
+    return paths
+
+
+def score_reference(
+    name: str,
+    suite: str,
+    results_dir: str | os.PathLike,
+    splits: str | Sequence[str] = "all",
+    force: Sequence[str] = (),
+) -> list[pathlib.Path]:
+    """Score a reference agent (``"scripted-searcher"`` or ``"oracle"``) by the same protocol (no adaptation)."""
+    from baselines.scripted import Oracle, ScriptedSearcher
+
+    references = {"scripted-searcher": lambda: ScriptedSearcher(), "oracle": lambda: Oracle(suite)}
+    if name not in references:
+        raise ValueError(f"reference must be one of {', '.join(references)}, got {name!r}")
+    s = shiftbench.suite(suite)
+    if name == "scripted-searcher" and s.family.name != "PointNav":
+        raise ValueError(f"the scripted searcher plays PointNav suites only, got suite {s.name!r}")
+    chosen = _splits(s, splits)
+    results_dir = pathlib.Path(results_dir)
+    names = [record_name(s.name, split, name, 0) for split in chosen]
+    _check_free(results_dir, names, force)
+    paths = []
+    for split, record_file in zip(chosen, names, strict=True):
+        result = score_agent(references[name](), s.name, split)
+        record = make_record(
+            suite=s.name,
+            split=split,
+            method=name,
+            seed=0,
+            scores=result.scores,
+            successes=result.successes,
+            inner_returns=result.inner_returns,
+            budget="none",
+        )
+        paths.append(write_record(record, results_dir, force=record_file in force))
+    return paths

@@ -1,0 +1,127 @@
+"""Off-policy RL2 (recurrent SAC): memory across inner episodes, determinism, run directories, crash and resume."""
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import shiftbench
+from baselines.rl2.config import sac_config
+from baselines.rl2.recurrent_sac import RecurrentSAC
+from baselines.rl2.train import RunError, load_run, train_rl2
+from leaderboard.cli import main
+
+SUITE = "PointNav-OOS"
+
+
+def test_hidden_state_survives_the_inner_episode_boundary():
+    s = shiftbench.suite(SUITE)
+    algo = RecurrentSAC(SUITE, sac_config(SUITE, "smoke"), seed=0)
+    agent = algo.agent()
+    envs = gym.make_vec(s.env_id, num_envs=2, vectorization_mode="vector_entry_point")
+    obs, _ = envs.reset(seed=0)
+    agent.reset(2)
+    initial = agent.state.clone()
+    for _ in range(s.family.horizon):
+        obs, *_ = envs.step(agent.act(obs))
+    assert np.all(obs[:, -1] == 1.0)  # the flag: this is the first observation of inner episode 2
+    before = agent.state.clone()
+    agent.act(obs)
+    assert not torch.equal(before, initial)  # the state just after step H is not the initial state ...
+    assert not torch.equal(agent.state, initial)
+    # ... and the GRU was fed the boundary observation with that state, not a fresh one
+    _, _, fresh = algo.actor(torch.as_tensor(obs).unsqueeze(1), initial)
+    assert not torch.allclose(agent.state, fresh)
+    agent.reset(2)
+    assert torch.equal(agent.state, initial)
+
+
+def params(algo):
+    return torch.cat([p.detach().flatten() for p in algo.actor.parameters()])
+
+
+def test_same_seed_same_training(tmp_path):
+    a = train_rl2(SUITE, tmp_path / "a", seed=3, budget="smoke", progress=False)
+    b = train_rl2(SUITE, tmp_path / "b", seed=3, budget="smoke", progress=False)
+    c = train_rl2(SUITE, tmp_path / "c", seed=4, budget="smoke", progress=False)
+    assert torch.equal(params(a), params(b))
+    assert not torch.equal(params(a), params(c))
+
+
+def test_a_run_directory_has_config_checkpoint_and_logs(tmp_path):
+    algo = train_rl2(SUITE, tmp_path / "run", seed=0, budget="smoke", progress=False)
+    config = json.loads((tmp_path / "run" / "config.json").read_text())
+    assert config["suite"] == SUITE and config["budget"] == "smoke" and config["seed"] == 0
+    assert algo.iteration == config["sac"]["iterations"] == 3
+    assert algo.env_steps == 3 * config["sac"]["num_envs"] * 120
+    _, checkpoint = load_run(tmp_path / "run", SUITE)
+    assert checkpoint["iteration"] == 3 and checkpoint["env_steps"] == algo.env_steps
+    progress = (tmp_path / "run" / "logs" / "0" / "progress.csv").read_text().splitlines()
+    assert "eval/score" in progress[0] and len(progress) == 4
+    assert list((tmp_path / "run" / "logs" / "0").glob("events.out.tfevents.*"))
+
+
+KILL_SCRIPT = """
+import sys
+from baselines.rl2.train import train_rl2
+train_rl2("PointNav-OOS", sys.argv[1], seed=1, budget="smoke", iterations=40, checkpoint_every_s=0.0, progress=False)
+"""
+
+
+def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(run)])
+    checkpoint = run / "checkpoints" / "latest.pt"
+    deadline = time.time() + 120
+    while not checkpoint.exists() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    time.sleep(0.3)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
+    _, state = load_run(run, SUITE)
+    killed_at = state["iteration"]
+    assert 1 <= killed_at < 40
+    assert state["env_steps"] == killed_at * 4 * 120  # the checkpoint's counters agree
+
+    resumed = train_rl2(SUITE, run, resume=True, progress=False)
+    assert resumed.iteration == 40 and resumed.env_steps == 40 * 4 * 120
+    assert not [p for p in run.rglob("*") if p.name.endswith(".tmp")]  # no partial files
+    assert len(list((run / "logs").iterdir())) == 2  # one log session per start
+    # the killed-and-resumed run equals an uninterrupted one
+    straight = train_rl2(SUITE, tmp_path / "straight", seed=1, budget="smoke", iterations=40, progress=False)
+    assert torch.equal(params(resumed), params(straight))
+
+
+def test_resume_refuses_what_it_cannot_continue(tmp_path):
+    with pytest.raises(RunError, match="holds no run"):
+        train_rl2(SUITE, tmp_path / "empty", resume=True, progress=False)
+    train_rl2(SUITE, tmp_path / "run", budget="smoke", progress=False)
+    with pytest.raises(RunError, match="is a run of PointNav-OOS, not of WindNav-OOS"):
+        train_rl2("WindNav-OOS", tmp_path / "run", resume=True, progress=False)
+    with pytest.raises(RunError, match="already holds a run; pass --resume"):
+        train_rl2(SUITE, tmp_path / "run", budget="smoke", progress=False)
+    checkpoint = tmp_path / "run" / "checkpoints" / "latest.pt"
+    checkpoint.write_bytes(checkpoint.read_bytes()[: os.path.getsize(checkpoint) // 2])
+    with pytest.raises(RunError, match="truncated or corrupt"):
+        train_rl2(SUITE, tmp_path / "run", resume=True, progress=False)
+
+
+def test_cli_trains_and_reports_errors(tmp_path, capsys):
+    out = tmp_path / "cli-run"
+    assert main(["train", "rl2", SUITE, "--budget", "smoke", "--out", str(out), "--seed", "2"]) == 0
+    assert json.loads((out / "config.json").read_text())["seed"] == 2
+    assert main(["train", "rl2", SUITE, "--budget", "smoke", "--out", str(out)]) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["train", "rl2", "PointNav-XX"])
+    assert "suite must be one of" in capsys.readouterr().err
+    assert pathlib.Path(out / "checkpoints" / "latest.pt").exists()

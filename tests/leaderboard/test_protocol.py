@@ -1,0 +1,72 @@
+"""The scoring protocol and its result records."""
+
+import json
+
+import numpy as np
+import pytest
+
+import shiftbench
+from baselines.rl2.train import train_rl2
+from leaderboard.cli import main
+from leaderboard.protocol import score_reference, score_run
+from leaderboard.records import SCHEMA_VERSION, RecordError, read_record
+
+SUITE = "PointNav-OOS"
+
+
+def test_references_anchor_the_table(tmp_path):
+    oracle = score_reference("oracle", SUITE, tmp_path)
+    searcher = score_reference("scripted-searcher", SUITE, tmp_path, splits=["train", "test-4"])
+    assert len(oracle) == len(shiftbench.suite(SUITE).split_names)
+    for path in oracle:
+        record = read_record(path)
+        assert record["schema_version"] == SCHEMA_VERSION and len(record["scores"]) == 100
+        assert record["summary"]["success_rate"] == 1.0 and record["summary"]["score_mean"] > 55
+    train, far = (read_record(p)["summary"] for p in searcher)
+    assert 50 < train["score_mean"] < 60  # about 56 (the issue's figure); it knows only the train disc
+    assert far["score_mean"] == 0.0  # a radius-0.3 circle never reaches the 0.65-0.7 ring
+    with pytest.raises(ValueError, match="scripted searcher plays PointNav suites only"):
+        score_reference("scripted-searcher", "WindNav-OOS", tmp_path)
+
+
+def test_scoring_twice_refuses_unless_forced(tmp_path):
+    score_reference("oracle", SUITE, tmp_path, splits=["test-1"])
+    name = "PointNav-OOS__test-1__oracle__seed0.json"
+    with pytest.raises(RecordError, match=f"records already exist .*{name}; pass --force NAME"):
+        score_reference("oracle", SUITE, tmp_path, splits=["test-1"])
+    with pytest.raises(RecordError, match="--force names records this scoring does not write"):
+        score_reference("oracle", SUITE, tmp_path, splits=["test-1"], force=["nope.json"])
+    before = (tmp_path / name).read_text()
+    score_reference("oracle", SUITE, tmp_path, splits=["test-1"], force=[name])
+    assert json.loads((tmp_path / name).read_text())["created"] != json.loads(before)["created"]
+    assert not list(tmp_path.glob(".*.tmp"))
+
+
+def test_a_trained_run_is_scored_with_and_without_adaptation(tmp_path):
+    run = tmp_path / "run"
+    train_rl2(SUITE, run, seed=0, budget="smoke", progress=False)
+    paths = score_run(run, tmp_path / "results", splits=["train", "test-3"], adapt_iterations=2, adapt_meta_episodes=5)
+    records = [read_record(p) for p in paths]
+    assert [r["split"] for r in records] == ["train", "test-3"]
+    for record in records:
+        assert record["method"] == "rl2-sac" and record["budget"] == "smoke"
+        assert len(record["scores"]) == 100 and np.asarray(record["inner_returns"]).shape == (100, 2)
+        assert record["adaptation"]["iterations"] == 2 and len(record["adaptation"]["curve"]) == 2
+        np.testing.assert_allclose(record["summary"]["score_mean"], np.mean(record["scores"]))
+    plain = score_run(run, tmp_path / "plain", splits="test-3", adapt=False)
+    assert read_record(plain[0])["adaptation"] is None
+
+
+def test_an_unfinished_run_is_not_scored(tmp_path):
+    with pytest.raises(ValueError, match="holds no run"):
+        score_run(tmp_path / "missing", tmp_path / "results")
+
+
+def test_cli_score_and_reference(tmp_path, capsys):
+    assert main(["reference", "oracle", SUITE, "--splits", "train", "--results", str(tmp_path)]) == 0
+    assert main(["reference", "oracle", SUITE, "--splits", "train", "--results", str(tmp_path)]) == 2
+    assert "already exist" in capsys.readouterr().err
+    assert main(["score", str(tmp_path / "no-run"), "--results", str(tmp_path)]) == 2
+    assert "holds no run" in capsys.readouterr().err
+    assert main(["reference", "oracle", SUITE, "--splits", "test-9", "--results", str(tmp_path)]) == 2
+    assert "split must be one of train, test-0" in capsys.readouterr().err
