@@ -102,7 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("train", help="train a method on a suite's train split")
     p.add_argument("method", choices=["rl2"], help="the method to train")
     p.add_argument("suite", type=_suite_name, help="the suite, e.g. PointNav-OOS (see `shiftbench list`)")
-    p.add_argument("--backbone", choices=["sac"], default="sac", help="RL2's learner: off-policy recurrent SAC")
+    p.add_argument(
+        "--backbone",
+        choices=["sac", "ppo"],
+        default="sac",
+        help="RL2's learner: off-policy recurrent SAC (default) or sb3-contrib RecurrentPPO",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--budget",

@@ -71,17 +71,12 @@ def score_run(
     With ``adapt``, RL2 fine-tunes with its own learner on each split first (appendix G), from the trained
     weights every time; the record keeps the adaptation curve.
     """
-    from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
-    from baselines.rl2.train import load_run
+    from baselines.rl2.train import agent_of, fine_tune, load_learner, load_run
 
-    config, checkpoint = load_run(run_dir)
-    if checkpoint is None:
-        raise RecordError(f"{run_dir} has no checkpoint yet: train it first")
-    if checkpoint["iteration"] < config["sac"]["iterations"]:
-        raise RecordError(
-            f"{run_dir} is not finished ({checkpoint['iteration']}/{config['sac']['iterations']} iterations); "
-            "resume its training first"
-        )
+    config = load_run(run_dir)
+    learner, finished = load_learner(run_dir, config)
+    if not finished:
+        raise RecordError(f"{run_dir} is not finished: resume its training (shiftbench train --resume) first")
     s = shiftbench.suite(config["suite"])
     method = f"rl2-{config['backbone']}"
     chosen = _splits(s, splits)
@@ -89,16 +84,12 @@ def score_run(
     names = [record_name(s.name, split, method, config["seed"]) for split in chosen]
     _check_free(results_dir, names, force)
 
-    sac = SACConfig(**{**config["sac"], "layers": tuple(config["sac"]["layers"])})
-    algo = RecurrentSAC(s.name, sac, seed=config["seed"])
-    algo.load_state_dict(checkpoint)
     paths = []
     for split, name in zip(chosen, names, strict=True):
         curve = None
-        agent = algo.agent()
+        agent = agent_of(learner)
         if adapt:
-            tuned, curve = algo.fine_tune(split, adapt_iterations, adapt_meta_episodes, seed=config["seed"])
-            agent = tuned.agent()
+            agent, curve = fine_tune(learner, config, split, adapt_iterations, adapt_meta_episodes)
         result = score_agent(agent, s.name, split)
         record = make_record(
             suite=s.name,

@@ -9,11 +9,13 @@ from __future__ import annotations
 from dataclasses import replace
 
 import shiftbench
+from baselines.rl2.ppo import PPOConfig
 from baselines.rl2.recurrent_sac import SACConfig
 
-__all__ = ["BUDGETS", "sac_config"]
+__all__ = ["BACKBONES", "BUDGETS", "backbone_config", "ppo_config", "sac_config"]
 
 BUDGETS = ("smoke", "default", "paper")
+BACKBONES = ("sac", "ppo")
 
 _SMOKE = SACConfig(
     num_envs=4,
@@ -45,3 +47,28 @@ def sac_config(suite: str, budget: str, **overrides) -> SACConfig:
     family = shiftbench.suite(suite).family.name
     config = _TABLE.get((family, budget), _TABLE[("*", budget)])
     return replace(config, **overrides)
+
+
+_PPO_TABLE: dict[tuple[str, str], PPOConfig] = {
+    ("*", "smoke"): PPOConfig(
+        num_envs=4, total_timesteps=960, n_steps=120, batch_size=240, n_epochs=1, lstm_hidden_size=8, net_arch=(8,)
+    ),
+    ("*", "default"): PPOConfig(),
+    # the appendix's 1500 iterations x 25 meta-episodes (of 120 steps on PointNav)
+    ("*", "paper"): PPOConfig(num_envs=25, total_timesteps=1500 * 25 * 120, batch_size=3000),
+}
+
+
+def ppo_config(suite: str, budget: str, **overrides) -> PPOConfig:
+    """The RecurrentPPO hyperparameters of ``suite`` at ``budget``, with ``overrides`` applied."""
+    if budget not in BUDGETS:
+        raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
+    family = shiftbench.suite(suite).family.name
+    return replace(_PPO_TABLE.get((family, budget), _PPO_TABLE[("*", budget)]), **overrides)
+
+
+def backbone_config(backbone: str, suite: str, budget: str, **overrides) -> SACConfig | PPOConfig:
+    """The hyperparameters of RL2's ``backbone`` (``"sac"`` or ``"ppo"``)."""
+    if backbone not in BACKBONES:
+        raise ValueError(f"backbone must be one of {', '.join(BACKBONES)}, got {backbone!r}")
+    return (sac_config if backbone == "sac" else ppo_config)(suite, budget, **overrides)

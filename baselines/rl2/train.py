@@ -1,9 +1,11 @@
 """Training runs of RL2 on disk: a run directory with its config, checkpoints and logs, that resumes after a crash.
 
 RUN_DIR/
-  config.json            what was asked (suite, backbone, seed, budget, hyperparameters, code version)
-  checkpoints/latest.pt  everything to continue exactly (written atomically every few minutes and at the end)
-  logs/<session>/        sb3 logger output: progress.csv and TensorBoard events, one folder per (re)start
+  config.json              what was asked (suite, backbone, seed, budget, hyperparameters, code version)
+  checkpoints/latest.pt    recurrent SAC: everything to continue exactly (networks, optimisers, replay
+                           buffer, RNG states, counters), written atomically every few minutes and at the end
+  checkpoints/latest.zip   RecurrentPPO: sb3's zip (weights, optimiser, counters), written atomically
+  logs/<session>/          progress.csv and TensorBoard events, one folder per (re)start
 """
 
 from __future__ import annotations
@@ -24,14 +26,15 @@ from stable_baselines3.common.logger import configure
 from tqdm.auto import tqdm
 
 import shiftbench
-from baselines.agent import run_meta_episodes
-from baselines.rl2.config import sac_config
+from baselines.agent import Agent, run_meta_episodes
+from baselines.rl2.config import backbone_config
+from baselines.rl2.ppo import PPOConfig, RL2PPOAgent, learn, make_ppo, ppo_envs
 from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
 
-__all__ = ["RunError", "evaluate", "load_run", "train_rl2"]
+__all__ = ["RunError", "atomic_write_bytes", "evaluate", "load_learner", "load_run", "train_rl2"]
 
-CHECKPOINT = "checkpoints/latest.pt"
 CONFIG = "config.json"
+CHECKPOINTS = {"sac": "checkpoints/latest.pt", "ppo": "checkpoints/latest.zip"}
 
 
 class RunError(ValueError):
@@ -53,17 +56,14 @@ def atomic_write_bytes(path: pathlib.Path, write) -> None:
         raise
 
 
-def _code_version() -> str:
-    return shiftbench.__version__
-
-
-def evaluate(algo: RecurrentSAC, split: str = "train") -> dict[str, float]:
-    """Deterministic scores of the current actor on ``split``'s held-out tasks (eq. 14), per inner episode too."""
-    tasks = algo.suite.heldout_tasks(split)
-    mode = "vector_entry_point" if algo.suite.family.physics_entry_point else "async"
-    envs = gym.make_vec(algo.suite.env_id, num_envs=len(tasks), vectorization_mode=mode, split=split)
+def evaluate(agent: Agent, suite: str, split: str = "train") -> dict[str, float]:
+    """Deterministic scores of ``agent`` on ``split``'s held-out tasks (eq. 14), per inner episode too."""
+    s = shiftbench.suite(suite)
+    tasks = s.heldout_tasks(split)
+    mode = "vector_entry_point" if s.family.physics_entry_point else "async"
+    envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode=mode, split=split)
     try:
-        result = run_meta_episodes(algo.agent(), envs, tasks, seed=0)
+        result = run_meta_episodes(agent, envs, tasks, seed=0)
     finally:
         envs.close()
     logs = {"eval/score": float(result.scores.mean()), "eval/success": float(result.successes.mean())}
@@ -72,100 +72,85 @@ def evaluate(algo: RecurrentSAC, split: str = "train") -> dict[str, float]:
     return logs
 
 
-def _save_checkpoint(run_dir: pathlib.Path, algo: RecurrentSAC, wall_time: float) -> None:
-    state = algo.state_dict()
-    state["wall_time"] = wall_time
-    atomic_write_bytes(run_dir / CHECKPOINT, lambda f: torch.save(state, f))
+def _hyperparameters(config: dict[str, Any]) -> SACConfig | PPOConfig:
+    backbone = config["backbone"]
+    values = dict(config[backbone])
+    for key in ("layers", "net_arch"):
+        if key in values:
+            values[key] = tuple(values[key])
+    return (SACConfig if backbone == "sac" else PPOConfig)(**values)
 
 
-def _load_checkpoint(run_dir: pathlib.Path) -> dict[str, Any]:
-    path = run_dir / CHECKPOINT
-    try:
-        return torch.load(path, weights_only=False)
-    except Exception as e:  # a truncated or corrupt file: never start afresh silently
-        raise RunError(
-            f"checkpoint {path} is truncated or corrupt ({type(e).__name__}: {e}); "
-            "delete the run directory to start afresh"
-        ) from e
-
-
-def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> tuple[dict[str, Any], dict[str, Any] | None]:
-    """The config and (if any) checkpoint of an existing run; refuses a directory with no run or another suite's."""
+def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> dict[str, Any]:
+    """The config of an existing run; refuses a directory with no run, or with another suite's run."""
     run_dir = pathlib.Path(run_dir)
     if not (run_dir / CONFIG).is_file():
         raise RunError(f"{run_dir} holds no run (no {CONFIG}); drop --resume to start one")
     config = json.loads((run_dir / CONFIG).read_text())
     if suite is not None and config["suite"] != shiftbench.suite(suite).name:
         raise RunError(f"{run_dir} is a run of {config['suite']}, not of {shiftbench.suite(suite).name}")
-    checkpoint = _load_checkpoint(run_dir) if (run_dir / CHECKPOINT).exists() else None
-    return config, checkpoint
+    return config
 
 
-def train_rl2(
-    suite: str,
-    run_dir: str | os.PathLike,
-    seed: int = 0,
-    budget: str = "default",
-    resume: bool = False,
-    checkpoint_every_s: float = 120.0,
-    progress: bool = True,
-    **overrides,
-) -> RecurrentSAC:
-    """Train off-policy RL2 on ``suite``'s train split into ``run_dir`` (or continue it with ``resume``).
+def load_learner(run_dir: str | os.PathLike, config: dict[str, Any], split: str = "train"):
+    """The run's learner restored from its checkpoint (a fresh one if it has none yet), and whether it finished.
 
-    Args:
-        suite: the suite (``"PointNav-OOS"``).
-        run_dir: the run directory (created; must not hold a run unless ``resume``).
-        seed: the run's seed.
-        budget: ``"smoke"``, ``"default"`` or ``"paper"`` (``baselines.rl2.config``).
-        resume: continue the run in ``run_dir`` to its total budget.
-        checkpoint_every_s: seconds of work between checkpoints.
-        progress: show a progress bar.
-        **overrides: hyperparameters that replace the budget table's (``SACConfig`` fields).
+    Returns:
+        ``(learner, finished)``: a :class:`RecurrentSAC` or an sb3 ``RecurrentPPO``.
     """
-    run_dir = pathlib.Path(run_dir)
-    name = shiftbench.suite(suite).name
-    if resume:
-        config, checkpoint = load_run(run_dir, name)
-        sac = SACConfig(**{**config["sac"], "layers": tuple(config["sac"]["layers"])})
-        seed = config["seed"]
-    else:
-        if (run_dir / CONFIG).exists():
-            raise RunError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
-        sac = sac_config(name, budget, **overrides)
-        config = {
-            "method": "rl2",
-            "backbone": "sac",
-            "suite": name,
-            "seed": seed,
-            "budget": budget,
-            "sac": asdict(sac),
-            "code_version": _code_version(),
-            "created": dt.datetime.now(dt.timezone.utc).isoformat(),
-        }
-        run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(run_dir / CONFIG, lambda f: f.write(json.dumps(config, indent=2).encode()))
-        checkpoint = None
+    path = pathlib.Path(run_dir) / CHECKPOINTS[config["backbone"]]
+    hp = _hyperparameters(config)
+    if config["backbone"] == "sac":
+        learner = RecurrentSAC(config["suite"], hp, seed=config["seed"], split=split)
+        if path.exists():
+            try:
+                state = torch.load(path, weights_only=False)
+            except Exception as e:  # a truncated or corrupt file: never start afresh silently
+                raise RunError(
+                    f"checkpoint {path} is truncated or corrupt ({type(e).__name__}: {e}); "
+                    "delete the run directory to start afresh"
+                ) from e
+            learner.load_state_dict(state)
+            learner.wall_time = state["wall_time"]
+        return learner, learner.iteration >= hp.iterations
+    from sb3_contrib import RecurrentPPO
 
-    algo = RecurrentSAC(name, sac, seed=seed)
-    wall_time = 0.0
-    if checkpoint is not None:
-        algo.load_state_dict(checkpoint)
-        wall_time = checkpoint["wall_time"]
-    sessions = run_dir / "logs"
-    session = len(list(sessions.iterdir())) if sessions.exists() else 0
-    logger = configure(str(sessions / str(session)), ["csv", "tensorboard"])
+    envs = ppo_envs(config["suite"], hp.num_envs, split, config["seed"])
+    if not path.exists():
+        return make_ppo(config["suite"], hp, config["seed"], split), False
+    try:
+        learner = RecurrentPPO.load(path, env=envs, device="cpu")
+    except Exception as e:
+        raise RunError(
+            f"checkpoint {path} is truncated or corrupt ({type(e).__name__}: {e}); "
+            "delete the run directory to start afresh"
+        ) from e
+    return learner, learner.num_timesteps >= hp.total_timesteps
 
-    start, last_checkpoint = time.perf_counter() - wall_time, time.perf_counter()
+
+def agent_of(learner) -> Agent:
+    """The deterministic scoring agent of a learner of either backbone."""
+    return learner.agent() if isinstance(learner, RecurrentSAC) else RL2PPOAgent(learner)
+
+
+def _train_sac(algo: RecurrentSAC, run_dir: pathlib.Path, log_dir: pathlib.Path, every_s: float, progress: bool):
+    hp = algo.config
+    logger = configure(str(log_dir), ["csv", "tensorboard"])
+    start = time.perf_counter() - getattr(algo, "wall_time", 0.0)
+    last_checkpoint = time.perf_counter()
     bar = tqdm(
-        total=sac.iterations, initial=algo.iteration, desc=f"RL2 {name} seed {seed}", disable=not progress, unit="it"
+        total=hp.iterations,
+        initial=algo.iteration,
+        desc=f"RL2 {algo.suite.name} seed {algo.seed}",
+        disable=not progress,
+        unit="it",
     )
-    while algo.iteration < sac.iterations:
+    while algo.iteration < hp.iterations:
         logs = algo.train_iteration()
-        elapsed = time.perf_counter() - start
-        if sac.eval_every and (algo.iteration % sac.eval_every == 0 or algo.iteration == sac.iterations):
-            logs.update(evaluate(algo))
+        if hp.eval_every and (algo.iteration % hp.eval_every == 0 or algo.iteration == hp.iterations):
+            logs.update(evaluate(algo.agent(), algo.suite.name))
             bar.set_postfix(score=f"{logs['eval/score']:.1f}")
+        elapsed = time.perf_counter() - start
         logs.update(
             {
                 "time/iterations": algo.iteration,
@@ -178,19 +163,103 @@ def train_rl2(
             logger.record(key, value)
         logger.dump(algo.env_steps)
         bar.update(1)
-        if time.perf_counter() - last_checkpoint >= checkpoint_every_s or algo.iteration == sac.iterations:
-            _save_checkpoint(run_dir, algo, time.perf_counter() - start)
+        if time.perf_counter() - last_checkpoint >= every_s or algo.iteration == hp.iterations:
+            state = algo.state_dict()
+            state["wall_time"] = time.perf_counter() - start
+            atomic_write_bytes(run_dir / CHECKPOINTS["sac"], lambda f, state=state: torch.save(state, f))
             last_checkpoint = time.perf_counter()
     bar.close()
     logger.close()
-    return algo
 
 
-def scores_so_far(run_dir: str | os.PathLike) -> np.ndarray:
-    """``(env_steps, wall_s, eval/score)`` rows of every evaluation logged in the run's sessions, in order."""
-    import pandas as pd
+def train_rl2(
+    suite: str,
+    run_dir: str | os.PathLike,
+    seed: int = 0,
+    budget: str = "default",
+    backbone: str = "sac",
+    resume: bool = False,
+    checkpoint_every_s: float = 120.0,
+    progress: bool = True,
+    **overrides,
+):
+    """Train RL2 on ``suite``'s train split into ``run_dir`` (or continue it with ``resume``).
 
-    frames = [pd.read_csv(p) for p in sorted(pathlib.Path(run_dir, "logs").glob("*/progress.csv"))]
-    frame = pd.concat(frames, ignore_index=True)
-    frame = frame.dropna(subset=["eval/score"])
-    return frame[["time/env_steps", "time/wall_s", "eval/score"]].to_numpy()
+    Args:
+        suite: the suite (``"PointNav-OOS"``).
+        run_dir: the run directory (created; must not hold a run unless ``resume``).
+        seed: the run's seed.
+        budget: ``"smoke"``, ``"default"`` or ``"paper"`` (``baselines.rl2.config``).
+        backbone: ``"sac"`` (off-policy recurrent SAC, the default) or ``"ppo"`` (sb3-contrib RecurrentPPO).
+        resume: continue the run in ``run_dir`` to its total budget (its own config, seed and backbone).
+        checkpoint_every_s: seconds of work between checkpoints.
+        progress: show a progress bar.
+        **overrides: hyperparameters that replace the budget table's.
+
+    Returns:
+        The trained learner (:class:`RecurrentSAC` or ``RecurrentPPO``).
+    """
+    run_dir = pathlib.Path(run_dir)
+    name = shiftbench.suite(suite).name
+    if resume:
+        config = load_run(run_dir, name)
+    else:
+        if (run_dir / CONFIG).exists():
+            raise RunError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
+        hp = backbone_config(backbone, name, budget, **overrides)
+        config = {
+            "method": "rl2",
+            "backbone": backbone,
+            "suite": name,
+            "seed": seed,
+            "budget": budget,
+            backbone: asdict(hp),
+            "code_version": shiftbench.__version__,
+            "created": dt.datetime.now(dt.timezone.utc).isoformat(),
+        }
+        run_dir.mkdir(parents=True, exist_ok=True)
+        atomic_write_bytes(run_dir / CONFIG, lambda f: f.write(json.dumps(config, indent=2).encode()))
+    learner, _ = load_learner(run_dir, config)
+    sessions = run_dir / "logs"
+    log_dir = sessions / str(len(list(sessions.iterdir())) if sessions.exists() else 0)
+    if config["backbone"] == "sac":
+        _train_sac(learner, run_dir, log_dir, checkpoint_every_s, progress)
+    else:
+        hp = _hyperparameters(config)
+        learn(learner, hp.total_timesteps, log_dir, run_dir / CHECKPOINTS["ppo"], checkpoint_every_s, progress)
+    return learner
+
+
+def fine_tune(learner, config: dict[str, Any], split: str, iterations: int, meta_episodes: int):
+    """Test-time fine-tuning of RL2 with its own learner (appendix G), from the trained weights.
+
+    Returns:
+        ``(agent, curve)``: the fine-tuned scoring agent and the mean score of each iteration's meta-episodes.
+    """
+    if isinstance(learner, RecurrentSAC):
+        tuned, curve = learner.fine_tune(split, iterations, meta_episodes, seed=config["seed"])
+        return tuned.agent(), curve
+    return _fine_tune_ppo(learner, config, split, iterations, meta_episodes)
+
+
+def _fine_tune_ppo(model, config, split, iterations, meta_episodes):
+    import io
+
+    from sb3_contrib import RecurrentPPO
+
+    buffer = io.BytesIO()
+    model.save(buffer)
+    buffer.seek(0)
+    tuned = RecurrentPPO.load(
+        buffer,
+        env=ppo_envs(config["suite"], meta_episodes, split, config["seed"]),
+        device="cpu",
+        batch_size=meta_episodes * model.n_steps,
+    )
+    k = shiftbench.suite(config["suite"]).family.k
+    curve = []
+    for _ in range(iterations):
+        tuned.learn(meta_episodes * tuned.n_steps, reset_num_timesteps=False)
+        returns = [info["r"] for info in list(tuned.ep_info_buffer)[-meta_episodes:]]
+        curve.append(float(np.mean(returns)) / k if returns else float("nan"))
+    return RL2PPOAgent(tuned), curve

@@ -16,7 +16,7 @@ import torch
 import shiftbench
 from baselines.rl2.config import sac_config
 from baselines.rl2.recurrent_sac import RecurrentSAC
-from baselines.rl2.train import RunError, load_run, train_rl2
+from baselines.rl2.train import RunError, train_rl2
 from leaderboard.cli import main
 
 SUITE = "PointNav-OOS"
@@ -62,17 +62,20 @@ def test_a_run_directory_has_config_checkpoint_and_logs(tmp_path):
     assert config["suite"] == SUITE and config["budget"] == "smoke" and config["seed"] == 0
     assert algo.iteration == config["sac"]["iterations"] == 3
     assert algo.env_steps == 3 * config["sac"]["num_envs"] * 120
-    _, checkpoint = load_run(tmp_path / "run", SUITE)
+    checkpoint = torch.load(tmp_path / "run" / "checkpoints" / "latest.pt", weights_only=False)
     assert checkpoint["iteration"] == 3 and checkpoint["env_steps"] == algo.env_steps
     progress = (tmp_path / "run" / "logs" / "0" / "progress.csv").read_text().splitlines()
     assert "eval/score" in progress[0] and len(progress) == 4
     assert list((tmp_path / "run" / "logs" / "0").glob("events.out.tfevents.*"))
 
 
-KILL_SCRIPT = """
+ITERATIONS = 20
+KILL_SCRIPT = f"""
 import sys
+ITERATIONS = {ITERATIONS}
 from baselines.rl2.train import train_rl2
-train_rl2("PointNav-OOS", sys.argv[1], seed=1, budget="smoke", iterations=40, checkpoint_every_s=0.0, progress=False)
+train_rl2("PointNav-OOS", sys.argv[1], seed=1, budget="smoke", iterations=ITERATIONS, eval_every=0,
+          checkpoint_every_s=0.0, progress=False)
 """
 
 
@@ -82,22 +85,23 @@ def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
     checkpoint = run / "checkpoints" / "latest.pt"
     deadline = time.time() + 120
     while not checkpoint.exists() and time.time() < deadline and proc.poll() is None:
-        time.sleep(0.05)
-    time.sleep(0.3)
+        time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
-    _, state = load_run(run, SUITE)
+    state = torch.load(checkpoint, weights_only=False)
     killed_at = state["iteration"]
-    assert 1 <= killed_at < 40
+    assert 1 <= killed_at < ITERATIONS
     assert state["env_steps"] == killed_at * 4 * 120  # the checkpoint's counters agree
 
     resumed = train_rl2(SUITE, run, resume=True, progress=False)
-    assert resumed.iteration == 40 and resumed.env_steps == 40 * 4 * 120
+    assert resumed.iteration == ITERATIONS and resumed.env_steps == ITERATIONS * 4 * 120
     assert not [p for p in run.rglob("*") if p.name.endswith(".tmp")]  # no partial files
     assert len(list((run / "logs").iterdir())) == 2  # one log session per start
     # the killed-and-resumed run equals an uninterrupted one
-    straight = train_rl2(SUITE, tmp_path / "straight", seed=1, budget="smoke", iterations=40, progress=False)
+    straight = train_rl2(
+        SUITE, tmp_path / "straight", seed=1, budget="smoke", iterations=ITERATIONS, eval_every=0, progress=False
+    )
     assert torch.equal(params(resumed), params(straight))
 
 

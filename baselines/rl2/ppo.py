@@ -1,0 +1,144 @@
+"""On-policy RL2: sb3-contrib ``RecurrentPPO`` over the meta-episode env (the option; the default is recurrent SAC).
+
+The native vector env runs many copies through :class:`baselines.vec_env.SB3VecEnv`; RecurrentPPO zeroes its
+LSTM state only when an env reports ``done``, which the meta-episode env does only at the meta-episode's end,
+so the memory survives inner-episode boundaries. Measured on sparse PointNav (issue 4): it tends to collapse to
+hovering near the start; it is kept, and scored, as the on-policy comparison.
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import time
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+from sb3_contrib import RecurrentPPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecMonitor
+
+import shiftbench
+from baselines.agent import Agent
+from baselines.vec_env import SB3VecEnv
+
+__all__ = ["PPOConfig", "RL2PPOAgent", "make_ppo", "ppo_envs"]
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """Hyperparameters of RecurrentPPO RL2 (per-suite defaults live in ``baselines.rl2.config``)."""
+
+    num_envs: int = 256
+    total_timesteps: int = 3_000_000
+    n_steps: int = 120  # one PointNav meta-episode per copy per rollout
+    batch_size: int = 7680  # 64 sequences of 120 steps
+    n_epochs: int = 4
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    ent_coef: float = 0.01
+    lstm_hidden_size: int = 128
+    net_arch: tuple[int, ...] = (64,)
+    torch_threads: int = 1
+
+
+def ppo_envs(suite: str, num_envs: int, split: str = "train", seed: int | None = None) -> VecMonitor:
+    """The sb3 vector env of ``suite``: native copies through the adapter (2-D nav), else sb3's subprocesses."""
+    s = shiftbench.suite(suite)
+    if s.family.physics_entry_point is not None:
+        venv = SB3VecEnv(
+            gym.make_vec(
+                s.env_id,
+                num_envs=num_envs,
+                vectorization_mode="vector_entry_point",
+                autoreset_mode="SameStep",
+                split=split,
+            )
+        )
+    else:
+        from stable_baselines3.common.vec_env import SubprocVecEnv
+
+        venv = SubprocVecEnv([lambda: gym.make(s.env_id, split=split) for _ in range(num_envs)])
+    venv.seed(seed)
+    return VecMonitor(venv)
+
+
+def make_ppo(suite: str, config: PPOConfig, seed: int, split: str = "train") -> RecurrentPPO:
+    """A fresh RecurrentPPO learner on ``suite``'s ``split``."""
+    torch.set_num_threads(config.torch_threads)
+    return RecurrentPPO(
+        "MlpLstmPolicy",
+        ppo_envs(suite, config.num_envs, split, seed),
+        n_steps=config.n_steps,
+        batch_size=config.batch_size,
+        n_epochs=config.n_epochs,
+        learning_rate=config.learning_rate,
+        gamma=config.gamma,
+        gae_lambda=config.gae_lambda,
+        ent_coef=config.ent_coef,
+        seed=seed,
+        device="cpu",
+        policy_kwargs={"lstm_hidden_size": config.lstm_hidden_size, "net_arch": list(config.net_arch)},
+    )
+
+
+class RL2PPOAgent(Agent):
+    """A RecurrentPPO policy as an :class:`Agent`: LSTM state from :meth:`reset` to the next reset."""
+
+    def __init__(self, model: RecurrentPPO, deterministic: bool = True) -> None:
+        self.model, self.deterministic = model, deterministic
+        self.state, self.starts = None, None
+
+    def reset(self, n: int) -> None:
+        self.state, self.starts = None, np.ones(n, dtype=bool)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        actions, self.state = self.model.predict(
+            obs, state=self.state, episode_start=self.starts, deterministic=self.deterministic
+        )
+        self.starts = np.zeros(len(obs), dtype=bool)
+        return actions
+
+
+class CheckpointEvery(BaseCallback):
+    """Save the model atomically every ``seconds`` of training (sb3 zip: weights, optimiser, counters)."""
+
+    def __init__(self, path: pathlib.Path, seconds: float) -> None:
+        super().__init__()
+        self.path, self.seconds = path, seconds
+        self._last = time.perf_counter()
+
+    def save(self) -> None:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(f".{self.path.stem}.{os.getpid()}.tmp.zip")
+        self.model.save(tmp)
+        os.replace(tmp, self.path)
+        self._last = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        if time.perf_counter() - self._last >= self.seconds:
+            self.save()
+        return True
+
+
+def learn(
+    model: RecurrentPPO,
+    total_timesteps: int,
+    log_dir: pathlib.Path,
+    checkpoint: pathlib.Path,
+    checkpoint_every_s: float,
+    progress: bool,
+) -> RecurrentPPO:
+    """Train ``model`` up to ``total_timesteps`` in all (continuing its counter), logging and checkpointing."""
+    model.set_logger(configure(str(log_dir), ["csv", "tensorboard"]))
+    callback = CheckpointEvery(checkpoint, checkpoint_every_s)
+    remaining = total_timesteps - model.num_timesteps
+    if remaining > 0:
+        model.learn(remaining, callback=callback, reset_num_timesteps=False, progress_bar=progress)
+    callback.model = model
+    callback.save()
+    return model
