@@ -48,7 +48,8 @@ def _list(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     from baselines.rl2.train import RunError, train_rl2
 
-    out = args.out or f"runs/rl2-{args.backbone}-{args.suite}-seed{args.seed}"
+    tag = "sac-memoryless" if args.cell == "none" else f"rl2-{args.backbone}"
+    out = args.out or f"runs/{tag}-{args.suite}-seed{args.seed}"
     try:
         algo = train_rl2(args.suite, out, seed=args.seed, budget=args.budget, resume=args.resume)
     except RunError as e:
@@ -117,6 +118,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", help="the run directory (default runs/rl2-BACKBONE-SUITE-seedN)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out to its total budget")
+    p.add_argument(
+        "--cell",
+        choices=["lstm", "gru", "none"],
+        help="recurrent cell of the sac backbone (default lstm); none: the memoryless control",
+    )
     p.set_defaults(func=_train)
 
     p = sub.add_parser("score", help="score a trained run on every shift level: one result record per split")

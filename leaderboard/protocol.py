@@ -71,14 +71,14 @@ def score_run(
     With ``adapt``, RL2 fine-tunes with its own learner on each split first (appendix G), from the trained
     weights every time; the record keeps the adaptation curve.
     """
-    from baselines.rl2.train import agent_of, fine_tune, load_learner, load_run
+    from baselines.rl2.train import agent_of, fine_tune, load_learner, load_run, method_name
 
     config = load_run(run_dir)
     learner, finished = load_learner(run_dir, config)
     if not finished:
         raise RecordError(f"{run_dir} is not finished: resume its training (shiftbench train --resume) first")
     s = shiftbench.suite(config["suite"])
-    method = f"rl2-{config['backbone']}"
+    method = method_name(config)
     chosen = _splits(s, splits)
     results_dir = pathlib.Path(results_dir)
     names = [record_name(s.name, split, method, config["seed"]) for split in chosen]

@@ -35,7 +35,8 @@ _TABLE: dict[tuple[str, str], SACConfig] = {
     ("*", "smoke"): _SMOKE,
     ("*", "paper"): _PAPER,
     ("*", "default"): SACConfig(),
-    ("PointNav", "default"): SACConfig(iterations=300),
+    # PointNav: about 1.5M env steps; the train score first passes 40 after about 0.45M (see the RL2 issue's note)
+    ("PointNav", "default"): SACConfig(iterations=400),
     ("WindNav", "default"): SACConfig(iterations=300),
 }
 

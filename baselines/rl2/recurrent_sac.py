@@ -2,7 +2,7 @@
 
 One iteration collects one meta-episode on each of ``num_envs`` copies with the current stochastic actor, stores
 them whole in a sequence replay buffer, then takes ``updates_per_iteration`` gradient steps on batches of whole
-meta-episodes: the GRUs are unrolled from the meta-episode's first step, so the memory is trained end to end.
+meta-episodes: the RNNs are unrolled from the meta-episode's first step, so the memory is trained end to end.
 SAC's losses (Haarnoja et al. 2018) with twin critics, target critic (Polyak ``tau``) and an auto-tuned entropy
 temperature; sb3's ``polyak_update`` does the target update.
 """
@@ -41,8 +41,8 @@ class SACConfig:
     buffer_episodes: int = 10_000
     warmup_iterations: int = 2  # iterations of uniform random actions before the actor acts
     eval_every: int = 10  # iterations between evaluations on the train split's held-out tasks (0: never)
-    torch_threads: int = 2
-    memory: bool = True  # False: the memoryless control (no GRU; the policy sees only the current observation)
+    torch_threads: int = 1  # small recurrent nets: one thread is as fast; run seeds in parallel instead
+    cell: str | None = "lstm"  # "lstm", "gru", or None: the memoryless control (sees only the current observation)
 
 
 class SequenceReplayBuffer:
@@ -98,10 +98,10 @@ class RL2Agent(Agent):
 
     def __init__(self, actor: RecurrentActor, deterministic: bool = True, generator: torch.Generator | None = None):
         self.actor, self.deterministic, self.generator = actor, deterministic, generator
-        self.state: torch.Tensor | None = None
+        self.state = None
 
     def reset(self, n: int) -> None:
-        self.state = torch.zeros(1, n, self.actor.hidden)
+        self.state = None  # the RNN's zero state
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -142,7 +142,7 @@ class RecurrentSAC:
         )
         self.horizon = family.k * family.horizon  # steps of one meta-episode
         obs_dim, action_dim = family.meta_obs_dim, family.action_dim
-        nets = (obs_dim, action_dim, config.hidden, config.layers, config.memory)
+        nets = (obs_dim, action_dim, config.hidden, config.layers, config.cell)
         self.actor = RecurrentActor(*nets)
         self.critic = RecurrentCritic(*nets)
         self.critic_target = RecurrentCritic(*nets)

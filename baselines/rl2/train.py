@@ -31,7 +31,17 @@ from baselines.rl2.config import backbone_config
 from baselines.rl2.ppo import PPOConfig, RL2PPOAgent, learn, make_ppo, ppo_envs
 from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
 
-__all__ = ["RunError", "atomic_write_bytes", "evaluate", "load_learner", "load_run", "train_rl2"]
+__all__ = [
+    "RunError",
+    "agent_of",
+    "atomic_write_bytes",
+    "evaluate",
+    "fine_tune",
+    "load_learner",
+    "load_run",
+    "method_name",
+    "train_rl2",
+]
 
 CONFIG = "config.json"
 CHECKPOINTS = {"sac": "checkpoints/latest.pt", "ppo": "checkpoints/latest.zip"}
@@ -126,6 +136,13 @@ def load_learner(run_dir: str | os.PathLike, config: dict[str, Any], split: str 
             "delete the run directory to start afresh"
         ) from e
     return learner, learner.num_timesteps >= hp.total_timesteps
+
+
+def method_name(config: dict[str, Any]) -> str:
+    """The method's name in result records: ``rl2-sac``, ``rl2-ppo``, or ``sac-memoryless`` (the control)."""
+    if config["backbone"] == "sac" and config["sac"].get("cell", "lstm") is None:
+        return "sac-memoryless"
+    return f"rl2-{config['backbone']}"
 
 
 def agent_of(learner) -> Agent:

@@ -22,26 +22,31 @@ from leaderboard.cli import main
 SUITE = "PointNav-OOS"
 
 
-def test_hidden_state_survives_the_inner_episode_boundary():
+def flat(state):
+    """An RNN state (a tensor, or the LSTM's pair) as one vector."""
+    return torch.cat([t.flatten() for t in (state if isinstance(state, tuple) else (state,))])
+
+
+@pytest.mark.parametrize("cell", ["lstm", "gru"])
+def test_hidden_state_survives_the_inner_episode_boundary(cell):
     s = shiftbench.suite(SUITE)
-    algo = RecurrentSAC(SUITE, sac_config(SUITE, "smoke"), seed=0)
+    algo = RecurrentSAC(SUITE, sac_config(SUITE, "smoke", cell=cell), seed=0)
     agent = algo.agent()
     envs = gym.make_vec(s.env_id, num_envs=2, vectorization_mode="vector_entry_point")
     obs, _ = envs.reset(seed=0)
     agent.reset(2)
-    initial = agent.state.clone()
+    assert agent.state is None  # the zero state at a meta-episode's start
     for _ in range(s.family.horizon):
         obs, *_ = envs.step(agent.act(obs))
     assert np.all(obs[:, -1] == 1.0)  # the flag: this is the first observation of inner episode 2
-    before = agent.state.clone()
+    before = flat(agent.state)
+    assert before.abs().sum() > 0  # the state just after step H is not the initial state
     agent.act(obs)
-    assert not torch.equal(before, initial)  # the state just after step H is not the initial state ...
-    assert not torch.equal(agent.state, initial)
-    # ... and the GRU was fed the boundary observation with that state, not a fresh one
-    _, _, fresh = algo.actor(torch.as_tensor(obs).unsqueeze(1), initial)
-    assert not torch.allclose(agent.state, fresh)
+    # the RNN was fed the boundary observation with the carried state, not a fresh one
+    _, _, fresh = algo.actor(torch.as_tensor(obs).unsqueeze(1), None)
+    assert not torch.allclose(flat(agent.state), flat(fresh))
     agent.reset(2)
-    assert torch.equal(agent.state, initial)
+    assert agent.state is None
 
 
 def params(algo):
@@ -129,3 +134,21 @@ def test_cli_trains_and_reports_errors(tmp_path, capsys):
         main(["train", "rl2", "PointNav-XX"])
     assert "suite must be one of" in capsys.readouterr().err
     assert pathlib.Path(out / "checkpoints" / "latest.pt").exists()
+
+
+def test_the_recurrent_ppo_backbone_trains_resumes_and_scores(tmp_path):
+    from leaderboard.protocol import score_run
+    from leaderboard.records import read_record
+
+    run = tmp_path / "ppo"
+    model = train_rl2(SUITE, run, seed=0, budget="smoke", backbone="ppo", progress=False)
+    assert model.num_timesteps == 960 and (run / "checkpoints" / "latest.zip").exists()
+    assert json.loads((run / "config.json").read_text())["backbone"] == "ppo"
+    resumed = train_rl2(SUITE, run, resume=True, progress=False)  # already at its budget: nothing more to do
+    assert resumed.num_timesteps == 960
+    (path,) = score_run(run, tmp_path / "results", splits="test-0", adapt_iterations=2, adapt_meta_episodes=4)
+    record = read_record(path)
+    assert record["method"] == "rl2-ppo" and len(record["adaptation"]["curve"]) == 2
+    (run / "checkpoints" / "latest.zip").write_bytes(b"PK\x03\x04 not a zip")
+    with pytest.raises(RunError, match="truncated or corrupt"):
+        train_rl2(SUITE, run, resume=True, progress=False)

@@ -1,0 +1,81 @@
+"""Summarise RL2 runs and their result records: the figures of the RL2 issue's note.
+
+    python benchmarks/rl2_report.py --runs runs/rl2-sac-PointNav-OOS-seed* --results results
+
+For each method in ``--results``: score and success per split (mean and spread over seeds), the inner-episode
+returns on the train split (does episode 2 exploit what episode 1 found?), and, from each run's logs, the wall time
+of training and the wall time at which the train-split evaluation first reached ``--threshold``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+from collections import defaultdict
+
+import numpy as np
+import pandas as pd
+
+from leaderboard.records import read_record
+
+
+def run_times(run_dir: pathlib.Path, threshold: float) -> tuple[float, float | None, float]:
+    """``(wall_s of training, wall_s when eval/score first >= threshold or None, last eval/score)``."""
+    frames = [pd.read_csv(p) for p in sorted(run_dir.glob("logs/*/progress.csv"))]
+    frame = pd.concat(frames, ignore_index=True)
+    wall = float(frame["time/wall_s"].max())
+    evals = frame.dropna(subset=["eval/score"])
+    reached = evals[evals["eval/score"] >= threshold]
+    first = float(reached["time/wall_s"].iloc[0]) if len(reached) else None
+    return wall, first, float(evals["eval/score"].iloc[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--runs", nargs="*", default=[], help="run directories (SAC backbone) to time")
+    parser.add_argument("--results", required=True, help="results directory with the records")
+    parser.add_argument("--threshold", type=float, default=40.0)
+    args = parser.parse_args()
+
+    by = defaultdict(list)
+    for path in sorted(pathlib.Path(args.results).glob("*.json")):
+        record = read_record(path)
+        by[(record["suite"], record["method"], record["split"])].append(record)
+    suites = sorted({k[0] for k in by})
+    for suite in suites:
+        methods = sorted({k[1] for k in by if k[0] == suite})
+        splits = sorted({k[2] for k in by if k[0] == suite}, key=lambda s: (s != "train", s))
+        print(f"\n### {suite}: score (eq. 14), mean +- std over seeds [success rate]; n = seeds\n")
+        print("| method | " + " | ".join(splits) + " |")
+        print("|---" * (len(splits) + 1) + "|")
+        for method in methods:
+            cells = []
+            for split in splits:
+                records = by.get((suite, method, split), [])
+                if not records:
+                    cells.append("")
+                    continue
+                scores = np.array([r["summary"]["score_mean"] for r in records])
+                success = np.mean([r["summary"]["success_rate"] for r in records])
+                cells.append(f"{scores.mean():.1f} +- {scores.std():.1f} [{success:.2f}] n={len(records)}")
+            print(f"| {method} | " + " | ".join(cells) + " |")
+        print(f"\nInner-episode returns on train (mean over seeds and held-out tasks), {suite}:")
+        for method in methods:
+            records = by.get((suite, method, "train"), [])
+            if records:
+                inner = np.mean([np.mean(r["inner_returns"], axis=0) for r in records], axis=0)
+                print(f"  {method}: " + ", ".join(f"episode {i + 1}: {v:.1f}" for i, v in enumerate(inner)))
+    for run in args.runs:
+        run = pathlib.Path(run)
+        config = json.loads((run / "config.json").read_text())
+        wall, first, last = run_times(run, args.threshold)
+        first_text = f"{first / 60:.1f} min" if first is not None else "never"
+        print(
+            f"{run.name}: trained {wall / 60:.1f} min; train eval first >= {args.threshold:g} at {first_text}; "
+            f"last train eval {last:.1f} ({config['backbone']}, budget {config['budget']})"
+        )
+
+
+if __name__ == "__main__":
+    main()
