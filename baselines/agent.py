@@ -23,8 +23,8 @@ class Agent(ABC):
 
     * :meth:`reset` starts ``n`` meta-episodes (clears the memory of all ``n``).
     * :meth:`act` maps observations ``(n, obs_dim)`` to actions ``(n, action_dim)``.
-    * :meth:`adapt` (optional) is test-time adaptation on meta-episodes of the shifted split; the default
-      does nothing.
+    * :meth:`adapt` (optional) is test-time adaptation on meta-episodes of the shifted split; by default a
+      method does not adapt.
     """
 
     @abstractmethod
@@ -35,9 +35,17 @@ class Agent(ABC):
     def act(self, obs: np.ndarray) -> np.ndarray:
         """Actions ``(n, action_dim)`` for meta-episode observations ``(n, obs_dim)``."""
 
-    def adapt(self, envs: gym.vector.VectorEnv, tasks: np.ndarray) -> list[float]:
-        """Test-time adaptation on meta-episodes of ``tasks``; returns the adaptation curve (empty: none)."""
-        return []
+    def adapt(
+        self, suite: str, split: str, iterations: int, meta_episodes: int, seed: int
+    ) -> tuple[Agent, list[float]] | None:
+        """Test-time adaptation: ``iterations`` x ``meta_episodes`` meta-episodes on fresh tasks of ``split``
+        (never its held-out tasks).
+
+        Returns:
+            ``(adapted agent, adaptation curve)`` (the mean score of each iteration), or ``None`` for a method
+            that does not adapt (the default).
+        """
+        return None
 
 
 class Assigned(Agent):

@@ -18,7 +18,7 @@ import shiftbench
 from baselines.agent import Agent, MetaEpisodeResults, run_meta_episodes
 from leaderboard.records import RecordError, make_record, record_name, write_record
 
-__all__ = ["ADAPT_ITERATIONS", "ADAPT_META_EPISODES", "score_agent", "score_reference", "score_run"]
+__all__ = ["ADAPT_ITERATIONS", "ADAPT_META_EPISODES", "score_agent", "score_reference", "score_run", "score_splits"]
 
 #: Appendix G: test-time adaptation budget.
 ADAPT_ITERATIONS, ADAPT_META_EPISODES = 10, 25
@@ -57,6 +57,53 @@ def _check_free(results_dir: pathlib.Path, names: list[str], force: Sequence[str
         )
 
 
+def score_splits(
+    agent: Agent,
+    suite: str,
+    method: str,
+    results_dir: str | os.PathLike,
+    seed: int = 0,
+    budget: str = "none",
+    splits: str | Sequence[str] = "all",
+    adapt: bool = True,
+    force: Sequence[str] = (),
+    run: str | None = None,
+    adapt_iterations: int = ADAPT_ITERATIONS,
+    adapt_meta_episodes: int = ADAPT_META_EPISODES,
+) -> list[pathlib.Path]:
+    """The protocol for any :class:`Agent`: per split, ``agent.adapt`` (if ``adapt`` and the method adapts,
+    always from the agent as given), then one meta-episode per held-out task; one record per split.
+
+    Every record this call would write is checked first: an existing one stops the call before any work,
+    unless ``force`` names it.
+    """
+    s = shiftbench.suite(suite)
+    chosen = _splits(s, splits)
+    results_dir = pathlib.Path(results_dir)
+    names = [record_name(s.name, split, method, seed) for split in chosen]
+    _check_free(results_dir, names, force)
+    paths = []
+    for split, name in zip(chosen, names, strict=True):
+        adapted = agent.adapt(s.name, split, adapt_iterations, adapt_meta_episodes, seed) if adapt else None
+        player, curve = (agent, None) if adapted is None else adapted
+        result = score_agent(player, s.name, split)
+        record = make_record(
+            suite=s.name,
+            split=split,
+            method=method,
+            seed=seed,
+            scores=result.scores,
+            successes=result.successes,
+            inner_returns=result.inner_returns,
+            budget=budget,
+            adaptation_curve=curve,
+            adaptation_budget=None if curve is None else (adapt_iterations, adapt_meta_episodes),
+            run=run,
+        )
+        paths.append(write_record(record, results_dir, force=name in force))
+    return paths
+
+
 def score_run(
     run_dir: str | os.PathLike,
     results_dir: str | os.PathLike,
@@ -66,46 +113,27 @@ def score_run(
     adapt_iterations: int = ADAPT_ITERATIONS,
     adapt_meta_episodes: int = ADAPT_META_EPISODES,
 ) -> list[pathlib.Path]:
-    """Score a trained RL2 run on ``splits``; write one record per split into ``results_dir``.
-
-    With ``adapt``, RL2 fine-tunes with its own learner on each split first (appendix G), from the trained
-    weights every time; the record keeps the adaptation curve.
-    """
-    from baselines.rl2.train import agent_of, fine_tune, load_learner, load_run, method_name
+    """Score a finished RL2 run on ``splits`` by :func:`score_splits`; RL2 adapts by fine-tuning its learner."""
+    from baselines.rl2.train import TrainedRL2, load_learner, load_run, method_name
 
     config = load_run(run_dir)
     learner, finished = load_learner(run_dir, config)
     if not finished:
         raise RecordError(f"{run_dir} is not finished: resume its training (shiftbench train --resume) first")
-    s = shiftbench.suite(config["suite"])
-    method = method_name(config)
-    chosen = _splits(s, splits)
-    results_dir = pathlib.Path(results_dir)
-    names = [record_name(s.name, split, method, config["seed"]) for split in chosen]
-    _check_free(results_dir, names, force)
-
-    paths = []
-    for split, name in zip(chosen, names, strict=True):
-        curve = None
-        agent = agent_of(learner)
-        if adapt:
-            agent, curve = fine_tune(learner, config, split, adapt_iterations, adapt_meta_episodes)
-        result = score_agent(agent, s.name, split)
-        record = make_record(
-            suite=s.name,
-            split=split,
-            method=method,
-            seed=config["seed"],
-            scores=result.scores,
-            successes=result.successes,
-            inner_returns=result.inner_returns,
-            budget=config["budget"],
-            adaptation_curve=curve,
-            adaptation_budget=(adapt_iterations, adapt_meta_episodes) if adapt else None,
-            run=str(pathlib.Path(run_dir).resolve()),
-        )
-        paths.append(write_record(record, results_dir, force=name in force))
-    return paths
+    return score_splits(
+        TrainedRL2(learner, config),
+        config["suite"],
+        method_name(config),
+        results_dir,
+        seed=config["seed"],
+        budget=config["budget"],
+        splits=splits,
+        adapt=adapt,
+        force=force,
+        run=str(pathlib.Path(run_dir).resolve()),
+        adapt_iterations=adapt_iterations,
+        adapt_meta_episodes=adapt_meta_episodes,
+    )
 
 
 def score_reference(
@@ -115,31 +143,16 @@ def score_reference(
     splits: str | Sequence[str] = "all",
     force: Sequence[str] = (),
 ) -> list[pathlib.Path]:
-    """Score a reference agent (``"scripted-searcher"`` or ``"oracle"``) by the same protocol (no adaptation)."""
+    """Score a reference agent (``"scripted-searcher"`` or ``"oracle"``) by the same protocol (they do not adapt)."""
     from baselines.scripted import Oracle, ScriptedSearcher
 
-    references = {"scripted-searcher": lambda: ScriptedSearcher(), "oracle": lambda: Oracle(suite)}
-    if name not in references:
-        raise ValueError(f"reference must be one of {', '.join(references)}, got {name!r}")
     s = shiftbench.suite(suite)
-    if name == "scripted-searcher" and s.family.name != "PointNav":
-        raise ValueError(f"the scripted searcher plays PointNav suites only, got suite {s.name!r}")
-    chosen = _splits(s, splits)
-    results_dir = pathlib.Path(results_dir)
-    names = [record_name(s.name, split, name, 0) for split in chosen]
-    _check_free(results_dir, names, force)
-    paths = []
-    for split, record_file in zip(chosen, names, strict=True):
-        result = score_agent(references[name](), s.name, split)
-        record = make_record(
-            suite=s.name,
-            split=split,
-            method=name,
-            seed=0,
-            scores=result.scores,
-            successes=result.successes,
-            inner_returns=result.inner_returns,
-            budget="none",
-        )
-        paths.append(write_record(record, results_dir, force=record_file in force))
-    return paths
+    if name == "scripted-searcher":
+        if s.family.name != "PointNav":
+            raise ValueError(f"the scripted searcher plays PointNav suites only, got suite {s.name!r}")
+        agent = ScriptedSearcher()
+    elif name == "oracle":
+        agent = Oracle(s.name)
+    else:
+        raise ValueError(f"reference must be one of scripted-searcher, oracle, got {name!r}")
+    return score_splits(agent, s.name, name, results_dir, splits=splits, force=force)

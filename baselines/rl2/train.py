@@ -150,6 +150,23 @@ def agent_of(learner) -> Agent:
     return learner.agent() if isinstance(learner, RecurrentSAC) else RL2PPOAgent(learner)
 
 
+class TrainedRL2(Agent):
+    """A trained run as an :class:`Agent`: acts with the deterministic policy, adapts by fine-tuning its learner."""
+
+    def __init__(self, learner, config: dict[str, Any]) -> None:
+        self.learner, self.config = learner, config
+        self._agent = agent_of(learner)
+
+    def reset(self, n: int) -> None:
+        self._agent.reset(n)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self._agent.act(obs)
+
+    def adapt(self, suite: str, split: str, iterations: int, meta_episodes: int, seed: int):
+        return fine_tune(self.learner, self.config, split, iterations, meta_episodes)
+
+
 def _train_sac(algo: RecurrentSAC, run_dir: pathlib.Path, log_dir: pathlib.Path, every_s: float, progress: bool):
     hp = algo.config
     logger = configure(str(log_dir), ["csv", "tensorboard"])
