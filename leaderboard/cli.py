@@ -50,15 +50,17 @@ def _train(args: argparse.Namespace) -> int:
 
     tag = "sac-memoryless" if args.cell == "none" else f"rl2-{args.backbone}"
     out = args.out or f"runs/{tag}-{args.suite}-seed{args.seed}"
+    overrides = {} if args.cell is None else {"cell": None if args.cell == "none" else args.cell}
     try:
-        algo = train_rl2(args.suite, out, seed=args.seed, budget=args.budget, resume=args.resume)
+        if overrides and args.backbone != "sac":
+            raise RunError("--cell applies to the sac backbone only")
+        train_rl2(
+            args.suite, out, seed=args.seed, budget=args.budget, backbone=args.backbone, resume=args.resume, **overrides
+        )
     except RunError as e:
         print(f"shiftbench train: {e}", file=sys.stderr)
         return 2
-    print(
-        f"trained RL2 ({args.backbone}) on {algo.suite.name}: {algo.iteration} iterations, "
-        f"{algo.env_steps} env steps -> {out}"
-    )
+    print(f"trained RL2 ({args.backbone}) on {args.suite} -> {out}")
     return 0
 
 

@@ -134,6 +134,14 @@ def test_cli_trains_and_reports_errors(tmp_path, capsys):
         main(["train", "rl2", "PointNav-XX"])
     assert "suite must be one of" in capsys.readouterr().err
     assert pathlib.Path(out / "checkpoints" / "latest.pt").exists()
+    # the backbone and the cell reach the run's config
+    assert main(["train", "rl2", SUITE, "--budget", "smoke", "--cell", "none", "--out", str(tmp_path / "m")]) == 0
+    config = json.loads((tmp_path / "m" / "config.json").read_text())
+    assert config["backbone"] == "sac" and config["sac"]["cell"] is None
+    assert main(["train", "rl2", SUITE, "--budget", "smoke", "--backbone", "ppo", "--out", str(tmp_path / "p")]) == 0
+    assert json.loads((tmp_path / "p" / "config.json").read_text())["backbone"] == "ppo"
+    assert main(["train", "rl2", SUITE, "--backbone", "ppo", "--cell", "gru", "--out", str(tmp_path / "q")]) == 2
+    assert "--cell applies to the sac backbone only" in capsys.readouterr().err
 
 
 def test_the_recurrent_ppo_backbone_trains_resumes_and_scores(tmp_path):
