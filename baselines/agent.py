@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["Agent", "Assigned", "MetaEpisodeResults", "run_meta_episodes"]
+__all__ = ["Agent", "Assigned", "MetaEpisodeResults", "run_heldout", "run_meta_episodes"]
 
 
 class Agent(ABC):
@@ -145,3 +145,17 @@ def run_meta_episodes(
             inner_returns[finished] = info["inner_returns"][finished]
             done |= finished
     return MetaEpisodeResults(tasks, scores, successes, inner_returns)
+
+
+def run_heldout(agent: Agent, suite: str, split: str) -> MetaEpisodeResults:
+    """One meta-episode of ``agent`` on each of ``split``'s held-out tasks, all in parallel (scoring)."""
+    import shiftbench
+
+    s = shiftbench.suite(suite)
+    tasks = s.heldout_tasks(split)
+    mode = "vector_entry_point" if s.family.physics_entry_point else "async"
+    envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode=mode, split=split)
+    try:
+        return run_meta_episodes(agent, envs, tasks, seed=0)
+    finally:
+        envs.close()

@@ -12,28 +12,14 @@ import os
 import pathlib
 from collections.abc import Sequence
 
-import gymnasium as gym
-
 import shiftbench
-from baselines.agent import Agent, MetaEpisodeResults, run_meta_episodes
+from baselines.agent import Agent, run_heldout
 from leaderboard.records import RecordError, make_record, record_name, write_record
 
-__all__ = ["ADAPT_ITERATIONS", "ADAPT_META_EPISODES", "score_agent", "score_reference", "score_run", "score_splits"]
+__all__ = ["ADAPT_ITERATIONS", "ADAPT_META_EPISODES", "score_reference", "score_run", "score_splits"]
 
 #: Appendix G: test-time adaptation budget.
 ADAPT_ITERATIONS, ADAPT_META_EPISODES = 10, 25
-
-
-def score_agent(agent: Agent, suite: str, split: str) -> MetaEpisodeResults:
-    """One meta-episode of ``agent`` on each held-out task of ``split``, all in parallel."""
-    s = shiftbench.suite(suite)
-    tasks = s.heldout_tasks(split)
-    mode = "vector_entry_point" if s.family.physics_entry_point else "async"
-    envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode=mode, split=split)
-    try:
-        return run_meta_episodes(agent, envs, tasks, seed=0)
-    finally:
-        envs.close()
 
 
 def _splits(suite: shiftbench.Suite, splits: str | Sequence[str]) -> list[str]:
@@ -86,7 +72,7 @@ def score_splits(
     for split, name in zip(chosen, names, strict=True):
         adapted = agent.adapt(s.name, split, adapt_iterations, adapt_meta_episodes, seed) if adapt else None
         player, curve = (agent, None) if adapted is None else adapted
-        result = score_agent(player, s.name, split)
+        result = run_heldout(player, s.name, split)
         record = make_record(
             suite=s.name,
             split=split,

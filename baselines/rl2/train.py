@@ -19,14 +19,13 @@ import time
 from dataclasses import asdict
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3.common.logger import configure
 from tqdm.auto import tqdm
 
 import shiftbench
-from baselines.agent import Agent, run_meta_episodes
+from baselines.agent import Agent, run_heldout
 from baselines.rl2.config import backbone_config
 from baselines.rl2.ppo import PPOConfig, RL2PPOAgent, learn, make_ppo, ppo_envs
 from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
@@ -68,14 +67,7 @@ def atomic_write_bytes(path: pathlib.Path, write) -> None:
 
 def evaluate(agent: Agent, suite: str, split: str = "train") -> dict[str, float]:
     """Deterministic scores of ``agent`` on ``split``'s held-out tasks (eq. 14), per inner episode too."""
-    s = shiftbench.suite(suite)
-    tasks = s.heldout_tasks(split)
-    mode = "vector_entry_point" if s.family.physics_entry_point else "async"
-    envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode=mode, split=split)
-    try:
-        result = run_meta_episodes(agent, envs, tasks, seed=0)
-    finally:
-        envs.close()
+    result = run_heldout(agent, suite, split)
     logs = {"eval/score": float(result.scores.mean()), "eval/success": float(result.successes.mean())}
     for i, value in enumerate(result.inner_returns.mean(axis=0)):
         logs[f"eval/inner_return_{i + 1}"] = float(value)
