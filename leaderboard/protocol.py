@@ -56,6 +56,7 @@ def score_splits(
     run: str | None = None,
     adapt_iterations: int = ADAPT_ITERATIONS,
     adapt_meta_episodes: int = ADAPT_META_EPISODES,
+    extra: dict | None = None,
 ) -> list[pathlib.Path]:
     """The protocol for any :class:`Agent`: per split, ``agent.adapt`` (if ``adapt`` and the method adapts,
     always from the agent as given), then one meta-episode per held-out task; one record per split.
@@ -85,6 +86,7 @@ def score_splits(
             adaptation_curve=curve,
             adaptation_budget=None if curve is None else (adapt_iterations, adapt_meta_episodes),
             run=run,
+            extra=extra,
         )
         paths.append(write_record(record, results_dir, force=name in force))
     return paths
@@ -119,6 +121,7 @@ def score_run(
         run=str(pathlib.Path(run_dir).resolve()),
         adapt_iterations=adapt_iterations,
         adapt_meta_episodes=adapt_meta_episodes,
+        extra={"hyperparameters": config[config["backbone"]], "code_version": config["code_version"]},
     )
 
 

@@ -30,18 +30,22 @@ __all__ = ["PPOConfig", "RL2PPOAgent", "make_ppo", "ppo_envs"]
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """Hyperparameters of RecurrentPPO RL2 (per-suite defaults live in ``baselines.rl2.config``)."""
+    """Hyperparameters of RecurrentPPO RL2 (per-suite defaults live in ``baselines.rl2.config``).
+
+    LSTM 64 and 2 epochs: 21k env steps/s here against 6.7-7.2k for LSTM 128 and 4 epochs (measured side by side,
+    PointNav-OOS, 256 copies, one thread); on sparse PointNav both hover near the start (issue 4's note).
+    """
 
     num_envs: int = 256
     total_timesteps: int = 3_000_000
     n_steps: int = 120  # one PointNav meta-episode per copy per rollout
     batch_size: int = 7680  # 64 sequences of 120 steps
-    n_epochs: int = 4
+    n_epochs: int = 2
     learning_rate: float = 3e-4
     gamma: float = 0.99
     gae_lambda: float = 0.95
     ent_coef: float = 0.01
-    lstm_hidden_size: int = 128
+    lstm_hidden_size: int = 64
     net_arch: tuple[int, ...] = (64,)
     torch_threads: int = 1
 

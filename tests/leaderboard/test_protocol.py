@@ -53,6 +53,7 @@ def test_a_trained_run_is_scored_with_and_without_adaptation(tmp_path):
         assert len(record["scores"]) == 100 and np.asarray(record["inner_returns"]).shape == (100, 2)
         assert record["adaptation"]["iterations"] == 2 and len(record["adaptation"]["curve"]) == 2
         np.testing.assert_allclose(record["summary"]["score_mean"], np.mean(record["scores"]))
+        assert record["extra"]["hyperparameters"]["iterations"] == 3  # the run's exact hyperparameters
     plain = score_run(run, tmp_path / "plain", splits="test-3", adapt=False)
     assert read_record(plain[0])["adaptation"] is None
 
