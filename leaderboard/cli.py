@@ -95,6 +95,17 @@ def _reference(args: argparse.Namespace) -> int:
     return 0
 
 
+def _validate(args: argparse.Namespace) -> int:
+    from leaderboard.records import validate_files
+
+    problems = validate_files(args.files, store=args.store)
+    for line in problems:
+        print(line, file=sys.stderr)
+    if not problems:
+        print(f"{len(args.files)} record(s) valid")
+    return 1 if problems else 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shiftbench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -153,6 +164,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="results")
     p.add_argument("--force", action="append", default=[], metavar="RECORD")
     p.set_defaults(func=_reference)
+
+    p = sub.add_parser("leaderboard", help="the results store: validate records (tables, figures and the page next)")
+    board = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    v = board.add_parser("validate", help="check record files against the versioned schema; exit 1 on any problem")
+    v.add_argument("files", nargs="+", help="record files (JSON)")
+    v.add_argument("--store", help="a results directory: refuse records already in it")
+    v.set_defaults(func=_validate)
     return parser
 
 

@@ -21,7 +21,17 @@ import numpy as np
 
 import shiftbench
 
-__all__ = ["SCHEMA_VERSION", "RecordError", "make_record", "read_record", "record_name", "write_record"]
+__all__ = [
+    "FIELDS",
+    "SCHEMA_VERSION",
+    "RecordError",
+    "make_record",
+    "read_record",
+    "record_name",
+    "validate_files",
+    "validate_record",
+    "write_record",
+]
 
 SCHEMA_VERSION = 1
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
@@ -63,7 +73,7 @@ def make_record(
     run: str | None = None,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """A schema-``SCHEMA_VERSION`` record of one method's meta-episodes on one split's held-out tasks."""
+    """A schema-``SCHEMA_VERSION`` record of one method's meta-episodes on one split's held-out tasks (validated)."""
     s = shiftbench.suite(suite)
     s.split(split)  # refuses a split the suite does not have
     scores = np.asarray(scores, dtype=np.float64)
@@ -91,8 +101,7 @@ def make_record(
         "created": dt.datetime.now(dt.timezone.utc).isoformat(),
         "extra": extra or {},
     }
-    record_name(s.name, split, method, seed)
-    return record
+    return validate_record(record)
 
 
 def write_record(record: dict[str, Any], results_dir: str | os.PathLike, force: bool = False) -> pathlib.Path:
@@ -120,18 +129,158 @@ def write_record(record: dict[str, Any], results_dir: str | os.PathLike, force: 
     return path
 
 
-def read_record(path: str | os.PathLike) -> dict[str, Any]:
-    """A record read back, its summary recomputed from the raw scores."""
-    path = pathlib.Path(path)
-    record = json.loads(path.read_text())
-    version = record.get("schema_version")
-    if version != SCHEMA_VERSION:
-        raise RecordError(f"{path.name}: schema_version must be {SCHEMA_VERSION}, got {version!r}")
-    scores = np.asarray(record["scores"], dtype=np.float64)
-    if scores.ndim != 1 or not np.all(np.isfinite(scores)):
-        raise RecordError(f"{path.name}: scores must be a list of finite numbers")
-    record["summary"] = {
-        "score_mean": float(scores.mean()) if len(scores) else math.nan,
-        "success_rate": float(np.mean(record["successes"])) if record["successes"] else math.nan,
-    }
+_STR, _INT, _NUM, _BOOL = "a string", "an integer", "a number", "a boolean"
+
+#: Schema 1: field -> what it must be. ``None`` allowed where the description says "or null".
+FIELDS: dict[str, str] = {
+    "schema_version": _INT,
+    "suite": _STR,
+    "split": _STR,
+    "method": _STR,
+    "seed": _INT,
+    "budget": _STR,
+    "scores": "a list of finite numbers",
+    "successes": "a list of booleans",
+    "inner_returns": "a list of lists of finite numbers",
+    "summary": "an object with score_mean and success_rate",
+    "adaptation": "an object with iterations, meta_episodes_per_iteration and curve, or null",
+    "run": "a string or null",
+    "code_version": _STR,
+    "packages": "an object of strings",
+    "created": "an ISO-8601 time string",
+    "extra": "an object",
+}
+
+
+def _is(value: Any, kind: str) -> bool:
+    if kind == _STR:
+        return isinstance(value, str)
+    if kind == _INT:
+        return isinstance(value, int) and not isinstance(value, bool)
+    if kind == _NUM:
+        return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+    return isinstance(value, bool)
+
+
+def _numbers(value: Any) -> bool:
+    return isinstance(value, list) and all(_is(v, _NUM) for v in value)
+
+
+def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
+    """``record`` if it is a valid schema-1 record, else a :class:`RecordError` naming the field.
+
+    Checks the fields (none missing, none extra), their types, the schema version, that the suite and split
+    exist, that the per-meta-episode arrays agree in length (and ``inner_returns`` has the suite's ``k``
+    columns), and that the stored summary equals the one recomputed from the raw scores.
+    """
+
+    def fail(field: str, message: str) -> RecordError:
+        return RecordError(f"{where}: field {field!r} {message}")
+
+    if not isinstance(record, dict):
+        raise RecordError(f"{where}: a record must be a JSON object, got {type(record).__name__}")
+    if record.get("schema_version") != SCHEMA_VERSION:
+        raise fail(
+            "schema_version",
+            f"must be {SCHEMA_VERSION} (the only version this reader knows), got {record.get('schema_version')!r}",
+        )
+    missing = [f for f in FIELDS if f not in record]
+    if missing:
+        raise fail(missing[0], "is missing" + (f" (also missing: {', '.join(missing[1:])})" if missing[1:] else ""))
+    extra = [f for f in record if f not in FIELDS]
+    if extra:
+        raise fail(extra[0], f"is not a field of schema {SCHEMA_VERSION} (allowed: {', '.join(FIELDS)})")
+    for field in ("suite", "split", "method", "budget", "code_version", "created"):
+        if not _is(record[field], _STR):
+            raise fail(field, f"must be {FIELDS[field]}, got {record[field]!r}")
+    if not _is(record["seed"], _INT):
+        raise fail("seed", f"must be an integer, got {record['seed']!r}")
+    if record["run"] is not None and not _is(record["run"], _STR):
+        raise fail("run", f"must be {FIELDS['run']}, got {record['run']!r}")
+    for field in ("packages", "extra"):
+        if not isinstance(record[field], dict):
+            raise fail(field, f"must be {FIELDS[field]}")
+    try:
+        dt.datetime.fromisoformat(record["created"])
+    except ValueError:
+        raise fail("created", f"must be {FIELDS['created']}, got {record['created']!r}") from None
+    try:
+        suite = shiftbench.suite(record["suite"])
+    except ValueError as e:
+        raise fail("suite", str(e)) from None
+    if record["split"] not in suite.split_names:
+        raise fail(
+            "split", f"must be a split of {suite.name} ({', '.join(suite.split_names)}), got {record['split']!r}"
+        )
+    try:
+        record_name(suite.name, record["split"], record["method"], record["seed"])
+    except RecordError as e:
+        raise fail("method", str(e)) from None
+
+    scores, successes, inner = record["scores"], record["successes"], record["inner_returns"]
+    if not _numbers(scores) or not scores:
+        raise fail("scores", f"must be {FIELDS['scores']}, and not empty")
+    if not isinstance(successes, list) or not all(_is(v, _BOOL) for v in successes):
+        raise fail("successes", f"must be {FIELDS['successes']}")
+    if not isinstance(inner, list) or not all(_numbers(row) for row in inner):
+        raise fail("inner_returns", f"must be {FIELDS['inner_returns']}")
+    if not len(scores) == len(successes) == len(inner):
+        raise fail(
+            "successes",
+            f"and inner_returns must have one entry per score ({len(scores)}), got {len(successes)} and {len(inner)}",
+        )
+    k = suite.family.k
+    if any(len(row) != k for row in inner):
+        raise fail("inner_returns", f"rows must have k = {k} inner-episode returns ({suite.name})")
+
+    summary = record["summary"]
+    expected = {"score_mean": float(np.mean(scores)), "success_rate": float(np.mean(successes))}
+    if not isinstance(summary, dict) or set(summary) != set(expected):
+        raise fail("summary", f"must be {FIELDS['summary']}")
+    for key, value in expected.items():
+        if not _is(summary[key], _NUM) or not math.isclose(summary[key], value, rel_tol=1e-9, abs_tol=1e-9):
+            raise fail("summary", f"{key} = {summary[key]!r} disagrees with the raw scores ({value!r})")
+
+    adaptation = record["adaptation"]
+    if adaptation is not None:
+        keys = {"iterations", "meta_episodes_per_iteration", "curve"}
+        if not isinstance(adaptation, dict) or set(adaptation) != keys:
+            raise fail("adaptation", f"must be {FIELDS['adaptation']}")
+        if not (_is(adaptation["iterations"], _INT) and _is(adaptation["meta_episodes_per_iteration"], _INT)):
+            raise fail("adaptation", "iterations and meta_episodes_per_iteration must be integers")
+        if not _numbers(adaptation["curve"]) or len(adaptation["curve"]) != adaptation["iterations"]:
+            raise fail("adaptation", "curve must hold one finite number per iteration")
     return record
+
+
+def read_record(path: str | os.PathLike) -> dict[str, Any]:
+    """A validated record read back (JSON only: nothing in it is ever executed or unpickled)."""
+    path = pathlib.Path(path)
+    try:
+        record = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise RecordError(f"{path.name}: not a readable JSON file ({e})") from None
+    return validate_record(record, where=path.name)
+
+
+def validate_files(paths: list[str | os.PathLike], store: str | os.PathLike | None = None) -> list[str]:
+    """Problems of the record files ``paths`` (empty when all are valid), one line each.
+
+    With ``store``, a record whose (suite, split, method, seed) is already in the store is refused as a duplicate.
+    """
+    problems, seen = [], set()
+    existing = set() if store is None else {p.name for p in pathlib.Path(store).glob("*.json")}
+    for path in map(pathlib.Path, paths):
+        try:
+            record = read_record(path)
+        except RecordError as e:
+            problems.append(str(e))
+            continue
+        name = record_name(record["suite"], record["split"], record["method"], record["seed"])
+        key = f"({record['suite']}, {record['split']}, {record['method']}, seed {record['seed']})"
+        if name in existing:
+            problems.append(f"{path.name}: a record of {key} is already in the store ({name})")
+        elif name in seen:
+            problems.append(f"{path.name}: a record of {key} appears twice in these files")
+        seen.add(name)
+    return problems

@@ -1,0 +1,95 @@
+"""Result records: the versioned schema and every refusal of the validator, with its message."""
+
+import copy
+import json
+
+import numpy as np
+import pytest
+
+from leaderboard.cli import main
+from leaderboard.records import RecordError, make_record, read_record, validate_files, validate_record, write_record
+
+
+@pytest.fixture
+def record():
+    rng = np.random.default_rng(0)
+    inner = rng.integers(0, 60, (100, 2)).astype(float)
+    return make_record(
+        suite="PointNav-OOS",
+        split="test-2",
+        method="my-agent",
+        seed=1,
+        scores=inner.mean(axis=1),
+        successes=inner[:, 1] > 10,
+        inner_returns=inner,
+        budget="default",
+        adaptation_curve=[1.0, 2.0],
+        adaptation_budget=(2, 25),
+    )
+
+
+def test_a_made_record_is_valid_and_round_trips(record, tmp_path):
+    assert validate_record(record) is record
+    path = write_record(record, tmp_path)
+    assert read_record(path) == json.loads(json.dumps(record))
+    assert validate_files([path]) == []
+
+
+def mutated(record, change):
+    bad = copy.deepcopy(record)
+    change(bad)
+    return bad
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (lambda r: r.pop("scores"), "field 'scores' is missing"),
+        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 1"),
+        (lambda r: r.update(schema_version=2), "field 'schema_version' must be 1 .* got 2"),
+        (lambda r: r.update(seed="1"), "field 'seed' must be an integer, got '1'"),
+        (lambda r: r.update(suite=3), "field 'suite' must be a string"),
+        (lambda r: r["scores"].__setitem__(0, "high"), "field 'scores' must be a list of finite numbers"),
+        (lambda r: r["scores"].__setitem__(0, float("nan")), "field 'scores' must be a list of finite numbers"),
+        (lambda r: r["successes"].__setitem__(0, 1), "field 'successes' must be a list of booleans"),
+        (lambda r: r["successes"].pop(), "field 'successes' and inner_returns must have one entry per score"),
+        (lambda r: r["inner_returns"].__setitem__(0, [1.0]), "field 'inner_returns' rows must have k = 2"),
+        (lambda r: r["summary"].update(score_mean=99.0), "field 'summary' score_mean = 99.0 disagrees with the raw"),
+        (lambda r: r["summary"].update(success_rate=1.0), "field 'summary' success_rate = 1.0 disagrees"),
+        (lambda r: r.update(split="test-9"), "field 'split' must be a split of PointNav-OOS"),
+        (lambda r: r.update(suite="PointNav-XL"), "field 'suite' suite must be one of"),
+        (lambda r: r.update(method="../evil"), "field 'method' method must be letters, digits"),
+        (lambda r: r.update(created="yesterday"), "field 'created' must be an ISO-8601 time string"),
+        (lambda r: r["adaptation"].update(curve=[1.0]), "field 'adaptation' curve must hold one finite number"),
+        (lambda r: r.update(packages=[]), "field 'packages' must be an object of strings"),
+    ],
+)
+def test_the_validator_refuses_naming_the_field(record, change, message):
+    with pytest.raises(RecordError, match=message):
+        validate_record(mutated(record, change))
+
+
+def test_files_that_are_not_records_and_duplicates_are_refused(record, tmp_path):
+    store = tmp_path / "store"
+    write_record(record, store)
+    incoming = tmp_path / "incoming"
+    path = write_record(record, incoming)
+    (incoming / "broken.json").write_text("{not json")
+    (incoming / "list.json").write_text("[1, 2]")
+    problems = validate_files([path, incoming / "broken.json", incoming / "list.json"], store=store)
+    assert "is already in the store (PointNav-OOS__test-2__my-agent__seed1.json)" in problems[0]
+    assert problems[1].startswith("broken.json: not a readable JSON file")
+    assert problems[2] == "list.json: a record must be a JSON object, got list"
+    (twice,) = validate_files([path, path])  # the same record twice in one submission
+    assert "appears twice in these files" in twice
+
+
+def test_cli_validate(record, tmp_path, capsys):
+    good = write_record(record, tmp_path / "good")
+    assert main(["leaderboard", "validate", str(good)]) == 0
+    assert "1 record(s) valid" in capsys.readouterr().out
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(mutated(record, lambda r: r["summary"].update(score_mean=0.0))))
+    assert main(["leaderboard", "validate", str(good), str(bad)]) == 1
+    assert "bad.json: field 'summary' score_mean = 0.0 disagrees" in capsys.readouterr().err
+    assert main(["leaderboard", "validate", str(good), "--store", str(tmp_path / "good")]) == 1
