@@ -117,11 +117,12 @@ def load_learner(run_dir: str | os.PathLike, config: dict[str, Any], split: str 
         return learner, learner.iteration >= hp.iterations
     from sb3_contrib import RecurrentPPO
 
-    envs = ppo_envs(config["suite"], hp.num_envs, split, config["seed"])
     if not path.exists():
         return make_ppo(config["suite"], hp, config["seed"], split), False
     try:
-        learner = RecurrentPPO.load(path, env=envs, device="cpu")
+        learner = RecurrentPPO.load(
+            path, env=ppo_envs(config["suite"], hp.num_envs, split, config["seed"]), device="cpu"
+        )
     except Exception as e:
         raise RunError(
             f"checkpoint {path} is truncated or corrupt ({type(e).__name__}: {e}); "
