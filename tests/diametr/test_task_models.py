@@ -1,0 +1,65 @@
+"""Appendix A.1's structured reward VAE on synthetic PointNav trajectories."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+import shiftbench
+from diametr.task_models import StructuredRewardVAE, mean_rewarded_state
+
+
+def oracle_trajectories(n=64, seed=0):
+    """Positions and rewards of PointNav inner episodes that head for the target and stay (the plain env)."""
+    s = shiftbench.suite("PointNav-OOS")
+    env = gym.make(s.env_id, meta_episode=False)
+    tasks = s.train.sample(np.random.default_rng(seed), n)
+    states, rewards = np.zeros((n, 60, 2), np.float32), np.zeros((n, 60), np.float32)
+    for i, task in enumerate(tasks):
+        env.reset(options={"task": task})
+        for t in range(60):
+            obs, r, *_ = env.step(env.unwrapped.oracle_action())
+            states[i, t], rewards[i, t] = obs, r
+    return torch.from_numpy(states), torch.from_numpy(rewards), tasks
+
+
+def test_mean_rewarded_state_is_the_mean_of_the_rewarded_states():
+    states = torch.tensor([[[0.0, 0.0], [1.0, 1.0], [3.0, 1.0]], [[5.0, 5.0], [6.0, 6.0], [7.0, 7.0]]])
+    rewards = torch.tensor([[0.0, 1.0, 1.0], [0.0, 0.0, 0.0]])
+    h_bar, rewarded = mean_rewarded_state(states, rewards)
+    torch.testing.assert_close(h_bar[0], torch.tensor([2.0, 1.0]))
+    assert rewarded.tolist() == [True, False]
+
+
+def test_vae_losses_fall_and_the_decoded_reward_lands_on_the_target():
+    torch.manual_seed(0)
+    states, rewards, _ = oracle_trajectories()
+    # sigma starts at 0.15 (the goal radius is 0.2): from Table 3's log sigma = -5 (sigma = 0.0067) the reward
+    # term stays at its initial value here (measured: 59.5 after 600 steps; see the class docstring)
+    vae = StructuredRewardVAE(hidden=(64, 64), init_log_sigma=np.log(0.15))
+    optimiser = torch.optim.Adam(vae.parameters(), lr=3e-3)
+    first = {k: float(v.detach()) for k, v in vae.loss(states, rewards).items()}
+    for _ in range(300):
+        loss = vae.loss(states, rewards)
+        optimiser.zero_grad()
+        loss["loss"].backward()
+        optimiser.step()
+    last = {k: float(v.detach()) for k, v in vae.loss(states, rewards).items()}
+    assert last["reconstruction"] < 0.1 * first["reconstruction"]
+    assert last["reward"] < 0.5 * first["reward"]
+    # a fixed z gives the reward of one task: high at its decoded goal, zero far from it
+    with torch.no_grad():
+        h_bar, _ = mean_rewarded_state(states, rewards)
+        mu, _ = vae.encode(h_bar[:1])
+        goal = vae.decode(mu)
+        probe = torch.stack([goal[0], goal[0] + torch.tensor([0.6, 0.0])]).unsqueeze(0)
+        r = vae.reward(probe, goal)[0]
+    assert r[0] > 0.9 and r[1] < 0.05
+    assert np.linalg.norm(goal[0].numpy() - h_bar[0].numpy()) < 0.1
+
+
+def test_vae_refuses_bad_input():
+    with pytest.raises(ValueError, match=r"mask must have shape \(2,\)"):
+        StructuredRewardVAE(mask=torch.ones(3))
+    with pytest.raises(ValueError, match="at least one trajectory with a reward"):
+        StructuredRewardVAE(hidden=(8,)).loss(torch.zeros(2, 5, 2), torch.zeros(2, 5))
