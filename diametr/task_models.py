@@ -1,8 +1,9 @@
 """Task models of DiAMetR (appendix A): VAEs whose latent ``z ~ N(0, I)`` indexes tasks, so that an adversary
 ``q_phi(z)`` can imagine tasks outside the training support.
 
-:class:`StructuredRewardVAE` is appendix A.1 (eq. 11) for sparse 0/1 rewards. The dynamics VAE (A.2) and the
-vanilla reward VAE of the Fig. 8 ablation are still to come (DiAMetR family issue).
+:class:`StructuredRewardVAE` is appendix A.1 (eq. 11) for sparse 0/1 rewards, :class:`StructuredDynamicsVAE`
+appendix A.2 (eq. 12) for additive dynamics shifts (WindNav), :class:`VanillaRewardVAE` the unstructured reward
+model of the Fig. 8 ablation.
 """
 
 from __future__ import annotations
@@ -12,7 +13,30 @@ from torch import nn
 
 from baselines.rl2.networks import mlp
 
-__all__ = ["StructuredRewardVAE", "mean_rewarded_state"]
+__all__ = ["StructuredDynamicsVAE", "StructuredRewardVAE", "VanillaRewardVAE", "gaussian_kl", "mean_rewarded_state"]
+
+
+def gaussian_kl(mu: torch.Tensor, log_var: torch.Tensor) -> torch.Tensor:
+    """``KL(N(mu, exp(log_var)) || N(0, I))`` per row, summed over the latent dimensions, ``(B,)``."""
+    return (0.5 * (mu**2 + log_var.exp() - 1.0 - log_var)).sum(-1)
+
+
+class _TrajectoryEncoder(nn.Module):
+    """``q_psi(z | trajectory)``: a GRU over per-step features, its last state mapped to ``(mu, log_var)``."""
+
+    def __init__(self, input_dim: int, latent_dim: int, hidden: int) -> None:
+        super().__init__()
+        self.gru = nn.GRU(input_dim, hidden, batch_first=True)
+        self.head = nn.Linear(hidden, 2 * latent_dim)
+
+    def forward(self, features: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        _, h = self.gru(features)
+        mu, log_var = self.head(h[-1]).chunk(2, dim=-1)
+        return mu, log_var.clamp(-10.0, 5.0)
+
+
+def _sample(mu: torch.Tensor, log_var: torch.Tensor) -> torch.Tensor:
+    return mu + torch.exp(0.5 * log_var) * torch.randn_like(mu)
 
 
 def mean_rewarded_state(states: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -91,9 +115,87 @@ class StructuredRewardVAE(nn.Module):
             raise ValueError("loss needs at least one trajectory with a reward (h_bar is undefined without one)")
         states, rewards, h_bar = states[rewarded], rewards[rewarded], h_bar[rewarded]
         mu, log_var = self.encode(h_bar)
-        z = mu + torch.exp(0.5 * log_var) * torch.randn_like(mu)
-        h_hat = self.decode(z)
+        h_hat = self.decode(_sample(mu, log_var))
         reconstruction = ((h_bar - h_hat) ** 2).sum(-1).mean()
         reward = ((self.reward(states, h_hat) - rewards) ** 2).sum(-1).mean()
-        kl = (0.5 * (mu**2 + log_var.exp() - 1.0 - log_var)).sum(-1).mean()
+        kl = gaussian_kl(mu, log_var).mean()
         return {"loss": reconstruction + reward + kl, "reconstruction": reconstruction, "reward": reward, "kl": kl}
+
+
+class StructuredDynamicsVAE(nn.Module):
+    """Appendix A.2: ``s' = p_dyn(s, a) + W z`` with ``z ~ q_psi(z | (s_t, a_t)_t)`` (a GRU encoder).
+
+    Args:
+        state_dim, action_dim: dimensions of ``s`` and ``a``.
+        latent_dim: dimension of ``z`` (Table 3: 16).
+        hidden: hidden layers of ``p_dyn`` (Table 3: 256, 256, 256); the GRU has ``hidden[0]`` units.
+        noise_std: the squared error is divided by ``2 noise_std^2`` (a Gaussian likelihood); the default
+            ``1/sqrt(2)`` is eq. 12 as printed. Measured on WindNav (64 trajectories of 25 random steps): with the
+            printed weight the posterior collapses (the KL costs more than the winds' squared error, at most
+            0.05^2 a step) and ``W z`` misses the wind by about its own size; with ``noise_std = 0.01`` the loss
+            falls below what any wind-agnostic model reaches (0.005 against 0.02 after 1000 Adam steps), while the
+            wind read off ``W z`` is still off by about half its size at that budget.
+    """
+
+    def __init__(
+        self,
+        state_dim: int = 2,
+        action_dim: int = 2,
+        latent_dim: int = 16,
+        hidden: tuple[int, ...] = (256, 256, 256),
+        noise_std: float = 2**-0.5,
+    ) -> None:
+        super().__init__()
+        if not noise_std > 0:
+            raise ValueError(f"noise_std must be > 0, got {noise_std!r}")
+        self.latent_dim, self.noise_std = latent_dim, float(noise_std)
+        self.encoder = _TrajectoryEncoder(state_dim + action_dim, latent_dim, hidden[0])
+        self.dynamics = mlp([state_dim + action_dim, *hidden, state_dim])  # p_dyn_omega(s, a)
+        self.W = nn.Linear(latent_dim, state_dim, bias=False)  # W_omega
+
+    def encode(self, states: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mu, log_var)`` of ``q_psi(z | (s_t, a_t)_{t=1..T})`` for ``(B, T, d)`` and ``(B, T, A)``."""
+        return self.encoder(torch.cat([states, actions], dim=-1))
+
+    def predict(self, states: torch.Tensor, actions: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """Next states ``p_dyn(s, a) + W z``, ``(B, T, d)``, for a latent ``z`` of shape ``(B, latent_dim)``."""
+        return self.dynamics(torch.cat([states, actions], dim=-1)) + self.W(z).unsqueeze(-2)
+
+    def loss(self, states: torch.Tensor, actions: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Eq. 12: ``sum_{t<T} ||p_dyn(s_t, a_t) + W z - s_{t+1}||^2 + KL(q_psi || N(0, I))``, mean over the batch.
+
+        Args:
+            states: ``(B, T, d)``; actions: ``(B, T, A)`` (``actions[:, t]`` taken in ``states[:, t]``).
+        """
+        mu, log_var = self.encode(states, actions)
+        predicted = self.predict(states[:, :-1], actions[:, :-1], _sample(mu, log_var))
+        dynamics = ((predicted - states[:, 1:]) ** 2).sum(-1).sum(-1).mean()
+        kl = gaussian_kl(mu, log_var).mean()
+        return {"loss": dynamics / (2 * self.noise_std**2) + kl, "dynamics": dynamics, "kl": kl}
+
+
+class VanillaRewardVAE(nn.Module):
+    """The unstructured reward model of the Fig. 8 ablation: ``z ~ q_psi(z | (s_t, r_t)_t)`` (a GRU encoder) and
+    ``r_hat(s, z) = sigmoid(MLP([s, z]))``, trained on ``sum_t (r_hat - r_t)^2 + KL``."""
+
+    def __init__(self, state_dim: int = 2, latent_dim: int = 16, hidden: tuple[int, ...] = (256, 256, 256)) -> None:
+        super().__init__()
+        self.latent_dim = latent_dim
+        self.encoder = _TrajectoryEncoder(state_dim + 1, latent_dim, hidden[0])
+        self.decoder = mlp([state_dim + latent_dim, *hidden, 1])
+
+    def encode(self, states: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mu, log_var)`` of ``q_psi(z | (s_t, r_t)_t)`` for ``(B, T, d)`` and ``(B, T)``."""
+        return self.encoder(torch.cat([states, rewards.unsqueeze(-1)], dim=-1))
+
+    def reward(self, states: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """``r_hat(s, z)`` for states ``(B, T, d)`` and ``z`` ``(B, latent_dim)``, shape ``(B, T)``."""
+        z = z.unsqueeze(-2).expand(*states.shape[:-1], z.shape[-1])
+        return torch.sigmoid(self.decoder(torch.cat([states, z], dim=-1))).squeeze(-1)
+
+    def loss(self, states: torch.Tensor, rewards: torch.Tensor) -> dict[str, torch.Tensor]:
+        """``sum_t (r_hat(s_t, z) - r_t)^2 + KL(q_psi || N(0, I))``, mean over the batch."""
+        mu, log_var = self.encode(states, rewards)
+        reward = ((self.reward(states, _sample(mu, log_var)) - rewards) ** 2).sum(-1).mean()
+        kl = gaussian_kl(mu, log_var).mean()
+        return {"loss": reward + kl, "reward": reward, "kl": kl}

@@ -6,7 +6,7 @@ import pytest
 import torch
 
 import shiftbench
-from diametr.task_models import StructuredRewardVAE, mean_rewarded_state
+from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE, mean_rewarded_state
 
 
 def oracle_trajectories(n=64, seed=0):
@@ -63,3 +63,50 @@ def test_vae_refuses_bad_input():
         StructuredRewardVAE(mask=torch.ones(3))
     with pytest.raises(ValueError, match="at least one trajectory with a reward"):
         StructuredRewardVAE(hidden=(8,)).loss(torch.zeros(2, 5, 2), torch.zeros(2, 5))
+
+
+def wind_trajectories(n=64, steps=25, seed=0):
+    """WindNav positions under random actions: ``s' = s + 0.2 a + w`` with winds of the train split."""
+    s = shiftbench.suite("WindNav-OOS")
+    rng = np.random.default_rng(seed)
+    winds = s.train.sample(rng, n)
+    actions = rng.uniform(-1, 1, (n, steps, 2)).astype(np.float32)
+    envs = gym.make_vec(s.env_id, num_envs=n, vectorization_mode="vector_entry_point", meta_episode=False)
+    obs, _ = envs.reset(seed=seed, options={"task": winds})
+    states = np.zeros((n, steps, 2), np.float32)
+    for t in range(steps):
+        states[:, t] = obs
+        obs, *_ = envs.step(actions[:, t])
+    return torch.from_numpy(states), torch.from_numpy(actions), winds
+
+
+def test_dynamics_vae_uses_its_latent_for_the_wind():
+    """The loss falls below what any wind-agnostic model can reach (``sum_t ||w - E w||^2``): only a latent that
+    carries each trajectory's wind gets there."""
+    torch.manual_seed(0)
+    states, actions, winds = wind_trajectories()
+    wind_agnostic = (states.shape[1] - 1) * float(((winds - winds.mean(axis=0)) ** 2).sum(-1).mean())
+    vae = StructuredDynamicsVAE(hidden=(64, 64), noise_std=0.01)  # see the class docstring
+    optimiser = torch.optim.Adam(vae.parameters(), lr=3e-3)
+    for _ in range(1000):
+        loss = vae.loss(states, actions)
+        optimiser.zero_grad()
+        loss["loss"].backward()
+        optimiser.step()
+    assert float(loss["dynamics"].detach()) < 0.5 * wind_agnostic
+    with pytest.raises(ValueError, match="noise_std must be > 0"):
+        StructuredDynamicsVAE(noise_std=0.0)
+
+
+def test_vanilla_vae_losses_fall():
+    torch.manual_seed(0)
+    states, rewards, _ = oracle_trajectories()
+    vae = VanillaRewardVAE(hidden=(32, 32))
+    optimiser = torch.optim.Adam(vae.parameters(), lr=3e-3)
+    first = float(vae.loss(states, rewards)["reward"].detach())
+    for _ in range(150):
+        loss = vae.loss(states, rewards)
+        optimiser.zero_grad()
+        loss["loss"].backward()
+        optimiser.step()
+    assert float(loss["reward"].detach()) < 0.5 * first
