@@ -68,31 +68,34 @@ def _split_list(value: str) -> str | list[str]:
     return "all" if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
 
 
-def _score(args: argparse.Namespace) -> int:
-    from baselines.rl2.train import RunError
-    from leaderboard.protocol import score_run
-
+def _write_records(command: str, write) -> int:
+    """Run ``write()`` (which returns record paths) and print them; a refusal becomes exit status 2."""
     try:
-        paths = score_run(args.run_dir, args.results, splits=args.splits, adapt=args.adapt, force=args.force)
-    except (RunError, ValueError) as e:
-        print(f"shiftbench score: {e}", file=sys.stderr)
+        paths = write()
+    except ValueError as e:  # RunError and RecordError are ValueErrors too
+        print(f"shiftbench {command}: {e}", file=sys.stderr)
         return 2
     for path in paths:
         print(path)
     return 0
+
+
+def _score(args: argparse.Namespace) -> int:
+    from leaderboard.protocol import score_run
+
+    return _write_records(
+        "score",
+        lambda: score_run(args.run_dir, args.results, splits=args.splits, adapt=args.adapt, force=args.force),
+    )
 
 
 def _reference(args: argparse.Namespace) -> int:
     from leaderboard.protocol import score_reference
 
-    try:
-        paths = score_reference(args.name, args.suite, args.results, splits=args.splits, force=args.force)
-    except ValueError as e:
-        print(f"shiftbench reference: {e}", file=sys.stderr)
-        return 2
-    for path in paths:
-        print(path)
-    return 0
+    return _write_records(
+        "reference",
+        lambda: score_reference(args.name, args.suite, args.results, splits=args.splits, force=args.force),
+    )
 
 
 def _validate(args: argparse.Namespace) -> int:
