@@ -9,6 +9,17 @@ import shiftbench
 from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE, mean_rewarded_state
 
 
+def fit(vae, loss_of, steps, lr=3e-3):
+    """``steps`` Adam steps on ``loss_of(vae)["loss"]``; returns the last loss terms (detached floats)."""
+    optimiser = torch.optim.Adam(vae.parameters(), lr=lr)
+    for _ in range(steps):
+        loss = loss_of(vae)
+        optimiser.zero_grad()
+        loss["loss"].backward()
+        optimiser.step()
+    return {key: float(value.detach()) for key, value in loss.items()}
+
+
 def oracle_trajectories(n=64, seed=0):
     """Positions and rewards of PointNav inner episodes that head for the target and stay (the plain env)."""
     s = shiftbench.suite("PointNav-OOS")
@@ -37,13 +48,8 @@ def test_vae_losses_fall_and_the_decoded_reward_lands_on_the_target():
     # sigma starts at 0.15 (the goal radius is 0.2): from Table 3's log sigma = -5 (sigma = 0.0067) the reward
     # term stays at its initial value here (measured: 59.5 after 600 steps; see the class docstring)
     vae = StructuredRewardVAE(hidden=(64, 64), init_log_sigma=np.log(0.15))
-    optimiser = torch.optim.Adam(vae.parameters(), lr=3e-3)
     first = {k: float(v.detach()) for k, v in vae.loss(states, rewards).items()}
-    for _ in range(300):
-        loss = vae.loss(states, rewards)
-        optimiser.zero_grad()
-        loss["loss"].backward()
-        optimiser.step()
+    fit(vae, lambda m: m.loss(states, rewards), 300)
     last = {k: float(v.detach()) for k, v in vae.loss(states, rewards).items()}
     assert last["reconstruction"] < 0.1 * first["reconstruction"]
     assert last["reward"] < 0.5 * first["reward"]
@@ -87,13 +93,8 @@ def test_dynamics_vae_uses_its_latent_for_the_wind():
     states, actions, winds = wind_trajectories()
     wind_agnostic = (states.shape[1] - 1) * float(((winds - winds.mean(axis=0)) ** 2).sum(-1).mean())
     vae = StructuredDynamicsVAE(hidden=(64, 64), noise_std=0.01)  # see the class docstring
-    optimiser = torch.optim.Adam(vae.parameters(), lr=3e-3)
-    for _ in range(1000):
-        loss = vae.loss(states, actions)
-        optimiser.zero_grad()
-        loss["loss"].backward()
-        optimiser.step()
-    assert float(loss["dynamics"].detach()) < 0.5 * wind_agnostic
+    last = fit(vae, lambda m: m.loss(states, actions), 1000)
+    assert last["dynamics"] < 0.5 * wind_agnostic
     with pytest.raises(ValueError, match="noise_std must be > 0"):
         StructuredDynamicsVAE(noise_std=0.0)
 
@@ -102,11 +103,5 @@ def test_vanilla_vae_losses_fall():
     torch.manual_seed(0)
     states, rewards, _ = oracle_trajectories()
     vae = VanillaRewardVAE(hidden=(32, 32))
-    optimiser = torch.optim.Adam(vae.parameters(), lr=3e-3)
     first = float(vae.loss(states, rewards)["reward"].detach())
-    for _ in range(150):
-        loss = vae.loss(states, rewards)
-        optimiser.zero_grad()
-        loss["loss"].backward()
-        optimiser.step()
-    assert float(loss["reward"].detach()) < 0.5 * first
+    assert fit(vae, lambda m: m.loss(states, rewards), 150)["reward"] < 0.5 * first
