@@ -1,8 +1,12 @@
 """Result records: one JSON file per (suite, split, method, seed), versioned, written atomically, never overwritten.
 
-A record holds the raw per-meta-episode scores (eq. 14) and successes on the split's held-out tasks, the
-adaptation curve when the method adapted at test time, and provenance (code and package versions, time, run).
-Summaries are recomputed from the raw scores whenever a record is read.
+A record holds the raw per-meta-episode scores (eq. 14) and successes on the split's held-out tasks (in the
+order of ``Suite.heldout_tasks(split)``), the adaptation curve when the method adapted at test time, what a
+test-time selector did when the method is a family (DiAMetR(Adapt)), and provenance (code and package versions,
+time, run). Summaries are recomputed from the raw scores whenever a record is read.
+
+Schema history: 1 (the RL2 issue); 2 adds ``selection``. Records of schema 1 are read and upgraded
+(``selection: null``); new records are always written in the current schema.
 """
 
 from __future__ import annotations
@@ -23,17 +27,21 @@ import shiftbench
 
 __all__ = [
     "FIELDS",
+    "READABLE_VERSIONS",
     "SCHEMA_VERSION",
     "RecordError",
     "make_record",
     "read_record",
+    "read_store",
     "record_name",
     "validate_files",
     "validate_record",
     "write_record",
 ]
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
+#: Every schema version this reader knows.
+READABLE_VERSIONS = (1, 2)
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
 
 
@@ -70,10 +78,15 @@ def make_record(
     budget: str,
     adaptation_curve: list[float] | None = None,
     adaptation_budget: tuple[int, int] | None = None,
+    selection: dict[str, Any] | None = None,
     run: str | None = None,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """A schema-``SCHEMA_VERSION`` record of one method's meta-episodes on one split's held-out tasks (validated)."""
+    """A schema-``SCHEMA_VERSION`` record of one method's meta-episodes on one split's held-out tasks (validated).
+
+    ``selection``, for a family scored with a test-time selector: ``{"selector", "epsilons" (one per member, in
+    member order), "arms" (member of each adaptation meta-episode), "scores" (their eq. 14 scores), "chosen"}``.
+    """
     s = shiftbench.suite(suite)
     s.split(split)  # refuses a split the suite does not have
     scores = np.asarray(scores, dtype=np.float64)
@@ -95,6 +108,7 @@ def make_record(
             "meta_episodes_per_iteration": adaptation_budget[1],
             "curve": [float(v) for v in adaptation_curve],
         },
+        "selection": selection,
         "run": run,
         "code_version": shiftbench.__version__,
         "packages": _packages(),
@@ -131,7 +145,7 @@ def write_record(record: dict[str, Any], results_dir: str | os.PathLike, force: 
 
 _STR, _INT, _NUM, _BOOL = "a string", "an integer", "a number", "a boolean"
 
-#: Schema 1: field -> what it must be. ``None`` allowed where the description says "or null".
+#: Schema 2: field -> what it must be. ``None`` allowed where the description says "or null".
 FIELDS: dict[str, str] = {
     "schema_version": _INT,
     "suite": _STR,
@@ -144,12 +158,15 @@ FIELDS: dict[str, str] = {
     "inner_returns": "a list of lists of finite numbers",
     "summary": "an object with score_mean and success_rate",
     "adaptation": "an object with iterations, meta_episodes_per_iteration and curve, or null",
+    "selection": "an object with selector, epsilons, arms, scores and chosen, or null",
     "run": "a string or null",
     "code_version": _STR,
     "packages": "an object of strings",
     "created": "an ISO-8601 time string",
     "extra": "an object",
 }
+#: The fields of each readable schema version.
+_FIELDS_OF = {1: [f for f in FIELDS if f != "selection"], 2: list(FIELDS)}
 
 
 def _is(value: Any, kind: str) -> bool:
@@ -167,11 +184,12 @@ def _numbers(value: Any) -> bool:
 
 
 def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
-    """``record`` if it is a valid schema-1 record, else a :class:`RecordError` naming the field.
+    """``record`` if it is a valid record, else a :class:`RecordError` naming the field.
 
     Checks the fields (none missing, none extra), their types, the schema version, that the suite and split
     exist, that the per-meta-episode arrays agree in length (and ``inner_returns`` has the suite's ``k``
-    columns), and that the stored summary equals the one recomputed from the raw scores.
+    columns), that the stored summary equals the one recomputed from the raw scores, and that a selection's
+    arms and chosen member exist. A schema-1 record comes back upgraded to the current schema (a new dict).
     """
 
     def fail(field: str, message: str) -> RecordError:
@@ -179,17 +197,17 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
 
     if not isinstance(record, dict):
         raise RecordError(f"{where}: a record must be a JSON object, got {type(record).__name__}")
-    if record.get("schema_version") != SCHEMA_VERSION:
-        raise fail(
-            "schema_version",
-            f"must be {SCHEMA_VERSION} (the only version this reader knows), got {record.get('schema_version')!r}",
-        )
-    missing = [f for f in FIELDS if f not in record]
+    version = record.get("schema_version")
+    if not _is(version, _INT) or version not in READABLE_VERSIONS:
+        known = ", ".join(map(str, READABLE_VERSIONS))
+        raise fail("schema_version", f"must be one of {known} (the versions this reader knows), got {version!r}")
+    fields = _FIELDS_OF[version]
+    missing = [f for f in fields if f not in record]
     if missing:
         raise fail(missing[0], "is missing" + (f" (also missing: {', '.join(missing[1:])})" if missing[1:] else ""))
-    extra = [f for f in record if f not in FIELDS]
+    extra = [f for f in record if f not in fields]
     if extra:
-        raise fail(extra[0], f"is not a field of schema {SCHEMA_VERSION} (allowed: {', '.join(FIELDS)})")
+        raise fail(extra[0], f"is not a field of schema {version} (allowed: {', '.join(fields)})")
     for field in ("suite", "split", "method", "budget", "code_version", "created"):
         if not _is(record[field], _STR):
             raise fail(field, f"must be {FIELDS[field]}, got {record[field]!r}")
@@ -250,7 +268,29 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
             raise fail("adaptation", "iterations and meta_episodes_per_iteration must be integers")
         if not _numbers(adaptation["curve"]) or len(adaptation["curve"]) != adaptation["iterations"]:
             raise fail("adaptation", "curve must hold one finite number per iteration")
+    if version == 1:
+        return {**record, "schema_version": SCHEMA_VERSION, "selection": None}
+    if record["selection"] is not None:
+        _validate_selection(record["selection"], fail)
     return record
+
+
+def _validate_selection(selection: Any, fail) -> None:
+    keys = {"selector", "epsilons", "arms", "scores", "chosen"}
+    if not isinstance(selection, dict) or set(selection) != keys:
+        raise fail("selection", f"must be {FIELDS['selection']}")
+    if not _is(selection["selector"], _STR):
+        raise fail("selection", "selector must be a string")
+    epsilons, arms = selection["epsilons"], selection["arms"]
+    if not _numbers(epsilons) or not epsilons or any(e < 0 for e in epsilons):
+        raise fail("selection", "epsilons must be a non-empty list of finite numbers >= 0, one per member")
+    members = range(len(epsilons))
+    if not isinstance(arms, list) or not all(_is(a, _INT) and a in members for a in arms):
+        raise fail("selection", f"arms must be a list of member indices in 0..{len(epsilons) - 1}")
+    if not _numbers(selection["scores"]) or len(selection["scores"]) != len(arms):
+        raise fail("selection", f"scores must hold one finite number per arm pulled ({len(arms)})")
+    if not _is(selection["chosen"], _INT) or selection["chosen"] not in members:
+        raise fail("selection", f"chosen must be a member index in 0..{len(epsilons) - 1}")
 
 
 def read_record(path: str | os.PathLike) -> dict[str, Any]:
@@ -263,24 +303,41 @@ def read_record(path: str | os.PathLike) -> dict[str, Any]:
     return validate_record(record, where=path.name)
 
 
+def _key(record: dict[str, Any]) -> tuple[str, str, str, int]:
+    return record["suite"], record["split"], record["method"], record["seed"]
+
+
+def read_store(store: str | os.PathLike) -> list[dict[str, Any]]:
+    """Every record of a results directory (``*.json``), validated; the first invalid file stops it, named."""
+    store = pathlib.Path(store)
+    if not store.is_dir():
+        raise RecordError(f"results directory {store} does not exist")
+    return [read_record(path) for path in sorted(store.glob("*.json"))]
+
+
 def validate_files(paths: list[str | os.PathLike], store: str | os.PathLike | None = None) -> list[str]:
     """Problems of the record files ``paths`` (empty when all are valid), one line each.
 
-    With ``store``, a record whose (suite, split, method, seed) is already in the store is refused as a duplicate.
+    With ``store``, a record whose (suite, split, method, seed) is already in the store is refused as a duplicate,
+    whatever its file is called.
     """
     problems, seen = [], set()
-    existing = set() if store is None else {p.name for p in pathlib.Path(store).glob("*.json")}
+    existing = {} if store is None else {_key(r): name for r, name in _named(read_store(store))}
     for path in map(pathlib.Path, paths):
         try:
             record = read_record(path)
         except RecordError as e:
             problems.append(str(e))
             continue
-        name = record_name(record["suite"], record["split"], record["method"], record["seed"])
-        key = f"({record['suite']}, {record['split']}, {record['method']}, seed {record['seed']})"
-        if name in existing:
-            problems.append(f"{path.name}: a record of {key} is already in the store ({name})")
-        elif name in seen:
-            problems.append(f"{path.name}: a record of {key} appears twice in these files")
-        seen.add(name)
+        key = _key(record)
+        what = f"({key[0]}, {key[1]}, {key[2]}, seed {key[3]})"
+        if key in existing:
+            problems.append(f"{path.name}: a record of {what} is already in the store ({existing[key]})")
+        elif key in seen:
+            problems.append(f"{path.name}: a record of {what} appears twice in these files")
+        seen.add(key)
     return problems
+
+
+def _named(records: list[dict[str, Any]]):
+    return [(r, record_name(*_key(r))) for r in records]

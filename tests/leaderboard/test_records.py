@@ -35,6 +35,43 @@ def test_a_made_record_is_valid_and_round_trips(record, tmp_path):
     assert validate_files([path]) == []
 
 
+def selection(**changes):
+    return {
+        "selector": "thompson",
+        "epsilons": [0.0, 0.4, 0.8],
+        "arms": [0, 1, 2],
+        "scores": [1.0, 2.0, 0.5],
+        "chosen": 1,
+        **changes,
+    }
+
+
+def test_a_family_record_keeps_what_the_selector_did(tmp_path):
+    rec = make_record(
+        suite="PointNav-OOS",
+        split="test-3",
+        method="diametr-adapt",
+        seed=0,
+        scores=[1.0, 2.0],
+        successes=[True, False],
+        inner_returns=[[1.0, 1.0], [2.0, 2.0]],
+        budget="smoke",
+        selection=selection(),
+    )
+    assert read_record(write_record(rec, tmp_path))["selection"]["chosen"] == 1
+
+
+def test_a_schema_1_record_is_read_and_upgraded(record, tmp_path):
+    old = {k: v for k, v in record.items() if k != "selection"} | {"schema_version": 1}
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(old))
+    upgraded = read_record(path)
+    assert upgraded["schema_version"] == 2 and upgraded["selection"] is None
+    assert upgraded["scores"] == record["scores"]
+    with pytest.raises(RecordError, match="field 'selection' is not a field of schema 1"):
+        validate_record(old | {"selection": None})
+
+
 def mutated(record, change):
     bad = copy.deepcopy(record)
     change(bad)
@@ -45,8 +82,10 @@ def mutated(record, change):
     ("change", "message"),
     [
         (lambda r: r.pop("scores"), "field 'scores' is missing"),
-        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 1"),
-        (lambda r: r.update(schema_version=2), "field 'schema_version' must be 1 .* got 2"),
+        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 2"),
+        (lambda r: r.update(schema_version=3), "field 'schema_version' must be one of 1, 2 .* got 3"),
+        (lambda r: r.update(schema_version="2"), "field 'schema_version' must be one of 1, 2 .* got '2'"),
+        (lambda r: r.pop("selection"), "field 'selection' is missing"),
         (lambda r: r.update(seed="1"), "field 'seed' must be an integer, got '1'"),
         (lambda r: r.update(suite=3), "field 'suite' must be a string"),
         (lambda r: r["scores"].__setitem__(0, "high"), "field 'scores' must be a list of finite numbers"),
@@ -62,6 +101,12 @@ def mutated(record, change):
         (lambda r: r.update(created="yesterday"), "field 'created' must be an ISO-8601 time string"),
         (lambda r: r["adaptation"].update(curve=[1.0]), "field 'adaptation' curve must hold one finite number"),
         (lambda r: r.update(packages=[]), "field 'packages' must be an object of strings"),
+        (lambda r: r.update(selection={"selector": "thompson"}), "field 'selection' must be an object with"),
+        (lambda r: r.update(selection=selection(arms=[0, 3])), "field 'selection' arms must be a list of member"),
+        (lambda r: r.update(selection=selection(epsilons=[])), "field 'selection' epsilons must be a non-empty"),
+        (lambda r: r.update(selection=selection(epsilons=[0.0, -0.1, 0.2])), "epsilons must be .* >= 0"),
+        (lambda r: r.update(selection=selection(scores=[1.0])), "field 'selection' scores must hold one finite"),
+        (lambda r: r.update(selection=selection(chosen=3)), "field 'selection' chosen must be a member index"),
     ],
 )
 def test_the_validator_refuses_naming_the_field(record, change, message):
@@ -78,6 +123,9 @@ def test_files_that_are_not_records_and_duplicates_are_refused(record, tmp_path)
     (incoming / "list.json").write_text("[1, 2]")
     problems = validate_files([path, incoming / "broken.json", incoming / "list.json"], store=store)
     assert "is already in the store (PointNav-OOS__test-2__my-agent__seed1.json)" in problems[0]
+    renamed = incoming / "renamed.json"  # a duplicate is found by what it records, not by its file name
+    renamed.write_text(path.read_text())
+    assert "already in the store" in validate_files([renamed], store=store)[0]
     assert problems[1].startswith("broken.json: not a readable JSON file")
     assert problems[2] == "list.json: a record must be a JSON object, got list"
     (twice,) = validate_files([path, path])  # the same record twice in one submission
