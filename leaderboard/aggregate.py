@@ -1,0 +1,292 @@
+"""Aggregation of a results store with rliable: mean and IQM over seeds, stratified-bootstrap intervals, P(improve).
+
+For one (suite, split, method) the score matrix is ``(n_seeds, n_tasks)``: entry ``[i, j]`` is the eq. 14 score
+of seed ``i`` on held-out task ``j`` (records keep scores in the order of ``Suite.heldout_tasks(split)``, so
+column ``j`` is the same target for every seed and every method). rliable's stratified bootstrap resamples seeds
+within each task: the held-out tasks are fixed by the benchmark, the seeds are the sample. The intervals are
+therefore about seed-to-seed variation; with one seed they have zero width (reported, never hidden: ``n_seeds``).
+
+- ``mean``: mean over seeds and tasks; ``iqm``: the 25%-trimmed mean of all ``n_seeds * n_tasks`` scores
+  (rliable's ``aggregate_iqm``); ``success``: the mean success rate.
+- ``p_improve``: rliable's probability of improvement of the method over a baseline (default RL2) on the same
+  split: the mean over tasks of ``P(X > Y) + P(X = Y) / 2`` over pairs of seeds.
+
+Every bootstrap draws from its own ``numpy.random.RandomState`` seeded by ``seed`` and the group's name, so a
+result does not depend on which other records are in the store, and the same call gives the same numbers.
+"""
+
+from __future__ import annotations
+
+import warnings
+import zlib
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from rliable import library as rly
+from rliable import metrics
+
+import shiftbench
+
+__all__ = [
+    "BASELINE",
+    "aggregate",
+    "aggregate_overall",
+    "grouped",
+    "interval",
+    "normalized_matrix",
+    "probability_of_improvement",
+    "records_frame",
+    "score_matrix",
+]
+
+#: The method every other is compared with (``p_improve``): RL2 is DiAMetR's epsilon = 0 member.
+BASELINE = "rl2-sac"
+
+
+def records_frame(records: Iterable[Mapping[str, Any]]) -> pd.DataFrame:
+    """One row per record: suite, split, method, seed, score_mean, success_rate, n_tasks, budget, provenance."""
+    rows = [
+        {
+            "suite": r["suite"],
+            "split": r["split"],
+            "method": r["method"],
+            "seed": r["seed"],
+            "score_mean": float(np.mean(r["scores"])),
+            "success_rate": float(np.mean(r["successes"])),
+            "n_tasks": len(r["scores"]),
+            "budget": r["budget"],
+            "code_version": r["code_version"],
+            "created": r["created"],
+        }
+        for r in records
+    ]
+    columns = ["suite", "split", "method", "seed", "score_mean", "success_rate", "n_tasks", "budget"]
+    return pd.DataFrame(rows, columns=[*columns, "code_version", "created"])
+
+
+def grouped(records: Iterable[Mapping[str, Any]]) -> dict[tuple[str, str, str], list[Mapping[str, Any]]]:
+    """Records by (suite, split, method), each group sorted by seed."""
+    groups: dict[tuple[str, str, str], list[Mapping[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["suite"], r["split"], r["method"]), []).append(r)
+    return {key: sorted(group, key=lambda r: r["seed"]) for key, group in sorted(groups.items())}
+
+
+def score_matrix(group: list[Mapping[str, Any]], field: str = "scores") -> np.ndarray:
+    """The ``(n_seeds, n_tasks)`` matrix of one group's records (``field``: ``"scores"`` or ``"successes"``).
+
+    Raises:
+        ValueError: the records do not all hold the same number of held-out tasks, or one seed appears twice.
+    """
+    seeds = [r["seed"] for r in group]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"{_where(group)}: seed appears twice: {seeds}")
+    lengths = {len(r[field]) for r in group}
+    if len(lengths) != 1:
+        raise ValueError(
+            f"{_where(group)}: records hold different numbers of held-out tasks {sorted(lengths)}; "
+            "the seeds of one method must be scored on the same tasks"
+        )
+    return np.asarray([r[field] for r in group], dtype=np.float64)
+
+
+def _where(group: list[Mapping[str, Any]]) -> str:
+    r = group[0]
+    return f"({r['suite']}, {r['split']}, {r['method']})"
+
+
+def _random_state(seed: int, *names: str) -> np.random.RandomState:
+    return np.random.RandomState((seed * 1_000_003 + zlib.crc32("/".join(names).encode())) % 2**32)
+
+
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
+    """rliable's ``metrics.probability_of_improvement``, vectorised (same value; about 400x faster on 100 tasks).
+
+    Args:
+        x: ``(n_x, n_tasks)`` scores of method X; y: ``(n_y, n_tasks)`` of method Y.
+
+    Returns:
+        ``mean_j [P(X_j > Y_j) + P(X_j = Y_j) / 2]`` over pairs of runs (the Mann-Whitney U of task ``j`` over
+        ``n_x * n_y``), averaged over tasks.
+    """
+    diff = x[:, None, :] - y[None, :, :]
+    return float(((diff > 0) + 0.5 * (diff == 0)).mean())
+
+
+def _mean_iqm(scores: np.ndarray) -> np.ndarray:
+    return np.array([metrics.aggregate_mean(scores), metrics.aggregate_iqm(scores)])
+
+
+def interval(
+    matrices: np.ndarray | list[np.ndarray],
+    func,
+    reps: int,
+    seed: int,
+    *names: str,
+    confidence: float = 0.95,
+) -> tuple[np.ndarray, np.ndarray]:
+    """rliable's stratified-bootstrap percentile interval of ``func`` on ``matrices`` (one or several arrays).
+
+    Returns:
+        point ``(m,)`` and interval ``(2, m)`` (low, high), for a ``func`` that returns ``(m,)``.
+    """
+    with warnings.catch_warnings():  # arch deprecates random_state, which rliable still passes
+        warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
+        point, bounds = rly.get_interval_estimates(
+            {"x": matrices},
+            func,
+            reps=reps,
+            confidence_interval_size=confidence,
+            random_state=_random_state(seed, *names),
+        )
+    return np.asarray(point["x"]), np.asarray(bounds["x"]).reshape(2, -1)
+
+
+def aggregate(
+    records: Iterable[Mapping[str, Any]],
+    reps: int = 2000,
+    seed: int = 0,
+    baseline: str = BASELINE,
+    confidence: float = 0.95,
+) -> pd.DataFrame:
+    """Mean, IQM and P(improve over ``baseline``) per (suite, split, method), with bootstrap intervals.
+
+    Args:
+        records: validated records (e.g. :func:`leaderboard.records.read_store`).
+        reps: bootstrap replications per interval.
+        seed: seeds every bootstrap (see the module docstring).
+        baseline: the method ``p_improve`` compares with; NaN where the split has no record of it.
+        confidence: coverage of the intervals.
+
+    Returns:
+        One row per group: suite, split, split_index (position in the suite's shift order), method, n_seeds,
+        seeds, mean, mean_low, mean_high, iqm, iqm_low, iqm_high, success, p_improve, p_improve_low,
+        p_improve_high.
+    """
+    if not isinstance(reps, int) or reps < 1:
+        raise ValueError(f"reps must be a positive integer, got {reps!r}")
+    if not 0 < confidence < 1:
+        raise ValueError(f"confidence must lie in (0, 1), got {confidence!r}")
+    groups = grouped(records)
+    rows = []
+    for (suite, split, method), group in groups.items():
+        scores = score_matrix(group)
+        (mean, iqm), bounds = interval(scores, _mean_iqm, reps, seed, suite, split, method, confidence=confidence)
+        row = {
+            "suite": suite,
+            "split": split,
+            "split_index": shiftbench.suite(suite).split_names.index(split),
+            "method": method,
+            "n_seeds": len(group),
+            "seeds": ",".join(str(r["seed"]) for r in group),
+            "mean": mean,
+            "mean_low": bounds[0, 0],
+            "mean_high": bounds[1, 0],
+            "iqm": iqm,
+            "iqm_low": bounds[0, 1],
+            "iqm_high": bounds[1, 1],
+            "success": float(score_matrix(group, "successes").mean()),
+            "p_improve": np.nan,
+            "p_improve_low": np.nan,
+            "p_improve_high": np.nan,
+        }
+        base = groups.get((suite, split, baseline))
+        if base is not None and method != baseline:
+            y = score_matrix(base)
+            if y.shape[1] == scores.shape[1]:
+                (p,), pb = interval(
+                    [scores, y],
+                    lambda x, y: np.array([probability_of_improvement(x, y)]),
+                    reps,
+                    seed,
+                    suite,
+                    split,
+                    method,
+                    baseline,
+                    confidence=confidence,
+                )
+                row.update(p_improve=p, p_improve_low=pb[0, 0], p_improve_high=pb[1, 0])
+        rows.append(row)
+    frame = pd.DataFrame(rows)
+    if frame.empty:
+        return frame
+    return frame.sort_values(["suite", "split_index", "method"], ignore_index=True)
+
+
+def normalized_matrix(
+    groups: Mapping[tuple[str, str, str], list[Mapping[str, Any]]],
+    method: str,
+    split: str,
+    suites: list[str],
+    reference: str = "oracle",
+) -> np.ndarray | None:
+    """One method's scores on ``split`` in ``suites`` as fractions of the ``reference``'s mean there.
+
+    Returns:
+        The ``(n_common_seeds, total_tasks)`` matrix (the seeds the method has in every one of ``suites``, the
+        suites' tasks side by side), or ``None`` when the method misses a suite or no seed is common to all.
+    """
+    if not suites or any((s, split, method) not in groups for s in suites):
+        return None
+    common = set.intersection(*({r["seed"] for r in groups[(s, split, method)]} for s in suites))
+    if not common:
+        return None
+    blocks = []
+    for s in suites:
+        scale = float(score_matrix(groups[(s, split, reference)]).mean())
+        if scale <= 0:
+            raise ValueError(f"({s}, {split}, {reference}) scores {scale} on average: cannot normalise by it")
+        chosen = [r for r in groups[(s, split, method)] if r["seed"] in common]
+        blocks.append(score_matrix(chosen) / scale)
+    return np.concatenate(blocks, axis=1)
+
+
+def aggregate_overall(
+    records: Iterable[Mapping[str, Any]],
+    reps: int = 2000,
+    seed: int = 0,
+    reference: str = "oracle",
+    confidence: float = 0.95,
+) -> pd.DataFrame:
+    """Across suites, per (split, method): IQM and mean of oracle-normalised scores (:func:`normalized_matrix`).
+
+    Scores of different suites are on different scales (PointNav ~60, WindNav ~22 per meta-episode); each
+    suite's scores are divided by the ``reference``'s mean on the same split, so 1 is the ceiling. A split's
+    row set covers the suites that have a ``reference`` record on it, and only the methods scored on every one
+    of them (so all rows of a split average over the same suites); the reference itself is left out (it is 1
+    by construction).
+
+    Returns:
+        One row per (split, method): split, split_index, method, n_seeds, suites, mean, mean_low, mean_high, iqm,
+        iqm_low, iqm_high. Empty when no suite has a reference record.
+    """
+    groups = grouped(records)
+    order = {}
+    for suite, split, _ in groups:
+        order.setdefault(split, shiftbench.suite(suite).split_names.index(split))
+    rows = []
+    for split in sorted(order, key=order.get):
+        suites = sorted(s for (s, sp, m) in groups if sp == split and m == reference)
+        for method in sorted({m for (_, sp, m) in groups if sp == split and m != reference}):
+            matrix = normalized_matrix(groups, method, split, suites, reference)
+            if matrix is None:
+                continue
+            (mean, iqm), b = interval(matrix, _mean_iqm, reps, seed, "overall", split, method, confidence=confidence)
+            rows.append(
+                {
+                    "split": split,
+                    "split_index": order[split],
+                    "method": method,
+                    "n_seeds": matrix.shape[0],
+                    "suites": ",".join(suites),
+                    "mean": mean,
+                    "mean_low": b[0, 0],
+                    "mean_high": b[1, 0],
+                    "iqm": iqm,
+                    "iqm_low": b[0, 1],
+                    "iqm_high": b[1, 1],
+                }
+            )
+    return pd.DataFrame(rows)
