@@ -132,15 +132,19 @@ def interval(
     Returns:
         point ``(m,)`` and interval ``(2, m)`` (low, high), for a ``func`` that returns ``(m,)``.
     """
-    with warnings.catch_warnings():  # arch deprecates random_state, which rliable still passes
-        warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
-        point, bounds = rly.get_interval_estimates(
-            {"x": matrices},
-            func,
-            reps=reps,
-            confidence_interval_size=confidence,
-            random_state=_random_state(seed, *names),
-        )
+    state = _random_state(seed, *names)
+    # rliable 1.2's StratifiedBootstrap draws its indices from NumPy's global generator, whatever random_state
+    # says: seed the global generator for the call and put its state back after.
+    saved = np.random.get_state()
+    np.random.set_state(state.get_state())
+    try:
+        with warnings.catch_warnings():  # arch deprecates random_state, which rliable still passes
+            warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
+            point, bounds = rly.get_interval_estimates(
+                {"x": matrices}, func, reps=reps, confidence_interval_size=confidence, random_state=state
+            )
+    finally:
+        np.random.set_state(saved)
     return np.asarray(point["x"]), np.asarray(bounds["x"]).reshape(2, -1)
 
 
