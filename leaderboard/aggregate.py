@@ -135,8 +135,8 @@ def interval(
     state = _random_state(seed, *names)
     # rliable 1.2's StratifiedBootstrap draws its indices from NumPy's global generator, whatever random_state
     # says: seed the global generator for the call and put its state back after.
-    saved = np.random.get_state()
-    np.random.set_state(state.get_state())
+    saved = np.random.get_state()  # noqa: NPY002 (the legacy global generator is what rliable uses)
+    np.random.set_state(state.get_state())  # noqa: NPY002
     try:
         with warnings.catch_warnings():  # arch deprecates random_state, which rliable still passes
             warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
@@ -144,7 +144,7 @@ def interval(
                 {"x": matrices}, func, reps=reps, confidence_interval_size=confidence, random_state=state
             )
     finally:
-        np.random.set_state(saved)
+        np.random.set_state(saved)  # noqa: NPY002
     return np.asarray(point["x"]), np.asarray(bounds["x"]).reshape(2, -1)
 
 

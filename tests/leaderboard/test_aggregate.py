@@ -70,11 +70,11 @@ def test_results_are_reproducible_and_independent_of_the_rest_of_the_store():
     assert first.equals(again)
     bigger = aggregate([*store, rec("z", 0, rng.uniform(0, 60, 20))], reps=300, seed=7)
     assert row(bigger, method="a").equals(row(first, method="a"))
-    np.random.seed(5)
-    expected = np.random.rand()
-    np.random.seed(5)
+    np.random.seed(5)  # noqa: NPY002 (the global generator is what is checked)
+    expected = np.random.rand()  # noqa: NPY002
+    np.random.seed(5)  # noqa: NPY002 (the global generator is what is checked)
     aggregate(store, reps=10)  # rliable draws from the global generator: its state is put back
-    assert np.random.rand() == expected
+    assert np.random.rand() == expected  # noqa: NPY002
     other = aggregate(store, reps=300, seed=8)
     assert row(other, method="a")["mean_low"] != row(first, method="a")["mean_low"]
 
