@@ -90,12 +90,15 @@ class MetaEpisodeResults:
         scores: ``(1/k) sum_i sum_t r_t`` (appendix eq. 14), ``(n,)``.
         successes: target reached in the last inner episode, ``(n,)`` bool.
         inner_returns: return of each inner episode, ``(n, k)``.
+        observations: with ``trace``, the meta-observation each copy acted on at every step, ``(k * H, n,
+            meta_obs_dim)`` (a copy's rows after its meta-episode ended are not kept: all copies run ``k * H``).
     """
 
     tasks: np.ndarray
     scores: np.ndarray
     successes: np.ndarray
     inner_returns: np.ndarray
+    observations: np.ndarray | None = None
 
 
 def _reset_with_tasks(envs: gym.vector.VectorEnv, tasks: np.ndarray, seed: int | None):
@@ -114,7 +117,7 @@ def _reset_with_tasks(envs: gym.vector.VectorEnv, tasks: np.ndarray, seed: int |
 
 
 def run_meta_episodes(
-    agent: Agent, envs: gym.vector.VectorEnv, tasks: np.ndarray, seed: int | None = None
+    agent: Agent, envs: gym.vector.VectorEnv, tasks: np.ndarray, seed: int | None = None, trace: bool = False
 ) -> MetaEpisodeResults:
     """Run one meta-episode per task, ``envs.num_envs == len(tasks)`` copies in parallel.
 
@@ -123,6 +126,7 @@ def run_meta_episodes(
         envs: a meta-episode vector env of the suite (native, sync or async), autoreset ``NextStep``.
         tasks: one task per copy, ``(num_envs, 2)``.
         seed: seeds the envs' own randomness (start states of the MuJoCo families).
+        trace: keep every observation (``MetaEpisodeResults.observations``), e.g. for visitation maps.
     """
     tasks = np.asarray(tasks, dtype=np.float64)
     if tasks.shape != (envs.num_envs, 2):
@@ -134,7 +138,10 @@ def run_meta_episodes(
     agent.reset(n)
     done = np.zeros(n, dtype=bool)
     scores, successes, inner_returns = np.zeros(n), np.zeros(n, dtype=bool), None
+    seen = []
     while not done.all():
+        if trace:
+            seen.append(np.array(obs, dtype=np.float32))
         obs, _, terminated, truncated, info = envs.step(agent.act(obs))
         finished = (terminated | truncated) & ~done
         if finished.any():
@@ -144,10 +151,10 @@ def run_meta_episodes(
             successes[finished] = info["success"][finished]
             inner_returns[finished] = info["inner_returns"][finished]
             done |= finished
-    return MetaEpisodeResults(tasks, scores, successes, inner_returns)
+    return MetaEpisodeResults(tasks, scores, successes, inner_returns, np.stack(seen) if trace else None)
 
 
-def run_heldout(agent: Agent, suite: str, split: str) -> MetaEpisodeResults:
+def run_heldout(agent: Agent, suite: str, split: str, trace: bool = False) -> MetaEpisodeResults:
     """One meta-episode of ``agent`` on each of ``split``'s held-out tasks, all in parallel (scoring)."""
     import shiftbench
 
@@ -156,6 +163,6 @@ def run_heldout(agent: Agent, suite: str, split: str) -> MetaEpisodeResults:
     mode = "vector_entry_point" if s.family.physics_entry_point else "async"
     envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode=mode, split=split)
     try:
-        return run_meta_episodes(agent, envs, tasks, seed=0)
+        return run_meta_episodes(agent, envs, tasks, seed=0, trace=trace)
     finally:
         envs.close()

@@ -16,8 +16,8 @@ import json
 import math
 import os
 import pathlib
-import re
 import tempfile
+import urllib.parse
 from importlib import metadata
 from typing import Any
 
@@ -42,7 +42,7 @@ __all__ = [
 SCHEMA_VERSION = 2
 #: Every schema version this reader knows.
 READABLE_VERSIONS = (1, 2)
-_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")
+_MAX_METHOD = 100
 
 
 class RecordError(ValueError):
@@ -50,10 +50,14 @@ class RecordError(ValueError):
 
 
 def record_name(suite: str, split: str, method: str, seed: int) -> str:
-    """The file name of a record: ``<suite>__<split>__<method>__seed<seed>.json``."""
-    if not _NAME.match(method):
-        raise RecordError(f"method must be letters, digits and _.+- (it names a file), got {method!r}")
-    return f"{suite}__{split}__{method}__seed{seed}.json"
+    """The file name of a record: ``<suite>__<split>__<method>__seed<seed>.json``.
+
+    A method is any name of 1 to 100 printable characters; in the file name it is percent-encoded (letters,
+    digits and ``_.-~`` stay as they are), so no name can leave the results directory or clash with another.
+    """
+    if not isinstance(method, str) or not 0 < len(method) <= _MAX_METHOD or not method.isprintable():
+        raise RecordError(f"method must be 1 to {_MAX_METHOD} printable characters, got {method!r}")
+    return f"{suite}__{split}__{urllib.parse.quote(method, safe='')}__seed{seed}.json"
 
 
 def _packages() -> dict[str, str]:

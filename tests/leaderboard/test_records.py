@@ -46,6 +46,13 @@ def selection(**changes):
     }
 
 
+def test_any_method_name_stays_inside_the_results_directory(record, tmp_path):
+    for method in ("../evil", "<script>alert(1)</script>", "a/b"):
+        path = write_record(record | {"method": method}, tmp_path / "results")
+        assert path.parent == tmp_path / "results" and read_record(path)["method"] == method
+    assert len(list((tmp_path / "results").iterdir())) == 3
+
+
 def test_a_family_record_keeps_what_the_selector_did(tmp_path):
     rec = make_record(
         suite="PointNav-OOS",
@@ -97,7 +104,8 @@ def mutated(record, change):
         (lambda r: r["summary"].update(success_rate=1.0), "field 'summary' success_rate = 1.0 disagrees"),
         (lambda r: r.update(split="test-9"), "field 'split' must be a split of PointNav-OOS"),
         (lambda r: r.update(suite="PointNav-XL"), "field 'suite' suite must be one of"),
-        (lambda r: r.update(method="../evil"), "field 'method' method must be letters, digits"),
+        (lambda r: r.update(method=""), "field 'method' method must be 1 to 100 printable characters"),
+        (lambda r: r.update(method="a\nb"), "field 'method' method must be 1 to 100 printable"),
         (lambda r: r.update(created="yesterday"), "field 'created' must be an ISO-8601 time string"),
         (lambda r: r["adaptation"].update(curve=[1.0]), "field 'adaptation' curve must hold one finite number"),
         (lambda r: r.update(packages=[]), "field 'packages' must be an object of strings"),
