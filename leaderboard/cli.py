@@ -109,6 +109,25 @@ def _validate(args: argparse.Namespace) -> int:
     return 1 if problems else 0
 
 
+def _build(args: argparse.Namespace) -> int:
+    from leaderboard.site import SiteError, build
+
+    try:
+        index = build(args.results_dir, args.out, reps=args.reps, seed=args.seed, baseline=args.baseline)
+    except (SiteError, ValueError) as e:
+        print(f"shiftbench leaderboard build: {e}", file=sys.stderr)
+        return 2
+    print(index)
+    return 0
+
+
+def _positive_int(value: str) -> int:
+    n = int(value)
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+    return n
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="shiftbench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -168,12 +187,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--force", action="append", default=[], metavar="RECORD")
     p.set_defaults(func=_reference)
 
-    p = sub.add_parser("leaderboard", help="the results store: validate records (tables, figures and the page next)")
+    p = sub.add_parser("leaderboard", help="the results store: validate records, build the page (tables, figures)")
     board = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     v = board.add_parser("validate", help="check record files against the versioned schema; exit 1 on any problem")
     v.add_argument("files", nargs="+", help="record files (JSON)")
     v.add_argument("--store", help="a results directory: refuse records already in it")
     v.set_defaults(func=_validate)
+    b = board.add_parser("build", help="build the static site of a results directory: tables, figures, index.html")
+    b.add_argument("results_dir", help="a results directory of records")
+    b.add_argument("--out", required=True, help="the site directory (replaced if an earlier build made it)")
+    b.add_argument("--reps", type=_positive_int, default=2000, help="bootstrap replications per interval")
+    b.add_argument("--seed", type=int, default=0, help="seed of the bootstraps (same seed, same numbers)")
+    b.add_argument("--baseline", help="the method P(improvement) compares with (default rl2-sac, if it has records)")
+    b.set_defaults(func=_build)
     return parser
 
 

@@ -1,0 +1,326 @@
+"""The leaderboard page: a self-contained static site built from a results store.
+
+``build(RESULTS_DIR, SITE_DIR)`` (``shiftbench leaderboard build``) reads and validates every record, aggregates
+them (:mod:`leaderboard.aggregate`), and writes::
+
+    SITE_DIR/index.html          sortable tables per suite (and across suites), figures, a provenance line per row
+    SITE_DIR/tables/*.md, *.csv  the same tables as Markdown and CSV (leaderboard.tables)
+    SITE_DIR/aggregates.csv      every aggregate as numbers (one row per suite, split, method)
+    SITE_DIR/figures/*.png, *.svg
+    SITE_DIR/.shiftbench-site    what built it (JSON)
+
+The page has no external resource (inline CSS and script, figures beside it) and escapes every string that
+comes from a record. The site is built in a temporary directory and moved into place at the end, so a
+failed build leaves nothing half-written; an existing ``SITE_DIR`` is replaced only if an earlier build made it.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import html
+import json
+import os
+import pathlib
+import shutil
+import tempfile
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import pandas as pd
+
+import shiftbench
+from leaderboard import figures, tables
+from leaderboard.aggregate import BASELINE, aggregate, aggregate_overall
+from leaderboard.records import RecordError, read_store
+
+__all__ = ["MARKER", "SiteError", "build", "publish"]
+
+MARKER = ".shiftbench-site"
+
+
+class SiteError(ValueError):
+    """A site that cannot be built as asked; the message says why."""
+
+
+_CSS = """
+body { font-family: system-ui, sans-serif; margin: 2rem auto; max-width: 1200px; padding: 0 1rem; color: #222; }
+table { border-collapse: collapse; margin: 0.5rem 0 1.5rem; font-size: 0.9rem; }
+th, td { border: 1px solid #ccc; padding: 0.3rem 0.5rem; text-align: right; white-space: nowrap; }
+th { background: #f3f3f3; cursor: pointer; user-select: none; }
+th[aria-sort="ascending"]::after { content: " \\25B2"; }
+th[aria-sort="descending"]::after { content: " \\25BC"; }
+td.method, th.method, td.prov { text-align: left; }
+td.best { font-weight: bold; background: #eef7ee; }
+tr.reference td { font-style: italic; color: #555; }
+td.prov { font-size: 0.75rem; color: #666; white-space: normal; min-width: 14rem; }
+figure { display: inline-block; margin: 0.5rem; }
+figure img { max-width: 560px; border: 1px solid #ddd; }
+.note { color: #555; font-size: 0.85rem; }
+"""
+
+# Click a header to sort its table by that column (numbers by data-value, empty cells last); click again to flip.
+_JS = """
+document.querySelectorAll("table.board").forEach(function (table) {
+  table.querySelectorAll("th").forEach(function (th, col) {
+    th.addEventListener("click", function () {
+      var descending = th.getAttribute("aria-sort") !== "descending";
+      table.querySelectorAll("th").forEach(function (h) { h.removeAttribute("aria-sort"); });
+      th.setAttribute("aria-sort", descending ? "descending" : "ascending");
+      var numeric = th.dataset.type === "num";
+      var body = table.tBodies[0];
+      var rows = Array.prototype.slice.call(body.rows);
+      rows.sort(function (a, b) {
+        var x = a.cells[col].dataset.value, y = b.cells[col].dataset.value;
+        if (x === "" || x === undefined) { return 1; }
+        if (y === "" || y === undefined) { return -1; }
+        var c = numeric ? parseFloat(x) - parseFloat(y) : x.localeCompare(y);
+        return descending ? -c : c;
+      });
+      rows.forEach(function (r) { body.appendChild(r); });
+    });
+  });
+});
+"""
+
+
+def _e(value: Any) -> str:
+    return html.escape(str(value), quote=True)
+
+
+def _provenance(records: list[Mapping[str, Any]]) -> dict[tuple[str, str], str]:
+    """Per (suite, method): code versions, budgets, seeds and the dates the records were made."""
+    by: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
+    for r in records:
+        by.setdefault((r["suite"], r["method"]), []).append(r)
+    out = {}
+    for key, group in by.items():
+        dates = sorted({r["created"][:10] for r in group})
+        out[key] = (
+            f"code {', '.join(sorted({r['code_version'] for r in group}))}; "
+            f"budget {', '.join(sorted({r['budget'] for r in group}))}; "
+            f"seeds {', '.join(map(str, sorted({r['seed'] for r in group})))}; "
+            f"{dates[0] if len(dates) == 1 else dates[0] + ' to ' + dates[-1]}"
+        )
+    return out
+
+
+def _board(frame: pd.DataFrame, table_id: str, digits: int, provenance: Mapping[str, str]) -> str:
+    """One sortable HTML table of IQM cells, methods x shift levels, with a provenance column."""
+    text, best, splits = tables.cells(frame, digits)
+    iqm = frame.pivot(index="method", columns="split", values="iqm")
+    seeds = frame.groupby("method")["n_seeds"].max()
+    head = '<th class="method" data-type="text">method</th><th data-type="num">seeds</th>'
+    head += "".join(f'<th data-type="num">{_e(s)}</th>' for s in splits)
+    head += '<th class="prov" data-type="text">provenance</th>'
+    rows = []
+    for method in text.index:
+        cls = ' class="reference"' if method in tables.REFERENCES else ""
+        cells = [f'<td class="method" data-value="{_e(method)}">{_e(method)}</td>']
+        cells.append(f'<td data-value="{seeds[method]}">{seeds[method]}</td>')
+        for split in splits:
+            value = iqm.loc[method, split] if split in iqm.columns else float("nan")
+            data = "" if pd.isna(value) else f"{value:.6g}"
+            mark = ' class="best"' if best.loc[method, split] else ""
+            cells.append(f'<td{mark} data-value="{data}">{_e(text.loc[method, split])}</td>')
+        prov = provenance.get(method, "")
+        cells.append(f'<td class="prov" data-value="{_e(prov)}">{_e(prov)}</td>')
+        rows.append(f"<tr{cls}>" + "".join(cells) + "</tr>")
+    return (
+        f'<table class="board" id="{_e(table_id)}"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table>'
+    )
+
+
+def _improvement(frame: pd.DataFrame, table_id: str) -> str:
+    """A sortable table of P(method > baseline) per shift level, ``p [low, high]``."""
+    rows = frame.dropna(subset=["p_improve"])
+    if rows.empty:
+        return ""
+    text = rows.assign(
+        cell=[f"{r.p_improve:.2f} [{r.p_improve_low:.2f}, {r.p_improve_high:.2f}]" for r in rows.itertuples()]
+    )
+    splits = frame.sort_values("split_index")["split"].drop_duplicates().tolist()
+    head = '<th class="method" data-type="text">method</th>' + "".join(
+        f'<th data-type="num">{_e(s)}</th>' for s in splits
+    )
+    body = []
+    for method, group in text.groupby("method"):
+        by = group.set_index("split")
+        cells = [f'<td class="method" data-value="{_e(method)}">{_e(method)}</td>']
+        for split in splits:
+            if split in by.index:
+                cells.append(f'<td data-value="{by.loc[split, "p_improve"]:.6g}">{_e(by.loc[split, "cell"])}</td>')
+            else:
+                cells.append('<td data-value=""></td>')
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    return (
+        f'<table class="board" id="{_e(table_id)}"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
+    )
+
+
+def _figure(path: pathlib.Path, root: pathlib.Path, caption: str) -> str:
+    rel = path.relative_to(root).as_posix()
+    svg = path.with_suffix(".svg")
+    link = f' (<a href="{_e(svg.relative_to(root).as_posix())}">SVG</a>)' if svg.exists() else ""
+    return f'<figure><img src="{_e(rel)}" alt="{_e(caption)}"><figcaption>{_e(caption)}{link}</figcaption></figure>'
+
+
+def _write(path: pathlib.Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text, encoding="utf-8")
+
+
+def _render(
+    records: list[Mapping[str, Any]],
+    root: pathlib.Path,
+    reps: int,
+    seed: int,
+    baseline: str | None,
+    title: str,
+    source: str,
+    extra_figures: Iterable[tuple[str | os.PathLike, str]],
+) -> dict[str, Any]:
+    methods = {r["method"] for r in records}
+    if baseline is None:
+        baseline = BASELINE
+    elif baseline not in methods:
+        raise SiteError(f"baseline {baseline!r} has no records; the methods are: {', '.join(sorted(methods))}")
+    frame = aggregate(records, reps=reps, seed=seed, baseline=baseline)
+    overall = aggregate_overall(records, reps=reps, seed=seed)
+    frame.to_csv(root / "aggregates.csv", index=False, lineterminator="\n")
+    prov = _provenance(records)
+    sections = []
+    if not overall.empty:
+        _write(root / "tables" / "overall.md", tables.table_markdown(overall, "Overall (oracle-normalised)", 2))
+        _write(root / "tables" / "overall.csv", tables.table_csv(overall, 2))
+        suites_of = overall.groupby("method")["suites"].first().to_dict()
+        sections.append(
+            '<section id="overall"><h2>Overall</h2><p class="note">Scores divided by the oracle\'s mean on the '
+            "same suite and split (1 = the ceiling), suites side by side; only methods scored on every suite "
+            "with an oracle record.</p>"
+            + _board(overall, "table-overall", 2, {m: f"suites {s}" for m, s in suites_of.items()})
+            + "</section>"
+        )
+    for suite, rows in frame.groupby("suite"):
+        title_s = tables.suite_title(suite)
+        _write(root / "tables" / f"{suite}.md", tables.table_markdown(rows, title_s))
+        _write(root / "tables" / f"{suite}.csv", tables.table_csv(rows))
+        figs = [(figures.score_vs_shift(rows, suite, root / "figures" / f"{suite}-score")[0], "IQM score vs shift")]
+        suite_records = [r for r in records if r["suite"] == suite]
+        if any(r["adaptation"] is not None for r in suite_records):
+            stem = root / "figures" / f"{suite}-adaptation"
+            figs.append((figures.adaptation_curves(suite_records, suite, stem, reps=reps, seed=seed)[0], "adaptation"))
+        if any(r["selection"] is not None for r in suite_records):
+            stem = root / "figures" / f"{suite}-epsilon"
+            figs.append((figures.chosen_epsilon(suite_records, suite, stem)[0], "epsilon chosen per shift level"))
+        f = shiftbench.suite(suite).family
+        sections.append(
+            f'<section id="suite-{_e(suite)}"><h2>{_e(suite)}</h2>'
+            f'<p class="note">{_e(f.name)}: k = {f.k} inner episodes of H = {f.horizon} steps per meta-episode. '
+            "Cells: IQM of the eq. 14 score over seeds x held-out tasks [95% stratified-bootstrap interval]; "
+            "bold: best per column among the methods (references in italics). Click a header to sort. "
+            f'Tables: <a href="tables/{_e(suite)}.md">Markdown</a>, <a href="tables/{_e(suite)}.csv">CSV</a>.</p>'
+            + _board(rows, f"table-{suite}", 1, {m: p for (s, m), p in prov.items() if s == suite})
+            + (
+                f"<h3>Probability of improvement over {_e(baseline)}</h3>" + _improvement(rows, f"improve-{suite}")
+                if rows["p_improve"].notna().any()
+                else ""
+            )
+            + "".join(_figure(p, root, f"{suite}: {c}") for p, c in figs)
+            + "</section>"
+        )
+    extras = []
+    for i, (path, caption) in enumerate(extra_figures):
+        path = pathlib.Path(path)
+        if not path.is_file():
+            raise SiteError(f"extra figure {path} does not exist")
+        target = root / "figures" / f"extra-{i}-{path.name}"
+        shutil.copyfile(path, target)
+        if path.with_suffix(".svg").is_file() and path.suffix != ".svg":
+            shutil.copyfile(path.with_suffix(".svg"), target.with_suffix(".svg"))
+        extras.append(_figure(target, root, caption))
+    if extras:
+        sections.append('<section id="more"><h2>More figures</h2>' + "".join(extras) + "</section>")
+    built = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    info = {
+        "built": built,
+        "shiftbench": shiftbench.__version__,
+        "records": len(records),
+        "reps": reps,
+        "seed": seed,
+        "baseline": baseline,
+        "source": source,
+    }
+    page = (
+        f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{_e(title)}</title>'
+        f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>"
+        f'<p class="note">Built {_e(built)} by shiftbench {_e(shiftbench.__version__)} from {len(records)} '
+        f"records of {_e(source)}. Intervals: rliable stratified bootstrap over seeds, {reps} replications, "
+        f'seed {seed}. Every table as numbers: <a href="aggregates.csv">aggregates.csv</a>.</p>'
+        + "".join(sections)
+        + f"<script>{_JS}</script></body></html>\n"
+    )
+    _write(root / "index.html", page)
+    _write(root / MARKER, json.dumps(info, indent=1) + "\n")
+    return info
+
+
+def publish(
+    records: list[Mapping[str, Any]],
+    out_dir: str | os.PathLike,
+    reps: int = 2000,
+    seed: int = 0,
+    baseline: str | None = None,
+    title: str = "ShiftBench leaderboard",
+    source: str = "a results store",
+    extra_figures: Iterable[tuple[str | os.PathLike, str]] = (),
+) -> pathlib.Path:
+    """Write the site of ``records`` (validated records) to ``out_dir``, atomically; returns ``index.html``.
+
+    Args:
+        baseline: the method P(improvement) compares with; ``None``: RL2 (``rl2-sac``) where it has records.
+            A baseline named but absent from the records is refused.
+        extra_figures: ``(png_path, caption)`` pairs copied into the page (e.g. visitation maps); an SVG beside
+            a PNG is copied too.
+
+    Raises:
+        SiteError: no records, or ``out_dir`` exists and was not made by an earlier build.
+    """
+    if not records:
+        raise SiteError("no records to publish")
+    out = pathlib.Path(out_dir)
+    if out.exists() and not (out / MARKER).is_file():
+        raise SiteError(f"{out} exists and is not a site built by shiftbench (no {MARKER}): choose another --out")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = pathlib.Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.build-"))
+    try:
+        _render(list(records), tmp, reps, seed, baseline, title, source, extra_figures)
+        tmp.chmod(0o755)
+        if out.exists():
+            old = out.with_name(f".{out.name}.old-{os.getpid()}")
+            out.rename(old)
+            tmp.rename(out)
+            shutil.rmtree(old)
+        else:
+            tmp.rename(out)
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp)
+    return out / "index.html"
+
+
+def build(
+    results_dir: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    reps: int = 2000,
+    seed: int = 0,
+    baseline: str | None = None,
+    title: str = "ShiftBench leaderboard",
+) -> pathlib.Path:
+    """The site of every record in ``results_dir`` (see :func:`publish`); an invalid record stops it, named."""
+    try:
+        records = read_store(results_dir)
+    except RecordError as e:
+        raise SiteError(f"cannot build from {results_dir}: {e}") from None
+    if not records:
+        raise SiteError(f"{results_dir} holds no records (*.json)")
+    return publish(records, out_dir, reps, seed, baseline, title, source=pathlib.Path(results_dir).name)
