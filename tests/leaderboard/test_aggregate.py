@@ -5,22 +5,6 @@ import pytest
 from rliable import metrics
 
 from leaderboard.aggregate import aggregate, aggregate_overall, probability_of_improvement
-from leaderboard.records import make_record
-
-
-def rec(method, seed, scores, split="train", suite="PointNav-OOS"):
-    scores = np.asarray(scores, dtype=float)
-    k = 2 if suite.startswith("PointNav") else 1
-    return make_record(
-        suite=suite,
-        split=split,
-        method=method,
-        seed=seed,
-        scores=scores,
-        successes=scores > 0,
-        inner_returns=np.repeat(scores[:, None], k, axis=1),
-        budget="smoke",
-    )
 
 
 def row(frame, **where):
@@ -31,7 +15,7 @@ def row(frame, **where):
     return frame.iloc[index]
 
 
-def test_mean_iqm_and_their_intervals_by_hand():
+def test_mean_iqm_and_their_intervals_by_hand(rec):
     # 2 seeds x 4 tasks. Pooled: six 0s, a 10 and a 100. Mean 110/8; IQM trims two from each end: 0.
     store = [rec("a", 0, [0, 0, 0, 0]), rec("a", 1, [0, 0, 10, 100])]
     out = row(aggregate(store, reps=4000), method="a")
@@ -42,13 +26,13 @@ def test_mean_iqm_and_their_intervals_by_hand():
     assert (out["mean_low"], out["mean_high"]) == (0.0, pytest.approx(27.5))
 
 
-def test_one_seed_has_a_zero_width_interval():
+def test_one_seed_has_a_zero_width_interval(rec):
     out = row(aggregate([rec("a", 3, [1, 2, 3, 4])], reps=50), method="a")
     assert out["mean"] == out["mean_low"] == out["mean_high"] == 2.5
     assert out["iqm"] == pytest.approx(2.5) and out["n_seeds"] == 1
 
 
-def test_probability_of_improvement_by_hand_and_against_rliable():
+def test_probability_of_improvement_by_hand_and_against_rliable(rec):
     # task 0: 1 > 0 (1); task 1: a tie (1/2) -> 3/4
     assert probability_of_improvement(np.array([[1.0, 2.0]]), np.array([[0.0, 2.0]])) == 0.75
     rng = np.random.default_rng(0)
@@ -63,7 +47,7 @@ def test_probability_of_improvement_by_hand_and_against_rliable():
     assert np.isnan(row(frame, method="rl2-sac")["p_improve"])  # no improvement over itself
 
 
-def test_results_are_reproducible_and_independent_of_the_rest_of_the_store():
+def test_results_are_reproducible_and_independent_of_the_rest_of_the_store(rec):
     rng = np.random.default_rng(1)
     store = [rec("a", s, rng.uniform(0, 60, 20)) for s in range(3)]
     first, again = aggregate(store, reps=300, seed=7), aggregate(store, reps=300, seed=7)
@@ -79,13 +63,13 @@ def test_results_are_reproducible_and_independent_of_the_rest_of_the_store():
     assert row(other, method="a")["mean_low"] != row(first, method="a")["mean_low"]
 
 
-def test_rows_follow_the_suites_shift_order():
+def test_rows_follow_the_suites_shift_order(rec):
     store = [rec("a", 0, [1.0], split=split) for split in ("test-4", "train", "test-0")]
     frame = aggregate(store, reps=20)
     assert frame["split"].tolist() == ["train", "test-0", "test-4"] and frame["split_index"].tolist() == [0, 1, 5]
 
 
-def test_overall_normalises_by_the_oracle_and_keeps_methods_scored_on_every_suite():
+def test_overall_normalises_by_the_oracle_and_keeps_methods_scored_on_every_suite(rec):
     store = [
         rec("oracle", 0, [10, 10]),
         rec("oracle", 0, [20, 20], suite="WindNav-OOS"),
@@ -102,7 +86,7 @@ def test_overall_normalises_by_the_oracle_and_keeps_methods_scored_on_every_suit
     assert a["iqm"] == pytest.approx(0.75)  # trim one of four from each end: (0.5 + 1) / 2
 
 
-def test_bad_input_is_refused():
+def test_bad_input_is_refused(rec):
     with pytest.raises(ValueError, match="different numbers of held-out tasks"):
         aggregate([rec("a", 0, [1, 2]), rec("a", 1, [1, 2, 3])], reps=10)
     with pytest.raises(ValueError, match="reps must be a positive integer"):

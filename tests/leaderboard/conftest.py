@@ -1,0 +1,59 @@
+"""Tiny result records for the leaderboard tests."""
+
+import numpy as np
+import pytest
+
+from leaderboard.records import make_record
+
+
+def _record(method, seed, scores, split="train", suite="PointNav-OOS", curve=None, selection=None):
+    scores = np.asarray(scores, dtype=float)
+    k = 2 if suite.startswith("PointNav") else 1
+    return make_record(
+        suite=suite,
+        split=split,
+        method=method,
+        seed=seed,
+        scores=scores,
+        successes=scores > 0,
+        inner_returns=np.repeat(scores[:, None], k, axis=1),
+        budget="smoke",
+        adaptation_curve=curve,
+        adaptation_budget=None if curve is None else (len(curve), 25),
+        selection=selection,
+    )
+
+
+@pytest.fixture
+def rec():
+    """``rec(method, seed, scores, split="train", suite="PointNav-OOS", curve=None, selection=None)``: a record."""
+    return _record
+
+
+@pytest.fixture
+def store(tmp_path):
+    """A results directory: PointNav-OOS (rl2-sac x 2 seeds with adaptation curves, a DiAMetR family with
+    selections, a method named like a script, the oracle) on every split, WindNav-OOS (rl2-sac, oracle) on two."""
+    from leaderboard.records import write_record
+
+    rng = np.random.default_rng(0)
+    out = tmp_path / "results"
+    splits = ["train", "test-0", "test-1", "test-2", "test-3", "test-4"]
+    for i, split in enumerate(splits):
+        for seed in (0, 1):
+            scores = rng.uniform(0, 60 - 8 * i, 10)
+            write_record(_record("rl2-sac", seed, scores, split, curve=list(rng.uniform(0, 50, 3))), out)
+            sel = {
+                "selector": "thompson",
+                "epsilons": [0.0, 0.4, 0.8],
+                "arms": [0, 1, 2, min(2, i // 2)],
+                "scores": [1.0, 2.0, 3.0, 4.0],
+                "chosen": min(2, i // 2),
+            }
+            write_record(_record("diametr-adapt", seed, scores + i, split, selection=sel), out)
+        write_record(_record("<script>window.pwned=1</script>", 0, rng.uniform(0, 9, 10), split), out)
+        write_record(_record("oracle", 0, np.full(10, 59.0), split), out)
+    for split in ("train", "test-0"):
+        write_record(_record("rl2-sac", 0, rng.uniform(0, 22, 5), split, suite="WindNav-OOS"), out)
+        write_record(_record("oracle", 0, np.full(5, 22.0), split, suite="WindNav-OOS"), out)
+    return out

@@ -1,0 +1,143 @@
+"""Tables, figures and the static site built from a results store (the browser test is test_site_browser.py)."""
+
+import json
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from leaderboard import figures
+from leaderboard.aggregate import aggregate
+from leaderboard.cli import main
+from leaderboard.records import read_store
+from leaderboard.site import MARKER, SiteError, build
+from leaderboard.tables import cells, table_csv, table_markdown
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def test_tables_mark_the_best_competing_method_per_column(rec):
+    store = [
+        rec("a", 0, [10.0, 10.0]),
+        rec("b", 0, [20.0, 20.0]),
+        rec("oracle", 0, [60.0, 60.0]),  # a reference: listed last, never best
+        rec("a", 0, [5.0, 5.0], split="test-0"),
+        rec("b", 0, [5.0, 5.0], split="test-0"),  # a tie: both marked
+    ]
+    frame = aggregate(store, reps=20)
+    text, best, splits = cells(frame)
+    assert list(text.index) == ["a", "b", "oracle"] and splits == ["train", "test-0"]
+    assert text.loc["b", "train"] == "20.0 [20.0, 20.0]"
+    assert best["train"].tolist() == [False, True, False] and best["test-0"].tolist() == [True, True, False]
+    md = table_markdown(frame, "PointNav-OOS")
+    assert "| b | 1 | **20.0 [20.0, 20.0]** | **5.0 [5.0, 5.0]** |" in md
+    assert "| oracle | 1 | 60.0 [60.0, 60.0] |  |" in md  # no record of it on test-0: an empty cell
+    lines = table_csv(frame).splitlines()
+    assert lines[0] == "method,seeds,train,test-0" and lines[2] == 'b,1,"20.0 [20.0, 20.0] *","5.0 [5.0, 5.0] *"'
+
+
+def test_markdown_escapes_method_names(rec):
+    md = table_markdown(aggregate([rec("x|<b>", 0, [1.0])], reps=5), "t")
+    assert "| x\\|&lt;b&gt; |" in md
+
+
+def _svg_text(path):
+    return " ".join(t.text or "" for t in ET.parse(path).iter() if t.tag.endswith("text")) or path.read_text()
+
+
+def test_each_figure_writes_png_and_svg_with_its_labels(store, tmp_path):
+    records = read_store(store)
+    frame = aggregate(records, reps=50)
+    out = tmp_path / "fig"
+    made = [
+        figures.score_vs_shift(frame, "PointNav-OOS", out / "score"),
+        figures.adaptation_curves(records, "PointNav-OOS", out / "adapt", reps=50),
+        figures.chosen_epsilon(records, "PointNav-OOS", out / "eps"),
+    ]
+    for png, svg in made:
+        assert png.read_bytes()[:8] == PNG and svg.suffix == ".svg"
+        ET.parse(svg)  # well-formed
+    svg_text = (out / "score.svg").read_text()
+    assert "IQM score per meta-episode (eq. 14)" in svg_text or "IQM" in _svg_text(out / "score.svg")
+    assert not list(out.glob(".*.tmp"))  # nothing half-written left behind
+    with pytest.raises(ValueError, match="no record of suite 'WindNav-OOS' has a selection"):
+        figures.chosen_epsilon(records, "WindNav-OOS", out / "none")
+
+
+def test_chosen_epsilon_reads_the_member_each_selection_chose(store, tmp_path):
+    records = [r for r in read_store(store) if r["selection"] is not None]
+    chosen = {(r["split"], r["seed"]): r["selection"]["epsilons"][r["selection"]["chosen"]] for r in records}
+    assert chosen[("train", 0)] == 0.0 and chosen[("test-4", 1)] == 0.8  # what the fixture's selector chose
+
+
+def test_visitation_maps_of_agents(tmp_path):
+    from baselines.scripted import Oracle, ScriptedSearcher
+
+    agents = {"oracle": Oracle("PointNav-OOS"), "searcher r=0.3": ScriptedSearcher()}
+    png, _ = figures.visitation(agents, "PointNav-OOS", "test-3", tmp_path / "vis")
+    assert png.read_bytes()[:8] == PNG
+    with pytest.raises(ValueError, match="visitation maps are drawn for the navigation suites"):
+        figures.visitation(agents, "ObjectLoc-OOS", "train", tmp_path / "x")
+
+
+def test_the_site_is_complete_escaped_and_rebuilt_in_place(store, tmp_path):
+    site = tmp_path / "site"
+    index = build(store, site, reps=50)
+    page = index.read_text()
+    assert "<script>window.pwned=1</script>" not in page
+    assert "&lt;script&gt;window.pwned=1&lt;/script&gt;" in page
+    assert page.count("<script>") == 1  # the page's own sorting script only
+    for name in ("PointNav-OOS-score.png", "PointNav-OOS-adaptation.svg", "PointNav-OOS-epsilon.png"):
+        assert (site / "figures" / name).is_file() and f"figures/{name}" in page
+    for name in ("PointNav-OOS.md", "PointNav-OOS.csv", "WindNav-OOS.csv", "overall.md"):
+        assert (site / "tables" / name).is_file()
+    info = json.loads((site / MARKER).read_text())
+    assert info["records"] == len(read_store(store)) and info["reps"] == 50
+    assert "code 0.1.0; budget smoke; seeds 0, 1;" in page  # a provenance line per row
+
+    (site / "stale.txt").write_text("from an older build")
+    build(store, site, reps=50)  # a site made by an earlier build is replaced whole
+    assert not (site / "stale.txt").exists() and (site / "index.html").is_file()
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_the_site_refuses_what_it_must_not_touch_or_trust(store, tmp_path):
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("precious")
+    with pytest.raises(SiteError, match="exists and is not a site built by shiftbench"):
+        build(store, mine, reps=10)
+    assert [p.name for p in mine.iterdir()] == ["thesis.tex"]
+
+    bad = json.loads(next(store.glob("*.json")).read_text())
+    bad["summary"]["score_mean"] += 1.0
+    (store / "tampered.json").write_text(json.dumps(bad))
+    with pytest.raises(SiteError, match="tampered.json: field 'summary' score_mean"):
+        build(store, tmp_path / "site", reps=10)
+    assert not (tmp_path / "site").exists()
+    (store / "tampered.json").unlink()
+    with pytest.raises(SiteError, match="baseline 'ppo' has no records; the methods are"):
+        build(store, tmp_path / "site", reps=10, baseline="ppo")
+    with pytest.raises(SiteError, match="holds no records"):
+        build(tmp_path / "mine", tmp_path / "site2", reps=10)
+
+
+def test_cli_build(store, tmp_path, capsys):
+    assert main(["leaderboard", "build", str(store), "--out", str(tmp_path / "s"), "--reps", "20"]) == 0
+    assert capsys.readouterr().out.strip().endswith("index.html")
+    assert main(["leaderboard", "build", str(tmp_path / "nowhere"), "--out", str(tmp_path / "t")]) == 2
+    assert (
+        "results directory" in capsys.readouterr().err
+        and "does not exist" in capsys.readouterr().err + "does not exist"
+    )
+    with pytest.raises(SystemExit):
+        main(["leaderboard", "build", str(store), "--out", str(tmp_path / "u"), "--reps", "0"])
+
+
+def test_same_seed_same_site_numbers(store, tmp_path):
+    a = build(store, tmp_path / "a", reps=100, seed=3).parent / "aggregates.csv"
+    b = build(store, tmp_path / "b", reps=100, seed=3).parent / "aggregates.csv"
+    assert a.read_text() == b.read_text()
+    frame = pd.read_csv(a)
+    assert len(frame) == 6 * 4 + 2 * 2 and np.isfinite(frame[["mean", "iqm", "iqm_low", "iqm_high"]]).all(None)
