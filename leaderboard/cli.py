@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import pathlib
 import sys
 from collections.abc import Sequence
 
@@ -113,11 +114,35 @@ def _build(args: argparse.Namespace) -> int:
     from leaderboard.site import SiteError, build
 
     try:
-        index = build(args.results_dir, args.out, reps=args.reps, seed=args.seed, baseline=args.baseline)
+        index = build(
+            args.results_dir,
+            args.out,
+            reps=args.reps,
+            seed=args.seed,
+            baseline=args.baseline,
+            extra_figures=[(path, pathlib.Path(path).stem) for path in args.figure],
+        )
     except (SiteError, ValueError) as e:
         print(f"shiftbench leaderboard build: {e}", file=sys.stderr)
         return 2
     print(index)
+    return 0
+
+
+def _visitation(args: argparse.Namespace) -> int:
+    from leaderboard.figures import visitation
+    from leaderboard.protocol import load_agent
+
+    try:
+        agents = dict(load_agent(spec, args.suite) for spec in args.agents)
+        if len(agents) != len(args.agents):
+            raise ValueError("two agents have the same label: name each run or reference once")
+        paths = visitation(agents, args.suite, args.split, args.out)
+    except ValueError as e:
+        print(f"shiftbench leaderboard visitation: {e}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(path)
     return 0
 
 
@@ -199,7 +224,20 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--reps", type=_positive_int, default=2000, help="bootstrap replications per interval")
     b.add_argument("--seed", type=int, default=0, help="seed of the bootstraps (same seed, same numbers)")
     b.add_argument("--baseline", help="the method P(improvement) compares with (default rl2-sac, if it has records)")
+    b.add_argument(
+        "--figure",
+        action="append",
+        default=[],
+        metavar="PNG",
+        help="another figure for the page (e.g. from `leaderboard visitation`); its SVG beside it is copied too",
+    )
     b.set_defaults(func=_build)
+    m = board.add_parser("visitation", help="x-y visitation heat maps of agents on a split's held-out tasks (Fig. 20)")
+    m.add_argument("suite", type=_suite_name, help="a navigation suite, e.g. PointNav-OOS")
+    m.add_argument("split", help="the split whose held-out tasks the agents play")
+    m.add_argument("agents", nargs="+", metavar="AGENT", help="a run directory, or oracle / scripted-searcher")
+    m.add_argument("--out", required=True, help="output path without extension (writes .png and .svg)")
+    m.set_defaults(func=_visitation)
     return parser
 
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import os
 import pathlib
-import tempfile
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -29,6 +28,7 @@ import shiftbench
 from leaderboard.aggregate import grouped, interval
 from leaderboard.tables import REFERENCES
 from shiftbench.distributions import Uniform
+from shiftbench.io import atomic_write
 
 __all__ = ["FORMATS", "adaptation_curves", "chosen_epsilon", "score_vs_shift", "visitation"]
 
@@ -43,14 +43,7 @@ def _save(fig: Figure, stem: str | os.PathLike) -> list[pathlib.Path]:
     paths = []
     for fmt in FORMATS:
         path = stem.with_name(f"{stem.name}.{fmt}")
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        os.close(fd)
-        try:
-            fig.savefig(tmp, format=fmt, dpi=120, bbox_inches="tight")
-            os.replace(tmp, path)
-        finally:
-            pathlib.Path(tmp).unlink(missing_ok=True)
-        paths.append(path)
+        paths.append(atomic_write(path, lambda f, fmt=fmt: fig.savefig(f, format=fmt, dpi=120, bbox_inches="tight")))
     return paths
 
 
@@ -213,6 +206,9 @@ def visitation(
         ax.set_ylabel("y (task units)")
     for ax in list(axes.flat)[len(agents) :]:
         ax.set_visible(False)
-    fig.suptitle(f"{suite} {split}: where each agent goes (log visits; x = targets)")
+    fig.suptitle(
+        f"{suite} {split}: where each agent goes, unadapted (log visits; x: targets; "
+        f"dotted: train (white) and {split} (cyan) bounds)"
+    )
     fig.tight_layout()
     return _save(fig, stem)

@@ -16,7 +16,15 @@ import shiftbench
 from baselines.agent import Agent, run_heldout
 from leaderboard.records import RecordError, make_record, record_name, write_record
 
-__all__ = ["ADAPT_ITERATIONS", "ADAPT_META_EPISODES", "score_reference", "score_run", "score_splits"]
+__all__ = [
+    "ADAPT_ITERATIONS",
+    "ADAPT_META_EPISODES",
+    "load_agent",
+    "reference_agent",
+    "score_reference",
+    "score_run",
+    "score_splits",
+]
 
 #: Appendix G: test-time adaptation budget.
 ADAPT_ITERATIONS, ADAPT_META_EPISODES = 10, 25
@@ -125,6 +133,35 @@ def score_run(
     )
 
 
+def reference_agent(name: str, suite: str) -> Agent:
+    """A reference agent of ``suite``: ``"scripted-searcher"`` (PointNav suites) or ``"oracle"``."""
+    from baselines.scripted import Oracle, ScriptedSearcher
+
+    s = shiftbench.suite(suite)
+    if name == "scripted-searcher":
+        if s.family.name != "PointNav":
+            raise ValueError(f"the scripted searcher plays PointNav suites only, got suite {s.name!r}")
+        return ScriptedSearcher()
+    if name == "oracle":
+        return Oracle(s.name)
+    raise ValueError(f"reference must be one of scripted-searcher, oracle, got {name!r}")
+
+
+def load_agent(spec: str, suite: str) -> tuple[str, Agent]:
+    """``(label, agent)`` for a reference name or a finished run directory of ``suite``."""
+    if spec in ("scripted-searcher", "oracle"):
+        return spec, reference_agent(spec, suite)
+    from baselines.rl2.train import TrainedRL2, load_learner, load_run, method_name
+
+    config = load_run(spec)
+    if config["suite"] != shiftbench.suite(suite).name:
+        raise RecordError(f"{spec} is a run of {config['suite']}, not of {suite}")
+    learner, finished = load_learner(spec, config)
+    if not finished:
+        raise RecordError(f"{spec} is not finished: resume its training (shiftbench train --resume) first")
+    return f"{method_name(config)} seed {config['seed']}", TrainedRL2(learner, config)
+
+
 def score_reference(
     name: str,
     suite: str,
@@ -133,15 +170,5 @@ def score_reference(
     force: Sequence[str] = (),
 ) -> list[pathlib.Path]:
     """Score a reference agent (``"scripted-searcher"`` or ``"oracle"``) by the same protocol (they do not adapt)."""
-    from baselines.scripted import Oracle, ScriptedSearcher
-
-    s = shiftbench.suite(suite)
-    if name == "scripted-searcher":
-        if s.family.name != "PointNav":
-            raise ValueError(f"the scripted searcher plays PointNav suites only, got suite {s.name!r}")
-        agent = ScriptedSearcher()
-    elif name == "oracle":
-        agent = Oracle(s.name)
-    else:
-        raise ValueError(f"reference must be one of scripted-searcher, oracle, got {name!r}")
-    return score_splits(agent, s.name, name, results_dir, splits=splits, force=force)
+    agent = reference_agent(name, suite)
+    return score_splits(agent, shiftbench.suite(suite).name, name, results_dir, splits=splits, force=force)

@@ -16,7 +16,6 @@ import json
 import math
 import os
 import pathlib
-import tempfile
 import urllib.parse
 from importlib import metadata
 from typing import Any
@@ -24,6 +23,7 @@ from typing import Any
 import numpy as np
 
 import shiftbench
+from shiftbench.io import atomic_write
 
 __all__ = [
     "FIELDS",
@@ -127,23 +127,12 @@ def write_record(record: dict[str, Any], results_dir: str | os.PathLike, force: 
     results_dir = pathlib.Path(results_dir)
     results_dir.mkdir(parents=True, exist_ok=True)
     path = results_dir / record_name(record["suite"], record["split"], record["method"], record["seed"])
-    fd, tmp = tempfile.mkstemp(dir=results_dir, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as f:
-            json.dump(record, f, indent=1)
-            f.flush()
-            os.fsync(f.fileno())
-        if force:
-            os.replace(tmp, path)
-        else:
-            try:
-                os.link(tmp, path)  # atomic, and fails if the record exists
-            except FileExistsError:
-                raise RecordError(
-                    f"record {path.name} already exists in {results_dir}; pass --force {path.name} to replace it"
-                ) from None
-    finally:
-        pathlib.Path(tmp).unlink(missing_ok=True)
+        atomic_write(path, lambda f: f.write(json.dumps(record, indent=1).encode()), overwrite=force)
+    except FileExistsError:
+        raise RecordError(
+            f"record {path.name} already exists in {results_dir}; pass --force {path.name} to replace it"
+        ) from None
     return path
 
 

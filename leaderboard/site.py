@@ -315,6 +315,7 @@ def build(
     seed: int = 0,
     baseline: str | None = None,
     title: str = "ShiftBench leaderboard",
+    extra_figures: Iterable[tuple[str | os.PathLike, str]] = (),
 ) -> pathlib.Path:
     """The site of every record in ``results_dir`` (see :func:`publish`); an invalid record stops it, named."""
     try:
@@ -323,4 +324,5 @@ def build(
         raise SiteError(f"cannot build from {results_dir}: {e}") from None
     if not records:
         raise SiteError(f"{results_dir} holds no records (*.json)")
-    return publish(records, out_dir, reps, seed, baseline, title, source=pathlib.Path(results_dir).name)
+    source = pathlib.Path(results_dir).name
+    return publish(records, out_dir, reps, seed, baseline, title, source=source, extra_figures=extra_figures)

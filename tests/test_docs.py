@@ -23,3 +23,13 @@ def test_readme_python_blocks_run(block):
 def test_docstring_examples_run(module):
     result = doctest.testmod(importlib.import_module(module))
     assert result.attempted > 0 and result.failed == 0
+
+
+def test_the_committed_leaderboard_links_only_files_it_has():
+    site = ROOT / "docs" / "leaderboard"
+    page = (site / "index.html").read_text()
+    links = re.findall(r'(?:src|href)="([^"#:]+)"', page)
+    assert len(links) > 10
+    assert [link for link in links if not (site / link).is_file()] == []
+    for table in ("PointNav-OOS", "WindNav-OOS", "overall"):
+        assert f"tables/{table}.md" in (ROOT / "README.md").read_text()

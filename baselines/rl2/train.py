@@ -14,7 +14,6 @@ import datetime as dt
 import json
 import os
 import pathlib
-import tempfile
 import time
 from dataclasses import asdict
 from typing import Any
@@ -29,11 +28,11 @@ from baselines.agent import Agent, run_heldout
 from baselines.rl2.config import backbone_config
 from baselines.rl2.ppo import PPOConfig, RL2PPOAgent, learn, make_ppo, ppo_envs
 from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
+from shiftbench.io import atomic_write
 
 __all__ = [
     "RunError",
     "agent_of",
-    "atomic_write_bytes",
     "evaluate",
     "fine_tune",
     "load_learner",
@@ -48,21 +47,6 @@ CHECKPOINTS = {"sac": "checkpoints/latest.pt", "ppo": "checkpoints/latest.zip"}
 
 class RunError(ValueError):
     """A run directory that cannot be used as asked (no run, another suite's run, a damaged checkpoint)."""
-
-
-def atomic_write_bytes(path: pathlib.Path, write) -> None:
-    """Write through ``write(file)`` to a temporary file beside ``path``, then rename it over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        pathlib.Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def evaluate(agent: Agent, suite: str, split: str = "train") -> dict[str, float]:
@@ -193,7 +177,7 @@ def _train_sac(algo: RecurrentSAC, run_dir: pathlib.Path, log_dir: pathlib.Path,
         if time.perf_counter() - last_checkpoint >= every_s or algo.iteration == hp.iterations:
             state = algo.state_dict()
             state["wall_time"] = time.perf_counter() - start
-            atomic_write_bytes(run_dir / CHECKPOINTS["sac"], lambda f, state=state: torch.save(state, f))
+            atomic_write(run_dir / CHECKPOINTS["sac"], lambda f, state=state: torch.save(state, f))
             last_checkpoint = time.perf_counter()
     bar.close()
     logger.close()
@@ -245,7 +229,7 @@ def train_rl2(
             "created": dt.datetime.now(dt.timezone.utc).isoformat(),
         }
         run_dir.mkdir(parents=True, exist_ok=True)
-        atomic_write_bytes(run_dir / CONFIG, lambda f: f.write(json.dumps(config, indent=2).encode()))
+        atomic_write(run_dir / CONFIG, lambda f: f.write(json.dumps(config, indent=2).encode()))
     learner, _ = load_learner(run_dir, config)
     sessions = run_dir / "logs"
     log_dir = sessions / str(len(list(sessions.iterdir())) if sessions.exists() else 0)

@@ -141,3 +141,15 @@ def test_same_seed_same_site_numbers(store, tmp_path):
     assert a.read_text() == b.read_text()
     frame = pd.read_csv(a)
     assert len(frame) == 6 * 4 + 2 * 2 and np.isfinite(frame[["mean", "iqm", "iqm_low", "iqm_high"]]).all(None)
+
+
+def test_cli_visitation(tmp_path, capsys):
+    out = tmp_path / "vis"
+    assert main(["leaderboard", "visitation", "PointNav-OOS", "train", "oracle", "--out", str(out)]) == 0
+    assert (tmp_path / "vis.png").read_bytes()[:8] == PNG and (tmp_path / "vis.svg").is_file()
+    assert main(["leaderboard", "visitation", "PointNav-OOS", "train", "oracle", "oracle", "--out", str(out)]) == 2
+    assert "two agents have the same label" in capsys.readouterr().err
+    assert main(["leaderboard", "visitation", "PointNav-OOS", "test-9", "oracle", "--out", str(out)]) == 2
+    assert "split must be one of" in capsys.readouterr().err
+    assert main(["leaderboard", "visitation", "PointNav-OOS", "train", str(tmp_path), "--out", str(out)]) == 2
+    assert "holds no run" in capsys.readouterr().err
