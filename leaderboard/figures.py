@@ -75,7 +75,7 @@ def score_vs_shift(frame: pd.DataFrame, suite: str, stem: str | os.PathLike) -> 
     ax.set_ylabel("IQM score per meta-episode (eq. 14)")
     ax.set_title(f"{suite}: score under task-distribution shift")
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="best")
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, stem)
 
 
@@ -157,7 +157,7 @@ def chosen_epsilon(records: Iterable[Mapping[str, Any]], suite: str, stem: str |
 
 def _rings(ax: Axes, suite: shiftbench.Suite, split: str) -> None:
     theta = np.linspace(0, 2 * np.pi, 200)
-    for name, color in (("train", "white"), (split, "cyan")):
+    for name, color in (("train", "white"), (split, "cyan"))[: 1 if split == "train" else 2]:
         law = suite.split(name).magnitude
         if isinstance(law, Uniform):
             for r in {law.lo, law.hi} - {0.0}:
@@ -191,7 +191,7 @@ def visitation(
         raise ValueError("agents must name at least one agent")
     tasks = s.heldout_tasks(split)
     half = extent or 1.2 * float(np.linalg.norm(tasks, axis=1).max())
-    cols = min(4, len(agents))
+    cols = min(5, len(agents))
     rows = -(-len(agents) // cols)
     fig = Figure(figsize=(3.4 * cols, 3.4 * rows))
     axes = fig.subplots(rows, cols, squeeze=False)
@@ -206,9 +206,7 @@ def visitation(
         ax.set_ylabel("y (task units)")
     for ax in list(axes.flat)[len(agents) :]:
         ax.set_visible(False)
-    fig.suptitle(
-        f"{suite} {split}: where each agent goes, unadapted (log visits; x: targets; "
-        f"dotted: train (white) and {split} (cyan) bounds)"
-    )
+    bounds = "train (white)" + ("" if split == "train" else f" and {split} (cyan)")
+    fig.suptitle(f"{suite} {split}: where each agent goes, unadapted (log visits; x: targets; dotted: {bounds} bounds)")
     fig.tight_layout()
     return _save(fig, stem)

@@ -53,8 +53,9 @@ td.method, th.method, td.prov { text-align: left; }
 td.best { font-weight: bold; background: #eef7ee; }
 tr.reference td { font-style: italic; color: #555; }
 td.prov { font-size: 0.75rem; color: #666; white-space: normal; min-width: 14rem; }
-figure { display: inline-block; margin: 0.5rem; }
-figure img { max-width: 560px; border: 1px solid #ddd; }
+.scroll { overflow-x: auto; }
+figure { margin: 1rem 0; }
+figure img { max-width: 100%; border: 1px solid #ddd; }
 .note { color: #555; font-size: 0.85rem; }
 """
 
@@ -161,7 +162,10 @@ def _figure(path: pathlib.Path, root: pathlib.Path, caption: str) -> str:
     rel = path.relative_to(root).as_posix()
     svg = path.with_suffix(".svg")
     link = f' (<a href="{_e(svg.relative_to(root).as_posix())}">SVG</a>)' if svg.exists() else ""
-    return f'<figure><img src="{_e(rel)}" alt="{_e(caption)}"><figcaption>{_e(caption)}{link}</figcaption></figure>'
+    return (
+        f'<figure><a href="{_e(rel)}"><img src="{_e(rel)}" alt="{_e(caption)}"></a>'
+        f"<figcaption>{_e(caption)}{link}</figcaption></figure>"
+    )
 
 
 def _write(path: pathlib.Path, text: str) -> None:
