@@ -102,6 +102,15 @@ class StructuredRewardVAE(nn.Module):
         diff = self.mask * (states - h_hat.unsqueeze(-2))
         return torch.exp(-(diff**2).sum(-1) / torch.exp(2 * self.log_sigma))
 
+    def latent_reward(self, states: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """The imagined task ``z``'s reward at ``states``: ``r^rew(s, r^h_omega(z))`` for ``(B, d)`` and ``(B, L)``,
+        shape ``(B,)``."""
+        return self.reward(states.unsqueeze(-2), self.decode(z)).squeeze(-1)
+
+    def latent_goal(self, z: torch.Tensor) -> torch.Tensor:
+        """The rewarded state ``h_hat = r^h_omega(z)`` an imagined task ``z`` stands for, ``(B, d)``."""
+        return self.decode(z)
+
     def loss(self, states: torch.Tensor, rewards: torch.Tensor) -> dict[str, torch.Tensor]:
         """Eq. 11 on a batch of trajectories that earned a reward: ``||h_bar - h_hat||^2 +
         sum_t (r^rew(s_t, h_hat) - r_t)^2 + KL(q_psi(z | h_bar) || N(0, I))``, averaged over trajectories.
@@ -192,6 +201,10 @@ class VanillaRewardVAE(nn.Module):
         """``r_hat(s, z)`` for states ``(B, T, d)`` and ``z`` ``(B, latent_dim)``, shape ``(B, T)``."""
         z = z.unsqueeze(-2).expand(*states.shape[:-1], z.shape[-1])
         return torch.sigmoid(self.decoder(torch.cat([states, z], dim=-1))).squeeze(-1)
+
+    def latent_reward(self, states: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        """``r_hat(s, z)`` for ``(B, d)`` states and ``(B, L)`` latents, shape ``(B,)``."""
+        return self.reward(states.unsqueeze(-2), z).squeeze(-1)
 
     def loss(self, states: torch.Tensor, rewards: torch.Tensor) -> dict[str, torch.Tensor]:
         """``sum_t (r_hat(s_t, z) - r_t)^2 + KL(q_psi || N(0, I))``, mean over the batch."""

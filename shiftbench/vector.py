@@ -149,6 +149,7 @@ class NavVectorEnv(gym.vector.VectorEnv):
         stepping = np.flatnonzero(~restart)
 
         state, reward, success = self.physics.step(self._state[stepping], action[stepping], self._tasks[stepping])
+        reward, success = self._task_reward(stepping, state, reward, success)
         self._state[stepping] = state
         next_inner, terminated, truncated = self._tracker.record(
             action[stepping],
@@ -186,6 +187,13 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self._obs[:] = self._observe()
         self._autoreset = done
         return self._obs.copy(), self._reward.copy(), self._terminated.copy(), self._truncated.copy(), infos
+
+    def _task_reward(
+        self, rows: np.ndarray, state: np.ndarray, reward: np.ndarray, success: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The reward and success of ``rows`` after a step to ``state``: the family's own (a hook for subclasses,
+        e.g. DiAMetR's imagined tasks, which reward by a learned model)."""
+        return reward, success
 
     # ------------------------------------------------------------------------------------------- observing
     def _observe(self) -> np.ndarray:

@@ -1,0 +1,141 @@
+"""Imagined tasks (Algorithm 3, step 7): meta-episodes whose task is a latent ``z ~ q_phi`` of a learned task model.
+
+:class:`ImaginedNavVectorEnv` is the native navigation vector env in which chosen copies play imagined tasks: at
+the start of each of their meta-episodes they draw ``z`` from a sampler (the adversary ``q_phi``) and are
+rewarded by the task model, ``r_omega(s', z)``, on the real dynamics (appendix A.1); the other copies play real
+tasks of the suite's split. Everything else, the meta-observation included (its previous reward is the learned
+one), is the real env's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Protocol
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import shiftbench
+from shiftbench.vector import NavVectorEnv
+
+__all__ = ["ImaginedNavVectorEnv", "LatentRewardModel", "make_imagined_envs"]
+
+
+class LatentRewardModel(Protocol):
+    """A task model whose latent indexes reward functions (``StructuredRewardVAE``, ``VanillaRewardVAE``)."""
+
+    latent_dim: int
+
+    def latent_reward(self, states: torch.Tensor, z: torch.Tensor) -> torch.Tensor: ...
+
+
+#: ``sampler(n, rng) -> z`` with shape ``(n, latent_dim)``.
+Sampler = Callable[[int, np.random.Generator], np.ndarray]
+
+
+def prior_sampler(latent_dim: int) -> Sampler:
+    """``z ~ N(0, I)``, the train prior of the task models (Table 3)."""
+    return lambda n, rng: rng.standard_normal((n, latent_dim)).astype(np.float32)
+
+
+class ImaginedNavVectorEnv(NavVectorEnv):
+    """A :class:`NavVectorEnv` whose copies in ``imagined`` play tasks imagined by ``model``.
+
+    Args:
+        model: the task model; called without gradients, on CPU.
+        sampler: draws the latents of imagined meta-episodes; ``self.sampler`` may be replaced between
+            meta-episodes (the adversary after each update).
+        imagined: ``(num_envs,)`` bool, the copies that play imagined tasks.
+        success_threshold: an imagined step counts as a success when its learned reward is at least this.
+        seed: seeds the latent draws.
+        **kwargs: as :class:`NavVectorEnv`.
+
+    Attributes:
+        latents: the latent of each imagined copy's current meta-episode, ``(num_envs, latent_dim)`` (zeros for
+            real copies). After a meta-episode ends it keeps that meta-episode's latent until the copy restarts.
+    """
+
+    def __init__(
+        self,
+        *args,
+        model: LatentRewardModel,
+        sampler: Sampler,
+        imagined: np.ndarray,
+        success_threshold: float = 0.5,
+        seed: int = 0,
+        **kwargs,
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        imagined = np.asarray(imagined)
+        if imagined.dtype != np.bool_ or imagined.shape != (self.num_envs,):
+            raise ValueError(f"imagined must be a bool array of shape ({self.num_envs},), got {imagined!r}")
+        self.model, self.sampler, self.imagined = model, sampler, imagined.copy()
+        self.success_threshold = float(success_threshold)
+        self.latents = np.zeros((self.num_envs, model.latent_dim), dtype=np.float32)
+        self._latent_rng = np.random.default_rng(seed)
+
+    def _start(self, rows: np.ndarray, seeds: list[int | None], tasks: np.ndarray | None) -> None:
+        super()._start(rows, seeds, tasks)
+        rows = np.asarray(rows)[self.imagined[rows]]
+        if len(rows):
+            z = np.asarray(self.sampler(len(rows), self._latent_rng), dtype=np.float32)
+            if z.shape != (len(rows), self.model.latent_dim):
+                raise ValueError(f"sampler must return ({len(rows)}, {self.model.latent_dim}) latents, got {z.shape}")
+            self.latents[rows] = z
+            goal = getattr(self.model, "latent_goal", None)
+            if goal is not None:  # the imagined target, for infos and plots
+                with torch.no_grad():
+                    self._tasks[rows] = goal(torch.from_numpy(z)).numpy()[:, :2]
+
+    def _task_reward(self, rows, state, reward, success):
+        mine = self.imagined[rows]
+        if not mine.any():
+            return reward, success
+        reward, success = reward.copy(), success.copy()
+        obs = self.physics.observation(state[mine])
+        with torch.no_grad():
+            r = self.model.latent_reward(
+                torch.as_tensor(obs, dtype=torch.float32), torch.from_numpy(self.latents[rows[mine]])
+            )
+        reward[mine] = r.numpy().astype(np.float64)
+        success[mine] = reward[mine] >= self.success_threshold
+        return reward, success
+
+
+def make_imagined_envs(
+    suite: str,
+    num_envs: int,
+    model: LatentRewardModel,
+    sampler: Sampler,
+    imagined_fraction: float,
+    split: str = "train",
+    seed: int = 0,
+) -> ImaginedNavVectorEnv:
+    """``num_envs`` copies of ``suite``'s meta-episode env, the first ``round(imagined_fraction * num_envs)``
+    playing imagined tasks, the rest real tasks of ``split``.
+
+    Raises:
+        ValueError: the suite has no native navigation physics, or ``imagined_fraction`` is outside [0, 1].
+    """
+    s = shiftbench.suite(suite)
+    if not 0.0 <= imagined_fraction <= 1.0:
+        raise ValueError(f"imagined_fraction must lie in [0, 1], got {imagined_fraction!r}")
+    native = gym.make_vec(s.env_id, num_envs=1, vectorization_mode="vector_entry_point", split=split)
+    base = native.unwrapped
+    if not isinstance(base, NavVectorEnv):
+        raise ValueError(f"imagined reward tasks need a native navigation env, got {suite}")
+    imagined = np.arange(num_envs) < round(imagined_fraction * num_envs)
+    env = ImaginedNavVectorEnv(
+        base.physics,
+        num_envs,
+        base.task_distribution,
+        base.k,
+        base.horizon,
+        model=model,
+        sampler=sampler,
+        imagined=imagined,
+        seed=seed,
+    )
+    native.close()
+    return env

@@ -1,0 +1,107 @@
+"""Imagined tasks and the adversary (Algorithm 3, steps 7-9) on toy problems with known answers."""
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.scripted import Oracle
+from diametr.adversary import AdversaryConfig, GaussianAdversary, kl_from_prior
+from diametr.imagined import make_imagined_envs, prior_sampler
+from diametr.task_models import StructuredRewardVAE
+
+
+def test_kl_from_prior_matches_torch():
+    mu, log_sigma = torch.tensor([0.3, -1.0]), torch.tensor([0.2, -0.5])
+    expected = torch.distributions.kl_divergence(
+        torch.distributions.Normal(torch.zeros(2), torch.ones(2)), torch.distributions.Normal(mu, log_sigma.exp())
+    ).sum()
+    assert float(kl_from_prior(mu, log_sigma)) == pytest.approx(float(expected))
+    assert float(kl_from_prior(torch.zeros(3), torch.zeros(3))) == 0.0
+
+
+@pytest.mark.parametrize("epsilon", [0.1, 0.4])
+def test_the_adversary_seeks_low_return_and_stops_at_the_kl_bound(epsilon):
+    rng = np.random.default_rng(0)
+    adversary = GaussianAdversary(16, epsilon)
+    lambdas, kls = [], []
+    for _ in range(150):
+        for _ in range(3):
+            z = adversary.sample(100, rng)
+            adversary.update(z, z[:, 0])  # a known toy return: low where z_0 is low
+        kls.append(adversary.kl())
+        lambdas.append(adversary.update_lambda())
+    mu = adversary.mu.detach().numpy()
+    assert mu[0] < -0.3 and np.abs(mu[1:]).max() < 0.25 * abs(mu[0])  # it moved along the return's slope only
+    assert 0.6 * epsilon < np.mean(kls[-50:]) < 1.5 * epsilon  # and hovers at the bound, not past it
+    violated = [i for i in range(1, len(kls)) if kls[i] > epsilon + 0.05]
+    assert violated and all(lambdas[i] > lambdas[i - 1] for i in violated)  # lambda rises while violated
+
+
+def test_lambda_falls_to_zero_when_the_constraint_is_slack():
+    adversary = GaussianAdversary(4, 0.5, AdversaryConfig(init_lambda=0.3, lambda_lr=1.0))
+    assert adversary.update_lambda() == 0.0  # KL 0 < 0.5: lambda - 0.5 clipped at 0
+
+
+def test_bad_epsilon_and_shapes_are_refused():
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ValueError, match="epsilon must be a finite number >= 0"):
+            GaussianAdversary(2, bad)
+    with pytest.raises(ValueError, match="z must be"):
+        GaussianAdversary(2, 0.1).update(np.zeros((3, 5)), np.zeros(3))
+
+
+class FixedGoal(torch.nn.Module):
+    """A reward model whose decoder ignores z and puts every imagined target at (0.6, 0)."""
+
+    latent_dim = 16
+
+    def latent_goal(self, z):
+        return torch.tensor([[0.6, 0.0]]).expand(len(z), 2)
+
+    def latent_reward(self, states, z):
+        return torch.exp(-((states - self.latent_goal(z)) ** 2).sum(-1) / 0.1**2)
+
+
+def test_imagined_copies_get_the_models_reward_and_real_copies_the_envs():
+    envs = make_imagined_envs("PointNav-OOS", 4, FixedGoal(), prior_sampler(16), imagined_fraction=0.5, seed=3)
+    assert envs.imagined.tolist() == [True, True, False, False]
+    obs, info = envs.reset(seed=0)
+    assert np.allclose(info["task"][:2], [0.6, 0.0])  # the imagined target, for infos
+    real_tasks = info["task"][2:].copy()
+    agent = Oracle("PointNav-OOS")
+    agent.tell(np.concatenate([info["task"][:2], real_tasks]))
+    agent.reset(4)
+    rewards = []
+    for _ in range(59):  # the first inner episode (its last step restarts the position)
+        obs, reward, *_ = envs.step(agent.act(obs))
+        rewards.append(reward)
+        pos = obs[:, :2]
+        expected = np.exp(-((pos[:2] - [0.6, 0.0]) ** 2).sum(-1) / 0.01)
+        assert np.allclose(reward[:2], expected, atol=1e-5)  # the model's reward, on the real dynamics
+        assert np.allclose(obs[:2, 4], reward[:2], atol=1e-5)  # and the meta-observation carries it
+        assert set(np.unique(reward[2:])) <= {0.0, 1.0}  # real copies: the env's sparse reward
+    assert np.array(rewards)[-10:, :2].min() > 0.9  # the oracle told the imagined target sits on it
+    assert envs.latents[:2].any(axis=1).all() and not envs.latents[2:].any()  # real copies have no latent
+
+
+def test_latents_come_from_the_sampler_per_meta_episode():
+    model = StructuredRewardVAE(hidden=(8,), init_log_sigma=np.log(0.15))
+    calls = []
+
+    def sampler(n, rng):
+        calls.append(n)
+        return np.full((n, 16), float(len(calls)), dtype=np.float32)
+
+    envs = make_imagined_envs("PointNav-OOS", 3, model, sampler, imagined_fraction=1.0)
+    envs.reset(seed=0)
+    assert calls == [3] and (envs.latents == 1.0).all()
+    with torch.no_grad():
+        goal = model.latent_goal(torch.ones(1, 16)).numpy()[0]
+    for _ in range(120):  # one meta-episode of k * H steps, then the autoreset draws new latents
+        _, _, terminated, truncated, info = envs.step(np.zeros((3, 2), np.float32))
+    assert (terminated | truncated).all() and (envs.latents == 1.0).all()
+    assert np.allclose(info["task"][0], goal, atol=1e-6)
+    envs.step(np.zeros((3, 2), np.float32))
+    assert calls == [3, 3] and (envs.latents == 2.0).all()
+    with pytest.raises(ValueError, match="imagined_fraction must lie in"):
+        make_imagined_envs("PointNav-OOS", 3, model, sampler, imagined_fraction=1.5)
