@@ -1,0 +1,103 @@
+"""The one table of DiAMetR budgets (``smoke``, ``default``, ``paper``): epsilons, member training, task model.
+
+``paper`` is appendix L (Tables 3 and 4): nine epsilons per shift type, 1500 meta-RL iterations per member.
+``default`` is what a 2-core laptop runs: five OOS epsilons spanning Table 3's range, 150 iterations per member
+warm-started from the epsilon = 0 policy (RL2). The RL2 hyperparameters of a member are its RL2 run's.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field, replace
+
+from diametr.adversary import AdversaryConfig
+
+__all__ = ["BUDGETS", "IS_EPSILONS", "OOS_EPSILONS", "DiAMetRConfig", "check_epsilons", "diametr_config"]
+
+BUDGETS = ("smoke", "default", "paper")
+#: Table 3.
+OOS_EPSILONS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
+IS_EPSILONS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4)
+
+
+@dataclass(frozen=True)
+class DiAMetRConfig:
+    """Hyperparameters of one family.
+
+    Attributes:
+        epsilons: the members' KL budgets, sorted, starting at 0 (the RL2 policy itself).
+        member_iterations: meta-RL iterations of each member with epsilon > 0 (warm-started from RL2).
+        imagined_fraction: share of the collecting copies that play imagined tasks (step 7's mix).
+        latent_dim, vae_hidden: Table 3 (16; 256, 256, 256).
+        init_log_sigma: initial log sigma of the reward model. Table 3 says -5; on PointNav's positions that
+            leaves the reward term flat (measured, see ``StructuredRewardVAE``), so log 0.15 is used.
+        vae_steps, vae_batch, vae_lr: Adam steps on the dataset's rewarded meta-episodes.
+        dataset_episodes: meta-episodes kept from the RL2 replay buffer (appendix L keeps 1e6 / H).
+        adversary: q_phi and lambda (Table 4).
+        workers: member trainings run side by side in this many processes.
+    """
+
+    epsilons: tuple[float, ...]
+    member_iterations: int
+    imagined_fraction: float = 0.5
+    latent_dim: int = 16
+    vae_hidden: tuple[int, ...] = (256, 256, 256)
+    init_log_sigma: float = math.log(0.15)
+    vae_steps: int = 1500
+    vae_batch: int = 128
+    vae_lr: float = 1e-3
+    dataset_episodes: int = 10_000
+    adversary: AdversaryConfig = field(default_factory=AdversaryConfig)
+    workers: int = 2
+
+
+_TABLE = {
+    "smoke": DiAMetRConfig(
+        epsilons=(0.0, 0.4),
+        member_iterations=2,
+        vae_hidden=(16,),
+        vae_steps=20,
+        vae_batch=8,
+        dataset_episodes=64,
+        adversary=AdversaryConfig(iterations=1, trajectories=4, epochs=2),
+        workers=1,
+    ),
+    "default": DiAMetRConfig(epsilons=(0.0, 0.2, 0.4, 0.6, 0.8), member_iterations=150),
+    "paper": DiAMetRConfig(
+        epsilons=OOS_EPSILONS, member_iterations=1500, vae_steps=20_000, dataset_episodes=1_000_000 // 60
+    ),
+}
+
+
+def check_epsilons(epsilons) -> tuple[float, ...]:
+    """``epsilons`` as a tuple if they are finite, >= 0, strictly increasing and start at 0; else a ValueError."""
+    try:
+        values = tuple(float(e) for e in epsilons)
+    except (TypeError, ValueError):
+        raise ValueError(f"epsilons must be a list of numbers, got {epsilons!r}") from None
+    if not values:
+        raise ValueError("epsilons must not be empty")
+    bad = [e for e in values if not math.isfinite(e) or e < 0]
+    if bad:
+        raise ValueError(f"epsilons must be finite numbers >= 0, got {bad[0]!r} in {list(values)}")
+    if any(b <= a for a, b in itertools.pairwise(values)):
+        raise ValueError(f"epsilons must be strictly increasing, got {list(values)}")
+    if values[0] != 0.0:
+        raise ValueError(f"epsilons must start at 0 (the RL2 member), got {list(values)}")
+    return values
+
+
+def diametr_config(suite: str, budget: str, **overrides) -> DiAMetRConfig:
+    """The family hyperparameters of ``suite`` at ``budget``; in-support suites use Table 3's IS epsilons."""
+    import shiftbench
+
+    if budget not in BUDGETS:
+        raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
+    config = _TABLE[budget]
+    if shiftbench.suite(suite).name.endswith("-IS") and budget != "smoke":
+        scale = 0.5  # Table 3: the IS epsilons are half the OOS ones
+        config = replace(config, epsilons=tuple(e * scale for e in config.epsilons))
+    config = replace(config, **overrides)
+    check_epsilons(config.epsilons)
+    return config

@@ -1,0 +1,465 @@
+"""The robust meta-policy family (Algorithm 3) for the reward-shift navigation suites, as one artifact on disk.
+
+Stages, each reused when a run resumes (``train_family(..., resume=True)``):
+
+1. ``dataset.npz``: the meta-episodes of the epsilon = 0 (RL2) run's replay buffer (appendix L keeps
+   1e6 / H trajectories; we keep ``dataset_episodes``): observations, actions, rewards, mask.
+2. ``task_model.pt``: the structured reward VAE of appendix A.1 (eq. 11; or the vanilla one of the Fig. 8
+   ablation) trained on the dataset's rewarded meta-episodes, prior ``p_train(z) = N(0, I)``.
+3. ``members/eps-<e>/``: one meta-policy per epsilon. epsilon = 0 is the RL2 policy itself. Every other member
+   is warm-started from it and trained by Algorithm 3's loop: step 7, recurrent SAC on copies that play real
+   train tasks and copies that play imagined tasks ``z ~ q_phi`` (learned reward, real dynamics); step 8, PPO
+   on ``q_phi`` against the member's return plus ``lambda KL``; step 9, the multiplier. Checkpointed every two
+   minutes of work (learner, adversary, traces) and resumable; members train in ``workers`` processes.
+4. ``family.json``, written last: suite, epsilons, per member the KL reached, the lambda and KL traces and
+   ``q_phi``; the RL2 run it came from; the budget and the code version.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import json
+import math
+import multiprocessing as mp
+import os
+import pathlib
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+import torch
+
+import shiftbench
+from baselines.agent import Agent
+from baselines.rl2.networks import RecurrentActor
+from baselines.rl2.recurrent_sac import RecurrentSAC, RL2Agent, SACConfig
+from diametr.adversary import AdversaryConfig, GaussianAdversary
+from diametr.config import DiAMetRConfig, check_epsilons, diametr_config
+from diametr.imagined import make_imagined_envs
+from diametr.task_models import StructuredRewardVAE, VanillaRewardVAE
+from shiftbench.io import atomic_write
+
+__all__ = [
+    "FAMILY",
+    "Family",
+    "FamilyError",
+    "extract_dataset",
+    "load_family",
+    "member_dir",
+    "train_family",
+    "train_task_model",
+]
+
+FAMILY = "family.json"
+DATASET = "dataset.npz"
+TASK_MODEL = "task_model.pt"
+TASK_MODELS = ("structured", "vanilla")
+
+
+class FamilyError(ValueError):
+    """A family directory that cannot be trained into or loaded as asked; the message says which and why."""
+
+
+def member_dir(family_dir: str | os.PathLike, epsilon: float) -> pathlib.Path:
+    return pathlib.Path(family_dir) / "members" / f"eps-{epsilon:g}"
+
+
+def _save_torch(path: pathlib.Path, obj: Any) -> None:
+    atomic_write(path, lambda f: torch.save(obj, f))
+
+
+# --------------------------------------------------------------------------------------------- 1. dataset
+def extract_dataset(rl2_run: str | os.PathLike, path: str | os.PathLike, max_episodes: int) -> dict[str, np.ndarray]:
+    """Stage 1: the RL2 run's replay buffer (the newest ``max_episodes`` meta-episodes) saved to ``path`` (npz).
+
+    Returns:
+        ``obs (N, T+1, meta_obs_dim)``, ``actions (N, T, A)``, ``rewards (N, T)``, ``mask (N, T)``.
+    """
+    from baselines.rl2.train import CHECKPOINTS
+
+    state = torch.load(pathlib.Path(rl2_run) / CHECKPOINTS["sac"], weights_only=False)
+    buffer = state["buffer"]
+    size, pos = buffer["size"], buffer["pos"]
+    order = np.arange(size) if size < len(buffer["obs"]) or pos == 0 else np.roll(np.arange(size), -pos)
+    keep = order[-max_episodes:]
+    data = {name: buffer[name][keep] for name in ("obs", "actions", "rewards", "mask")}
+    atomic_write(pathlib.Path(path), lambda f: np.savez_compressed(f, **data))
+    return data
+
+
+# ------------------------------------------------------------------------------------------ 2. task model
+def _state_dim(suite: str) -> int:
+    return shiftbench.suite(suite).family.obs_dim
+
+
+def make_task_model(kind: str, suite: str, config: DiAMetRConfig) -> StructuredRewardVAE | VanillaRewardVAE:
+    if kind == "structured":
+        return StructuredRewardVAE(
+            _state_dim(suite), config.latent_dim, config.vae_hidden, init_log_sigma=config.init_log_sigma
+        )
+    if kind == "vanilla":
+        return VanillaRewardVAE(_state_dim(suite), config.latent_dim, config.vae_hidden)
+    raise FamilyError(f"task model must be one of {', '.join(TASK_MODELS)}, got {kind!r}")
+
+
+def train_task_model(
+    data: dict[str, np.ndarray], suite: str, config: DiAMetRConfig, kind: str = "structured", seed: int = 0
+) -> tuple[torch.nn.Module, list[float]]:
+    """Stage 2: fit the reward VAE to the dataset's meta-episodes (eq. 11 for ``structured``).
+
+    The states are the observations after each step (``obs[:, 1:, :obs_dim]``, where the reward was earned).
+
+    Returns:
+        The trained model (eval mode) and its loss every 50 steps.
+    """
+    torch.manual_seed(seed)
+    d = _state_dim(suite)
+    states = torch.from_numpy(np.ascontiguousarray(data["obs"][:, 1:, :d]))
+    rewards = torch.from_numpy(data["rewards"] * data["mask"])
+    if kind == "structured":  # eq. 11 needs a rewarded state; meta-episodes without a reward carry no h_bar
+        keep = rewards.sum(1) > 0
+        states, rewards = states[keep], rewards[keep]
+    if len(states) == 0:
+        raise FamilyError("the RL2 dataset holds no rewarded meta-episode: the task model cannot be fitted")
+    model = make_task_model(kind, suite, config)
+    opt = torch.optim.Adam(model.parameters(), lr=config.vae_lr)
+    gen = torch.Generator().manual_seed(seed)
+    losses = []
+    for step in range(config.vae_steps):
+        idx = torch.randint(len(states), (min(config.vae_batch, len(states)),), generator=gen)
+        loss = model.loss(states[idx], rewards[idx])["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if step % 50 == 0 or step == config.vae_steps - 1:
+            losses.append(float(loss.detach()))
+    return model.eval(), losses
+
+
+# -------------------------------------------------------------------------------------------- 3. members
+def _imagined_returns(env, actor: RecurrentActor) -> tuple[np.ndarray, np.ndarray]:
+    """One meta-episode per copy of an all-imagined ``env`` with the deterministic policy: latents and scores."""
+    agent = RL2Agent(actor, deterministic=True)
+    obs, _ = env.reset()
+    agent.reset(env.num_envs)
+    scores, done = np.zeros(env.num_envs), np.zeros(env.num_envs, dtype=bool)
+    while not done.all():
+        obs, _, terminated, truncated, info = env.step(agent.act(obs))
+        finished = (terminated | truncated) & ~done
+        scores[finished] = info["score"][finished]
+        done |= finished
+    return env.latents.copy(), scores
+
+
+def _load_task_model(family_dir: pathlib.Path) -> tuple[torch.nn.Module, dict[str, Any]]:
+    saved = torch.load(family_dir / TASK_MODEL, weights_only=False)
+    config = DiAMetRConfig(**{**saved["config"], "adversary": AdversaryConfig(**saved["config"]["adversary"])})
+    model = make_task_model(saved["kind"], saved["suite"], config)
+    model.load_state_dict(saved["state"])
+    return model.eval(), saved
+
+
+def train_member(job: dict[str, Any]) -> dict[str, Any]:
+    """Algorithm 3, steps 5-9, for one epsilon > 0 (runs in a worker process); returns the member's summary."""
+    family_dir, epsilon = pathlib.Path(job["family_dir"]), job["epsilon"]
+    config: DiAMetRConfig = job["config"]
+    sac: SACConfig = job["sac"]
+    torch.set_num_threads(sac.torch_threads)
+    out = member_dir(family_dir, epsilon)
+    out.mkdir(parents=True, exist_ok=True)
+    checkpoint = out / "checkpoint.pt"
+    model, _ = _load_task_model(family_dir)
+    seed = job["seed"] * 1000 + round(epsilon * 100)
+
+    learner = RecurrentSAC(job["suite"], sac, seed=seed)
+    adversary = GaussianAdversary(config.latent_dim, epsilon, config.adversary)
+    trace: dict[str, list[float]] = {"kl": [], "lambda": [], "imagined_return": [], "train_return": []}
+    iteration = 0
+    if checkpoint.exists():
+        state = torch.load(checkpoint, weights_only=False)
+        learner.load_state_dict(state["learner"])
+        adversary.load_state_dict(state["adversary"])
+        trace, iteration = state["trace"], state["iteration"]
+    else:  # step 5: warm start from the epsilon = 0 policy (networks, temperature, optimisers; a fresh buffer)
+        from baselines.rl2.train import CHECKPOINTS
+
+        rl2 = torch.load(pathlib.Path(job["rl2_run"]) / CHECKPOINTS["sac"], weights_only=False)
+        for name in ("actor", "critic", "critic_target", "actor_opt", "critic_opt", "alpha_opt"):
+            getattr(learner, name).load_state_dict(rl2[name])
+        with torch.no_grad():
+            learner.log_alpha.copy_(rl2["log_alpha"])
+        learner.iteration = sac.warmup_iterations  # no random warm-up: the policy is already trained
+    learner.envs.close()
+    learner.envs = make_imagined_envs(
+        job["suite"], sac.num_envs, model, adversary.sample, config.imagined_fraction, seed=seed + iteration
+    )
+    learner._envs_seeded = False
+    probe = make_imagined_envs(
+        job["suite"], config.adversary.trajectories, model, adversary.sample, 1.0, seed=seed + 7919 + iteration
+    )
+    probe.reset(seed=seed + iteration)
+    imagined = learner.envs.imagined
+    logger = _member_logger(out, iteration)
+    last_save = time.perf_counter()
+    while iteration < config.member_iterations:
+        logs = learner.train_iteration()  # step 7 on the real/imagined mix
+        for _ in range(config.adversary.iterations):  # step 8
+            z, returns = _imagined_returns(probe, learner.actor)
+            logs.update(adversary.update(z, returns))
+        logs["adversary/lambda"] = adversary.update_lambda()  # step 9
+        iteration += 1
+        trace["kl"].append(adversary.kl())
+        trace["lambda"].append(adversary.lam)
+        trace["imagined_return"].append(float(returns.mean()))
+        trace["train_return"].append(logs["rollout/score"])
+        logs.update({"member/iteration": iteration, "member/imagined_copies": int(imagined.sum())})
+        for key, value in logs.items():
+            logger.record(key, value)
+        logger.dump(iteration)
+        if time.perf_counter() - last_save >= job["checkpoint_every_s"] or iteration == config.member_iterations:
+            state = {
+                "learner": learner.state_dict(),
+                "adversary": adversary.state_dict(),
+                "trace": trace,
+                "iteration": iteration,
+            }
+            _save_torch(checkpoint, state)
+            last_save = time.perf_counter()
+    logger.close()
+    probe.close()
+    _save_torch(out / "actor.pt", {"actor": learner.actor.state_dict(), "epsilon": epsilon})
+    summary = {
+        "epsilon": epsilon,
+        "iterations": iteration,
+        "kl": adversary.kl(),
+        "lambda": adversary.lam,
+        "q_phi": {"mu": adversary.mu.detach().tolist(), "sigma": adversary.log_sigma.detach().exp().tolist()},
+        "trace": trace,
+    }
+    atomic_write(out / "member.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
+    return summary
+
+
+def _member_logger(out: pathlib.Path, iteration: int):
+    from stable_baselines3.common.logger import configure
+
+    logs = out / "logs"
+    session = logs / str(len(list(logs.iterdir())) if logs.exists() else 0)
+    return configure(str(session), ["csv", "tensorboard"])
+
+
+# ------------------------------------------------------------------------------------------- 4. the family
+def _finished_member(family_dir: pathlib.Path, epsilon: float) -> dict[str, Any] | None:
+    path = member_dir(family_dir, epsilon) / "member.json"
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def train_family(
+    suite: str,
+    rl2_run: str | os.PathLike,
+    out: str | os.PathLike,
+    budget: str = "default",
+    seed: int | None = None,
+    task_model: str = "structured",
+    resume: bool = False,
+    checkpoint_every_s: float = 120.0,
+    progress: bool = True,
+    **overrides,
+) -> pathlib.Path:
+    """Train the DiAMetR family of ``suite`` from a finished RL2 (recurrent-SAC) run into ``out``.
+
+    Args:
+        rl2_run: the epsilon = 0 run (``shiftbench train rl2 SUITE``).
+        seed: the family's seed (default: the RL2 run's).
+        task_model: ``"structured"`` (appendix A.1) or ``"vanilla"`` (the Fig. 8 ablation).
+        resume: continue the family in ``out``, reusing every finished stage and member.
+        **overrides: fields of :class:`DiAMetRConfig` (e.g. ``epsilons``).
+
+    Returns:
+        The path of ``family.json``.
+    """
+    from baselines.rl2.train import load_learner, load_run
+
+    name = shiftbench.suite(suite).name
+    if name.endswith("-IS") or shiftbench.suite(name).family.name not in ("PointNav",):
+        raise FamilyError(
+            f"train_family builds the out-of-support reward-shift family (PointNav-OOS); {name} needs the "
+            "dynamics model (WindNav) or in-support reweighting, which are not built yet"
+        )
+    out = pathlib.Path(out)
+    rl2 = load_run(rl2_run, name)
+    if rl2["backbone"] != "sac":
+        raise FamilyError(f"{rl2_run} is an RL2 run with the {rl2['backbone']} backbone; DiAMetR needs the sac one")
+    _, finished = load_learner(rl2_run, rl2)
+    if not finished:
+        raise FamilyError(f"{rl2_run} is not finished: resume its training first")
+    if task_model not in TASK_MODELS:
+        raise FamilyError(f"task model must be one of {', '.join(TASK_MODELS)}, got {task_model!r}")
+    config = diametr_config(name, budget, **overrides)
+    seed = rl2["seed"] if seed is None else seed
+    meta_path = out / "run.json"
+    meta = {
+        "suite": name,
+        "rl2_run": str(pathlib.Path(rl2_run).resolve()),
+        "budget": budget,
+        "seed": seed,
+        "task_model": task_model,
+        "config": dataclasses.asdict(config),
+    }
+    if meta_path.exists():
+        if not resume:
+            raise FamilyError(f"{out} already holds a family run; pass --resume to continue it or choose another --out")
+        saved = json.loads(meta_path.read_text())
+        if saved["suite"] != name:
+            raise FamilyError(f"{out} holds a family of {saved['suite']}, not of {name}")
+        if saved != json.loads(json.dumps(meta)):
+            raise FamilyError(f"{out} was started with other settings ({meta_path}); resume it with the same ones")
+    elif resume:
+        raise FamilyError(f"{out} holds no family run (no run.json); drop --resume to start one")
+    else:
+        out.mkdir(parents=True, exist_ok=True)
+        atomic_write(meta_path, lambda f: f.write(json.dumps(meta, indent=1).encode()))
+    wall = {}
+
+    t0 = time.perf_counter()
+    if (out / DATASET).is_file():
+        with np.load(out / DATASET) as f:
+            data = {k: f[k] for k in f.files}
+    else:
+        data = extract_dataset(rl2_run, out / DATASET, config.dataset_episodes)
+    wall["dataset_s"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if not (out / TASK_MODEL).is_file():
+        model, losses = train_task_model(data, name, config, task_model, seed)
+        saved = {
+            "kind": task_model,
+            "suite": name,
+            "config": dataclasses.asdict(config),
+            "state": model.state_dict(),
+            "losses": losses,
+        }
+        _save_torch(out / TASK_MODEL, saved)
+    wall["task_model_s"] = time.perf_counter() - t0
+
+    # epsilon = 0: the RL2 policy itself
+    from baselines.rl2.train import CHECKPOINTS
+
+    zero = member_dir(out, 0.0)
+    if not (zero / "member.json").is_file():
+        rl2_state = torch.load(pathlib.Path(rl2_run) / CHECKPOINTS["sac"], weights_only=False)
+        _save_torch(zero / "actor.pt", {"actor": rl2_state["actor"], "epsilon": 0.0})
+        summary = {"epsilon": 0.0, "iterations": 0, "kl": 0.0, "lambda": None, "q_phi": None, "trace": None}
+        atomic_write(zero / "member.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
+
+    t0 = time.perf_counter()
+    sac = SACConfig(**{**rl2["sac"], "layers": tuple(rl2["sac"]["layers"]), "eval_every": 0})
+    jobs = [
+        {
+            "family_dir": str(out),
+            "epsilon": e,
+            "config": config,
+            "sac": sac,
+            "suite": name,
+            "seed": seed,
+            "rl2_run": str(rl2_run),
+            "checkpoint_every_s": checkpoint_every_s,
+        }
+        for e in config.epsilons
+        if e > 0 and _finished_member(out, e) is None
+    ]
+    _run_jobs(jobs, config.workers, progress)
+    wall["members_s"] = time.perf_counter() - t0
+
+    members = [_finished_member(out, e) for e in config.epsilons]
+    family = {
+        **meta,
+        "epsilons": list(config.epsilons),
+        "members": [
+            {
+                "epsilon": m["epsilon"],
+                "kl": m["kl"],
+                "lambda": m["lambda"],
+                "iterations": m["iterations"],
+                "q_phi": m["q_phi"],
+                "path": str(member_dir(pathlib.Path("."), m["epsilon"]) / "actor.pt"),
+            }
+            for m in members
+        ],
+        "rl2_config": rl2["sac"],
+        "warm_start": "members with epsilon > 0 start from the epsilon = 0 (RL2) policy's networks",
+        "code_version": shiftbench.__version__,
+        "created": dt.datetime.now(dt.timezone.utc).isoformat(),
+        "wall_s": wall,
+    }
+    path = out / FAMILY
+    atomic_write(path, lambda f: f.write(json.dumps(family, indent=1).encode()))
+    return path
+
+
+def _run_jobs(jobs: list[dict[str, Any]], workers: int, progress: bool) -> None:
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(jobs), desc="DiAMetR members", unit="member", disable=not progress or not jobs)
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            train_member(job)
+            bar.update(1)
+    else:
+        with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+            for _ in pool.imap_unordered(train_member, jobs):
+                bar.update(1)
+    bar.close()
+
+
+# ------------------------------------------------------------------------------------------------ loading
+class Family:
+    """A trained family: its metadata and one deterministic :class:`RL2Agent` per member, in epsilon order."""
+
+    def __init__(self, directory: pathlib.Path, meta: dict[str, Any], agents: list[Agent]) -> None:
+        self.directory, self.meta, self.agents = directory, meta, agents
+        self.suite: str = meta["suite"]
+        self.epsilons: list[float] = meta["epsilons"]
+
+    def __len__(self) -> int:
+        return len(self.agents)
+
+
+def load_family(directory: str | os.PathLike, suite: str | None = None) -> Family:
+    """Load a family directory; refuses one that is incomplete or belongs to another suite, naming what is wrong."""
+    directory = pathlib.Path(directory)
+    path = directory / FAMILY
+    if not path.is_file():
+        hint = " (its training did not finish: resume it)" if (directory / "run.json").is_file() else ""
+        raise FamilyError(f"{directory} holds no family (no {FAMILY}){hint}")
+    try:
+        meta = json.loads(path.read_text())
+        epsilons = check_epsilons(meta["epsilons"])
+    except (json.JSONDecodeError, KeyError, ValueError) as e:
+        raise FamilyError(f"{path} is not a valid family file: {e}") from None
+    if suite is not None and meta["suite"] != shiftbench.suite(suite).name:
+        raise FamilyError(f"{directory} is a family of {meta['suite']}, not of {shiftbench.suite(suite).name}")
+    sac = meta["rl2_config"]
+    family = shiftbench.suite(meta["suite"]).family
+    agents = []
+    for epsilon in epsilons:
+        actor_path = member_dir(directory, epsilon) / "actor.pt"
+        if not actor_path.is_file():
+            raise FamilyError(f"{directory} is incomplete: member epsilon = {epsilon:g} has no {actor_path.name}")
+        actor = RecurrentActor(family.meta_obs_dim, family.action_dim, sac["hidden"], tuple(sac["layers"]), sac["cell"])
+        try:
+            actor.load_state_dict(torch.load(actor_path, weights_only=False)["actor"])
+        except (RuntimeError, KeyError, EOFError) as e:
+            raise FamilyError(f"{actor_path} is not a readable member ({e})") from None
+        agents.append(RL2Agent(actor.eval(), deterministic=True))
+    return Family(directory, meta, agents)
+
+
+def epsilon_index(epsilons: Sequence[float], value: float) -> int:
+    """The index of ``value`` in ``epsilons`` (a ValueError naming the allowed values otherwise)."""
+    for i, e in enumerate(epsilons):
+        if math.isclose(e, value):
+            return i
+    raise ValueError(f"epsilon {value!r} is not a member; the family has {list(epsilons)}")
