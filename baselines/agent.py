@@ -43,7 +43,8 @@ class Agent(ABC):
 
         Returns:
             ``(adapted agent, adaptation curve)`` (the mean score of each iteration), or ``None`` for a method
-            that does not adapt (the default).
+            that does not adapt (the default). A family that selects a member may add a third element, what its
+            selector did (the record's ``selection``: selector, epsilons, arms, scores, chosen).
         """
         return None
 

@@ -463,3 +463,72 @@ def epsilon_index(epsilons: Sequence[float], value: float) -> int:
         if math.isclose(e, value):
             return i
     raise ValueError(f"epsilon {value!r} is not a member; the family has {list(epsilons)}")
+
+
+#: The record's method name of each test-time rule (Fig. 9's DiAMetR (Adapt), (Mid), (Conservative)).
+METHOD_OF_SELECTOR = {
+    "thompson": "adapt",
+    "cem": "cem",
+    "uniform": "uniform",
+    "mid": "mid",
+    "conservative": "conservative",
+}
+
+
+class FamilyAgent(Agent):
+    """A family as one agent of the scoring protocol.
+
+    With an adaptive selector (``thompson``, ``cem``, ``uniform``), :meth:`adapt` runs the test-time selection
+    (appendix C: 10 iterations x 25 meta-episodes on fresh tasks of the split) and returns the chosen member,
+    the adaptation curve and what the selector did; it cannot act before it has adapted. With ``mid`` or
+    ``conservative`` it is that fixed member and does not adapt.
+    """
+
+    def __init__(self, family: Family, selector: str = "thompson") -> None:
+        from diametr.selection import SELECTORS
+
+        if selector not in SELECTORS:
+            raise FamilyError(f"selector must be one of {', '.join(SELECTORS)}, got {selector!r}")
+        self.family, self.selector = family, selector
+        n = len(family)
+        self.fixed = {"mid": n // 2, "conservative": n - 1}.get(selector)
+
+    @property
+    def method(self) -> str:
+        ablation = "-vanilla" if self.family.meta.get("task_model") == "vanilla" else ""
+        return f"diametr{ablation}-{METHOD_OF_SELECTOR[self.selector]}"
+
+    def _member(self) -> Agent:
+        if self.fixed is None:
+            raise FamilyError(f"DiAMetR with the {self.selector} selector chooses its member at test time: adapt first")
+        return self.family.agents[self.fixed]
+
+    def reset(self, n: int) -> None:
+        self._member().reset(n)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self._member().act(obs)
+
+    def adapt(self, suite: str, split: str, iterations: int, meta_episodes: int, seed: int):
+        if self.fixed is not None:
+            return None
+        from diametr.selection import select_member
+
+        result = select_member(
+            self.family.agents,
+            suite,
+            split,
+            selector=self.selector,
+            seed=seed,
+            iterations=iterations,
+            batch=meta_episodes,
+            epsilons=self.family.epsilons,
+        )
+        selection = {
+            "selector": self.selector,
+            "epsilons": list(self.family.epsilons),
+            "arms": [int(a) for a in result.arms],
+            "scores": [float(s) for s in result.scores],
+            "chosen": int(result.chosen),
+        }
+        return self.family.agents[result.chosen], [float(v) for v in result.iteration_means], selection

@@ -47,8 +47,14 @@ def _list(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
+    if args.method == "diametr":
+        return _train_diametr(args)
     from baselines.rl2.train import RunError, train_rl2
 
+    for flag in ("rl2", "task_model", "epsilons"):
+        if getattr(args, flag) is not None:
+            print(f"shiftbench train: --{flag.replace('_', '-')} applies to diametr only", file=sys.stderr)
+            return 2
     tag = "sac-memoryless" if args.cell == "none" else f"rl2-{args.backbone}"
     out = args.out or f"runs/{tag}-{args.suite}-seed{args.seed}"
     overrides = {} if args.cell is None else {"cell": None if args.cell == "none" else args.cell}
@@ -63,6 +69,56 @@ def _train(args: argparse.Namespace) -> int:
         return 2
     print(f"trained RL2 ({args.backbone}) on {args.suite} -> {out}")
     return 0
+
+
+def _epsilon_list(value: str) -> tuple[float, ...]:
+    from diametr.config import check_epsilons
+
+    try:
+        return check_epsilons(float(v) for v in value.split(",") if v.strip())
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+
+
+def _train_diametr(args: argparse.Namespace) -> int:
+    from diametr.family import train_family
+
+    if args.cell is not None or args.backbone != "sac":
+        print(
+            "shiftbench train: DiAMetR builds on the sac backbone; --cell and --backbone do not apply", file=sys.stderr
+        )
+        return 2
+    rl2 = args.rl2 or f"runs/rl2-sac-{args.suite}-seed{args.seed}"
+    ablation = "-vanilla" if args.task_model == "vanilla" else ""
+    out = args.out or f"runs/diametr{ablation}-{args.suite}-seed{args.seed}"
+    overrides = {} if args.epsilons is None else {"epsilons": args.epsilons}
+    try:
+        path = train_family(
+            args.suite,
+            rl2,
+            out,
+            budget=args.budget,
+            seed=args.seed,
+            task_model=args.task_model or "structured",
+            resume=args.resume,
+            **overrides,
+        )
+    except ValueError as e:  # FamilyError, RunError
+        print(f"shiftbench train: {e}", file=sys.stderr)
+        return 2
+    print(f"trained the DiAMetR family on {args.suite} -> {path.parent}")
+    return 0
+
+
+def _adapt(args: argparse.Namespace) -> int:
+    from leaderboard.protocol import score_family
+
+    return _write_records(
+        "adapt",
+        lambda: score_family(
+            args.family_dir, args.results, selector=args.selector, splits=args.split, force=args.force
+        ),
+    )
 
 
 def _split_list(value: str) -> str | list[str]:
@@ -161,7 +217,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_list)
 
     p = sub.add_parser("train", help="train a method on a suite's train split")
-    p.add_argument("method", choices=["rl2"], help="the method to train")
+    p.add_argument("method", choices=["rl2", "diametr"], help="rl2, or the DiAMetR family (from a finished RL2 run)")
     p.add_argument("suite", type=_suite_name, help="the suite, e.g. PointNav-OOS (see `shiftbench list`)")
     p.add_argument(
         "--backbone",
@@ -183,7 +239,25 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["lstm", "gru", "none"],
         help="recurrent cell of the sac backbone (default lstm); none: the memoryless control",
     )
+    p.add_argument("--rl2", help="diametr: the epsilon = 0 RL2 run (default runs/rl2-sac-SUITE-seedN)")
+    p.add_argument(
+        "--task-model", choices=["structured", "vanilla"], help="diametr: the reward VAE (vanilla: the Fig. 8 ablation)"
+    )
+    p.add_argument("--epsilons", type=_epsilon_list, help="diametr: the members' KL budgets, e.g. 0,0.2,0.4")
     p.set_defaults(func=_train)
+
+    p = sub.add_parser("adapt", help="DiAMetR at test time: select a member on a split, score its held-out tasks")
+    p.add_argument("family_dir", help="a family directory made by `shiftbench train diametr`")
+    p.add_argument("--split", type=_split_list, required=True, help="a split, a comma-separated list, or all")
+    p.add_argument(
+        "--selector",
+        choices=["thompson", "cem", "uniform", "mid", "conservative"],
+        default="thompson",
+        help="thompson: DiAMetR (Adapt); mid and conservative: a fixed member",
+    )
+    p.add_argument("--results", default="results")
+    p.add_argument("--force", action="append", default=[], metavar="RECORD")
+    p.set_defaults(func=_adapt)
 
     p = sub.add_parser("score", help="score a trained run on every shift level: one result record per split")
     p.add_argument("run_dir", help="a run directory made by `shiftbench train`")

@@ -21,6 +21,7 @@ __all__ = [
     "ADAPT_META_EPISODES",
     "load_agent",
     "reference_agent",
+    "score_family",
     "score_reference",
     "score_run",
     "score_splits",
@@ -80,7 +81,7 @@ def score_splits(
     paths = []
     for split, name in zip(chosen, names, strict=True):
         adapted = agent.adapt(s.name, split, adapt_iterations, adapt_meta_episodes, seed) if adapt else None
-        player, curve = (agent, None) if adapted is None else adapted
+        player, curve, *chosen = (agent, None) if adapted is None else adapted
         result = run_heldout(player, s.name, split)
         record = make_record(
             suite=s.name,
@@ -93,6 +94,7 @@ def score_splits(
             budget=budget,
             adaptation_curve=curve,
             adaptation_budget=None if curve is None else (adapt_iterations, adapt_meta_episodes),
+            selection=chosen[0] if chosen else None,
             run=run,
             extra=extra,
         )
@@ -130,6 +132,38 @@ def score_run(
         adapt_iterations=adapt_iterations,
         adapt_meta_episodes=adapt_meta_episodes,
         extra={"hyperparameters": config[config["backbone"]], "code_version": config["code_version"]},
+    )
+
+
+def score_family(
+    family_dir: str | os.PathLike,
+    results_dir: str | os.PathLike,
+    selector: str = "thompson",
+    splits: str | Sequence[str] = "all",
+    force: Sequence[str] = (),
+    adapt_iterations: int = ADAPT_ITERATIONS,
+    adapt_meta_episodes: int = ADAPT_META_EPISODES,
+) -> list[pathlib.Path]:
+    """Score a DiAMetR family with a test-time ``selector`` by :func:`score_splits` (method ``diametr-adapt``
+    for Thompson sampling, ``diametr-mid``, ``diametr-conservative``, ...); records keep what the selector did."""
+    from diametr.family import FamilyAgent, load_family
+
+    family = load_family(family_dir)
+    agent = FamilyAgent(family, selector)
+    return score_splits(
+        agent,
+        family.suite,
+        agent.method,
+        results_dir,
+        seed=family.meta["seed"],
+        budget=family.meta["budget"],
+        splits=splits,
+        adapt=True,
+        force=force,
+        run=str(pathlib.Path(family_dir).resolve()),
+        adapt_iterations=adapt_iterations,
+        adapt_meta_episodes=adapt_meta_episodes,
+        extra={"epsilons": family.epsilons, "task_model": family.meta["task_model"], "rl2_run": family.meta["rl2_run"]},
     )
 
 

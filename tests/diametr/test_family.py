@@ -1,0 +1,132 @@
+"""The DiAMetR family end to end on the smoke budget: stages, resume, loading, test-time rules, refusals."""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from baselines.rl2.train import train_rl2
+from diametr.config import check_epsilons, diametr_config
+from diametr.family import FamilyAgent, FamilyError, load_family, member_dir, train_family
+from leaderboard.cli import main
+from leaderboard.protocol import score_family
+from leaderboard.records import read_record
+
+
+@pytest.fixture(scope="module")
+def rl2_run(tmp_path_factory):
+    run = tmp_path_factory.mktemp("rl2") / "run"
+    train_rl2("PointNav-OOS", run, seed=0, budget="smoke", progress=False)
+    return run
+
+
+@pytest.fixture(scope="module")
+def family_dir(rl2_run, tmp_path_factory):
+    out = tmp_path_factory.mktemp("family") / "fam"
+    train_family("PointNav-OOS", rl2_run, out, budget="smoke", progress=False)
+    return out
+
+
+def test_the_family_is_one_artifact_with_its_metadata(family_dir):
+    meta = json.loads((family_dir / "family.json").read_text())
+    assert meta["suite"] == "PointNav-OOS" and meta["epsilons"] == [0.0, 0.4]
+    zero, robust = meta["members"]
+    assert zero["kl"] == 0.0 and zero["iterations"] == 0  # epsilon 0 is the RL2 policy itself
+    assert robust["iterations"] == diametr_config("PointNav-OOS", "smoke").member_iterations
+    assert robust["kl"] >= 0 and len(robust["q_phi"]["mu"]) == 16 and robust["lambda"] >= 0
+    member = json.loads((member_dir(family_dir, 0.4) / "member.json").read_text())
+    assert len(member["trace"]["lambda"]) == len(member["trace"]["kl"]) == robust["iterations"]
+    with np.load(family_dir / "dataset.npz") as data:
+        assert data["obs"].shape[1:] == (121, 6) and len(data["obs"]) <= 64
+    family = load_family(family_dir, "PointNav-OOS")
+    assert len(family) == 2 and family.epsilons == [0.0, 0.4]
+
+
+def test_members_with_epsilon_start_from_rl2_and_train_on_imagined_tasks(family_dir):
+    logs = member_dir(family_dir, 0.4) / "logs" / "0" / "progress.csv"
+    header = logs.read_text().splitlines()[0].split(",")
+    assert {"adversary/kl", "adversary/lambda", "rollout/score", "member/imagined_copies"} <= set(header)
+
+
+def test_resume_reuses_finished_stages_and_continues_a_member(rl2_run, family_dir, tmp_path):
+    stamp = (member_dir(family_dir, 0.4) / "member.json").stat().st_mtime_ns
+    train_family("PointNav-OOS", rl2_run, family_dir, budget="smoke", resume=True, progress=False)
+    assert (member_dir(family_dir, 0.4) / "member.json").stat().st_mtime_ns == stamp  # nothing retrained
+
+    # a member killed after its checkpoint: only checkpoint.pt is left; resume finishes it from there
+    for name in ("member.json", "actor.pt"):
+        (member_dir(family_dir, 0.4) / name).unlink()
+    os.remove(family_dir / "family.json")
+    with pytest.raises(FamilyError, match="holds no family .* resume it"):
+        load_family(family_dir)
+    train_family("PointNav-OOS", rl2_run, family_dir, budget="smoke", resume=True, progress=False)
+    member = json.loads((member_dir(family_dir, 0.4) / "member.json").read_text())
+    assert member["iterations"] == diametr_config("PointNav-OOS", "smoke").member_iterations
+    assert len(load_family(family_dir)) == 2
+
+
+def test_refusals_name_what_is_wrong(rl2_run, family_dir, tmp_path):
+    with pytest.raises(FamilyError, match="already holds a family run; pass --resume"):
+        train_family("PointNav-OOS", rl2_run, family_dir, budget="smoke", progress=False)
+    with pytest.raises(FamilyError, match="holds no family run .* drop --resume"):
+        train_family("PointNav-OOS", rl2_run, tmp_path / "new", budget="smoke", resume=True, progress=False)
+    with pytest.raises(FamilyError, match="started with other settings"):
+        train_family("PointNav-OOS", rl2_run, family_dir, budget="smoke", resume=True, epsilons=(0.0, 0.3))
+    with pytest.raises(ValueError, match="holds no run"):
+        train_family("PointNav-OOS", tmp_path, tmp_path / "x", budget="smoke")
+    with pytest.raises(FamilyError, match="is a family of PointNav-OOS, not of WindNav-OOS"):
+        load_family(family_dir, "WindNav-OOS")
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    (broken / "family.json").write_text((family_dir / "family.json").read_text())
+    with pytest.raises(FamilyError, match="is incomplete: member epsilon = 0 has no actor.pt"):
+        load_family(broken)
+    with pytest.raises(FamilyError, match="selector must be one of"):
+        FamilyAgent(load_family(family_dir), "greedy")
+    with pytest.raises(FamilyError, match="chooses its member at test time: adapt first"):
+        FamilyAgent(load_family(family_dir), "thompson").reset(3)
+
+
+@pytest.mark.parametrize(
+    ("epsilons", "message"),
+    [
+        ([0.0, -0.1], "finite numbers >= 0, got -0.1"),
+        ([0.0, float("nan")], "finite numbers >= 0, got nan"),
+        ([0.0, 0.4, 0.2], "strictly increasing"),
+        ([0.1, 0.2], "must start at 0"),
+        ([], "must not be empty"),
+    ],
+)
+def test_bad_epsilons_are_refused(epsilons, message):
+    with pytest.raises(ValueError, match=message):
+        check_epsilons(epsilons)
+
+
+def test_test_time_rules_write_records_with_the_selection(family_dir, tmp_path, capsys):
+    results = tmp_path / "results"
+    (path,) = score_family(family_dir, results, splits=["test-3"], adapt_iterations=2, adapt_meta_episodes=4)
+    record = read_record(path)
+    assert record["method"] == "diametr-adapt" and len(record["scores"]) == 100
+    selection = record["selection"]
+    assert selection["epsilons"] == [0.0, 0.4] and len(selection["arms"]) == 8 and selection["chosen"] in (0, 1)
+    assert len(record["adaptation"]["curve"]) == 2
+    assert (
+        main(["adapt", str(family_dir), "--split", "test-3", "--selector", "conservative", "--results", str(results)])
+        == 0
+    )
+    conservative = read_record(results / "PointNav-OOS__test-3__diametr-conservative__seed0.json")
+    assert conservative["selection"] is None and conservative["adaptation"] is None
+    assert main(["adapt", str(family_dir), "--split", "test-3", "--results", str(results)]) == 2
+    assert "already exist" in capsys.readouterr().err  # never overwritten
+    assert main(["adapt", str(tmp_path), "--split", "test-3"]) == 2
+    assert "holds no family" in capsys.readouterr().err
+
+
+def test_cli_train_diametr_refuses_bad_input(rl2_run, tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "diametr", "PointNav-OOS", "--rl2", str(rl2_run), "--epsilons", "0,0.5,0.2"])
+    assert "strictly increasing" in capsys.readouterr().err
+    assert main(["train", "diametr", "WindNav-OOS", "--rl2", str(rl2_run), "--out", str(tmp_path / "w")]) == 2
+    assert "not built yet" in capsys.readouterr().err
+    assert main(["train", "rl2", "PointNav-OOS", "--epsilons", "0,0.2", "--out", str(tmp_path / "r")]) == 2
