@@ -73,6 +73,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         self.model, self.sampler, self.imagined = model, sampler, imagined.copy()
         self.success_threshold = float(success_threshold)
         self.latents = np.zeros((self.num_envs, model.latent_dim), dtype=np.float32)
+        self._goals = np.zeros((self.num_envs, self.physics.observation_space().shape[0]), dtype=np.float32)
         self._latent_rng = np.random.default_rng(seed)
 
     def _start(self, rows: np.ndarray, seeds: list[int | None], tasks: np.ndarray | None) -> None:
@@ -84,20 +85,22 @@ class ImaginedNavVectorEnv(NavVectorEnv):
                 raise ValueError(f"sampler must return ({len(rows)}, {self.model.latent_dim}) latents, got {z.shape}")
             self.latents[rows] = z
             goal = getattr(self.model, "latent_goal", None)
-            if goal is not None:  # the imagined target, for infos and plots
+            if goal is not None:  # the imagined target, for infos and plots (and decoded once per meta-episode)
                 with torch.no_grad():
-                    self._tasks[rows] = goal(torch.from_numpy(z)).numpy()[:, :2]
+                    self._goals[rows] = goal(torch.from_numpy(z)).numpy()
+                self._tasks[rows] = self._goals[rows, :2]
 
     def _task_reward(self, rows, state, reward, success):
         mine = self.imagined[rows]
         if not mine.any():
             return reward, success
         reward, success = reward.copy(), success.copy()
-        obs = self.physics.observation(state[mine])
+        obs = torch.as_tensor(self.physics.observation(state[mine]), dtype=torch.float32)
         with torch.no_grad():
-            r = self.model.latent_reward(
-                torch.as_tensor(obs, dtype=torch.float32), torch.from_numpy(self.latents[rows[mine]])
-            )
+            if hasattr(self.model, "goal_reward"):
+                r = self.model.goal_reward(obs, torch.from_numpy(self._goals[rows[mine]]))
+            else:
+                r = self.model.latent_reward(obs, torch.from_numpy(self.latents[rows[mine]]))
         reward[mine] = r.numpy().astype(np.float64)
         success[mine] = reward[mine] >= self.success_threshold
         return reward, success

@@ -111,6 +111,11 @@ class StructuredRewardVAE(nn.Module):
         """The rewarded state ``h_hat = r^h_omega(z)`` an imagined task ``z`` stands for, ``(B, d)``."""
         return self.decode(z)
 
+    def goal_reward(self, states: torch.Tensor, goals: torch.Tensor) -> torch.Tensor:
+        """``r^rew(s, h_hat)`` for ``(B, d)`` states and their tasks' decoded goals ``(B, d)``, shape ``(B,)``:
+        :meth:`latent_reward` without decoding ``z`` again (imagined envs decode once per meta-episode)."""
+        return self.reward(states.unsqueeze(-2), goals).squeeze(-1)
+
     def loss(self, states: torch.Tensor, rewards: torch.Tensor) -> dict[str, torch.Tensor]:
         """Eq. 11 on a batch of trajectories that earned a reward: ``||h_bar - h_hat||^2 +
         sum_t (r^rew(s_t, h_hat) - r_t)^2 + KL(q_psi(z | h_bar) || N(0, I))``, averaged over trajectories.

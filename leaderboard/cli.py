@@ -202,6 +202,27 @@ def _visitation(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    from leaderboard.reproduce import reproduce
+
+    try:
+        reproduce(args.suite, args.out, budget=args.budget, seeds=args.seeds, workers=args.workers)
+    except ValueError as e:
+        print(f"shiftbench reproduce: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+def _seed_list(value: str) -> list[int]:
+    try:
+        seeds = [int(v) for v in value.split(",") if v.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers, got {value!r}") from None
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"seeds must be distinct integers, got {value!r}")
+    return seeds
+
+
 def _positive_int(value: str) -> int:
     n = int(value)
     if n < 1:
@@ -285,6 +306,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--results", default="results")
     p.add_argument("--force", action="append", default=[], metavar="RECORD")
     p.set_defaults(func=_reference)
+
+    p = sub.add_parser(
+        "reproduce", help="the main job: RL2 and DiAMetR on a suite, every split scored, tables and figures"
+    )
+    p.add_argument("suite", type=_suite_name, help="the suite, e.g. PointNav-OOS")
+    p.add_argument("--budget", choices=["smoke", "default", "paper"], default="default")
+    p.add_argument("--seeds", type=_seed_list, default=[0, 1, 2], help="comma-separated seeds (default 0,1,2)")
+    p.add_argument("--out", default="reproduce", help="the output directory (default reproduce/); resumes there")
+    p.add_argument("--workers", type=_positive_int, default=2, help="processes for per-seed stages (default 2)")
+    p.set_defaults(func=_reproduce)
 
     p = sub.add_parser("leaderboard", help="the results store: validate records, build the page (tables, figures)")
     board = p.add_subparsers(dest="action", required=True, metavar="ACTION")

@@ -95,9 +95,13 @@ def test_latents_come_from_the_sampler_per_meta_episode():
     envs = make_imagined_envs("PointNav-OOS", 3, model, sampler, imagined_fraction=1.0)
     envs.reset(seed=0)
     assert calls == [3] and (envs.latents == 1.0).all()
+    obs, reward, *_ = envs.step(np.full((3, 2), 0.5, np.float32))
+    with torch.no_grad():  # the env decodes once per meta-episode; the reward is still the model's for z
+        expected = model.latent_reward(torch.from_numpy(obs[:, :2]), torch.from_numpy(envs.latents)).numpy()
+    assert np.allclose(reward, expected, atol=1e-6)
     with torch.no_grad():
         goal = model.latent_goal(torch.ones(1, 16)).numpy()[0]
-    for _ in range(120):  # one meta-episode of k * H steps, then the autoreset draws new latents
+    for _ in range(119):  # the rest of the meta-episode of k * H steps, then the autoreset draws new latents
         _, _, terminated, truncated, info = envs.step(np.zeros((3, 2), np.float32))
     assert (terminated | truncated).all() and (envs.latents == 1.0).all()
     assert np.allclose(info["task"][0], goal, atol=1e-6)

@@ -1,0 +1,163 @@
+"""``shiftbench reproduce SUITE``: the main job, every stage of the paper's comparison, resumable.
+
+For each seed: train RL2 (the epsilon = 0 policy, recurrent SAC), train the DiAMetR family from it, score RL2
+(fine-tuned on each split), DiAMetR (Adapt: Thompson sampling over the family), (Mid) and (Conservative) on
+every split by the protocol; score the reference agents once; then publish the leaderboard of the results
+(tables, figures, the page) through :mod:`leaderboard.site`, with the visitation maps of the first seed's
+family (Fig. 20). A stage that finished is reused when the command runs again; an unfinished training resumes
+from its checkpoint; a record that exists is not scored again. The wall time of each stage is written to
+``OUT/reproduce.json``.
+
+Layout::
+
+    OUT/runs/rl2-sac-SUITE-seedN/      RL2 runs
+    OUT/runs/diametr-SUITE-seedN/      families
+    OUT/results/*.json                 result records
+    OUT/site/                          the leaderboard (index.html, tables/, figures/)
+    OUT/table.md                       the suite's table (also printed)
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+import pathlib
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import shiftbench
+from shiftbench.io import atomic_write
+
+__all__ = ["reproduce"]
+
+
+def _rl2_stage(job: tuple[str, str, int, str]) -> float:
+    from baselines.rl2.train import CONFIG, load_learner, load_run, train_rl2
+
+    suite, run, seed, budget = job
+    start = time.perf_counter()
+    run_dir = pathlib.Path(run)
+    if (run_dir / CONFIG).exists():
+        config = load_run(run_dir, suite)
+        if load_learner(run_dir, config)[1]:
+            return 0.0
+        train_rl2(suite, run_dir, resume=True, progress=False)
+    else:
+        train_rl2(suite, run_dir, seed=seed, budget=budget, progress=False)
+    return time.perf_counter() - start
+
+
+def _missing(results: pathlib.Path, suite: str, method: str, seed: int) -> list[str]:
+    from leaderboard.records import record_name
+
+    s = shiftbench.suite(suite)
+    return [sp for sp in s.split_names if not (results / record_name(s.name, sp, method, seed)).exists()]
+
+
+def _score_stage(job: tuple[str, str, str, int, str]) -> float:
+    """Score one seed's RL2 run and family on every split it has no record of yet."""
+    from diametr.family import FamilyAgent, load_family
+    from leaderboard.protocol import score_family, score_run
+
+    suite, rl2_run, family_dir, seed, results = job
+    results_dir = pathlib.Path(results)
+    start = time.perf_counter()
+    missing = _missing(results_dir, suite, "rl2-sac", seed)
+    if missing:
+        score_run(rl2_run, results_dir, splits=missing)
+    family = load_family(family_dir, suite)
+    for selector in ("thompson", "mid", "conservative"):
+        missing = _missing(results_dir, suite, FamilyAgent(family, selector).method, seed)
+        if missing:
+            score_family(family_dir, results_dir, selector=selector, splits=missing)
+    return time.perf_counter() - start
+
+
+def _pool_map(func, jobs: list, workers: int) -> list:
+    if workers <= 1 or len(jobs) <= 1:
+        return [func(job) for job in jobs]
+    with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+        return pool.map(func, jobs)
+
+
+def reproduce(
+    suite: str,
+    out: str | os.PathLike = "reproduce",
+    budget: str = "default",
+    seeds: Sequence[int] = (0, 1, 2),
+    workers: int = 2,
+    reps: int = 2000,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Run (or resume) the whole comparison on ``suite``; returns the stage wall times and the table's path.
+
+    Args:
+        workers: processes for the per-seed stages (RL2 training, scoring) and for each family's members.
+    """
+    from diametr.family import FAMILY, load_family, train_family
+    from leaderboard import figures
+    from leaderboard.protocol import score_reference
+    from leaderboard.records import read_store
+    from leaderboard.site import publish
+
+    s = shiftbench.suite(suite)
+    seeds = [int(v) for v in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be distinct integers, got {list(seeds)}")
+    out = pathlib.Path(out)
+    runs, results = out / "runs", out / "results"
+    results.mkdir(parents=True, exist_ok=True)
+    timing_path = out / "reproduce.json"
+    timings: dict[str, Any] = json.loads(timing_path.read_text()) if timing_path.exists() else {}
+
+    def record(stage: str, seconds: float) -> None:
+        if seconds > 0:  # a reused stage keeps the time it took when it ran
+            timings[stage] = round(seconds, 1)
+        atomic_write(timing_path, lambda f: f.write(json.dumps(timings, indent=1).encode()))
+        if progress:
+            print(f"[reproduce] {stage}: {timings.get(stage, 0):.0f} s", flush=True)
+
+    rl2_runs = {seed: runs / f"rl2-sac-{s.name}-seed{seed}" for seed in seeds}
+    families = {seed: runs / f"diametr-{s.name}-seed{seed}" for seed in seeds}
+
+    start = time.perf_counter()
+    _pool_map(_rl2_stage, [(s.name, str(rl2_runs[seed]), seed, budget) for seed in seeds], workers)
+    record("rl2_training", time.perf_counter() - start)
+
+    for seed in seeds:
+        start = time.perf_counter()
+        if not (families[seed] / FAMILY).is_file():
+            resume = (families[seed] / "run.json").is_file()
+            train_family(s.name, rl2_runs[seed], families[seed], budget=budget, resume=resume, progress=progress)
+            record(f"diametr_family_seed{seed}", time.perf_counter() - start)
+
+    start = time.perf_counter()
+    jobs = [(s.name, str(rl2_runs[seed]), str(families[seed]), seed, str(results)) for seed in seeds]
+    _pool_map(_score_stage, jobs, workers)
+    references = ["oracle"] + (["scripted-searcher"] if s.family.name == "PointNav" else [])
+    for name in references:
+        missing = _missing(results, s.name, name, 0)
+        if missing:
+            score_reference(name, s.name, results, splits=missing)
+    record("scoring", time.perf_counter() - start)
+
+    start = time.perf_counter()
+    records = [r for r in read_store(results) if r["suite"] == s.name]
+    extra = []
+    if s.family.name in figures.NAV_FAMILIES:
+        family = load_family(families[seeds[0]], s.name)
+        members = {f"eps = {e:g}": agent for e, agent in zip(family.epsilons, family.agents, strict=True)}
+        for split in (s.split_names[0], s.split_names[-2]):
+            stem = out / "figures" / f"{s.name}-{split}-family-visitation"
+            extra.append(
+                (figures.visitation(members, s.name, split, stem)[0], f"family members on {split} (seed {seeds[0]})")
+            )
+    publish(records, out / "site", reps=reps, title=f"ShiftBench: {s.name}", source=str(results), extra_figures=extra)
+    table = (out / "site" / "tables" / f"{s.name}.md").read_text()
+    atomic_write(out / "table.md", lambda f: f.write(table.encode()))
+    record("publishing", time.perf_counter() - start)
+    if progress:
+        print(table)
+    return {"timings": timings, "table": out / "table.md", "site": out / "site" / "index.html"}
