@@ -1,0 +1,40 @@
+"""``shiftbench reproduce`` on the smoke budget: every stage, every split, the table and the page; a rerun reuses."""
+
+import json
+
+import pytest
+
+from leaderboard.cli import main
+from leaderboard.records import read_store
+from leaderboard.reproduce import reproduce
+
+
+@pytest.mark.slow
+def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
+    out = tmp_path / "repro"
+    result = reproduce("PointNav-OOS", out, budget="smoke", seeds=[0], workers=1, reps=50, progress=False)
+    records = read_store(out / "results")
+    methods = {r["method"] for r in records}
+    assert methods == {"rl2-sac", "diametr-adapt", "diametr-mid", "diametr-conservative", "oracle", "scripted-searcher"}
+    assert len(records) == 6 * 6  # every method on every split
+    adapt = [r for r in records if r["method"] == "diametr-adapt"]
+    assert all(r["selection"]["epsilons"] == [0.0, 0.4] for r in adapt)
+    table = result["table"].read_text()
+    assert "| diametr-adapt | 1 |" in table and "| rl2-sac | 1 |" in table
+    page = result["site"].read_text()
+    assert "PointNav-OOS-epsilon.png" in page and "family-visitation" in page
+    timings = json.loads((out / "reproduce.json").read_text())
+    assert {"rl2_training", "diametr_family_seed0", "scoring", "publishing"} <= set(timings)
+
+    stamps = {p.name: p.stat().st_mtime_ns for p in (out / "results").iterdir()}
+    assert main(["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0", "--out", str(out)]) == 0
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "results").iterdir()} == stamps  # nothing re-scored
+    assert json.loads((out / "reproduce.json").read_text())["diametr_family_seed0"] == timings["diametr_family_seed0"]
+
+
+def test_reproduce_refuses_bad_seeds(capsys):
+    with pytest.raises(SystemExit):
+        main(["reproduce", "PointNav-OOS", "--seeds", "0,0"])
+    assert "seeds must be distinct integers" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["reproduce", "PointNav-XL"])
