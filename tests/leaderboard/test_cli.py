@@ -47,6 +47,6 @@ def test_console_script_runs():
 def test_ci_runs_exactly_the_readme_test_command():
     readme = (ROOT / "README.md").read_text()
     commands = re.search(r"```bash\n(.*?)```", readme, re.S).group(1).strip().splitlines()
-    assert commands[0].endswith("shiftbench list")
+    assert commands[0].endswith("shiftbench reproduce PointNav-OOS")  # the main job
     ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()
     assert ci[-1] == commands[1]
