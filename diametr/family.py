@@ -44,6 +44,8 @@ from shiftbench.io import atomic_write
 __all__ = [
     "FAMILY",
     "Family",
+    "FamilyAgent",
+    "FamilyBuild",
     "FamilyError",
     "extract_dataset",
     "load_family",
@@ -201,6 +203,7 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
     )
     probe.reset(seed=seed + iteration)
     imagined = learner.envs.imagined
+    started = time.perf_counter()
     logger = _member_logger(out, iteration)
     last_save = time.perf_counter()
     while iteration < config.member_iterations:
@@ -237,6 +240,7 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         "lambda": adversary.lam,
         "q_phi": {"mu": adversary.mu.detach().tolist(), "sigma": adversary.log_sigma.detach().exp().tolist()},
         "trace": trace,
+        "wall_s": time.perf_counter() - started,  # of this session (a resumed member: since it resumed)
     }
     atomic_write(out / "member.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
     return summary
@@ -280,123 +284,154 @@ def train_family(
     Returns:
         The path of ``family.json``.
     """
-    from baselines.rl2.train import load_learner, load_run
+    build = FamilyBuild(suite, rl2_run, out, budget, seed, task_model, resume, checkpoint_every_s, **overrides)
+    jobs = build.prepare()
+    start = time.perf_counter()
+    _run_jobs(jobs, build.config.workers, progress)
+    build.wall["members_s"] = time.perf_counter() - start
+    return build.finish()
 
-    name = shiftbench.suite(suite).name
-    if name.endswith("-IS") or shiftbench.suite(name).family.name not in ("PointNav",):
-        raise FamilyError(
-            f"train_family builds the out-of-support reward-shift family (PointNav-OOS); {name} needs the "
-            "dynamics model (WindNav) or in-support reweighting, which are not built yet"
-        )
-    out = pathlib.Path(out)
-    rl2 = load_run(rl2_run, name)
-    if rl2["backbone"] != "sac":
-        raise FamilyError(f"{rl2_run} is an RL2 run with the {rl2['backbone']} backbone; DiAMetR needs the sac one")
-    _, finished = load_learner(rl2_run, rl2)
-    if not finished:
-        raise FamilyError(f"{rl2_run} is not finished: resume its training first")
-    if task_model not in TASK_MODELS:
-        raise FamilyError(f"task model must be one of {', '.join(TASK_MODELS)}, got {task_model!r}")
-    config = diametr_config(name, budget, **overrides)
-    seed = rl2["seed"] if seed is None else seed
-    meta_path = out / "run.json"
-    meta = {
-        "suite": name,
-        "rl2_run": str(pathlib.Path(rl2_run).resolve()),
-        "budget": budget,
-        "seed": seed,
-        "task_model": task_model,
-        "config": dataclasses.asdict(config),
-    }
-    if meta_path.exists():
-        if not resume:
-            raise FamilyError(f"{out} already holds a family run; pass --resume to continue it or choose another --out")
-        saved = json.loads(meta_path.read_text())
-        if saved["suite"] != name:
-            raise FamilyError(f"{out} holds a family of {saved['suite']}, not of {name}")
-        if saved != json.loads(json.dumps(meta)):
-            raise FamilyError(f"{out} was started with other settings ({meta_path}); resume it with the same ones")
-    elif resume:
-        raise FamilyError(f"{out} holds no family run (no run.json); drop --resume to start one")
-    else:
-        out.mkdir(parents=True, exist_ok=True)
-        atomic_write(meta_path, lambda f: f.write(json.dumps(meta, indent=1).encode()))
-    wall = {}
 
-    t0 = time.perf_counter()
-    if (out / DATASET).is_file():
-        with np.load(out / DATASET) as f:
-            data = {k: f[k] for k in f.files}
-    else:
-        data = extract_dataset(rl2_run, out / DATASET, config.dataset_episodes)
-    wall["dataset_s"] = time.perf_counter() - t0
+class FamilyBuild:
+    """The stages of :func:`train_family` for a caller that runs the member jobs itself (``shiftbench reproduce``
+    schedules every seed's members in one pool): :meth:`prepare` (checks, dataset, task model, the epsilon = 0
+    member; returns the member jobs still to run, each for :func:`train_member`), then :meth:`finish`."""
 
-    t0 = time.perf_counter()
-    if not (out / TASK_MODEL).is_file():
-        model, losses = train_task_model(data, name, config, task_model, seed)
-        saved = {
-            "kind": task_model,
+    def __init__(
+        self,
+        suite: str,
+        rl2_run: str | os.PathLike,
+        out: str | os.PathLike,
+        budget: str = "default",
+        seed: int | None = None,
+        task_model: str = "structured",
+        resume: bool = False,
+        checkpoint_every_s: float = 120.0,
+        **overrides,
+    ) -> None:
+        from baselines.rl2.train import load_learner, load_run
+
+        name = shiftbench.suite(suite).name
+        if name.endswith("-IS") or shiftbench.suite(name).family.name not in ("PointNav",):
+            raise FamilyError(
+                f"train_family builds the out-of-support reward-shift family (PointNav-OOS); {name} needs the "
+                "dynamics model (WindNav) or in-support reweighting, which are not built yet"
+            )
+        self.suite, self.rl2_run, self.out = name, pathlib.Path(rl2_run), pathlib.Path(out)
+        self.rl2 = load_run(rl2_run, name)
+        if self.rl2["backbone"] != "sac":
+            raise FamilyError(f"{rl2_run} is an RL2 run with the {self.rl2['backbone']} backbone; DiAMetR needs sac")
+        if not load_learner(rl2_run, self.rl2)[1]:
+            raise FamilyError(f"{rl2_run} is not finished: resume its training first")
+        if task_model not in TASK_MODELS:
+            raise FamilyError(f"task model must be one of {', '.join(TASK_MODELS)}, got {task_model!r}")
+        self.config = diametr_config(name, budget, **overrides)
+        self.task_model, self.resume, self.checkpoint_every_s = task_model, resume, checkpoint_every_s
+        self.seed = self.rl2["seed"] if seed is None else seed
+        self.meta = {
             "suite": name,
-            "config": dataclasses.asdict(config),
-            "state": model.state_dict(),
-            "losses": losses,
+            "rl2_run": str(self.rl2_run.resolve()),
+            "budget": budget,
+            "seed": self.seed,
+            "task_model": task_model,
+            "config": dataclasses.asdict(self.config),
         }
-        _save_torch(out / TASK_MODEL, saved)
-    wall["task_model_s"] = time.perf_counter() - t0
+        self.wall: dict[str, float] = {}
 
-    # epsilon = 0: the RL2 policy itself
-    from baselines.rl2.train import CHECKPOINTS
+    def prepare(self) -> list[dict[str, Any]]:
+        out, config, name = self.out, self.config, self.suite
+        meta_path = out / "run.json"
+        if meta_path.exists():
+            if not self.resume:
+                raise FamilyError(
+                    f"{out} already holds a family run; pass --resume to continue it or choose another --out"
+                )
+            saved = json.loads(meta_path.read_text())
+            if saved["suite"] != name:
+                raise FamilyError(f"{out} holds a family of {saved['suite']}, not of {name}")
+            if saved != json.loads(json.dumps(self.meta)):
+                raise FamilyError(f"{out} was started with other settings ({meta_path}); resume it with the same ones")
+        elif self.resume:
+            raise FamilyError(f"{out} holds no family run (no run.json); drop --resume to start one")
+        else:
+            out.mkdir(parents=True, exist_ok=True)
+            atomic_write(meta_path, lambda f: f.write(json.dumps(self.meta, indent=1).encode()))
 
-    zero = member_dir(out, 0.0)
-    if not (zero / "member.json").is_file():
-        rl2_state = torch.load(pathlib.Path(rl2_run) / CHECKPOINTS["sac"], weights_only=False)
-        _save_torch(zero / "actor.pt", {"actor": rl2_state["actor"], "epsilon": 0.0})
-        summary = {"epsilon": 0.0, "iterations": 0, "kl": 0.0, "lambda": None, "q_phi": None, "trace": None}
-        atomic_write(zero / "member.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
+        start = time.perf_counter()
+        if (out / DATASET).is_file():
+            with np.load(out / DATASET) as f:
+                data = {k: f[k] for k in f.files}
+        else:
+            data = extract_dataset(self.rl2_run, out / DATASET, config.dataset_episodes)
+        self.wall["dataset_s"] = time.perf_counter() - start
 
-    t0 = time.perf_counter()
-    sac = SACConfig(**{**rl2["sac"], "layers": tuple(rl2["sac"]["layers"]), "eval_every": 0})
-    jobs = [
-        {
-            "family_dir": str(out),
-            "epsilon": e,
-            "config": config,
-            "sac": sac,
-            "suite": name,
-            "seed": seed,
-            "rl2_run": str(rl2_run),
-            "checkpoint_every_s": checkpoint_every_s,
-        }
-        for e in config.epsilons
-        if e > 0 and _finished_member(out, e) is None
-    ]
-    _run_jobs(jobs, config.workers, progress)
-    wall["members_s"] = time.perf_counter() - t0
-
-    members = [_finished_member(out, e) for e in config.epsilons]
-    family = {
-        **meta,
-        "epsilons": list(config.epsilons),
-        "members": [
-            {
-                "epsilon": m["epsilon"],
-                "kl": m["kl"],
-                "lambda": m["lambda"],
-                "iterations": m["iterations"],
-                "q_phi": m["q_phi"],
-                "path": str(member_dir(pathlib.Path("."), m["epsilon"]) / "actor.pt"),
+        start = time.perf_counter()
+        if not (out / TASK_MODEL).is_file():
+            model, losses = train_task_model(data, name, config, self.task_model, self.seed)
+            saved = {
+                "kind": self.task_model,
+                "suite": name,
+                "config": dataclasses.asdict(config),
+                "state": model.state_dict(),
+                "losses": losses,
             }
-            for m in members
-        ],
-        "rl2_config": rl2["sac"],
-        "warm_start": "members with epsilon > 0 start from the epsilon = 0 (RL2) policy's networks",
-        "code_version": shiftbench.__version__,
-        "created": dt.datetime.now(dt.timezone.utc).isoformat(),
-        "wall_s": wall,
-    }
-    path = out / FAMILY
-    atomic_write(path, lambda f: f.write(json.dumps(family, indent=1).encode()))
-    return path
+            _save_torch(out / TASK_MODEL, saved)
+        self.wall["task_model_s"] = time.perf_counter() - start
+
+        from baselines.rl2.train import CHECKPOINTS
+
+        zero = member_dir(out, 0.0)  # epsilon = 0: the RL2 policy itself
+        if not (zero / "member.json").is_file():
+            rl2_state = torch.load(self.rl2_run / CHECKPOINTS["sac"], weights_only=False)
+            _save_torch(zero / "actor.pt", {"actor": rl2_state["actor"], "epsilon": 0.0})
+            summary = {"epsilon": 0.0, "iterations": 0, "kl": 0.0, "lambda": None, "q_phi": None, "trace": None}
+            atomic_write(zero / "member.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
+
+        sac = SACConfig(**{**self.rl2["sac"], "layers": tuple(self.rl2["sac"]["layers"]), "eval_every": 0})
+        return [
+            {
+                "family_dir": str(out),
+                "epsilon": e,
+                "config": config,
+                "sac": sac,
+                "suite": name,
+                "seed": self.seed,
+                "rl2_run": str(self.rl2_run),
+                "checkpoint_every_s": self.checkpoint_every_s,
+            }
+            for e in config.epsilons
+            if e > 0 and _finished_member(out, e) is None
+        ]
+
+    def finish(self) -> pathlib.Path:
+        """Write ``family.json`` once every member has finished."""
+        members = [_finished_member(self.out, e) for e in self.config.epsilons]
+        missing = [e for e, m in zip(self.config.epsilons, members, strict=True) if m is None]
+        if missing:
+            raise FamilyError(f"{self.out}: members {missing} have not finished")
+        family = {
+            **self.meta,
+            "epsilons": list(self.config.epsilons),
+            "members": [
+                {
+                    "epsilon": m["epsilon"],
+                    "kl": m["kl"],
+                    "lambda": m["lambda"],
+                    "iterations": m["iterations"],
+                    "q_phi": m["q_phi"],
+                    "path": str(member_dir(pathlib.Path("."), m["epsilon"]) / "actor.pt"),
+                }
+                for m in members
+            ],
+            "rl2_config": self.rl2["sac"],
+            "warm_start": "members with epsilon > 0 start from the epsilon = 0 (RL2) policy's networks",
+            "code_version": shiftbench.__version__,
+            "created": dt.datetime.now(dt.timezone.utc).isoformat(),
+            "wall_s": self.wall,
+        }
+        path = self.out / FAMILY
+        atomic_write(path, lambda f: f.write(json.dumps(family, indent=1).encode()))
+        return path
 
 
 def _run_jobs(jobs: list[dict[str, Any]], workers: int, progress: bool) -> None:

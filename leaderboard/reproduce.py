@@ -5,8 +5,11 @@ For each seed: train RL2 (the epsilon = 0 policy, recurrent SAC), train the DiAM
 every split by the protocol; score the reference agents once; then publish the leaderboard of the results
 (tables, figures, the page) through :mod:`leaderboard.site`, with the visitation maps of the first seed's
 family (Fig. 20). A stage that finished is reused when the command runs again; an unfinished training resumes
-from its checkpoint; a record that exists is not scored again. The wall time of each stage is written to
-``OUT/reproduce.json``.
+from its checkpoint; a record that exists is not scored again.
+
+The stages of all seeds share one pool of ``workers`` processes, each job starting as soon as what it needs
+has finished (seed 0's members train while seed 2's RL2 still does), so both cores stay busy. Every job's wall
+time (measured in its process) and the whole run's go to ``OUT/reproduce.json``.
 
 Layout::
 
@@ -57,29 +60,32 @@ def _missing(results: pathlib.Path, suite: str, method: str, seed: int) -> list[
 
 
 def _score_stage(job: tuple[str, str, str, int, str]) -> float:
-    """Score one seed's RL2 run and family on every split it has no record of yet."""
+    """Score one seed's RL2 run and family on every split it has no record of yet (0 s when none is missing)."""
     from diametr.family import FamilyAgent, load_family
     from leaderboard.protocol import score_family, score_run
 
     suite, rl2_run, family_dir, seed, results = job
     results_dir = pathlib.Path(results)
-    start = time.perf_counter()
+    start, scored = time.perf_counter(), False
     missing = _missing(results_dir, suite, "rl2-sac", seed)
     if missing:
         score_run(rl2_run, results_dir, splits=missing)
+        scored = True
     family = load_family(family_dir, suite)
     for selector in ("thompson", "mid", "conservative"):
         missing = _missing(results_dir, suite, FamilyAgent(family, selector).method, seed)
         if missing:
             score_family(family_dir, results_dir, selector=selector, splits=missing)
+            scored = True
+    return time.perf_counter() - start if scored else 0.0
+
+
+def _member_stage(job: dict[str, Any]) -> float:
+    from diametr.family import train_member
+
+    start = time.perf_counter()
+    train_member(job)
     return time.perf_counter() - start
-
-
-def _pool_map(func, jobs: list, workers: int) -> list:
-    if workers <= 1 or len(jobs) <= 1:
-        return [func(job) for job in jobs]
-    with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
-        return pool.map(func, jobs)
 
 
 def reproduce(
@@ -94,9 +100,13 @@ def reproduce(
     """Run (or resume) the whole comparison on ``suite``; returns the stage wall times and the table's path.
 
     Args:
-        workers: processes for the per-seed stages (RL2 training, scoring) and for each family's members.
+        workers: processes that run the jobs (RL2 trainings, family members, scoring).
     """
-    from diametr.family import FAMILY, load_family, train_family
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+    from tqdm.auto import tqdm
+
+    from diametr.family import FAMILY, FamilyBuild, load_family
     from leaderboard import figures
     from leaderboard.protocol import score_reference
     from leaderboard.records import read_store
@@ -111,37 +121,73 @@ def reproduce(
     results.mkdir(parents=True, exist_ok=True)
     timing_path = out / "reproduce.json"
     timings: dict[str, Any] = json.loads(timing_path.read_text()) if timing_path.exists() else {}
+    began = time.perf_counter()
 
     def record(stage: str, seconds: float) -> None:
         if seconds > 0:  # a reused stage keeps the time it took when it ran
             timings[stage] = round(seconds, 1)
         atomic_write(timing_path, lambda f: f.write(json.dumps(timings, indent=1).encode()))
         if progress:
-            print(f"[reproduce] {stage}: {timings.get(stage, 0):.0f} s", flush=True)
+            tqdm.write(f"[reproduce] {stage}: {timings.get(stage, 0):.0f} s")
 
     rl2_runs = {seed: runs / f"rl2-sac-{s.name}-seed{seed}" for seed in seeds}
     families = {seed: runs / f"diametr-{s.name}-seed{seed}" for seed in seeds}
+    builds: dict[int, FamilyBuild] = {}
+    left: dict[int, int] = {}
+    bar = tqdm(total=2 * len(seeds), desc=f"reproduce {s.name}", unit="job", disable=not progress)
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        futures: dict[Any, tuple[str, int, str]] = {}
+
+        def submit(kind: str, seed: int, label: str, func, arg) -> None:
+            futures[pool.submit(func, arg)] = (kind, seed, label)
+
+        def family_ready(seed: int) -> None:
+            submit(
+                "score",
+                seed,
+                f"scoring_seed{seed}",
+                _score_stage,
+                (s.name, str(rl2_runs[seed]), str(families[seed]), seed, str(results)),
+            )
+
+        for seed in seeds:
+            submit("rl2", seed, f"rl2_training_seed{seed}", _rl2_stage, (s.name, str(rl2_runs[seed]), seed, budget))
+        while futures:
+            done, _ = wait(futures, return_when=FIRST_COMPLETED)
+            for future in done:
+                kind, seed, label = futures.pop(future)
+                record(label, future.result())  # a failed job raises here, naming its error
+                bar.update(1)
+                if kind == "rl2":
+                    if (families[seed] / FAMILY).is_file():
+                        family_ready(seed)
+                        continue
+                    start = time.perf_counter()
+                    resume = (families[seed] / "run.json").is_file()
+                    builds[seed] = FamilyBuild(s.name, rl2_runs[seed], families[seed], budget, resume=resume)
+                    jobs = builds[seed].prepare()
+                    record(f"diametr_task_model_seed{seed}", time.perf_counter() - start)
+                    left[seed] = len(jobs)
+                    bar.total += len(jobs)
+                    for job in jobs:
+                        submit("member", seed, f"diametr_member_seed{seed}_eps{job['epsilon']:g}", _member_stage, job)
+                    if not jobs:
+                        builds[seed].finish()
+                        family_ready(seed)
+                elif kind == "member":
+                    left[seed] -= 1
+                    if left[seed] == 0:
+                        builds[seed].finish()
+                        family_ready(seed)
+    bar.close()
 
     start = time.perf_counter()
-    _pool_map(_rl2_stage, [(s.name, str(rl2_runs[seed]), seed, budget) for seed in seeds], workers)
-    record("rl2_training", time.perf_counter() - start)
-
-    for seed in seeds:
-        start = time.perf_counter()
-        if not (families[seed] / FAMILY).is_file():
-            resume = (families[seed] / "run.json").is_file()
-            train_family(s.name, rl2_runs[seed], families[seed], budget=budget, resume=resume, progress=progress)
-            record(f"diametr_family_seed{seed}", time.perf_counter() - start)
-
-    start = time.perf_counter()
-    jobs = [(s.name, str(rl2_runs[seed]), str(families[seed]), seed, str(results)) for seed in seeds]
-    _pool_map(_score_stage, jobs, workers)
     references = ["oracle"] + (["scripted-searcher"] if s.family.name == "PointNav" else [])
     for name in references:
         missing = _missing(results, s.name, name, 0)
         if missing:
             score_reference(name, s.name, results, splits=missing)
-    record("scoring", time.perf_counter() - start)
+    record("scoring_references", time.perf_counter() - start)
 
     start = time.perf_counter()
     records = [r for r in read_store(results) if r["suite"] == s.name]
@@ -151,13 +197,13 @@ def reproduce(
         members = {f"eps = {e:g}": agent for e, agent in zip(family.epsilons, family.agents, strict=True)}
         for split in (s.split_names[0], s.split_names[-2]):
             stem = out / "figures" / f"{s.name}-{split}-family-visitation"
-            extra.append(
-                (figures.visitation(members, s.name, split, stem)[0], f"family members on {split} (seed {seeds[0]})")
-            )
+            caption = f"family members on {split} (seed {seeds[0]})"
+            extra.append((figures.visitation(members, s.name, split, stem)[0], caption))
     publish(records, out / "site", reps=reps, title=f"ShiftBench: {s.name}", source=str(results), extra_figures=extra)
     table = (out / "site" / "tables" / f"{s.name}.md").read_text()
     atomic_write(out / "table.md", lambda f: f.write(table.encode()))
     record("publishing", time.perf_counter() - start)
+    record("total_this_call", time.perf_counter() - began)
     if progress:
         print(table)
     return {"timings": timings, "table": out / "table.md", "site": out / "site" / "index.html"}

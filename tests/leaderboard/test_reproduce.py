@@ -24,12 +24,14 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     page = result["site"].read_text()
     assert "PointNav-OOS-epsilon.png" in page and "family-visitation" in page
     timings = json.loads((out / "reproduce.json").read_text())
-    assert {"rl2_training", "diametr_family_seed0", "scoring", "publishing"} <= set(timings)
+    stages = {"rl2_training_seed0", "diametr_task_model_seed0", "diametr_member_seed0_eps0.4", "scoring_seed0"}
+    assert stages | {"publishing", "total_this_call"} <= set(timings)
 
     stamps = {p.name: p.stat().st_mtime_ns for p in (out / "results").iterdir()}
     assert main(["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0", "--out", str(out)]) == 0
     assert {p.name: p.stat().st_mtime_ns for p in (out / "results").iterdir()} == stamps  # nothing re-scored
-    assert json.loads((out / "reproduce.json").read_text())["diametr_family_seed0"] == timings["diametr_family_seed0"]
+    again = json.loads((out / "reproduce.json").read_text())
+    assert all(again[stage] == timings[stage] for stage in stages)  # reused stages keep the time they took
 
 
 def test_reproduce_refuses_bad_seeds(capsys):
