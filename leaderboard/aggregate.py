@@ -115,6 +115,18 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     return float(((diff > 0) + 0.5 * (diff == 0)).mean())
 
 
+def _estimates(mean: float, iqm: float, bounds: np.ndarray) -> dict[str, float]:
+    """The row fields of :func:`_mean_iqm`'s point estimates and ``(2, 2)`` interval."""
+    return {
+        "mean": mean,
+        "mean_low": bounds[0, 0],
+        "mean_high": bounds[1, 0],
+        "iqm": iqm,
+        "iqm_low": bounds[0, 1],
+        "iqm_high": bounds[1, 1],
+    }
+
+
 def _mean_iqm(scores: np.ndarray) -> np.ndarray:
     return np.array([metrics.aggregate_mean(scores), metrics.aggregate_iqm(scores)])
 
@@ -185,12 +197,7 @@ def aggregate(
             "method": method,
             "n_seeds": len(group),
             "seeds": ",".join(str(r["seed"]) for r in group),
-            "mean": mean,
-            "mean_low": bounds[0, 0],
-            "mean_high": bounds[1, 0],
-            "iqm": iqm,
-            "iqm_low": bounds[0, 1],
-            "iqm_high": bounds[1, 1],
+            **_estimates(mean, iqm, bounds),
             "success": float(score_matrix(group, "successes").mean()),
             "p_improve": np.nan,
             "p_improve_low": np.nan,
@@ -285,12 +292,7 @@ def aggregate_overall(
                     "method": method,
                     "n_seeds": matrix.shape[0],
                     "suites": ",".join(suites),
-                    "mean": mean,
-                    "mean_low": b[0, 0],
-                    "mean_high": b[1, 0],
-                    "iqm": iqm,
-                    "iqm_low": b[0, 1],
-                    "iqm_high": b[1, 1],
+                    **_estimates(mean, iqm, b),
                 }
             )
     return pd.DataFrame(rows)

@@ -126,7 +126,8 @@ def _split_list(value: str) -> str | list[str]:
 
 
 def _write_records(command: str, write) -> int:
-    """Run ``write()`` (which returns record paths) and print them; a refusal becomes exit status 2."""
+    """Run ``write()`` (which returns the paths it wrote: records, figures) and print them; a refusal (a
+    ValueError) becomes exit status 2."""
     try:
         paths = write()
     except ValueError as e:  # RunError and RecordError are ValueErrors too
@@ -189,17 +190,13 @@ def _visitation(args: argparse.Namespace) -> int:
     from leaderboard.figures import visitation
     from leaderboard.protocol import load_agent
 
-    try:
+    def draw():
         agents = dict(load_agent(spec, args.suite) for spec in args.agents)
         if len(agents) != len(args.agents):
             raise ValueError("two agents have the same label: name each run or reference once")
-        paths = visitation(agents, args.suite, args.split, args.out)
-    except ValueError as e:
-        print(f"shiftbench leaderboard visitation: {e}", file=sys.stderr)
-        return 2
-    for path in paths:
-        print(path)
-    return 0
+        return visitation(agents, args.suite, args.split, args.out)
+
+    return _write_records("leaderboard visitation", draw)
 
 
 def _reproduce(args: argparse.Namespace) -> int:
