@@ -1,20 +1,28 @@
-"""The adversarial task distribution and its multiplier (Algorithm 3, steps 8-9; appendix L, Table 4).
+"""The adversarial task distributions and their multiplier (Algorithm 3, steps 8-9; appendix L, Table 4).
 
-``q_phi(z) = N(mu, diag sigma^2)`` over the task model's latent. It is updated by PPO (REINFORCE with a trust
-region) to lower the meta-policy's return on the imagined tasks it samples, plus ``lambda`` times
-``KL(p_train(z) || q_phi(z))`` in closed form with ``p_train = N(0, I)``; ``lambda`` is the Lagrange multiplier of
-the constraint ``KL <= epsilon`` and follows ``lambda <- max(0, lambda + alpha (KL - epsilon))`` (step 9).
+Two parameterisations of ``q_phi``, one update:
+
+- out of support (appendix A, eq. 10): :class:`GaussianAdversary`, ``q_phi(z) = N(mu, diag sigma^2)`` over the
+  task model's latent, ``KL(p_train(z) || q_phi(z))`` in closed form with ``p_train = N(0, I)``;
+- in support (appendix B, eq. 13): :class:`ReweightingAdversary`, ``q_phi(T_i) = w_i / sum_j w_j`` over the
+  ``n`` empirical train tasks (``w = exp(logits)``), ``KL(p_train || q_phi) = -log n - (1/n) sum_i log q_i`` with
+  ``p_train`` uniform over them.
+
+Both are updated by PPO (REINFORCE with a trust region) to lower the meta-policy's return on the tasks they
+sample, plus ``lambda`` times the KL; ``lambda`` is the Lagrange multiplier of ``KL <= epsilon`` and follows
+``lambda <- max(0, lambda + alpha (KL - epsilon))`` (step 9).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
 import torch
 
-__all__ = ["AdversaryConfig", "GaussianAdversary", "kl_from_prior"]
+__all__ = ["AdversaryConfig", "GaussianAdversary", "ReweightingAdversary", "kl_from_prior"]
 
 
 def kl_from_prior(mu: torch.Tensor, log_sigma: torch.Tensor) -> torch.Tensor:
@@ -38,24 +46,106 @@ class AdversaryConfig:
     min_log_sigma: float = -3.0
 
 
-class GaussianAdversary:
+class _PPOAdversary:
+    """What both adversaries share: the PPO update of step 8, the multiplier of step 9 and the state.
+
+    A subclass sets ``self.params`` (the leaf tensors of ``phi``) and defines :meth:`sample`, :meth:`log_prob`
+    and :meth:`_kl` (a differentiable tensor).
+    """
+
+    params: list[torch.Tensor]
+
+    def __init__(self, epsilon: float, config: AdversaryConfig) -> None:
+        if not (np.isfinite(epsilon) and epsilon >= 0):
+            raise ValueError(f"epsilon must be a finite number >= 0, got {epsilon!r}")
+        self.epsilon, self.config = float(epsilon), config
+        self.optimizer = torch.optim.Adam(self.params, lr=config.lr)
+        self.lam = float(config.init_lambda)
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        raise NotImplementedError
+
+    def log_prob(self, draws: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _kl(self) -> torch.Tensor:
+        raise NotImplementedError
+
+    def _check(self, draws: torch.Tensor, returns: torch.Tensor) -> None:
+        raise NotImplementedError
+
+    def _project(self) -> None:
+        """Keep ``phi`` where it is valid after a step (nothing by default)."""
+
+    def kl(self) -> float:
+        """``KL(p_train || q_phi)``, nats."""
+        with torch.no_grad():
+            return float(self._kl())
+
+    def update(self, draws: np.ndarray, returns: np.ndarray) -> dict[str, float]:
+        """One PPO iteration (step 8) on meta-episodes of tasks drawn from ``q_phi``: the draws (``(n, L)``
+        latents or ``(n,)`` task indices) and their returns ``(n,)``.
+
+        Minimises ``-E[min(ratio A, clip(ratio) A)] + lambda KL`` over ``epochs`` full-batch epochs, with
+        ``A = -(R - mean R) / std R`` (the adversary gains where the policy's return is low).
+        """
+        draws, returns = self._as_draws(draws), torch.as_tensor(returns, dtype=torch.float32)
+        self._check(draws, returns)
+        advantage = -(returns - returns.mean()) / (returns.std() + 1e-8) if len(returns) > 1 else torch.zeros(1)
+        with torch.no_grad():
+            old = self.log_prob(draws)
+        c = self.config.clip
+        for _ in range(self.config.epochs):
+            ratio = torch.exp(self.log_prob(draws) - old)
+            surrogate = torch.min(ratio * advantage, ratio.clamp(1 - c, 1 + c) * advantage).mean()
+            loss = -surrogate + self.lam * self._kl()
+            self.optimizer.zero_grad()
+            loss.backward()
+            self.optimizer.step()
+            with torch.no_grad():
+                self._project()
+        return {"adversary/kl": self.kl(), "adversary/return": float(returns.mean()), "adversary/lambda": self.lam}
+
+    def _as_draws(self, draws: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(draws, dtype=torch.float32)
+
+    def update_lambda(self) -> float:
+        """Step 9: ``lambda <- max(0, lambda + alpha (KL - epsilon))``; returns the new ``lambda``."""
+        self.lam = max(0.0, self.lam + self.config.lambda_lr * (self.kl() - self.epsilon))
+        return self.lam
+
+    def state_dict(self) -> dict[str, Any]:
+        return {
+            "epsilon": self.epsilon,
+            "config": asdict(self.config),
+            "params": [p.detach().clone() for p in self.params],
+            "optimizer": self.optimizer.state_dict(),
+            "lambda": self.lam,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        with torch.no_grad():
+            for p, saved in zip(self.params, state["params"], strict=True):
+                p.copy_(saved)
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.lam = float(state["lambda"])
+
+
+class GaussianAdversary(_PPOAdversary):
     """``q_phi(z) = N(mu, diag sigma^2)``, starting at the prior ``N(0, I)`` (KL 0), with its multiplier.
 
     Args:
         latent_dim: dimension of ``z``.
         epsilon: the KL budget of this member (Table 3's epsilons), nats.
         config: hyperparameters.
-        seed: seeds nothing here (sampling takes a generator); kept in the state for provenance.
     """
 
     def __init__(self, latent_dim: int, epsilon: float, config: AdversaryConfig = AdversaryConfig()) -> None:
-        if not (np.isfinite(epsilon) and epsilon >= 0):
-            raise ValueError(f"epsilon must be a finite number >= 0, got {epsilon!r}")
-        self.latent_dim, self.epsilon, self.config = latent_dim, float(epsilon), config
+        self.latent_dim = latent_dim
         self.mu = torch.zeros(latent_dim, requires_grad=True)
         self.log_sigma = torch.zeros(latent_dim, requires_grad=True)
-        self.optimizer = torch.optim.Adam([self.mu, self.log_sigma], lr=config.lr)
-        self.lam = float(config.init_lambda)
+        self.params = [self.mu, self.log_sigma]
+        super().__init__(epsilon, config)
 
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``n`` latents from ``q_phi``, ``(n, latent_dim)`` float32."""
@@ -67,57 +157,71 @@ class GaussianAdversary:
         dist = torch.distributions.Normal(self.mu, self.log_sigma.exp())
         return dist.log_prob(z).sum(-1)
 
-    def kl(self) -> float:
-        """``KL(p_train(z) || q_phi(z))``, nats."""
-        with torch.no_grad():
-            return float(kl_from_prior(self.mu, self.log_sigma))
+    def _kl(self) -> torch.Tensor:
+        return kl_from_prior(self.mu, self.log_sigma)
 
-    def update(self, z: np.ndarray, returns: np.ndarray) -> dict[str, float]:
-        """One PPO iteration (step 8) on imagined meta-episodes: latents ``(n, L)`` and their returns ``(n,)``.
-
-        Minimises ``-E[min(ratio A, clip(ratio) A)] + lambda KL`` over ``epochs`` full-batch epochs, with
-        ``A = -(R - mean R) / std R`` (the adversary gains where the policy's return is low).
-        """
-        z = torch.as_tensor(z, dtype=torch.float32)
-        returns = torch.as_tensor(returns, dtype=torch.float32)
+    def _check(self, z: torch.Tensor, returns: torch.Tensor) -> None:
         if z.ndim != 2 or z.shape[1] != self.latent_dim or returns.shape != (z.shape[0],):
             raise ValueError(
                 f"z must be (n, {self.latent_dim}) and returns (n,), got {tuple(z.shape)}, {tuple(returns.shape)}"
             )
-        advantage = -(returns - returns.mean()) / (returns.std() + 1e-8) if len(returns) > 1 else torch.zeros(1)
+
+    def _project(self) -> None:
+        self.log_sigma.clamp_(min=self.config.min_log_sigma)
+
+    def summary(self) -> dict[str, list[float]]:
+        """``q_phi`` for the family's metadata: ``mu`` and ``sigma``."""
+        return {"mu": self.mu.detach().tolist(), "sigma": self.log_sigma.detach().exp().tolist()}
+
+
+class ReweightingAdversary(_PPOAdversary):
+    """``q_phi(T_i) = softmax(logits)_i`` over ``n_tasks`` empirical train tasks (appendix B, eq. 13), starting
+    uniform (KL 0), with its multiplier.
+
+    Eq. 13 weights each train task's return by ``n w_T / sum_i w_i``; in expectation over uniformly drawn train
+    tasks that is the return under ``q_phi``, which is what the member trains on: its copies play tasks drawn
+    from ``q_phi`` (:class:`diametr.imagined.ReweightedNavVectorEnv`).
+
+    Args:
+        n_tasks: number of empirical train tasks (the paper's 200).
+        epsilon: the KL budget of this member (Table 3's in-support epsilons), nats.
+        config: hyperparameters.
+    """
+
+    def __init__(self, n_tasks: int, epsilon: float, config: AdversaryConfig = AdversaryConfig()) -> None:
+        if not (isinstance(n_tasks, (int, np.integer)) and n_tasks >= 1):
+            raise ValueError(f"n_tasks must be a positive integer, got {n_tasks!r}")
+        self.n_tasks = int(n_tasks)
+        self.logits = torch.zeros(self.n_tasks, requires_grad=True)
+        self.params = [self.logits]
+        super().__init__(epsilon, config)
+
+    def probs(self) -> np.ndarray:
+        """``q_phi`` over the train tasks, ``(n_tasks,)``, summing to 1."""
         with torch.no_grad():
-            old = self.log_prob(z)
-        c = self.config.clip
-        for _ in range(self.config.epochs):
-            ratio = torch.exp(self.log_prob(z) - old)
-            surrogate = torch.min(ratio * advantage, ratio.clamp(1 - c, 1 + c) * advantage).mean()
-            loss = -surrogate + self.lam * kl_from_prior(self.mu, self.log_sigma)
-            self.optimizer.zero_grad()
-            loss.backward()
-            self.optimizer.step()
-            with torch.no_grad():
-                self.log_sigma.clamp_(min=self.config.min_log_sigma)
-        return {"adversary/kl": self.kl(), "adversary/return": float(returns.mean()), "adversary/lambda": self.lam}
+            return torch.softmax(self.logits, 0).double().numpy()
 
-    def update_lambda(self) -> float:
-        """Step 9: ``lambda <- max(0, lambda + alpha (KL - epsilon))``; returns the new ``lambda``."""
-        self.lam = max(0.0, self.lam + self.config.lambda_lr * (self.kl() - self.epsilon))
-        return self.lam
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        """``n`` task indices drawn from ``q_phi``, ``(n,)`` int64."""
+        p = self.probs()
+        return rng.choice(self.n_tasks, size=n, p=p / p.sum())
 
-    def state_dict(self) -> dict[str, Any]:
-        return {
-            "latent_dim": self.latent_dim,
-            "epsilon": self.epsilon,
-            "config": asdict(self.config),
-            "mu": self.mu.detach().clone(),
-            "log_sigma": self.log_sigma.detach().clone(),
-            "optimizer": self.optimizer.state_dict(),
-            "lambda": self.lam,
-        }
+    def log_prob(self, index: torch.Tensor) -> torch.Tensor:
+        """``log q_phi(T_index)`` of ``(n,)`` task indices, ``(n,)``."""
+        return torch.log_softmax(self.logits, 0)[index]
 
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        with torch.no_grad():
-            self.mu.copy_(state["mu"])
-            self.log_sigma.copy_(state["log_sigma"])
-        self.optimizer.load_state_dict(state["optimizer"])
-        self.lam = float(state["lambda"])
+    def _as_draws(self, draws: np.ndarray) -> torch.Tensor:
+        return torch.as_tensor(np.asarray(draws), dtype=torch.long)
+
+    def _kl(self) -> torch.Tensor:
+        return -math.log(self.n_tasks) - torch.log_softmax(self.logits, 0).mean()
+
+    def _check(self, index: torch.Tensor, returns: torch.Tensor) -> None:
+        if index.ndim != 1 or returns.shape != index.shape:
+            raise ValueError(f"index and returns must both be (n,), got {tuple(index.shape)}, {tuple(returns.shape)}")
+        if len(index) and (index.min() < 0 or index.max() >= self.n_tasks):
+            raise ValueError(f"task indices must lie in [0, {self.n_tasks}), got {index.min()}..{index.max()}")
+
+    def summary(self) -> dict[str, list[float]]:
+        """``q_phi`` for the family's metadata: the weight of each train task."""
+        return {"weights": self.probs().tolist()}

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from diametr.adversary import AdversaryConfig
+from shiftbench.suites import N_EMPIRICAL_TRAIN
 
 __all__ = ["BUDGETS", "IS_EPSILONS", "OOS_EPSILONS", "DiAMetRConfig", "check_epsilons", "diametr_config"]
 
@@ -35,6 +36,7 @@ class DiAMetRConfig:
             leaves the reward term flat (measured, see ``StructuredRewardVAE``), so log 0.15 is used.
         vae_steps, vae_batch, vae_lr: Adam steps on the dataset's rewarded meta-episodes.
         dataset_episodes: meta-episodes kept from the RL2 replay buffer (appendix L keeps 1e6 / H).
+        n_train_tasks: in support, the empirical train tasks that ``q_phi`` reweights (appendix B; 200).
         adversary: q_phi and lambda (Table 4).
         workers: member trainings run side by side in this many processes.
     """
@@ -49,6 +51,7 @@ class DiAMetRConfig:
     vae_batch: int = 128
     vae_lr: float = 1e-3
     dataset_episodes: int = 10_000
+    n_train_tasks: int = N_EMPIRICAL_TRAIN
     adversary: AdversaryConfig = field(default_factory=AdversaryConfig)
     workers: int = 2
 
@@ -61,6 +64,7 @@ _TABLE = {
         vae_steps=20,
         vae_batch=8,
         dataset_episodes=64,
+        n_train_tasks=16,
         adversary=AdversaryConfig(iterations=1, trajectories=4, epochs=2),
         workers=1,
     ),

@@ -1,4 +1,8 @@
-"""The robust meta-policy family (Algorithm 3) for the reward-shift navigation suites, as one artifact on disk.
+"""The robust meta-policy family (Algorithm 3) for the navigation suites, as one artifact on disk.
+
+Out of support (PointNav-OOS, appendix A.1) the adversary is a Gaussian over a learned reward model's latent;
+in support (PointNav-IS, WindNav-IS; appendix B, eq. 13) it reweights a fixed set of empirical train tasks and
+no task model is learned (stages 1-2 are then ``train_tasks.npy``).
 
 Stages, each reused when a run resumes (``train_family(..., resume=True)``):
 
@@ -8,8 +12,9 @@ Stages, each reused when a run resumes (``train_family(..., resume=True)``):
    ablation) trained on the dataset's rewarded meta-episodes, prior ``p_train(z) = N(0, I)``.
 3. ``members/eps-<e>/``: one meta-policy per epsilon. epsilon = 0 is the RL2 policy itself. Every other member
    is warm-started from it and trained by Algorithm 3's loop: step 7, recurrent SAC on copies that play real
-   train tasks and copies that play imagined tasks ``z ~ q_phi`` (learned reward, real dynamics); step 8, PPO
-   on ``q_phi`` against the member's return plus ``lambda KL``; step 9, the multiplier. Checkpointed every two
+   train tasks and copies that play imagined tasks ``z ~ q_phi`` (learned reward, real dynamics), or in support
+   copies that play train tasks drawn from ``q_phi``; step 8, PPO on ``q_phi`` against the member's return plus
+   ``lambda KL``; step 9, the multiplier. Checkpointed every two
    minutes of work (learner, adversary, traces) and resumable; members train in ``workers`` processes.
 4. ``family.json``, written last: suite, epsilons, per member the KL reached, the lambda and KL traces and
    ``q_phi``; the RL2 run it came from; the budget and the code version.
@@ -35,9 +40,9 @@ import shiftbench
 from baselines.agent import Agent
 from baselines.rl2.networks import RecurrentActor
 from baselines.rl2.recurrent_sac import RecurrentSAC, RL2Agent, SACConfig
-from diametr.adversary import AdversaryConfig, GaussianAdversary
+from diametr.adversary import AdversaryConfig, GaussianAdversary, ReweightingAdversary
 from diametr.config import DiAMetRConfig, check_epsilons, diametr_config
-from diametr.imagined import make_imagined_envs
+from diametr.imagined import make_imagined_envs, make_reweighted_envs
 from diametr.task_models import StructuredRewardVAE, VanillaRewardVAE
 from shiftbench.io import atomic_write
 
@@ -57,7 +62,10 @@ __all__ = [
 FAMILY = "family.json"
 DATASET = "dataset.npz"
 TASK_MODEL = "task_model.pt"
+TRAIN_TASKS = "train_tasks.npy"
 TASK_MODELS = ("structured", "vanilla")
+#: The task model of in-support families: none, the adversary reweights train tasks (appendix B).
+REWEIGHTING = "reweighting"
 
 
 class FamilyError(ValueError):
@@ -142,7 +150,8 @@ def train_task_model(
 
 # -------------------------------------------------------------------------------------------- 3. members
 def _imagined_returns(env, actor: RecurrentActor) -> tuple[np.ndarray, np.ndarray]:
-    """One meta-episode per copy of an all-imagined ``env`` with the deterministic policy: latents and scores."""
+    """One meta-episode per copy of ``env`` (every copy drawing from ``q_phi``) with the deterministic policy:
+    the draws (latents or task indices) and the scores."""
     agent = RL2Agent(actor, deterministic=True)
     obs, _ = env.reset()
     agent.reset(env.num_envs)
@@ -152,7 +161,7 @@ def _imagined_returns(env, actor: RecurrentActor) -> tuple[np.ndarray, np.ndarra
         finished = (terminated | truncated) & ~done
         scores[finished] = info["score"][finished]
         done |= finished
-    return env.latents.copy(), scores
+    return env.draws.copy(), scores
 
 
 def _load_task_model(family_dir: pathlib.Path) -> tuple[torch.nn.Module, dict[str, Any]]:
@@ -172,11 +181,15 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
     out = member_dir(family_dir, epsilon)
     out.mkdir(parents=True, exist_ok=True)
     checkpoint = out / "checkpoint.pt"
-    model, _ = _load_task_model(family_dir)
     seed = job["seed"] * 1000 + round(epsilon * 100)
 
     learner = RecurrentSAC(job["suite"], sac, seed=seed)
-    adversary = GaussianAdversary(config.latent_dim, epsilon, config.adversary)
+    if job["in_support"]:
+        train_tasks = np.load(family_dir / TRAIN_TASKS)
+        adversary = ReweightingAdversary(len(train_tasks), epsilon, config.adversary)
+    else:
+        model, _ = _load_task_model(family_dir)
+        adversary = GaussianAdversary(config.latent_dim, epsilon, config.adversary)
     trace: dict[str, list[float]] = {"kl": [], "lambda": [], "imagined_return": [], "train_return": []}
     iteration = 0
     if checkpoint.exists():
@@ -194,15 +207,24 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
             learner.log_alpha.copy_(rl2["log_alpha"])
         learner.iteration = sac.warmup_iterations  # no random warm-up: the policy is already trained
     learner.envs.close()
-    learner.envs = make_imagined_envs(
-        job["suite"], sac.num_envs, model, adversary.sample, config.imagined_fraction, seed=seed + iteration
-    )
+    if job["in_support"]:  # eq. 13: every copy plays train tasks drawn from q_phi
+        learner.envs = make_reweighted_envs(
+            job["suite"], sac.num_envs, train_tasks, adversary.sample, seed=seed + iteration
+        )
+        probe = make_reweighted_envs(
+            job["suite"], config.adversary.trajectories, train_tasks, adversary.sample, seed=seed + 7919 + iteration
+        )
+        imagined = np.ones(sac.num_envs, dtype=bool)
+    else:
+        learner.envs = make_imagined_envs(
+            job["suite"], sac.num_envs, model, adversary.sample, config.imagined_fraction, seed=seed + iteration
+        )
+        probe = make_imagined_envs(
+            job["suite"], config.adversary.trajectories, model, adversary.sample, 1.0, seed=seed + 7919 + iteration
+        )
+        imagined = learner.envs.imagined
     learner._envs_seeded = False
-    probe = make_imagined_envs(
-        job["suite"], config.adversary.trajectories, model, adversary.sample, 1.0, seed=seed + 7919 + iteration
-    )
     probe.reset(seed=seed + iteration)
-    imagined = learner.envs.imagined
     started = time.perf_counter()
     logger = _member_logger(out, iteration)
     last_save = time.perf_counter()
@@ -238,7 +260,7 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         "iterations": iteration,
         "kl": adversary.kl(),
         "lambda": adversary.lam,
-        "q_phi": {"mu": adversary.mu.detach().tolist(), "sigma": adversary.log_sigma.detach().exp().tolist()},
+        "q_phi": adversary.summary(),
         "trace": trace,
         "wall_s": time.perf_counter() - started,  # of this session (a resumed member: since it resumed)
     }
@@ -266,7 +288,7 @@ def train_family(
     out: str | os.PathLike,
     budget: str = "default",
     seed: int | None = None,
-    task_model: str = "structured",
+    task_model: str | None = None,
     resume: bool = False,
     checkpoint_every_s: float = 120.0,
     progress: bool = True,
@@ -277,7 +299,8 @@ def train_family(
     Args:
         rl2_run: the epsilon = 0 run (``shiftbench train rl2 SUITE``).
         seed: the family's seed (default: the RL2 run's).
-        task_model: ``"structured"`` (appendix A.1) or ``"vanilla"`` (the Fig. 8 ablation).
+        task_model: out of support, ``"structured"`` (appendix A.1, the default) or ``"vanilla"`` (the Fig. 8
+            ablation); in support none is learned (``None`` or ``"reweighting"``).
         resume: continue the family in ``out``, reusing every finished stage and member.
         **overrides: fields of :class:`DiAMetRConfig` (e.g. ``epsilons``).
 
@@ -304,26 +327,39 @@ class FamilyBuild:
         out: str | os.PathLike,
         budget: str = "default",
         seed: int | None = None,
-        task_model: str = "structured",
+        task_model: str | None = None,
         resume: bool = False,
         checkpoint_every_s: float = 120.0,
         **overrides,
     ) -> None:
         from baselines.rl2.train import load_learner, load_run
 
-        name = shiftbench.suite(suite).name
-        if name.endswith("-IS") or shiftbench.suite(name).family.name not in ("PointNav",):
-            raise FamilyError(
-                f"train_family builds the out-of-support reward-shift family (PointNav-OOS); {name} needs the "
-                "dynamics model (WindNav) or in-support reweighting, which are not built yet"
+        s = shiftbench.suite(suite)
+        name, self.in_support = s.name, s.support == "IS"
+        built = ("PointNav-IS", "WindNav-IS") if self.in_support else ("PointNav-OOS",)
+        if name not in built:
+            why = (
+                "the structured dynamics VAE of appendix A.2 (WindNav-OOS) is not built yet"
+                if name == "WindNav-OOS"
+                else "its environments have no native vector env to train members on yet"
             )
+            raise FamilyError(f"DiAMetR families are built for PointNav-OOS, PointNav-IS and WindNav-IS; {name}: {why}")
         self.suite, self.rl2_run, self.out = name, pathlib.Path(rl2_run), pathlib.Path(out)
         self.rl2 = load_run(rl2_run, name)
         if self.rl2["backbone"] != "sac":
             raise FamilyError(f"{rl2_run} is an RL2 run with the {self.rl2['backbone']} backbone; DiAMetR needs sac")
         if not load_learner(rl2_run, self.rl2)[1]:
             raise FamilyError(f"{rl2_run} is not finished: resume its training first")
-        if task_model not in TASK_MODELS:
+        if self.in_support:
+            if task_model not in (None, REWEIGHTING):
+                raise FamilyError(
+                    f"{name} is an in-support suite: its adversary reweights train tasks and learns no task model "
+                    f"(appendix B), so task model {task_model!r} does not apply"
+                )
+            task_model = REWEIGHTING
+        elif task_model is None:
+            task_model = "structured"
+        elif task_model not in TASK_MODELS:
             raise FamilyError(f"task model must be one of {', '.join(TASK_MODELS)}, got {task_model!r}")
         self.config = diametr_config(name, budget, **overrides)
         self.task_model, self.resume, self.checkpoint_every_s = task_model, resume, checkpoint_every_s
@@ -357,26 +393,12 @@ class FamilyBuild:
             out.mkdir(parents=True, exist_ok=True)
             atomic_write(meta_path, lambda f: f.write(json.dumps(self.meta, indent=1).encode()))
 
-        start = time.perf_counter()
-        if (out / DATASET).is_file():
-            with np.load(out / DATASET) as f:
-                data = {k: f[k] for k in f.files}
+        if self.in_support:
+            if not (out / TRAIN_TASKS).is_file():  # appendix B: the empirical train tasks q_phi reweights
+                tasks = shiftbench.suite(name).empirical_train_tasks(config.n_train_tasks)
+                atomic_write(out / TRAIN_TASKS, lambda f: np.save(f, np.asarray(tasks, dtype=np.float64)))
         else:
-            data = extract_dataset(self.rl2_run, out / DATASET, config.dataset_episodes)
-        self.wall["dataset_s"] = time.perf_counter() - start
-
-        start = time.perf_counter()
-        if not (out / TASK_MODEL).is_file():
-            model, losses = train_task_model(data, name, config, self.task_model, self.seed)
-            saved = {
-                "kind": self.task_model,
-                "suite": name,
-                "config": dataclasses.asdict(config),
-                "state": model.state_dict(),
-                "losses": losses,
-            }
-            _save_torch(out / TASK_MODEL, saved)
-        self.wall["task_model_s"] = time.perf_counter() - start
+            self._task_model()
 
         from baselines.rl2.train import CHECKPOINTS
 
@@ -398,10 +420,35 @@ class FamilyBuild:
                 "seed": self.seed,
                 "rl2_run": str(self.rl2_run),
                 "checkpoint_every_s": self.checkpoint_every_s,
+                "in_support": self.in_support,
             }
             for e in config.epsilons
             if e > 0 and _finished_member(out, e) is None
         ]
+
+    def _task_model(self) -> None:
+        """Stages 1-2 out of support: the RL2 dataset and the task model fitted to it."""
+        out, config = self.out, self.config
+        start = time.perf_counter()
+        if (out / DATASET).is_file():
+            with np.load(out / DATASET) as f:
+                data = {k: f[k] for k in f.files}
+        else:
+            data = extract_dataset(self.rl2_run, out / DATASET, config.dataset_episodes)
+        self.wall["dataset_s"] = time.perf_counter() - start
+
+        start = time.perf_counter()
+        if not (out / TASK_MODEL).is_file():
+            model, losses = train_task_model(data, self.suite, config, self.task_model, self.seed)
+            saved = {
+                "kind": self.task_model,
+                "suite": self.suite,
+                "config": dataclasses.asdict(config),
+                "state": model.state_dict(),
+                "losses": losses,
+            }
+            _save_torch(out / TASK_MODEL, saved)
+        self.wall["task_model_s"] = time.perf_counter() - start
 
     def finish(self) -> pathlib.Path:
         """Write ``family.json`` once every member has finished."""

@@ -1,10 +1,14 @@
-"""Imagined tasks (Algorithm 3, step 7): meta-episodes whose task is a latent ``z ~ q_phi`` of a learned task model.
+"""The tasks a DiAMetR member trains on (Algorithm 3, step 7), drawn from the adversary ``q_phi``.
 
-:class:`ImaginedNavVectorEnv` is the native navigation vector env in which chosen copies play imagined tasks: at
-the start of each of their meta-episodes they draw ``z`` from a sampler (the adversary ``q_phi``) and are
-rewarded by the task model, ``r_omega(s', z)``, on the real dynamics (appendix A.1); the other copies play real
-tasks of the suite's split. Everything else, the meta-observation included (its previous reward is the learned
-one), is the real env's.
+- Out of support: :class:`ImaginedNavVectorEnv` is the native navigation vector env in which chosen copies play
+  imagined tasks: at the start of each of their meta-episodes they draw ``z`` from a sampler (the adversary
+  ``q_phi``) and are rewarded by the task model, ``r_omega(s', z)``, on the real dynamics (appendix A.1); the
+  other copies play real tasks of the suite's split. Everything else, the meta-observation included (its
+  previous reward is the learned one), is the real env's.
+- In support: :class:`ReweightedNavVectorEnv` plays real tasks only, each meta-episode's task drawn from
+  ``q_phi`` over a fixed set of empirical train tasks (appendix B, eq. 13).
+
+Both record what each copy drew for its current meta-episode in ``draws`` (what the adversary's update takes).
 """
 
 from __future__ import annotations
@@ -19,7 +23,13 @@ import torch
 import shiftbench
 from shiftbench.vector import NavVectorEnv
 
-__all__ = ["ImaginedNavVectorEnv", "LatentRewardModel", "make_imagined_envs"]
+__all__ = [
+    "ImaginedNavVectorEnv",
+    "LatentRewardModel",
+    "ReweightedNavVectorEnv",
+    "make_imagined_envs",
+    "make_reweighted_envs",
+]
 
 
 class LatentRewardModel(Protocol):
@@ -76,6 +86,11 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         self._goals = np.zeros((self.num_envs, self.physics.observation_space().shape[0]), dtype=np.float32)
         self._latent_rng = np.random.default_rng(seed)
 
+    @property
+    def draws(self) -> np.ndarray:
+        """The latents, ``(num_envs, latent_dim)``."""
+        return self.latents
+
     def _start(self, rows: np.ndarray, seeds: list[int | None], tasks: np.ndarray | None) -> None:
         super()._start(rows, seeds, tasks)
         rows = np.asarray(rows)[self.imagined[rows]]
@@ -106,6 +121,72 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         return reward, success
 
 
+class ReweightedNavVectorEnv(NavVectorEnv):
+    """A :class:`NavVectorEnv` whose every meta-episode plays one of ``train_tasks``, drawn by ``sampler``.
+
+    Args:
+        train_tasks: ``(n_tasks, 2)`` the empirical train tasks (the suite's task parameters).
+        sampler: ``sampler(n, rng)`` returns ``(n,)`` indices into ``train_tasks`` (the adversary ``q_phi``);
+            ``self.sampler`` may be replaced between meta-episodes.
+        seed: seeds the draws.
+        **kwargs: as :class:`NavVectorEnv`.
+
+    Attributes:
+        draws: the index of each copy's current task, ``(num_envs,)`` int64 (kept after its meta-episode ends
+            until the copy restarts).
+    """
+
+    def __init__(self, *args, train_tasks: np.ndarray, sampler: Sampler, seed: int = 0, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        tasks = np.asarray(train_tasks, dtype=np.float64)
+        if tasks.ndim != 2 or tasks.shape[1] != 2 or len(tasks) == 0 or not np.isfinite(tasks).all():
+            raise ValueError(f"train_tasks must be a finite (n_tasks, 2) array, got shape {tasks.shape}")
+        self.train_tasks, self.sampler = tasks.copy(), sampler
+        self.draws = np.zeros(self.num_envs, dtype=np.int64)
+        self._draw_rng = np.random.default_rng(seed)
+
+    def _start(self, rows: np.ndarray, seeds: list[int | None], tasks: np.ndarray | None) -> None:
+        super()._start(rows, seeds, tasks)
+        rows = np.asarray(rows)
+        index = np.asarray(self.sampler(len(rows), self._draw_rng))
+        if index.shape != (len(rows),) or not np.issubdtype(index.dtype, np.integer):
+            raise ValueError(
+                f"sampler must return ({len(rows)},) integer task indices, got {index.dtype} {index.shape}"
+            )
+        if len(index) and (index.min() < 0 or index.max() >= len(self.train_tasks)):
+            raise ValueError(f"sampler returned task indices outside [0, {len(self.train_tasks)})")
+        self.draws[rows] = index
+        self._tasks[rows] = self.train_tasks[index]
+
+
+def _native(suite: str, split: str) -> NavVectorEnv:
+    native = gym.make_vec(
+        shiftbench.suite(suite).env_id, num_envs=1, vectorization_mode="vector_entry_point", split=split
+    )
+    base = native.unwrapped
+    native.close()
+    if not isinstance(base, NavVectorEnv):
+        raise ValueError(f"DiAMetR's member envs need a native navigation env, got {suite}")
+    return base
+
+
+def make_reweighted_envs(
+    suite: str, num_envs: int, train_tasks: np.ndarray, sampler: Sampler, seed: int = 0
+) -> ReweightedNavVectorEnv:
+    """``num_envs`` copies of ``suite``'s meta-episode env playing ``train_tasks`` drawn by ``sampler``."""
+    base = _native(suite, "train")
+    return ReweightedNavVectorEnv(
+        base.physics,
+        num_envs,
+        base.task_distribution,
+        base.k,
+        base.horizon,
+        train_tasks=train_tasks,
+        sampler=sampler,
+        seed=seed,
+    )
+
+
 def make_imagined_envs(
     suite: str,
     num_envs: int,
@@ -121,13 +202,9 @@ def make_imagined_envs(
     Raises:
         ValueError: the suite has no native navigation physics, or ``imagined_fraction`` is outside [0, 1].
     """
-    s = shiftbench.suite(suite)
     if not 0.0 <= imagined_fraction <= 1.0:
         raise ValueError(f"imagined_fraction must lie in [0, 1], got {imagined_fraction!r}")
-    native = gym.make_vec(s.env_id, num_envs=1, vectorization_mode="vector_entry_point", split=split)
-    base = native.unwrapped
-    if not isinstance(base, NavVectorEnv):
-        raise ValueError(f"imagined reward tasks need a native navigation env, got {suite}")
+    base = _native(suite, split)
     imagined = np.arange(num_envs) < round(imagined_fraction * num_envs)
     env = ImaginedNavVectorEnv(
         base.physics,
@@ -140,5 +217,4 @@ def make_imagined_envs(
         imagined=imagined,
         seed=seed,
     )
-    native.close()
     return env

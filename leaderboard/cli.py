@@ -99,7 +99,7 @@ def _train_diametr(args: argparse.Namespace) -> int:
             out,
             budget=args.budget,
             seed=args.seed,
-            task_model=args.task_model or "structured",
+            task_model=args.task_model,
             resume=args.resume,
             **overrides,
         )
@@ -203,7 +203,9 @@ def _reproduce(args: argparse.Namespace) -> int:
     from leaderboard.reproduce import reproduce
 
     try:
-        reproduce(args.suite, args.out, budget=args.budget, seeds=args.seeds, workers=args.workers)
+        reproduce(
+            args.suite, args.out, budget=args.budget, seeds=args.seeds, workers=args.workers, task_model=args.task_model
+        )
     except ValueError as e:
         print(f"shiftbench reproduce: {e}", file=sys.stderr)
         return 2
@@ -312,6 +314,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seeds", type=_seed_list, default=[0, 1, 2], help="comma-separated seeds (default 0,1,2)")
     p.add_argument("--out", default="reproduce", help="the output directory (default reproduce/); resumes there")
     p.add_argument("--workers", type=_positive_int, default=2, help="processes for per-seed stages (default 2)")
+    p.add_argument(
+        "--task-model",
+        choices=["structured", "vanilla"],
+        help="out of support: DiAMetR's reward VAE (vanilla: the Fig. 8 ablation, next to the structured runs in OUT)",
+    )
     p.set_defaults(func=_reproduce)
 
     p = sub.add_parser("leaderboard", help="the results store: validate records, build the page (tables, figures)")

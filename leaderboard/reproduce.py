@@ -9,12 +9,13 @@ from its checkpoint; a record that exists is not scored again.
 
 The stages of all seeds share one pool of ``workers`` processes, each job starting as soon as what it needs
 has finished (seed 0's members train while seed 2's RL2 still does), so both cores stay busy. Every job's wall
-time (measured in its process) and the whole run's go to ``OUT/reproduce.json``.
+time (measured in its process) and the whole run's go to ``OUT/reproduce.json`` (``reproduce-vanilla.json`` for
+the ablation).
 
 Layout::
 
     OUT/runs/rl2-sac-SUITE-seedN/      RL2 runs
-    OUT/runs/diametr-SUITE-seedN/      families
+    OUT/runs/diametr-SUITE-seedN/      families (diametr-vanilla-SUITE-seedN: the Fig. 8 ablation)
     OUT/results/*.json                 result records
     OUT/site/                          the leaderboard (index.html, tables/, figures/)
     OUT/table.md                       the suite's table (also printed)
@@ -96,11 +97,15 @@ def reproduce(
     workers: int = 2,
     reps: int = 2000,
     progress: bool = True,
+    task_model: str | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the whole comparison on ``suite``; returns the stage wall times and the table's path.
 
     Args:
         workers: processes that run the jobs (RL2 trainings, family members, scoring).
+        task_model: out of support, the families' reward VAE (``structured``, the default, or ``vanilla``: the
+            Fig. 8 ablation, whose families ``OUT/runs/diametr-vanilla-SUITE-seedN`` reuse the RL2 runs and
+            references already in ``OUT``); in support none (the adversary reweights train tasks).
     """
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -119,7 +124,8 @@ def reproduce(
     out = pathlib.Path(out)
     runs, results = out / "runs", out / "results"
     results.mkdir(parents=True, exist_ok=True)
-    timing_path = out / "reproduce.json"
+    ablation = "-vanilla" if task_model == "vanilla" else ""
+    timing_path = out / f"reproduce{ablation}.json"
     timings: dict[str, Any] = json.loads(timing_path.read_text()) if timing_path.exists() else {}
     began = time.perf_counter()
 
@@ -131,7 +137,7 @@ def reproduce(
             tqdm.write(f"[reproduce] {stage}: {timings.get(stage, 0):.0f} s")
 
     rl2_runs = {seed: runs / f"rl2-sac-{s.name}-seed{seed}" for seed in seeds}
-    families = {seed: runs / f"diametr-{s.name}-seed{seed}" for seed in seeds}
+    families = {seed: runs / f"diametr{ablation}-{s.name}-seed{seed}" for seed in seeds}
     builds: dict[int, FamilyBuild] = {}
     left: dict[int, int] = {}
     bar = tqdm(total=2 * len(seeds), desc=f"reproduce {s.name}", unit="job", disable=not progress)
@@ -164,13 +170,16 @@ def reproduce(
                         continue
                     start = time.perf_counter()
                     resume = (families[seed] / "run.json").is_file()
-                    builds[seed] = FamilyBuild(s.name, rl2_runs[seed], families[seed], budget, resume=resume)
+                    builds[seed] = FamilyBuild(
+                        s.name, rl2_runs[seed], families[seed], budget, task_model=task_model, resume=resume
+                    )
                     jobs = builds[seed].prepare()
-                    record(f"diametr_task_model_seed{seed}", time.perf_counter() - start)
+                    record(f"diametr{ablation}_task_model_seed{seed}", time.perf_counter() - start)
                     left[seed] = len(jobs)
                     bar.total += len(jobs)
                     for job in jobs:
-                        submit("member", seed, f"diametr_member_seed{seed}_eps{job['epsilon']:g}", _member_stage, job)
+                        label = f"diametr{ablation}_member_seed{seed}_eps{job['epsilon']:g}"
+                        submit("member", seed, label, _member_stage, job)
                     if not jobs:
                         builds[seed].finish()
                         family_ready(seed)
@@ -196,8 +205,8 @@ def reproduce(
         family = load_family(families[seeds[0]], s.name)
         members = {f"eps = {e:g}": agent for e, agent in zip(family.epsilons, family.agents, strict=True)}
         for split in (s.split_names[0], s.split_names[-2]):
-            stem = out / "figures" / f"{s.name}-{split}-family-visitation"
-            caption = f"family members on {split} (seed {seeds[0]})"
+            stem = out / "figures" / f"{s.name}-{split}-family{ablation}-visitation"
+            caption = f"{'vanilla-VAE ' if ablation else ''}family members on {split} (seed {seeds[0]})"
             extra.append((figures.visitation(members, s.name, split, stem)[0], caption))
     publish(records, out / "site", reps=reps, title=f"ShiftBench: {s.name}", source=str(results), extra_figures=extra)
     table = (out / "site" / "tables" / f"{s.name}.md").read_text()

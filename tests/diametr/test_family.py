@@ -130,3 +130,30 @@ def test_cli_train_diametr_refuses_bad_input(rl2_run, tmp_path, capsys):
     assert main(["train", "diametr", "WindNav-OOS", "--rl2", str(rl2_run), "--out", str(tmp_path / "w")]) == 2
     assert "not built yet" in capsys.readouterr().err
     assert main(["train", "rl2", "PointNav-OOS", "--epsilons", "0,0.2", "--out", str(tmp_path / "r")]) == 2
+
+
+def test_an_in_support_family_reweights_the_empirical_train_tasks(rl2_run, tmp_path, capsys):
+    """PointNav-IS (appendix B, eq. 13): no task model; members train on train tasks drawn from q_phi."""
+    import shiftbench
+
+    rl2_is = tmp_path / "rl2-is"
+    train_rl2("PointNav-IS", rl2_is, seed=0, budget="smoke", progress=False)
+    with pytest.raises(FamilyError, match="in-support suite: .* task model 'vanilla' does not apply"):
+        train_family("PointNav-IS", rl2_is, tmp_path / "v", budget="smoke", task_model="vanilla")
+    with pytest.raises(ValueError, match="is a run of PointNav-OOS"):
+        train_family("PointNav-IS", rl2_run, tmp_path / "x", budget="smoke")
+    out = tmp_path / "fam-is"
+    train_family("PointNav-IS", rl2_is, out, budget="smoke", progress=False)
+    assert not (out / "task_model.pt").exists() and not (out / "dataset.npz").exists()
+    tasks = np.load(out / "train_tasks.npy")
+    n = diametr_config("PointNav-IS", "smoke").n_train_tasks
+    assert tasks == pytest.approx(shiftbench.suite("PointNav-IS").empirical_train_tasks(n))
+    meta = json.loads((out / "family.json").read_text())
+    assert meta["task_model"] == "reweighting" and meta["epsilons"] == [0.0, 0.4]
+    weights = meta["members"][1]["q_phi"]["weights"]
+    assert len(weights) == n and sum(weights) == pytest.approx(1.0) and meta["members"][1]["kl"] >= 0
+    header = (member_dir(out, 0.4) / "logs" / "0" / "progress.csv").read_text().splitlines()[0].split(",")
+    assert {"adversary/kl", "adversary/lambda"} <= set(header)
+    results = tmp_path / "results"
+    assert main(["adapt", str(out), "--split", "test-4", "--selector", "mid", "--results", str(results)]) == 0
+    assert read_record(results / "PointNav-IS__test-4__diametr-mid__seed0.json")["suite"] == "PointNav-IS"

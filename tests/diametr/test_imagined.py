@@ -5,8 +5,8 @@ import pytest
 import torch
 
 from baselines.scripted import Oracle
-from diametr.adversary import AdversaryConfig, GaussianAdversary, kl_from_prior
-from diametr.imagined import make_imagined_envs, prior_sampler
+from diametr.adversary import AdversaryConfig, GaussianAdversary, ReweightingAdversary, kl_from_prior
+from diametr.imagined import make_imagined_envs, make_reweighted_envs, prior_sampler
 from diametr.task_models import StructuredRewardVAE
 
 
@@ -35,6 +35,46 @@ def test_the_adversary_seeks_low_return_and_stops_at_the_kl_bound(epsilon):
     assert 0.6 * epsilon < np.mean(kls[-50:]) < 1.5 * epsilon  # and hovers at the bound, not past it
     violated = [i for i in range(1, len(kls)) if kls[i] > epsilon + 0.05]
     assert violated and all(lambdas[i] > lambdas[i - 1] for i in violated)  # lambda rises while violated
+
+
+def test_the_reweighting_adversary_moves_mass_to_low_return_tasks_up_to_the_kl_bound():
+    """In support (eq. 13): task i of 200 returns i / 199 (plus noise); uniform q gives 0.5 and 10% mass on the
+    worst 20 tasks."""
+    epsilon, rng = 0.2, np.random.default_rng(0)
+    adversary = ReweightingAdversary(200, epsilon)
+    assert adversary.kl() == pytest.approx(0.0, abs=1e-7) and adversary.probs() == pytest.approx(np.full(200, 0.005))
+    returns, kls = np.linspace(0.0, 1.0, 200), []
+    for _ in range(100):
+        for _ in range(3):
+            index = adversary.sample(100, rng)
+            adversary.update(index, returns[index] + 0.1 * rng.standard_normal(100))
+        kls.append(adversary.kl())
+        adversary.update_lambda()
+    p = adversary.probs()
+    assert p.sum() == pytest.approx(1.0) and p[:20].sum() > 0.2 and p @ returns < 0.4
+    assert 0.6 * epsilon < np.mean(kls[-30:]) < 1.5 * epsilon
+    p_train = np.full(200, 1 / 200)
+    assert adversary.kl() == pytest.approx(float(np.sum(p_train * np.log(p_train / p))), rel=1e-4)  # KL(p_train || q)
+    with pytest.raises(ValueError, match=r"task indices must lie in \[0, 200\)"):
+        adversary.update(np.array([0, 200]), np.zeros(2))
+    with pytest.raises(ValueError, match="n_tasks must be a positive integer"):
+        ReweightingAdversary(0, 0.1)
+
+
+def test_reweighted_copies_play_the_train_tasks_their_sampler_draws():
+    tasks = np.array([[0.1, 0.0], [0.0, 0.6], [-0.3, 0.3]])
+    draws = iter([np.array([2, 0, 1, 2]), np.array([1, 1, 1, 1])])
+    envs = make_reweighted_envs("PointNav-IS", 4, tasks, lambda n, rng: next(draws), seed=0)
+    _, info = envs.reset(seed=0)
+    assert (envs.draws == [2, 0, 1, 2]).all() and info["task"] == pytest.approx(tasks[[2, 0, 1, 2]])
+    for _ in range(120):  # one meta-episode of k * H steps; the autoreset draws again
+        envs.step(np.zeros((4, 2), dtype=np.float32))
+    _, _, _, _, info = envs.step(np.zeros((4, 2), dtype=np.float32))
+    assert (envs.draws == 1).all() and info["task"] == pytest.approx(np.tile(tasks[1], (4, 1)))
+    with pytest.raises(ValueError, match=r"train_tasks must be a finite \(n_tasks, 2\) array"):
+        make_reweighted_envs("PointNav-IS", 2, np.zeros((3, 3)), lambda n, rng: np.zeros(n, dtype=int))
+    with pytest.raises(ValueError, match="sampler must return"):
+        make_reweighted_envs("PointNav-IS", 2, tasks, lambda n, rng: np.zeros(n)).reset(seed=0)
 
 
 def test_lambda_falls_to_zero_when_the_constraint_is_slack():
