@@ -36,6 +36,8 @@ class DiAMetRConfig:
             leaves the reward term flat (measured, see ``StructuredRewardVAE``), so log 0.15 is used.
         vae_steps, vae_batch, vae_lr: Adam steps on the dataset's rewarded meta-episodes.
         dataset_episodes: meta-episodes kept from the RL2 replay buffer (appendix L keeps 1e6 / H).
+        dynamics_noise_std: the dynamics VAE's likelihood scale (``StructuredDynamicsVAE``): eq. 12 as printed
+            is ``1/sqrt 2``, under which the posterior collapses on WindNav's small winds (measured there).
         n_train_tasks: in support, the empirical train tasks that ``q_phi`` reweights (appendix B; 200).
         adversary: q_phi and lambda (Table 4).
         workers: member trainings run side by side in this many processes.
@@ -51,6 +53,7 @@ class DiAMetRConfig:
     vae_batch: int = 128
     vae_lr: float = 1e-3
     dataset_episodes: int = 10_000
+    dynamics_noise_std: float = 0.01
     n_train_tasks: int = N_EMPIRICAL_TRAIN
     adversary: AdversaryConfig = field(default_factory=AdversaryConfig)
     workers: int = 2

@@ -43,7 +43,7 @@ from baselines.rl2.recurrent_sac import RecurrentSAC, RL2Agent, SACConfig
 from diametr.adversary import AdversaryConfig, GaussianAdversary, ReweightingAdversary
 from diametr.config import DiAMetRConfig, check_epsilons, diametr_config
 from diametr.imagined import make_imagined_envs, make_reweighted_envs
-from diametr.task_models import StructuredRewardVAE, VanillaRewardVAE
+from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE
 from shiftbench.io import atomic_write
 
 __all__ = [
@@ -63,7 +63,7 @@ FAMILY = "family.json"
 DATASET = "dataset.npz"
 TASK_MODEL = "task_model.pt"
 TRAIN_TASKS = "train_tasks.npy"
-TASK_MODELS = ("structured", "vanilla")
+TASK_MODELS = ("structured", "vanilla", "dynamics")
 #: The task model of in-support families: none, the adversary reweights train tasks (appendix B).
 REWEIGHTING = "reweighting"
 
@@ -104,7 +104,21 @@ def _state_dim(suite: str) -> int:
     return shiftbench.suite(suite).family.obs_dim
 
 
-def make_task_model(kind: str, suite: str, config: DiAMetRConfig) -> StructuredRewardVAE | VanillaRewardVAE:
+def task_models_of(suite: str) -> tuple[str, ...]:
+    """The task models an out-of-support family of ``suite`` can learn, the default first: the structured
+    reward VAE (A.1) or its vanilla ablation where tasks differ in reward, the dynamics VAE (A.2) where they
+    differ in dynamics."""
+    return ("dynamics",) if shiftbench.suite(suite).family.shifts == "dynamics" else ("structured", "vanilla")
+
+
+def make_task_model(
+    kind: str, suite: str, config: DiAMetRConfig
+) -> StructuredRewardVAE | VanillaRewardVAE | StructuredDynamicsVAE:
+    if kind == "dynamics":
+        family = shiftbench.suite(suite).family
+        return StructuredDynamicsVAE(
+            family.obs_dim, family.action_dim, config.latent_dim, config.vae_hidden, config.dynamics_noise_std
+        )
     if kind == "structured":
         return StructuredRewardVAE(
             _state_dim(suite), config.latent_dim, config.vae_hidden, init_log_sigma=config.init_log_sigma
@@ -117,29 +131,45 @@ def make_task_model(kind: str, suite: str, config: DiAMetRConfig) -> StructuredR
 def train_task_model(
     data: dict[str, np.ndarray], suite: str, config: DiAMetRConfig, kind: str = "structured", seed: int = 0
 ) -> tuple[torch.nn.Module, list[float]]:
-    """Stage 2: fit the reward VAE to the dataset's meta-episodes (eq. 11 for ``structured``).
+    """Stage 2: fit the task model to the dataset's meta-episodes (eq. 11 for ``structured``, eq. 12 for
+    ``dynamics``).
 
-    The states are the observations after each step (``obs[:, 1:, :obs_dim]``, where the reward was earned).
+    A reward model sees the observations after each step (``obs[:, 1:, :obs_dim]``, where the reward was earned)
+    and the rewards; the dynamics model sees every state ``obs[:, :, :obs_dim]`` ``(N, T+1, d)`` and the action
+    taken in it (the last state's is a zero pad that no transition uses). Its suites have one inner episode per
+    meta-episode, so no transition crosses an inner reset.
 
     Returns:
         The trained model (eval mode) and its loss every 50 steps.
     """
     torch.manual_seed(seed)
     d = _state_dim(suite)
-    states = torch.from_numpy(np.ascontiguousarray(data["obs"][:, 1:, :d]))
-    rewards = torch.from_numpy(data["rewards"] * data["mask"])
-    if kind == "structured":  # eq. 11 needs a rewarded state; meta-episodes without a reward carry no h_bar
-        keep = rewards.sum(1) > 0
-        states, rewards = states[keep], rewards[keep]
+    if kind == "dynamics":
+        if shiftbench.suite(suite).family.k != 1:
+            raise FamilyError(f"the dynamics VAE needs one inner episode per meta-episode; {suite} has more")
+        full = data["mask"].all(1)  # whole trajectories only
+        states = torch.from_numpy(np.ascontiguousarray(data["obs"][full, :, :d]))
+        actions = torch.from_numpy(data["actions"][full])
+        inputs = (states, torch.cat([actions, torch.zeros_like(actions[:, :1])], dim=1))
+    else:
+        states = torch.from_numpy(np.ascontiguousarray(data["obs"][:, 1:, :d]))
+        rewards = torch.from_numpy(data["rewards"] * data["mask"])
+        if kind == "structured":  # eq. 11 needs a rewarded state; meta-episodes without a reward carry no h_bar
+            keep = rewards.sum(1) > 0
+            states, rewards = states[keep], rewards[keep]
+        inputs = (states, rewards)
     if len(states) == 0:
-        raise FamilyError("the RL2 dataset holds no rewarded meta-episode: the task model cannot be fitted")
+        raise FamilyError(
+            f"the RL2 dataset holds no meta-episode the {kind} task model can learn from (none rewarded, or none "
+            "whole): it cannot be fitted"
+        )
     model = make_task_model(kind, suite, config)
     opt = torch.optim.Adam(model.parameters(), lr=config.vae_lr)
     gen = torch.Generator().manual_seed(seed)
     losses = []
     for step in range(config.vae_steps):
         idx = torch.randint(len(states), (min(config.vae_batch, len(states)),), generator=gen)
-        loss = model.loss(states[idx], rewards[idx])["loss"]
+        loss = model.loss(*(x[idx] for x in inputs))["loss"]
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -336,14 +366,11 @@ class FamilyBuild:
 
         s = shiftbench.suite(suite)
         name, self.in_support = s.name, s.support == "IS"
-        built = ("PointNav-IS", "WindNav-IS") if self.in_support else ("PointNav-OOS",)
-        if name not in built:
-            why = (
-                "the structured dynamics VAE of appendix A.2 (WindNav-OOS) is not built yet"
-                if name == "WindNav-OOS"
-                else "its environments have no native vector env to train members on yet"
+        if s.family.physics_entry_point is None:
+            raise FamilyError(
+                f"DiAMetR families are built for the suites with a native vector env (PointNav, WindNav; OOS and "
+                f"IS); {name} has none to train members on yet"
             )
-            raise FamilyError(f"DiAMetR families are built for PointNav-OOS, PointNav-IS and WindNav-IS; {name}: {why}")
         self.suite, self.rl2_run, self.out = name, pathlib.Path(rl2_run), pathlib.Path(out)
         self.rl2 = load_run(rl2_run, name)
         if self.rl2["backbone"] != "sac":
@@ -358,9 +385,11 @@ class FamilyBuild:
                 )
             task_model = REWEIGHTING
         elif task_model is None:
-            task_model = "structured"
-        elif task_model not in TASK_MODELS:
-            raise FamilyError(f"task model must be one of {', '.join(TASK_MODELS)}, got {task_model!r}")
+            task_model = task_models_of(name)[0]
+        elif task_model not in task_models_of(name):
+            raise FamilyError(
+                f"task model for {name} must be one of {', '.join(task_models_of(name))}, got {task_model!r}"
+            )
         self.config = diametr_config(name, budget, **overrides)
         self.task_model, self.resume, self.checkpoint_every_s = task_model, resume, checkpoint_every_s
         self.seed = self.rl2["seed"] if seed is None else seed

@@ -2,9 +2,10 @@
 
 - Out of support: :class:`ImaginedNavVectorEnv` is the native navigation vector env in which chosen copies play
   imagined tasks: at the start of each of their meta-episodes they draw ``z`` from a sampler (the adversary
-  ``q_phi``) and are rewarded by the task model, ``r_omega(s', z)``, on the real dynamics (appendix A.1); the
+  ``q_phi``) and are rewarded by a reward model, ``r_omega(s', z)``, on the real dynamics (appendix A.1), or
+  moved by a dynamics model, ``s' = p_dyn(s, a) + W z``, and rewarded by the real reward (appendix A.2); the
   other copies play real tasks of the suite's split. Everything else, the meta-observation included (its
-  previous reward is the learned one), is the real env's.
+  previous reward is the imagined task's), is the real env's.
 - In support: :class:`ReweightedNavVectorEnv` plays real tasks only, each meta-episode's task drawn from
   ``q_phi`` over a fixed set of empirical train tasks (appendix B, eq. 13).
 
@@ -40,6 +41,14 @@ class LatentRewardModel(Protocol):
     def latent_reward(self, states: torch.Tensor, z: torch.Tensor) -> torch.Tensor: ...
 
 
+class LatentDynamicsModel(Protocol):
+    """A task model whose latent indexes additive dynamics (``StructuredDynamicsVAE``, appendix A.2)."""
+
+    latent_dim: int
+    W: torch.nn.Linear
+    dynamics: torch.nn.Module
+
+
 #: ``sampler(n, rng) -> z`` with shape ``(n, latent_dim)``.
 Sampler = Callable[[int, np.random.Generator], np.ndarray]
 
@@ -53,7 +62,8 @@ class ImaginedNavVectorEnv(NavVectorEnv):
     """A :class:`NavVectorEnv` whose copies in ``imagined`` play tasks imagined by ``model``.
 
     Args:
-        model: the task model; called without gradients, on CPU.
+        model: the task model (a reward model, or a dynamics model: one with ``W`` and ``dynamics``); called
+            without gradients, on CPU.
         sampler: draws the latents of imagined meta-episodes; ``self.sampler`` may be replaced between
             meta-episodes (the adversary after each update).
         imagined: ``(num_envs,)`` bool, the copies that play imagined tasks.
@@ -69,7 +79,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
     def __init__(
         self,
         *args,
-        model: LatentRewardModel,
+        model: LatentRewardModel | LatentDynamicsModel,
         sampler: Sampler,
         imagined: np.ndarray,
         success_threshold: float = 0.5,
@@ -83,6 +93,8 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         self.model, self.sampler, self.imagined = model, sampler, imagined.copy()
         self.success_threshold = float(success_threshold)
         self.latents = np.zeros((self.num_envs, model.latent_dim), dtype=np.float32)
+        self.moves = hasattr(model, "W") and hasattr(model, "dynamics")  # imagined dynamics, real reward
+        self._shift = np.zeros((self.num_envs, 2))  # W z of a dynamics model's imagined copies
         self._goals = np.zeros((self.num_envs, self.physics.observation_space().shape[0]), dtype=np.float32)
         self._latent_rng = np.random.default_rng(seed)
 
@@ -99,18 +111,30 @@ class ImaginedNavVectorEnv(NavVectorEnv):
             if z.shape != (len(rows), self.model.latent_dim):
                 raise ValueError(f"sampler must return ({len(rows)}, {self.model.latent_dim}) latents, got {z.shape}")
             self.latents[rows] = z
+            if self.moves:  # the imagined additive term W z (a wind, on WindNav), computed once per meta-episode
+                with torch.no_grad():
+                    self._shift[rows] = self.model.W(torch.from_numpy(z)).double().numpy()
+                self._tasks[rows] = self._shift[rows]
+                return
             goal = getattr(self.model, "latent_goal", None)
             if goal is not None:  # the imagined target, for infos and plots (and decoded once per meta-episode)
                 with torch.no_grad():
                     self._goals[rows] = goal(torch.from_numpy(z)).numpy()
                 self._tasks[rows] = self._goals[rows, :2]
 
-    def _task_reward(self, rows, state, reward, success):
+    def _transition(self, rows, state, action):
+        next_state, reward, success = super()._transition(rows, state, action)
         mine = self.imagined[rows]
         if not mine.any():
-            return reward, success
-        reward, success = reward.copy(), success.copy()
-        obs = torch.as_tensor(self.physics.observation(state[mine]), dtype=torch.float32)
+            return next_state, reward, success
+        if self.moves:  # eq. 12's model: s' = p_dyn(s, a) + W z, clipped to the arena; the real reward there
+            with torch.no_grad():
+                sa = torch.as_tensor(np.concatenate([state[mine], action[mine]], axis=1), dtype=torch.float32)
+                moved = self.model.dynamics(sa).double().numpy() + self._shift[rows[mine]]
+            next_state[mine] = self.physics.clip(moved)
+            reward[mine], success[mine] = self.physics.reward(next_state[mine], self._tasks[rows[mine]])
+            return next_state, reward, success
+        obs = torch.as_tensor(self.physics.observation(next_state[mine]), dtype=torch.float32)
         with torch.no_grad():
             if hasattr(self.model, "goal_reward"):
                 r = self.model.goal_reward(obs, torch.from_numpy(self._goals[rows[mine]]))
@@ -118,7 +142,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
                 r = self.model.latent_reward(obs, torch.from_numpy(self.latents[rows[mine]]))
         reward[mine] = r.numpy().astype(np.float64)
         success[mine] = reward[mine] >= self.success_threshold
-        return reward, success
+        return next_state, reward, success
 
 
 class ReweightedNavVectorEnv(NavVectorEnv):

@@ -261,7 +261,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--rl2", help="diametr: the epsilon = 0 RL2 run (default runs/rl2-sac-SUITE-seedN)")
     p.add_argument(
-        "--task-model", choices=["structured", "vanilla"], help="diametr: the reward VAE (vanilla: the Fig. 8 ablation)"
+        "--task-model",
+        choices=["structured", "vanilla", "dynamics"],
+        help="diametr, out of support: the task model (reward suites: structured, or vanilla for the Fig. 8 "
+        "ablation; WindNav: dynamics); in-support suites learn none",
     )
     p.add_argument("--epsilons", type=_epsilon_list, help="diametr: the members' KL budgets, e.g. 0,0.2,0.4")
     p.set_defaults(func=_train)

@@ -148,8 +148,7 @@ class NavVectorEnv(gym.vector.VectorEnv):
         restart = self._autoreset if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=bool)
         stepping = np.flatnonzero(~restart)
 
-        state, reward, success = self.physics.step(self._state[stepping], action[stepping], self._tasks[stepping])
-        reward, success = self._task_reward(stepping, state, reward, success)
+        state, reward, success = self._transition(stepping, self._state[stepping], action[stepping])
         self._state[stepping] = state
         next_inner, terminated, truncated = self._tracker.record(
             action[stepping],
@@ -188,12 +187,12 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self._autoreset = done
         return self._obs.copy(), self._reward.copy(), self._terminated.copy(), self._truncated.copy(), infos
 
-    def _task_reward(
-        self, rows: np.ndarray, state: np.ndarray, reward: np.ndarray, success: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """The reward and success of ``rows`` after a step to ``state``: the family's own (a hook for subclasses,
-        e.g. DiAMetR's imagined tasks, which reward by a learned model)."""
-        return reward, success
+    def _transition(
+        self, rows: np.ndarray, state: np.ndarray, action: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(next_state, reward, success)`` of copies ``rows`` taking ``action`` in ``state``: the family's
+        physics (a hook for subclasses, e.g. DiAMetR's imagined tasks, which reward or move by a learned model)."""
+        return self.physics.step(state, action, self._tasks[rows])
 
     # ------------------------------------------------------------------------------------------- observing
     def _observe(self) -> np.ndarray:

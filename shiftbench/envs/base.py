@@ -115,9 +115,22 @@ class NavPhysics(ABC):
         """The observation of each copy (its position), shape ``(n, 2)``, float32."""
         return state.astype(np.float32)
 
+    goal_radius: float
+
     @abstractmethod
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
         """``(next_state (n, 2), reward (n,), success (n,) bool)`` for sanitised actions ``(n, 2)``."""
+
+    def reward(self, state: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(reward (n,), success (n,) bool)`` of arriving at ``state`` ``(n, 2)``: 1 within ``goal_radius`` of
+        the task's goal, else 0."""
+        goal = self.goal(task)
+        success = np.hypot(state[:, 0] - goal[:, 0], state[:, 1] - goal[:, 1]) <= self.goal_radius
+        return success.astype(np.float64), success
+
+    def clip(self, state: np.ndarray) -> np.ndarray:
+        """Positions ``(n, 2)`` clipped to the arena."""
+        return np.clip(state, -self.arena_half_width, self.arena_half_width)
 
     @abstractmethod
     def goal(self, task: np.ndarray) -> np.ndarray:

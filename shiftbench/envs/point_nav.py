@@ -25,10 +25,8 @@ class PointNavPhysics(NavPhysics):
         self.arena_half_width = positive("arena_half_width", arena_half_width, self.MAX_ARENA_HALF_WIDTH)
 
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
-        w = self.arena_half_width
-        next_state = np.clip(state + self.step_size * action, -w, w)
-        success = np.hypot(next_state[:, 0] - task[:, 0], next_state[:, 1] - task[:, 1]) <= self.goal_radius
-        return next_state, success.astype(np.float64), success
+        next_state = self.clip(state + self.step_size * action)
+        return (next_state, *self.reward(next_state, task))
 
     def goal(self, task: np.ndarray) -> np.ndarray:
         return task

@@ -42,11 +42,8 @@ class WindNavPhysics(NavPhysics):
             )
 
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
-        w = self.arena_half_width
-        next_state = np.clip(state + self.step_size * action + task, -w, w)
-        dx, dy = next_state[:, 0] - self.target[0], next_state[:, 1] - self.target[1]
-        success = np.hypot(dx, dy) <= self.goal_radius
-        return next_state, success.astype(np.float64), success
+        next_state = self.clip(state + self.step_size * action + task)
+        return (next_state, *self.reward(next_state, task))
 
     def goal(self, task: np.ndarray) -> np.ndarray:
         return np.broadcast_to(self.target, task.shape)

@@ -128,7 +128,12 @@ def test_cli_train_diametr_refuses_bad_input(rl2_run, tmp_path, capsys):
         main(["train", "diametr", "PointNav-OOS", "--rl2", str(rl2_run), "--epsilons", "0,0.5,0.2"])
     assert "strictly increasing" in capsys.readouterr().err
     assert main(["train", "diametr", "WindNav-OOS", "--rl2", str(rl2_run), "--out", str(tmp_path / "w")]) == 2
-    assert "not built yet" in capsys.readouterr().err
+    assert "is a run of PointNav-OOS" in capsys.readouterr().err
+    assert main(["train", "diametr", "ObjectLoc-OOS", "--rl2", str(rl2_run), "--out", str(tmp_path / "o")]) == 2
+    assert "ObjectLoc-OOS has none to train members on yet" in capsys.readouterr().err
+    args = ["train", "diametr", "PointNav-OOS", "--rl2", str(rl2_run), "--task-model", "dynamics"]
+    assert main([*args, "--out", str(tmp_path / "d")]) == 2
+    assert "task model for PointNav-OOS must be one of structured, vanilla, got 'dynamics'" in capsys.readouterr().err
     assert main(["train", "rl2", "PointNav-OOS", "--epsilons", "0,0.2", "--out", str(tmp_path / "r")]) == 2
 
 
@@ -157,3 +162,27 @@ def test_an_in_support_family_reweights_the_empirical_train_tasks(rl2_run, tmp_p
     results = tmp_path / "results"
     assert main(["adapt", str(out), "--split", "test-4", "--selector", "mid", "--results", str(results)]) == 0
     assert read_record(results / "PointNav-IS__test-4__diametr-mid__seed0.json")["suite"] == "PointNav-IS"
+
+
+def test_a_dynamics_family_imagines_winds_with_the_dynamics_vae(tmp_path):
+    """WindNav-OOS (appendix A.2, eq. 12): the task model is the structured dynamics VAE; members train on copies
+    that the VAE moves (``s' = p_dyn(s, a) + W z``) and the real reward pays."""
+    import torch
+
+    from diametr.family import make_task_model
+
+    rl2 = tmp_path / "rl2-wind"
+    train_rl2("WindNav-OOS", rl2, seed=0, budget="smoke", progress=False)
+    with pytest.raises(FamilyError, match="must be one of dynamics, got 'structured'"):
+        train_family("WindNav-OOS", rl2, tmp_path / "s", budget="smoke", task_model="structured")
+    out = tmp_path / "fam-wind"
+    train_family("WindNav-OOS", rl2, out, budget="smoke", progress=False)
+    saved = torch.load(out / "task_model.pt", weights_only=False)
+    assert saved["kind"] == "dynamics" and np.isfinite(saved["losses"]).all()
+    model = make_task_model("dynamics", "WindNav-OOS", diametr_config("WindNav-OOS", "smoke"))
+    model.load_state_dict(saved["state"])  # a StructuredDynamicsVAE: W z is the imagined wind
+    meta = json.loads((out / "family.json").read_text())
+    assert meta["task_model"] == "dynamics" and len(meta["members"][1]["q_phi"]["mu"]) == 16
+    header = (member_dir(out, 0.4) / "logs" / "0" / "progress.csv").read_text().splitlines()[0].split(",")
+    assert {"adversary/kl", "member/imagined_copies"} <= set(header)
+    assert len(load_family(out, "WindNav-OOS")) == 2

@@ -149,3 +149,47 @@ def test_latents_come_from_the_sampler_per_meta_episode():
     assert calls == [3, 3] and (envs.latents == 2.0).all()
     with pytest.raises(ValueError, match="imagined_fraction must lie in"):
         make_imagined_envs("PointNav-OOS", 3, model, sampler, imagined_fraction=1.5)
+
+
+class KnownDynamics(torch.nn.Module):
+    """A dynamics model (appendix A.2) with ``p_dyn(s, a) = s + 0.2 a`` (WindNav's own) and ``W z = z[:2] / 10``."""
+
+    latent_dim = 16
+
+    def __init__(self):
+        super().__init__()
+        self.W = torch.nn.Linear(16, 2, bias=False)
+        with torch.no_grad():
+            self.W.weight.zero_()
+            self.W.weight[0, 0] = self.W.weight[1, 1] = 0.1
+
+    def dynamics(self, sa):
+        return sa[:, :2] + 0.2 * sa[:, 2:]
+
+
+def test_imagined_dynamics_copies_move_by_the_model_and_earn_the_real_reward():
+    z = np.zeros((2, 16), dtype=np.float32)
+    z[:, :2] = [0.5, -0.3]  # the imagined wind W z = (0.05, -0.03)
+    envs = make_imagined_envs("WindNav-OOS", 4, KnownDynamics(), lambda n, rng: z[:n], 0.5, seed=0)
+    assert envs.moves
+    _, info = envs.reset(seed=0)
+    assert info["task"][:2] == pytest.approx(np.tile([0.05, -0.03], (2, 1)), abs=1e-6)  # the imagined wind
+    real_wind = info["task"][2:].copy()
+    action = np.full((4, 2), 0.5, dtype=np.float32)
+    obs, reward, *_ = envs.step(action)
+    assert obs[:2, :2] == pytest.approx(np.tile([0.1 + 0.05, 0.1 - 0.03], (2, 1)), abs=1e-6)
+    assert obs[2:, :2] == pytest.approx(0.1 + real_wind, abs=1e-6)  # real copies: the real wind
+    target = np.array([1.0, 1.0]) / np.sqrt(2.0)
+    state = np.zeros((4, 2))
+    state[:2] = obs[:2, :2]
+    for _ in range(30):  # walk the imagined copies onto the target: the real reward pays there
+        step = np.clip((target - state[:2] - [0.05, -0.03]) / 0.2, -1, 1)
+        obs, reward, terminated, truncated, _ = envs.step(np.vstack([step, np.zeros((2, 2))]).astype(np.float32))
+        if terminated.any() or truncated.any():
+            break
+        state[:2] = obs[:2, :2]
+        if np.hypot(*(state[0] - target)) <= 0.1:
+            assert reward[0] == 1.0
+            break
+    else:
+        pytest.fail("the imagined copy never reached the target")
