@@ -10,7 +10,11 @@ Two parameterisations of ``q_phi``, one update:
 
 Both are updated by PPO (REINFORCE with a trust region) to lower the meta-policy's return on the tasks they
 sample, plus ``lambda`` times the KL; ``lambda`` is the Lagrange multiplier of ``KL <= epsilon`` and follows
-``lambda <- max(0, lambda + alpha (KL - epsilon))`` (step 9).
+``lambda <- max(0, lambda + alpha (KL - epsilon))`` (step 9). The Adapt-RS variant (appendix I) adds the lower
+bound ``KL >= lower_epsilon`` (the previous member's epsilon) with a second multiplier ``lambda_2``. It enters
+the loss as ``lambda_2 max(0, lower_epsilon - KL)``, not the plain Lagrangian term ``-lambda_2 KL``: that term is
+unbounded below (the KL grows without limit as sigma shrinks), and on a toy return it made the KL spike past
+1000 nats and ``lambda`` run away (measured); the hinge pushes only while the lower bound is violated.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from typing import Any
 import numpy as np
 import torch
 
-__all__ = ["AdversaryConfig", "GaussianAdversary", "ReweightingAdversary", "kl_from_prior"]
+__all__ = ["AdversaryConfig", "GaussianAdversary", "RejectionSampler", "ReweightingAdversary", "kl_from_prior"]
 
 
 def kl_from_prior(mu: torch.Tensor, log_sigma: torch.Tensor) -> torch.Tensor:
@@ -55,12 +59,15 @@ class _PPOAdversary:
 
     params: list[torch.Tensor]
 
-    def __init__(self, epsilon: float, config: AdversaryConfig) -> None:
+    def __init__(self, epsilon: float, config: AdversaryConfig, lower_epsilon: float = 0.0) -> None:
         if not (np.isfinite(epsilon) and epsilon >= 0):
             raise ValueError(f"epsilon must be a finite number >= 0, got {epsilon!r}")
-        self.epsilon, self.config = float(epsilon), config
+        if not (np.isfinite(lower_epsilon) and 0 <= lower_epsilon <= epsilon):
+            raise ValueError(f"lower_epsilon must lie in [0, epsilon={epsilon}], got {lower_epsilon!r}")
+        self.epsilon, self.lower_epsilon, self.config = float(epsilon), float(lower_epsilon), config
         self.optimizer = torch.optim.Adam(self.params, lr=config.lr)
         self.lam = float(config.init_lambda)
+        self.lam_lower = 0.0  # lambda_2 of Adapt-RS (stays 0 while lower_epsilon = 0)
 
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
         raise NotImplementedError
@@ -98,7 +105,8 @@ class _PPOAdversary:
         for _ in range(self.config.epochs):
             ratio = torch.exp(self.log_prob(draws) - old)
             surrogate = torch.min(ratio * advantage, ratio.clamp(1 - c, 1 + c) * advantage).mean()
-            loss = -surrogate + self.lam * self._kl()
+            kl = self._kl()
+            loss = -surrogate + self.lam * kl + self.lam_lower * torch.relu(self.lower_epsilon - kl)
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
@@ -110,8 +118,12 @@ class _PPOAdversary:
         return torch.as_tensor(draws, dtype=torch.float32)
 
     def update_lambda(self) -> float:
-        """Step 9: ``lambda <- max(0, lambda + alpha (KL - epsilon))``; returns the new ``lambda``."""
-        self.lam = max(0.0, self.lam + self.config.lambda_lr * (self.kl() - self.epsilon))
+        """Step 9: ``lambda <- max(0, lambda + alpha (KL - epsilon))`` (and, with a lower bound, appendix I's
+        ``lambda_2 <- max(0, lambda_2 + alpha (lower_epsilon - KL))``); returns the new ``lambda``."""
+        kl = self.kl()
+        self.lam = max(0.0, self.lam + self.config.lambda_lr * (kl - self.epsilon))
+        if self.lower_epsilon > 0:
+            self.lam_lower = max(0.0, self.lam_lower + self.config.lambda_lr * (self.lower_epsilon - kl))
         return self.lam
 
     def state_dict(self) -> dict[str, Any]:
@@ -121,6 +133,7 @@ class _PPOAdversary:
             "params": [p.detach().clone() for p in self.params],
             "optimizer": self.optimizer.state_dict(),
             "lambda": self.lam,
+            "lambda_lower": self.lam_lower,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -128,7 +141,7 @@ class _PPOAdversary:
             for p, saved in zip(self.params, state["params"], strict=True):
                 p.copy_(saved)
         self.optimizer.load_state_dict(state["optimizer"])
-        self.lam = float(state["lambda"])
+        self.lam, self.lam_lower = float(state["lambda"]), float(state["lambda_lower"])
 
 
 class GaussianAdversary(_PPOAdversary):
@@ -138,14 +151,17 @@ class GaussianAdversary(_PPOAdversary):
         latent_dim: dimension of ``z``.
         epsilon: the KL budget of this member (Table 3's epsilons), nats.
         config: hyperparameters.
+        lower_epsilon: Adapt-RS's lower bound on the KL (appendix I), nats; 0 for none.
     """
 
-    def __init__(self, latent_dim: int, epsilon: float, config: AdversaryConfig = AdversaryConfig()) -> None:
+    def __init__(
+        self, latent_dim: int, epsilon: float, config: AdversaryConfig = AdversaryConfig(), lower_epsilon: float = 0.0
+    ) -> None:
         self.latent_dim = latent_dim
         self.mu = torch.zeros(latent_dim, requires_grad=True)
         self.log_sigma = torch.zeros(latent_dim, requires_grad=True)
         self.params = [self.mu, self.log_sigma]
-        super().__init__(epsilon, config)
+        super().__init__(epsilon, config, lower_epsilon)
 
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``n`` latents from ``q_phi``, ``(n, latent_dim)`` float32."""
@@ -225,3 +241,51 @@ class ReweightingAdversary(_PPOAdversary):
     def summary(self) -> dict[str, list[float]]:
         """``q_phi`` for the family's metadata: the weight of each train task."""
         return {"weights": self.probs().tolist()}
+
+
+class RejectionSampler:
+    """Adapt-RS's step 7 (appendix I): ``z ~ q_phi`` kept only where ``log q^{i-1}(z) <= beta``, with ``q^{i-1}`` the
+    previous member's adversary, so member ``i`` trains on tasks its predecessor did not cover.
+
+    Draws rounds of ``n`` from ``adversary`` until ``n`` are kept or ``max_rounds`` have been drawn; then the
+    draws with the lowest ``log q^{i-1}`` fill the rest (the nearest to the condition), and :attr:`acceptance`
+    (the share of draws that met it, over this sampler's life) says how often that happened.
+
+    Args:
+        adversary: this member's ``q_phi``.
+        previous: ``{"mu": [...], "sigma": [...]}`` of ``q^{i-1}`` (the prior ``N(0, I)`` for the member after RL2).
+        beta: the log-density threshold (the paper's -45).
+    """
+
+    def __init__(self, adversary: GaussianAdversary, previous: dict, beta: float, max_rounds: int = 20) -> None:
+        mu, sigma = np.asarray(previous["mu"], dtype=np.float64), np.asarray(previous["sigma"], dtype=np.float64)
+        if mu.shape != (adversary.latent_dim,) or sigma.shape != mu.shape or not (sigma > 0).all():
+            raise ValueError(f"previous must hold mu and sigma > 0 of shape ({adversary.latent_dim},)")
+        if not np.isfinite(beta):
+            raise ValueError(f"beta must be finite, got {beta!r}")
+        self.adversary, self.beta, self.max_rounds = adversary, float(beta), int(max_rounds)
+        self._mu, self._sigma = mu, sigma
+        self.drawn = self.accepted = 0
+
+    def previous_log_prob(self, z: np.ndarray) -> np.ndarray:
+        """``log q^{i-1}(z)`` of ``(n, L)`` latents, ``(n,)``."""
+        u = (z - self._mu) / self._sigma
+        return -0.5 * (u**2).sum(1) - np.log(self._sigma).sum() - 0.5 * len(self._mu) * np.log(2 * np.pi)
+
+    @property
+    def acceptance(self) -> float:
+        return self.accepted / self.drawn if self.drawn else float("nan")
+
+    def __call__(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        kept, pool = [], []
+        for _ in range(self.max_rounds):
+            z = self.adversary.sample(n, rng)
+            ok = self.previous_log_prob(z) <= self.beta
+            self.drawn, self.accepted = self.drawn + n, self.accepted + int(ok.sum())
+            kept.append(z[ok])
+            pool.append(z[~ok])
+            if sum(len(k) for k in kept) >= n:
+                return np.concatenate(kept)[:n]
+        kept, rest = np.concatenate(kept), np.concatenate(pool)
+        fill = rest[np.argsort(self.previous_log_prob(rest))[: n - len(kept)]]
+        return np.concatenate([kept, fill]).astype(np.float32)

@@ -38,6 +38,7 @@ class DiAMetRConfig:
         dataset_episodes: meta-episodes kept from the RL2 replay buffer (appendix L keeps 1e6 / H).
         dynamics_noise_std: the dynamics VAE's likelihood scale (``StructuredDynamicsVAE``): eq. 12 as printed
             is ``1/sqrt 2``, under which the posterior collapses on WindNav's small winds (measured there).
+        rs_beta: Adapt-RS's threshold on ``log q^{i-1}(z)`` (appendix I: -45).
         n_train_tasks: in support, the empirical train tasks that ``q_phi`` reweights (appendix B; 200).
         adversary: q_phi and lambda (Table 4).
         workers: member trainings run side by side in this many processes.
@@ -55,6 +56,7 @@ class DiAMetRConfig:
     dataset_episodes: int = 10_000
     dynamics_noise_std: float = 0.01
     n_train_tasks: int = N_EMPIRICAL_TRAIN
+    rs_beta: float = -45.0
     adversary: AdversaryConfig = field(default_factory=AdversaryConfig)
     workers: int = 2
 

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
+import itertools
 import json
 import math
 import multiprocessing as mp
@@ -40,7 +41,7 @@ import shiftbench
 from baselines.agent import Agent
 from baselines.rl2.networks import RecurrentActor
 from baselines.rl2.recurrent_sac import RecurrentSAC, RL2Agent, SACConfig
-from diametr.adversary import AdversaryConfig, GaussianAdversary, ReweightingAdversary
+from diametr.adversary import AdversaryConfig, GaussianAdversary, RejectionSampler, ReweightingAdversary
 from diametr.config import DiAMetRConfig, check_epsilons, diametr_config
 from diametr.imagined import make_imagined_envs, make_reweighted_envs
 from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE
@@ -219,8 +220,11 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         adversary = ReweightingAdversary(len(train_tasks), epsilon, config.adversary)
     else:
         model, _ = _load_task_model(family_dir)
-        adversary = GaussianAdversary(config.latent_dim, epsilon, config.adversary)
+        lower = job["previous_epsilon"] if job["rejection_sampling"] else 0.0  # appendix I: KL in (eps_{i-1}, eps_i)
+        adversary = GaussianAdversary(config.latent_dim, epsilon, config.adversary, lower_epsilon=lower)
     trace: dict[str, list[float]] = {"kl": [], "lambda": [], "imagined_return": [], "train_return": []}
+    if job["rejection_sampling"]:
+        trace.update({"lambda_lower": [], "acceptance": []})
     iteration = 0
     if checkpoint.exists():
         state = torch.load(checkpoint, weights_only=False)
@@ -246,8 +250,13 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         )
         imagined = np.ones(sac.num_envs, dtype=bool)
     else:
+        sampler = (  # appendix I, step 7: only tasks the previous member's q^{i-1} gives log density <= beta
+            RejectionSampler(adversary, job["previous_q"], config.rs_beta)
+            if job["rejection_sampling"]
+            else adversary.sample
+        )
         learner.envs = make_imagined_envs(
-            job["suite"], sac.num_envs, model, adversary.sample, config.imagined_fraction, seed=seed + iteration
+            job["suite"], sac.num_envs, model, sampler, config.imagined_fraction, seed=seed + iteration
         )
         probe = make_imagined_envs(
             job["suite"], config.adversary.trajectories, model, adversary.sample, 1.0, seed=seed + 7919 + iteration
@@ -269,6 +278,10 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         trace["lambda"].append(adversary.lam)
         trace["imagined_return"].append(float(returns.mean()))
         trace["train_return"].append(logs["rollout/score"])
+        if job["rejection_sampling"]:
+            trace["lambda_lower"].append(adversary.lam_lower)
+            trace["acceptance"].append(sampler.acceptance)
+            logs.update({"adversary/lambda_lower": adversary.lam_lower, "adversary/rs_acceptance": sampler.acceptance})
         logs.update({"member/iteration": iteration, "member/imagined_copies": int(imagined.sum())})
         for key, value in logs.items():
             logger.record(key, value)
@@ -322,6 +335,7 @@ def train_family(
     resume: bool = False,
     checkpoint_every_s: float = 120.0,
     progress: bool = True,
+    rejection_sampling: bool = False,
     **overrides,
 ) -> pathlib.Path:
     """Train the DiAMetR family of ``suite`` from a finished RL2 (recurrent-SAC) run into ``out``.
@@ -332,15 +346,22 @@ def train_family(
         task_model: out of support, ``"structured"`` (appendix A.1, the default) or ``"vanilla"`` (the Fig. 8
             ablation); in support none is learned (``None`` or ``"reweighting"``).
         resume: continue the family in ``out``, reusing every finished stage and member.
+        rejection_sampling: the Adapt-RS variant (appendix I, out of support only): members of different
+            support, trained one after another, each on latents its predecessor's ``q_phi`` gives log density
+            ``<= rs_beta`` and with ``KL`` between the previous epsilon and its own.
         **overrides: fields of :class:`DiAMetRConfig` (e.g. ``epsilons``).
 
     Returns:
         The path of ``family.json``.
     """
-    build = FamilyBuild(suite, rl2_run, out, budget, seed, task_model, resume, checkpoint_every_s, **overrides)
+    build = FamilyBuild(
+        suite, rl2_run, out, budget, seed, task_model, resume, checkpoint_every_s, rejection_sampling, **overrides
+    )
     jobs = build.prepare()
     start = time.perf_counter()
-    _run_jobs(jobs, build.config.workers, progress)
+    while jobs:  # Adapt-RS hands out one member at a time: each needs its predecessor's q_phi
+        _run_jobs(jobs, build.config.workers, progress)
+        jobs = build.ready_jobs()
     build.wall["members_s"] = time.perf_counter() - start
     return build.finish()
 
@@ -360,6 +381,7 @@ class FamilyBuild:
         task_model: str | None = None,
         resume: bool = False,
         checkpoint_every_s: float = 120.0,
+        rejection_sampling: bool = False,
         **overrides,
     ) -> None:
         from baselines.rl2.train import load_learner, load_run
@@ -370,6 +392,10 @@ class FamilyBuild:
             raise FamilyError(
                 f"DiAMetR families are built for the suites with a native vector env (PointNav, WindNav; OOS and "
                 f"IS); {name} has none to train members on yet"
+            )
+        if rejection_sampling and (self.in_support or s.family.shifts == "dynamics"):
+            raise FamilyError(
+                f"Adapt-RS (rejection sampling, appendix I) is built for reward-shift OOS suites; not {name}"
             )
         self.suite, self.rl2_run, self.out = name, pathlib.Path(rl2_run), pathlib.Path(out)
         self.rl2 = load_run(rl2_run, name)
@@ -390,8 +416,10 @@ class FamilyBuild:
             raise FamilyError(
                 f"task model for {name} must be one of {', '.join(task_models_of(name))}, got {task_model!r}"
             )
+        self.rejection_sampling = bool(rejection_sampling)
         self.config = diametr_config(name, budget, **overrides)
         self.task_model, self.resume, self.checkpoint_every_s = task_model, resume, checkpoint_every_s
+        self._issued: set[float] = set()
         self.seed = self.rl2["seed"] if seed is None else seed
         self.meta = {
             "suite": name,
@@ -399,6 +427,7 @@ class FamilyBuild:
             "budget": budget,
             "seed": self.seed,
             "task_model": task_model,
+            "rejection_sampling": self.rejection_sampling,
             "config": dataclasses.asdict(self.config),
         }
         self.wall: dict[str, float] = {}
@@ -438,22 +467,39 @@ class FamilyBuild:
             summary = {"epsilon": 0.0, "iterations": 0, "kl": 0.0, "lambda": None, "q_phi": None, "trace": None}
             atomic_write(zero / "member.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
 
+        return self.ready_jobs()
+
+    def ready_jobs(self) -> list[dict[str, Any]]:
+        """The member jobs (for :func:`train_member`) not finished, not handed out before, and ready: every one
+        at once, or under Adapt-RS the next one once its predecessor has finished."""
         sac = SACConfig(**{**self.rl2["sac"], "layers": tuple(self.rl2["sac"]["layers"]), "eval_every": 0})
-        return [
-            {
-                "family_dir": str(out),
+        jobs = []
+        for previous, e in itertools.pairwise(self.config.epsilons):
+            if e in self._issued or _finished_member(self.out, e) is not None:
+                continue
+            job = {
+                "family_dir": str(self.out),
                 "epsilon": e,
-                "config": config,
+                "config": self.config,
                 "sac": sac,
-                "suite": name,
+                "suite": self.suite,
                 "seed": self.seed,
                 "rl2_run": str(self.rl2_run),
                 "checkpoint_every_s": self.checkpoint_every_s,
                 "in_support": self.in_support,
+                "rejection_sampling": self.rejection_sampling,
             }
-            for e in config.epsilons
-            if e > 0 and _finished_member(out, e) is None
-        ]
+            if self.rejection_sampling:
+                before = _finished_member(self.out, previous)
+                if before is None:
+                    break
+                prior = {"mu": [0.0] * self.config.latent_dim, "sigma": [1.0] * self.config.latent_dim}
+                job.update({"previous_epsilon": previous, "previous_q": before["q_phi"] or prior})
+            jobs.append(job)
+            self._issued.add(e)
+            if self.rejection_sampling:
+                break
+        return jobs
 
     def _task_model(self) -> None:
         """Stages 1-2 out of support: the RL2 dataset and the task model fitted to it."""
@@ -607,7 +653,8 @@ class FamilyAgent(Agent):
     @property
     def method(self) -> str:
         ablation = "-vanilla" if self.family.meta.get("task_model") == "vanilla" else ""
-        return f"diametr{ablation}-{METHOD_OF_SELECTOR[self.selector]}"
+        rs = "-rs" if self.family.meta.get("rejection_sampling") else ""  # appendix I's DiAMetR (Adapt-RS)
+        return f"diametr{ablation}-{METHOD_OF_SELECTOR[self.selector]}{rs}"
 
     def _member(self) -> Agent:
         if self.fixed is None:

@@ -51,8 +51,8 @@ def _train(args: argparse.Namespace) -> int:
         return _train_diametr(args)
     from baselines.rl2.train import RunError, train_rl2
 
-    for flag in ("rl2", "task_model", "epsilons"):
-        if getattr(args, flag) is not None:
+    for flag in ("rl2", "task_model", "epsilons", "rejection_sampling"):
+        if getattr(args, flag) not in (None, False):
             print(f"shiftbench train: --{flag.replace('_', '-')} applies to diametr only", file=sys.stderr)
             return 2
     tag = "sac-memoryless" if args.cell == "none" else f"rl2-{args.backbone}"
@@ -89,8 +89,8 @@ def _train_diametr(args: argparse.Namespace) -> int:
         )
         return 2
     rl2 = args.rl2 or f"runs/rl2-sac-{args.suite}-seed{args.seed}"
-    ablation = "-vanilla" if args.task_model == "vanilla" else ""
-    out = args.out or f"runs/diametr{ablation}-{args.suite}-seed{args.seed}"
+    tag = ("-vanilla" if args.task_model == "vanilla" else "") + ("-rs" if args.rejection_sampling else "")
+    out = args.out or f"runs/diametr{tag}-{args.suite}-seed{args.seed}"
     overrides = {} if args.epsilons is None else {"epsilons": args.epsilons}
     try:
         path = train_family(
@@ -101,6 +101,7 @@ def _train_diametr(args: argparse.Namespace) -> int:
             seed=args.seed,
             task_model=args.task_model,
             resume=args.resume,
+            rejection_sampling=args.rejection_sampling,
             **overrides,
         )
     except ValueError as e:  # FamilyError, RunError
@@ -204,7 +205,13 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     try:
         reproduce(
-            args.suite, args.out, budget=args.budget, seeds=args.seeds, workers=args.workers, task_model=args.task_model
+            args.suite,
+            args.out,
+            budget=args.budget,
+            seeds=args.seeds,
+            workers=args.workers,
+            task_model=args.task_model,
+            rejection_sampling=args.rejection_sampling,
         )
     except ValueError as e:
         print(f"shiftbench reproduce: {e}", file=sys.stderr)
@@ -267,6 +274,11 @@ def build_parser() -> argparse.ArgumentParser:
         "ablation; WindNav: dynamics); in-support suites learn none",
     )
     p.add_argument("--epsilons", type=_epsilon_list, help="diametr: the members' KL budgets, e.g. 0,0.2,0.4")
+    p.add_argument(
+        "--rejection-sampling",
+        action="store_true",
+        help="diametr: the Adapt-RS variant (appendix I), members of different support trained one after another",
+    )
     p.set_defaults(func=_train)
 
     p = sub.add_parser("adapt", help="DiAMetR at test time: select a member on a split, score its held-out tasks")
@@ -321,6 +333,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--task-model",
         choices=["structured", "vanilla"],
         help="out of support: DiAMetR's reward VAE (vanilla: the Fig. 8 ablation, next to the structured runs in OUT)",
+    )
+    p.add_argument(
+        "--rejection-sampling",
+        action="store_true",
+        help="DiAMetR (Adapt-RS, appendix I): members of different support, next to the runs in OUT",
     )
     p.set_defaults(func=_reproduce)
 

@@ -98,6 +98,7 @@ def reproduce(
     reps: int = 2000,
     progress: bool = True,
     task_model: str | None = None,
+    rejection_sampling: bool = False,
 ) -> dict[str, Any]:
     """Run (or resume) the whole comparison on ``suite``; returns the stage wall times and the table's path.
 
@@ -106,6 +107,8 @@ def reproduce(
         task_model: out of support, the families' reward VAE (``structured``, the default, or ``vanilla``: the
             Fig. 8 ablation, whose families ``OUT/runs/diametr-vanilla-SUITE-seedN`` reuse the RL2 runs and
             references already in ``OUT``); in support none (the adversary reweights train tasks).
+        rejection_sampling: the Adapt-RS families of appendix I (``OUT/runs/diametr-rs-SUITE-seedN``), also next
+            to the runs already in ``OUT``.
     """
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -124,8 +127,8 @@ def reproduce(
     out = pathlib.Path(out)
     runs, results = out / "runs", out / "results"
     results.mkdir(parents=True, exist_ok=True)
-    ablation = "-vanilla" if task_model == "vanilla" else ""
-    timing_path = out / f"reproduce{ablation}.json"
+    tag = ("-vanilla" if task_model == "vanilla" else "") + ("-rs" if rejection_sampling else "")
+    timing_path = out / f"reproduce{tag}.json"
     timings: dict[str, Any] = json.loads(timing_path.read_text()) if timing_path.exists() else {}
     began = time.perf_counter()
 
@@ -137,7 +140,7 @@ def reproduce(
             tqdm.write(f"[reproduce] {stage}: {timings.get(stage, 0):.0f} s")
 
     rl2_runs = {seed: runs / f"rl2-sac-{s.name}-seed{seed}" for seed in seeds}
-    families = {seed: runs / f"diametr{ablation}-{s.name}-seed{seed}" for seed in seeds}
+    families = {seed: runs / f"diametr{tag}-{s.name}-seed{seed}" for seed in seeds}
     builds: dict[int, FamilyBuild] = {}
     left: dict[int, int] = {}
     bar = tqdm(total=2 * len(seeds), desc=f"reproduce {s.name}", unit="job", disable=not progress)
@@ -156,6 +159,16 @@ def reproduce(
                 (s.name, str(rl2_runs[seed]), str(families[seed]), seed, str(results)),
             )
 
+        def submit_members(seed: int, jobs: list[dict[str, Any]]) -> None:
+            """Submit ``jobs`` of seed's family; once none is left in flight, finish the family and score it."""
+            left[seed] += len(jobs)
+            bar.total += len(jobs)
+            for job in jobs:
+                submit("member", seed, f"diametr{tag}_member_seed{seed}_eps{job['epsilon']:g}", _member_stage, job)
+            if left[seed] == 0:
+                builds[seed].finish()
+                family_ready(seed)
+
         for seed in seeds:
             submit("rl2", seed, f"rl2_training_seed{seed}", _rl2_stage, (s.name, str(rl2_runs[seed]), seed, budget))
         while futures:
@@ -171,23 +184,21 @@ def reproduce(
                     start = time.perf_counter()
                     resume = (families[seed] / "run.json").is_file()
                     builds[seed] = FamilyBuild(
-                        s.name, rl2_runs[seed], families[seed], budget, task_model=task_model, resume=resume
+                        s.name,
+                        rl2_runs[seed],
+                        families[seed],
+                        budget,
+                        task_model=task_model,
+                        resume=resume,
+                        rejection_sampling=rejection_sampling,
                     )
                     jobs = builds[seed].prepare()
-                    record(f"diametr{ablation}_task_model_seed{seed}", time.perf_counter() - start)
-                    left[seed] = len(jobs)
-                    bar.total += len(jobs)
-                    for job in jobs:
-                        label = f"diametr{ablation}_member_seed{seed}_eps{job['epsilon']:g}"
-                        submit("member", seed, label, _member_stage, job)
-                    if not jobs:
-                        builds[seed].finish()
-                        family_ready(seed)
+                    record(f"diametr{tag}_task_model_seed{seed}", time.perf_counter() - start)
+                    left[seed] = 0
+                    submit_members(seed, jobs)
                 elif kind == "member":
                     left[seed] -= 1
-                    if left[seed] == 0:
-                        builds[seed].finish()
-                        family_ready(seed)
+                    submit_members(seed, builds[seed].ready_jobs())  # Adapt-RS: the next member, now ready
     bar.close()
 
     start = time.perf_counter()
@@ -205,8 +216,9 @@ def reproduce(
         family = load_family(families[seeds[0]], s.name)
         members = {f"eps = {e:g}": agent for e, agent in zip(family.epsilons, family.agents, strict=True)}
         for split in (s.split_names[0], s.split_names[-2]):
-            stem = out / "figures" / f"{s.name}-{split}-family{ablation}-visitation"
-            caption = f"{'vanilla-VAE ' if ablation else ''}family members on {split} (seed {seeds[0]})"
+            stem = out / "figures" / f"{s.name}-{split}-family{tag}-visitation"
+            variant = ("vanilla-VAE " if task_model == "vanilla" else "") + ("Adapt-RS " if rejection_sampling else "")
+            caption = f"{variant}family members on {split} (seed {seeds[0]})"
             extra.append((figures.visitation(members, s.name, split, stem)[0], caption))
     publish(records, out / "site", reps=reps, title=f"ShiftBench: {s.name}", source=str(results), extra_figures=extra)
     table = (out / "site" / "tables" / f"{s.name}.md").read_text()

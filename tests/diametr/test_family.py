@@ -186,3 +186,31 @@ def test_a_dynamics_family_imagines_winds_with_the_dynamics_vae(tmp_path):
     header = (member_dir(out, 0.4) / "logs" / "0" / "progress.csv").read_text().splitlines()[0].split(",")
     assert {"adversary/kl", "member/imagined_copies"} <= set(header)
     assert len(load_family(out, "WindNav-OOS")) == 2
+
+
+def test_adapt_rs_trains_members_one_after_another_with_the_previous_q_phi(rl2_run, tmp_path):
+    """Appendix I: member i's adversary keeps KL in (eps_{i-1}, eps_i) and its imagined tasks are rejection-sampled
+    against member i-1's q_phi; the records are DiAMetR (Adapt-RS)."""
+    from diametr.family import FamilyBuild
+
+    out = tmp_path / "fam-rs"
+    build = FamilyBuild("PointNav-OOS", rl2_run, out, "smoke", rejection_sampling=True, epsilons=(0.0, 0.2, 0.4))
+    (first,) = build.prepare()  # only the member after RL2 is ready: the next needs its q_phi
+    assert first["epsilon"] == 0.2 and first["previous_epsilon"] == 0.0
+    assert first["previous_q"] == {"mu": [0.0] * 16, "sigma": [1.0] * 16}  # after RL2: the prior
+    assert build.ready_jobs() == []  # handed out already, not finished
+    from diametr.family import train_member
+
+    summary = train_member(first)
+    assert {"lambda_lower", "acceptance"} <= set(summary["trace"])
+    (second,) = build.ready_jobs()
+    assert second["epsilon"] == 0.4 and second["previous_epsilon"] == 0.2
+    assert second["previous_q"] == summary["q_phi"]
+    train_member(second)
+    build.finish()
+    meta = json.loads((out / "family.json").read_text())
+    assert meta["rejection_sampling"] is True and meta["epsilons"] == [0.0, 0.2, 0.4]
+    assert FamilyAgent(load_family(out), "thompson").method == "diametr-adapt-rs"
+    assert FamilyAgent(load_family(out), "conservative").method == "diametr-conservative-rs"
+    with pytest.raises(FamilyError, match="Adapt-RS .* not PointNav-IS"):
+        FamilyBuild("PointNav-IS", rl2_run, tmp_path / "x", "smoke", rejection_sampling=True)

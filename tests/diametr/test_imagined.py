@@ -5,7 +5,13 @@ import pytest
 import torch
 
 from baselines.scripted import Oracle
-from diametr.adversary import AdversaryConfig, GaussianAdversary, ReweightingAdversary, kl_from_prior
+from diametr.adversary import (
+    AdversaryConfig,
+    GaussianAdversary,
+    RejectionSampler,
+    ReweightingAdversary,
+    kl_from_prior,
+)
 from diametr.imagined import make_imagined_envs, make_reweighted_envs, prior_sampler
 from diametr.task_models import StructuredRewardVAE
 
@@ -75,6 +81,53 @@ def test_reweighted_copies_play_the_train_tasks_their_sampler_draws():
         make_reweighted_envs("PointNav-IS", 2, np.zeros((3, 3)), lambda n, rng: np.zeros(n, dtype=int))
     with pytest.raises(ValueError, match="sampler must return"):
         make_reweighted_envs("PointNav-IS", 2, tasks, lambda n, rng: np.zeros(n)).reset(seed=0)
+
+
+def test_adapt_rs_lower_bound_raises_lambda_2_while_violated_and_keeps_kl_in_the_band():
+    """Appendix I: KL in (eps_{i-1}, eps_i) = (0.3, 0.8); a strong initial lambda holds KL near 0 without the
+    lower bound, and lambda_2 lifts it out."""
+
+    def run(lower):
+        rng = np.random.default_rng(0)
+        adversary = GaussianAdversary(16, 0.8, AdversaryConfig(init_lambda=5.0, lambda_lr=0.5), lower_epsilon=lower)
+        kls, lower_lambdas = [], []
+        for _ in range(100):
+            for _ in range(3):
+                z = adversary.sample(100, rng)
+                adversary.update(z, z[:, 0])
+            adversary.update_lambda()
+            kls.append(adversary.kl())
+            lower_lambdas.append(adversary.lam_lower)
+        return np.array(kls), np.array(lower_lambdas)
+
+    free, _ = run(0.0)
+    banded, lambda_2 = run(0.3)
+    assert banded[:10].mean() > 1.3 * free[:10].mean()  # while lambda holds KL down, lambda_2 lifts it
+    violated = np.flatnonzero(banded[:-1] < 0.3)
+    assert len(violated) and (lambda_2[violated] > 0).all()  # lambda_2 rises while KL < eps_{i-1}
+    assert 0.3 <= np.mean(banded[-30:]) <= 1.2 * 0.8
+    assert run(0.0)[1].max() == 0.0  # no lower bound, no lambda_2
+    with pytest.raises(ValueError, match=r"lower_epsilon must lie in \[0, epsilon=0.2\]"):
+        GaussianAdversary(2, 0.2, lower_epsilon=0.3)
+
+
+def test_rejection_sampling_keeps_latents_the_previous_member_finds_unlikely():
+    adversary = GaussianAdversary(2, 0.5)
+    prior = {"mu": [0.0, 0.0], "sigma": [1.0, 1.0]}
+    beta = -np.log(2 * np.pi) - 0.5 * 1.5**2  # log N(z; 0, I) at radius 1.5
+    sampler = RejectionSampler(adversary, prior, beta)
+    z = sampler(50, np.random.default_rng(0))
+    assert z.shape == (50, 2) and (np.hypot(z[:, 0], z[:, 1]) >= 1.5 - 1e-6).all()
+    assert 0.2 < sampler.acceptance < 0.45  # P(|z| >= 1.5) = exp(-1.125) = 0.32 under q_phi = prior
+    impossible = RejectionSampler(adversary, prior, beta=-1e6, max_rounds=2)
+    z = impossible(10, np.random.default_rng(0))  # nothing meets it: the least likely draws fill in
+    assert z.shape == (10, 2) and impossible.acceptance == 0.0
+    rng = np.random.default_rng(0)
+    drawn = np.concatenate([adversary.sample(10, rng), adversary.sample(10, rng)])  # the same two rounds
+    farthest = np.sort(np.hypot(drawn[:, 0], drawn[:, 1]))[-10:]
+    assert np.sort(np.hypot(z[:, 0], z[:, 1])) == pytest.approx(farthest)
+    with pytest.raises(ValueError, match="previous must hold mu and sigma > 0"):
+        RejectionSampler(adversary, {"mu": [0.0], "sigma": [1.0]}, -45.0)
 
 
 def test_lambda_falls_to_zero_when_the_constraint_is_slack():
