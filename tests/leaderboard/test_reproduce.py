@@ -33,6 +33,19 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     again = json.loads((out / "reproduce.json").read_text())
     assert all(again[stage] == timings[stage] for stage in stages)  # reused stages keep the time they took
 
+    # a variant next to it reuses the RL2 run and adds its own rows: Adapt-RS, members one after another
+    rl2 = out / "runs" / "rl2-sac-PointNav-OOS-seed0"
+    stamp = (rl2 / "checkpoints" / "latest.pt").stat().st_mtime_ns
+    reproduce(
+        "PointNav-OOS", out, budget="smoke", seeds=[0], workers=2, reps=50, progress=False, rejection_sampling=True
+    )
+    assert (rl2 / "checkpoints" / "latest.pt").stat().st_mtime_ns == stamp  # not retrained
+    methods = {r["method"] for r in read_store(out / "results")}
+    assert {"diametr-adapt-rs", "diametr-mid-rs", "diametr-conservative-rs"} <= methods and "rl2-sac" in methods
+    family = json.loads((out / "runs" / "diametr-rs-PointNav-OOS-seed0" / "family.json").read_text())
+    assert family["rejection_sampling"] and family["members"][1]["iterations"] > 0
+    assert "diametr-rs_member_seed0_eps0.4" in json.loads((out / "reproduce-rs.json").read_text())
+
 
 def test_reproduce_refuses_bad_seeds(capsys):
     with pytest.raises(SystemExit):
