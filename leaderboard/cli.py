@@ -348,7 +348,7 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--store", help="a results directory: refuse records already in it")
     v.set_defaults(func=_validate)
     b = board.add_parser("build", help="build the static site of a results directory: tables, figures, index.html")
-    b.add_argument("results_dir", help="a results directory of records")
+    b.add_argument("results_dir", nargs="+", help="results directories of records (one or several)")
     b.add_argument("--out", required=True, help="the site directory (replaced if an earlier build made it)")
     b.add_argument("--reps", type=_positive_int, default=2000, help="bootstrap replications per interval")
     b.add_argument("--seed", type=int, default=0, help="seed of the bootstraps (same seed, same numbers)")

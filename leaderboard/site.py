@@ -23,7 +23,7 @@ import os
 import pathlib
 import shutil
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import pandas as pd
@@ -313,7 +313,7 @@ def publish(
 
 
 def build(
-    results_dir: str | os.PathLike,
+    results_dir: str | os.PathLike | Sequence[str | os.PathLike],
     out_dir: str | os.PathLike,
     reps: int = 2000,
     seed: int = 0,
@@ -321,12 +321,26 @@ def build(
     title: str = "ShiftBench leaderboard",
     extra_figures: Iterable[tuple[str | os.PathLike, str]] = (),
 ) -> pathlib.Path:
-    """The site of every record in ``results_dir`` (see :func:`publish`); an invalid record stops it, named."""
-    try:
-        records = read_store(results_dir)
-    except RecordError as e:
-        raise SiteError(f"cannot build from {results_dir}: {e}") from None
+    """The site of every record in ``results_dir`` (one results directory or several; see :func:`publish`).
+
+    An invalid record stops it, named; so does a (suite, split, method, seed) found in two of the directories.
+    """
+    dirs = [results_dir] if isinstance(results_dir, (str, os.PathLike)) else list(results_dir)
+    records, where = [], {}
+    for directory in map(pathlib.Path, dirs):
+        try:
+            found = read_store(directory)
+        except RecordError as e:
+            raise SiteError(f"cannot build from {directory}: {e}") from None
+        for record in found:
+            key = (record["suite"], record["split"], record["method"], record["seed"])
+            if key in where:
+                raise SiteError(
+                    f"({key[0]}, {key[1]}, {key[2]}, seed {key[3]}) has a record in both {where[key]} and {directory}"
+                )
+            where[key] = directory
+        records += found
     if not records:
-        raise SiteError(f"{results_dir} holds no records (*.json)")
-    source = pathlib.Path(results_dir).name
+        raise SiteError(f"{', '.join(map(str, dirs))} hold no records (*.json)")
+    source = ", ".join(pathlib.Path(d).name for d in dirs)
     return publish(records, out_dir, reps, seed, baseline, title, source=source, extra_figures=extra_figures)

@@ -119,18 +119,32 @@ def test_the_site_refuses_what_it_must_not_touch_or_trust(store, tmp_path):
     (store / "tampered.json").unlink()
     with pytest.raises(SiteError, match="baseline 'ppo' has no records; the methods are"):
         build(store, tmp_path / "site", reps=10, baseline="ppo")
-    with pytest.raises(SiteError, match="holds no records"):
+    with pytest.raises(SiteError, match="hold no records"):
         build(tmp_path / "mine", tmp_path / "site2", reps=10)
+
+
+def test_a_site_of_several_stores_refuses_a_record_in_two(store, tmp_path, rec):
+    from leaderboard.records import write_record
+
+    other = tmp_path / "other"
+    write_record(rec("my-agent", 0, [10.0, 20.0]), other)
+    index = build([store, other], tmp_path / "both", reps=20)
+    assert "my-agent" in index.read_text()
+    twin = next(store.glob("PointNav-OOS__train__rl2-sac__seed0.json"))
+    (other / twin.name).write_text(twin.read_text())
+    with pytest.raises(
+        SiteError, match=r"\(PointNav-OOS, train, rl2-sac, seed 0\) has a record in both .*results and .*other"
+    ):
+        build([store, other], tmp_path / "again", reps=20)
+    assert not (tmp_path / "again").exists()
 
 
 def test_cli_build(store, tmp_path, capsys):
     assert main(["leaderboard", "build", str(store), "--out", str(tmp_path / "s"), "--reps", "20"]) == 0
     assert capsys.readouterr().out.strip().endswith("index.html")
     assert main(["leaderboard", "build", str(tmp_path / "nowhere"), "--out", str(tmp_path / "t")]) == 2
-    assert (
-        "results directory" in capsys.readouterr().err
-        and "does not exist" in capsys.readouterr().err + "does not exist"
-    )
+    err = capsys.readouterr().err
+    assert "results directory" in err and "nowhere does not exist" in err
     with pytest.raises(SystemExit):
         main(["leaderboard", "build", str(store), "--out", str(tmp_path / "u"), "--reps", "0"])
 
