@@ -64,6 +64,7 @@ FAMILY = "family.json"
 DATASET = "dataset.npz"
 TASK_MODEL = "task_model.pt"
 TRAIN_TASKS = "train_tasks.npy"
+STAGES = "stages.json"
 TASK_MODELS = ("structured", "vanilla", "dynamics")
 #: The task model of in-support families: none, the adversary reweights train tasks (appendix B).
 REWEIGHTING = "reweighting"
@@ -504,29 +505,37 @@ class FamilyBuild:
     def _task_model(self) -> None:
         """Stages 1-2 out of support: the RL2 dataset and the task model fitted to it."""
         out, config = self.out, self.config
+        if (out / TASK_MODEL).is_file():
+            return
         start = time.perf_counter()
         if (out / DATASET).is_file():
             with np.load(out / DATASET) as f:
                 data = {k: f[k] for k in f.files}
         else:
             data = extract_dataset(self.rl2_run, out / DATASET, config.dataset_episodes)
-        self.wall["dataset_s"] = time.perf_counter() - start
-
+            self._stage_time("dataset_s", time.perf_counter() - start)
         start = time.perf_counter()
-        if not (out / TASK_MODEL).is_file():
-            model, losses = train_task_model(data, self.suite, config, self.task_model, self.seed)
-            saved = {
-                "kind": self.task_model,
-                "suite": self.suite,
-                "config": dataclasses.asdict(config),
-                "state": model.state_dict(),
-                "losses": losses,
-            }
-            _save_torch(out / TASK_MODEL, saved)
-        self.wall["task_model_s"] = time.perf_counter() - start
+        model, losses = train_task_model(data, self.suite, config, self.task_model, self.seed)
+        saved = {
+            "kind": self.task_model,
+            "suite": self.suite,
+            "config": dataclasses.asdict(config),
+            "state": model.state_dict(),
+            "losses": losses,
+        }
+        _save_torch(out / TASK_MODEL, saved)
+        self._stage_time("task_model_s", time.perf_counter() - start)
+
+    def _stage_time(self, name: str, seconds: float) -> None:
+        """Keep a stage's wall time in ``stages.json`` (whichever process ran it), for ``family.json``."""
+        path = self.out / STAGES
+        times = json.loads(path.read_text()) if path.is_file() else {}
+        times[name] = round(seconds, 2)
+        atomic_write(path, lambda f: f.write(json.dumps(times, indent=1).encode()))
 
     def finish(self) -> pathlib.Path:
         """Write ``family.json`` once every member has finished."""
+        stages = json.loads((self.out / STAGES).read_text()) if (self.out / STAGES).is_file() else {}
         members = [_finished_member(self.out, e) for e in self.config.epsilons]
         missing = [e for e, m in zip(self.config.epsilons, members, strict=True) if m is None]
         if missing:
@@ -549,7 +558,7 @@ class FamilyBuild:
             "warm_start": "members with epsilon > 0 start from the epsilon = 0 (RL2) policy's networks",
             "code_version": shiftbench.__version__,
             "created": dt.datetime.now(dt.timezone.utc).isoformat(),
-            "wall_s": self.wall,
+            "wall_s": {**stages, **self.wall},  # stages 1-2 (whichever process ran them) and the members
         }
         path = self.out / FAMILY
         atomic_write(path, lambda f: f.write(json.dumps(family, indent=1).encode()))

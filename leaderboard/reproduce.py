@@ -81,6 +81,16 @@ def _score_stage(job: tuple[str, str, str, int, str]) -> float:
     return time.perf_counter() - start if scored else 0.0
 
 
+def _family_stage(kwargs: dict[str, Any]) -> float:
+    """A family's first stages (dataset, task model or train tasks, the epsilon = 0 member), in a worker: the
+    vanilla VAE's GRU takes minutes, and the scheduler must not wait on it."""
+    from diametr.family import FamilyBuild
+
+    start = time.perf_counter()
+    FamilyBuild(**kwargs).prepare()
+    return time.perf_counter() - start
+
+
 def _member_stage(job: dict[str, Any]) -> float:
     from diametr.family import train_member
 
@@ -142,6 +152,7 @@ def reproduce(
     rl2_runs = {seed: runs / f"rl2-sac-{s.name}-seed{seed}" for seed in seeds}
     families = {seed: runs / f"diametr{tag}-{s.name}-seed{seed}" for seed in seeds}
     builds: dict[int, FamilyBuild] = {}
+    family_args: dict[int, dict[str, Any]] = {}
     left: dict[int, int] = {}
     bar = tqdm(total=2 * len(seeds), desc=f"reproduce {s.name}", unit="job", disable=not progress)
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
@@ -181,21 +192,21 @@ def reproduce(
                     if (families[seed] / FAMILY).is_file():
                         family_ready(seed)
                         continue
-                    start = time.perf_counter()
-                    resume = (families[seed] / "run.json").is_file()
-                    builds[seed] = FamilyBuild(
-                        s.name,
-                        rl2_runs[seed],
-                        families[seed],
-                        budget,
-                        task_model=task_model,
-                        resume=resume,
-                        rejection_sampling=rejection_sampling,
-                    )
-                    jobs = builds[seed].prepare()
-                    record(f"diametr{tag}_task_model_seed{seed}", time.perf_counter() - start)
+                    family_args[seed] = {
+                        "suite": s.name,
+                        "rl2_run": str(rl2_runs[seed]),
+                        "out": str(families[seed]),
+                        "budget": budget,
+                        "task_model": task_model,
+                        "resume": (families[seed] / "run.json").is_file(),
+                        "rejection_sampling": rejection_sampling,
+                    }
+                    bar.total += 1
+                    submit("family", seed, f"diametr{tag}_task_model_seed{seed}", _family_stage, family_args[seed])
+                elif kind == "family":  # its stages are on disk now: this build reuses them and hands out members
+                    builds[seed] = FamilyBuild(**{**family_args[seed], "resume": True})
                     left[seed] = 0
-                    submit_members(seed, jobs)
+                    submit_members(seed, builds[seed].prepare())
                 elif kind == "member":
                     left[seed] -= 1
                     submit_members(seed, builds[seed].ready_jobs())  # Adapt-RS: the next member, now ready

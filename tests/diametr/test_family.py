@@ -37,6 +37,7 @@ def test_the_family_is_one_artifact_with_its_metadata(family_dir):
     assert robust["kl"] >= 0 and len(robust["q_phi"]["mu"]) == 16 and robust["lambda"] >= 0
     member = json.loads((member_dir(family_dir, 0.4) / "member.json").read_text())
     assert len(member["trace"]["lambda"]) == len(member["trace"]["kl"]) == robust["iterations"]
+    assert {"dataset_s", "task_model_s", "members_s"} <= set(meta["wall_s"])  # each stage's wall time, once
     with np.load(family_dir / "dataset.npz") as data:
         assert data["obs"].shape[1:] == (121, 6) and len(data["obs"]) <= 64
     family = load_family(family_dir, "PointNav-OOS")

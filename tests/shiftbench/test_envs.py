@@ -16,6 +16,10 @@ from shiftbench import Distribution, TaskDistribution, Uniform
 
 SUITES = [s for s in shiftbench.suites() if s.has_env]
 SPLITS = [(s, split) for s in SUITES for split in s.split_names]
+#: The 2-D navigation families (numpy physics, a scripted oracle, a drawn frame); the rest run on MuJoCo.
+NAV = [s for s in SUITES if s.family.physics_entry_point is not None]
+NAV_SPLITS = [(s, split) for s, split in SPLITS if s in NAV]
+MUJOCO = [s for s in SUITES if s not in NAV]
 
 
 def ids(param):
@@ -86,7 +90,7 @@ def test_same_seed_same_trajectory(s):
     assert not np.array_equal(a[0][1]["task"], c[0][1]["task"])
 
 
-@pytest.mark.parametrize(("s", "split"), SPLITS, ids=ids)
+@pytest.mark.parametrize(("s", "split"), NAV_SPLITS, ids=ids)
 def test_oracle_told_the_task_reaches_every_heldout_task(s, split):
     """Proof that every split is solvable within H steps, on the plain env."""
     env = gym.make(s.env_id, split=split, meta_episode=False)
@@ -102,7 +106,7 @@ def test_oracle_told_the_task_reaches_every_heldout_task(s, split):
     assert max(steps_needed) < s.family.horizon
 
 
-@pytest.mark.parametrize("s", SUITES, ids=ids)
+@pytest.mark.parametrize("s", NAV, ids=ids)
 def test_meta_episode_semantics(s):
     f = s.family
     env = gym.make(s.env_id, split="test-4")
@@ -148,8 +152,10 @@ def test_meta_episode_semantics(s):
 def test_k_is_a_keyword_and_sets_the_meta_episode_length(s):
     env = gym.make(s.env_id, k=3)
     env.reset(seed=0)
+    calm = s in MUJOCO  # at rest the Ant does not flip, so no inner episode ends early
     for t in range(3 * s.family.horizon):
-        *_, truncated, info = env.step(env.action_space.sample())
+        action = np.zeros(env.action_space.shape) if calm else env.action_space.sample()
+        *_, truncated, info = env.step(action)
         assert truncated is (t == 3 * s.family.horizon - 1)
     assert info["inner_returns"].shape == (3,)
 
@@ -161,7 +167,7 @@ def test_the_task_is_hidden_fixed_by_options_and_reported(s):
     np.testing.assert_array_equal(info["task"], [0.3, -0.2])
     obs_b, _ = env.reset(seed=0, options={"task": [-0.5, 0.1]})
     np.testing.assert_array_equal(obs_a, obs_b)  # nothing of the task is in the observation
-    *_, info = env.step(np.zeros(2))
+    *_, info = env.step(np.zeros(s.family.action_dim))
     np.testing.assert_array_equal(info["task"], [-0.5, 0.1])
 
 
@@ -198,14 +204,25 @@ def test_a_user_distribution_is_used():
             {"task_distribution": TaskDistribution(Uniform(0, 0.5)), "split": "test-1"},
             "pass split or task_distribution, not both",
         ),
-        ({"step_size": -0.1}, "step_size must be a finite number > 0"),
         ({"goal_radius": float("nan")}, "goal_radius must be a finite number > 0"),
-        ({"arena_half_width": 0}, r"arena_half_width must be a finite number in \(0, 1e\+06\]"),
         ({"render_mode": "human"}, "render_mode must be one of"),
     ],
 )
 @pytest.mark.parametrize("s", SUITES, ids=ids)
 def test_bad_keywords_raise_value_errors_naming_them(s, kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        gym.make(s.env_id, **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"step_size": -0.1}, "step_size must be a finite number > 0"),
+        ({"arena_half_width": 0}, r"arena_half_width must be a finite number in \(0, 1e\+06\]"),
+    ],
+)
+@pytest.mark.parametrize("s", NAV, ids=ids)
+def test_bad_physics_keywords_raise_value_errors_naming_them(s, kwargs, message):
     with pytest.raises(ValueError, match=message):
         gym.make(s.env_id, **kwargs)
 
@@ -217,8 +234,8 @@ def test_bad_tasks_and_actions_raise_value_errors(s):
         with pytest.raises(ValueError, match=r'options\["task"\] must be a finite array of shape \(2,\)'):
             env.reset(options={"task": task})
     env.reset(seed=0)
-    with pytest.raises(ValueError, match=r"action must have shape \(2,\)"):
-        env.step(np.zeros(3))
+    with pytest.raises(ValueError, match=rf"action must have shape \({s.family.action_dim},\)"):
+        env.step(np.zeros(s.family.action_dim + 1))
 
 
 def test_wind_target_must_fit_in_the_arena():
@@ -231,18 +248,21 @@ def test_wind_target_must_fit_in_the_arena():
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(
     suite_index=st.integers(0, len(SUITES) - 1),
-    actions=hnp.arrays(np.float64, (40, 2), elements=st.floats(allow_nan=True, allow_infinity=True, width=64)),
+    actions=hnp.arrays(np.float64, (40, 8), elements=st.floats(allow_nan=True, allow_infinity=True, width=64)),
 )
 def test_nan_or_huge_actions_never_give_a_non_finite_observation(suite_index, actions):
-    env = gym.make(SUITES[suite_index].env_id)
+    s = SUITES[suite_index]
+    env = gym.make(s.env_id)
     obs, _ = env.reset(seed=0)
-    for action in actions:
-        obs, reward, *_ = env.step(action)
+    for action in actions[:, : s.family.action_dim]:
+        obs, reward, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            obs, _ = env.reset()
         assert np.all(np.isfinite(obs)) and np.isfinite(reward)
         assert env.observation_space.contains(obs)
 
 
-@pytest.mark.parametrize("s", SUITES, ids=ids)
+@pytest.mark.parametrize("s", NAV, ids=ids)
 def test_rgb_array_frame_shows_goal_and_agent(s):
     env = gym.make(s.env_id, meta_episode=False, render_mode="rgb_array")
     env.reset(seed=0, options={"task": [0.4, 0.0]})
@@ -280,7 +300,7 @@ def test_async_vector_env_runs_the_meta_episode():
 
 @settings(max_examples=80, deadline=None)
 @given(
-    suite_index=st.integers(0, len(SUITES) - 1),
+    suite_index=st.integers(0, len(NAV) - 1),
     name=st.sampled_from(["step_size", "goal_radius", "arena_half_width", "k"]),
     value=st.one_of(
         st.floats(allow_nan=True, allow_infinity=True), st.integers(-3, 5), st.booleans(), st.text(max_size=3)
@@ -289,7 +309,7 @@ def test_async_vector_env_runs_the_meta_episode():
 def test_fuzz_env_constructor_keywords(suite_index, name, value):
     """Any value either builds a working env or raises a ValueError that names the keyword."""
     try:
-        env = gym.make(SUITES[suite_index].env_id, **{name: value})
+        env = gym.make(NAV[suite_index].env_id, **{name: value})
     except ValueError as e:
         assert name in str(e)
         return

@@ -1,0 +1,82 @@
+"""The MuJoCo families (Ant): rewards where the docstring puts them, what a flip does, vector envs, frames."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import shiftbench
+
+ANT = ["ShiftBench/AntNav-OOS-v0", "ShiftBench/AntNav-IS-v0", "ShiftBench/DenseAntNav-IS-v0"]
+
+
+def place(env, xy, upside_down=False):
+    """Put the Ant's torso at ``xy`` (metres), at rest; upside down if asked."""
+    ant = env.unwrapped.ant
+    qpos, qvel = ant.init_qpos.copy(), np.zeros(ant.model.nv)
+    qpos[:2] = xy
+    if upside_down:
+        qpos[3:7] = [0.0, 1.0, 0.0, 0.0]  # half a turn about x
+    ant.set_state(qpos, qvel)
+
+
+def test_sparse_reward_pays_within_the_goal_radius_and_dense_is_minus_the_distance():
+    sparse = gym.make("ShiftBench/AntNav-OOS-v0", meta_episode=False)
+    sparse.reset(seed=0, options={"task": [0.4, 0.3]})
+    place(sparse, [0.4, 0.3])
+    _, reward, terminated, _, info = sparse.step(np.zeros(8))
+    assert reward == 1.0 and info["is_success"] and not terminated and not info["flipped"]
+    place(sparse, [-0.5, 0.0])
+    _, reward, _, _, info = sparse.step(np.zeros(8))
+    assert reward == 0.0 and not info["is_success"]
+
+    dense = gym.make("ShiftBench/DenseAntNav-IS-v0", meta_episode=False)
+    dense.reset(seed=0, options={"task": [0.4, 0.3]})
+    place(dense, [-0.5, 0.0])
+    obs, reward, *_ = dense.step(np.zeros(8))
+    assert reward == pytest.approx(-np.hypot(obs[0] - 0.4, obs[1] - 0.3))  # obs[:2] is the torso's x, y
+    assert reward == pytest.approx(-np.hypot(0.9, 0.3), abs=0.02)
+
+
+def test_a_flip_ends_the_inner_episode_and_the_agent_sees_it():
+    env = gym.make("ShiftBench/AntNav-OOS-v0")  # k = 2 inner episodes of 200 steps
+    env.reset(seed=0)
+    for _ in range(10):
+        obs, _, terminated, truncated, info = env.step(np.zeros(8))
+        assert obs[-1] == 0.0 and info["inner_episode"] == 0
+    place(env, [0.0, 0.0], upside_down=True)
+    obs, _, terminated, truncated, info = env.step(np.zeros(8))
+    assert obs[-1] == 1.0 and info["inner_episode"] == 1  # the next inner episode starts, flagged
+    assert not (terminated or truncated)  # the meta-episode goes on
+    assert obs[2] > 0.5  # a fresh start pose: the torso is up again
+    place(env, [0.0, 0.0], upside_down=True)
+    _, _, terminated, truncated, _ = env.step(np.zeros(8))
+    assert terminated and not truncated  # a flip in the last inner episode ends the meta-episode
+
+
+@pytest.mark.parametrize("env_id", ANT)
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec_runs_each_mujoco_suite(env_id, mode):
+    f = shiftbench.suite(env_id).family
+    envs = gym.make_vec(env_id, num_envs=2, vectorization_mode=mode, split="test-4")
+    try:
+        obs, info = envs.reset(seed=0)
+        assert obs.shape == (2, f.meta_obs_dim) and info["task"].shape == (2, 2)
+        for _ in range(5):
+            obs, reward, *_ = envs.step(np.zeros((2, f.action_dim)))
+        assert np.isfinite(obs).all() and reward.shape == (2,)
+    finally:
+        envs.close()
+
+
+def test_rgb_array_renders_headless():
+    env = gym.make("ShiftBench/AntNav-OOS-v0", meta_episode=False, render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8 and frame.std() > 10  # not a blank frame
+    env.close()
+
+
+@pytest.mark.parametrize(("kwargs", "message"), [({"reset_noise_scale": -0.1}, "reset_noise_scale must be")])
+def test_ant_keywords_are_checked(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        gym.make("ShiftBench/AntNav-OOS-v0", **kwargs)
