@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import pathlib
 from typing import Any
 
 import gymnasium as gym
@@ -13,6 +14,8 @@ from shiftbench.envs.base import TaskEnv, positive, sanitize_action
 
 __all__ = ["AntNavEnv", "DenseAntNavEnv", "headless_gl"]
 
+#: Gymnasium's ant.xml with a drawn-only target site.
+MODEL = pathlib.Path(__file__).parent / "assets" / "ant_nav.xml"
 #: Observations are clipped to this (the simulator's state stays finite; a runaway velocity reads as the bound).
 OBS_BOUND = 1e6
 
@@ -103,6 +106,7 @@ class AntNavEnv(TaskEnv):
         headless_gl(render_mode)
         self.render_mode = render_mode
         self.ant = AntEnv(
+            xml_file=str(MODEL),
             frame_skip=5,
             exclude_current_positions_from_observation=False,
             include_cfrc_ext_in_observation=False,
@@ -112,6 +116,8 @@ class AntNavEnv(TaskEnv):
             width=256,
             height=256,
         )
+        self._target_site = self.ant.model.site("target").id
+        self.ant.model.site_size[self._target_site, 0] = self.goal_radius
         self.reward_bounds = (-2 * OBS_BOUND, 0.0) if self.dense else (0.0, 1.0)
         self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (29,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (8,), np.float32)
@@ -134,6 +140,7 @@ class AntNavEnv(TaskEnv):
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         self._reset_task(seed, options)
+        self.ant.model.site_pos[self._target_site, :2] = self.task
         obs, _ = self.ant.reset(seed=seed)
         _, success = self._reward()
         return self._obs(obs), {"task": self.task.copy(), "is_success": success, "flipped": False}
@@ -147,8 +154,8 @@ class AntNavEnv(TaskEnv):
         return self._obs(obs), reward, flipped, False, info
 
     def render(self) -> np.ndarray | None:
-        """A ``(256, 256, 3)`` uint8 frame of Gymnasium's tracking camera (the target is not drawn: it is on the
-        floor only in the reward)."""
+        """A ``(256, 256, 3)`` uint8 frame of Gymnasium's default camera following the Ant; the target is the
+        translucent green disc of ``goal_radius`` on the floor (drawn only, it has no collision)."""
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")
             return None

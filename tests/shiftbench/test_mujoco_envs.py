@@ -68,11 +68,19 @@ def test_make_vec_runs_each_mujoco_suite(env_id, mode):
         envs.close()
 
 
-def test_rgb_array_renders_headless():
+def green_pixels(frame):
+    r, g, b = (frame[..., i].astype(int) for i in range(3))
+    return int(((g > 150) & (r < 100) & (b < 100)).sum())
+
+
+def test_rgb_array_renders_headless_with_the_target_on_the_floor():
     env = gym.make("ShiftBench/AntNav-OOS-v0", meta_episode=False, render_mode="rgb_array")
-    env.reset(seed=0)
+    env.reset(seed=0, options={"task": [0.6, 0.0]})  # beside the Ant, in the camera's view
     frame = env.render()
     assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8 and frame.std() > 10  # not a blank frame
+    assert green_pixels(frame) > 30  # the target disc
+    env.reset(seed=0, options={"task": [30.0, 0.0]})  # far out of view: the disc moved with the task
+    assert green_pixels(env.render()) == 0
     env.close()
 
 
