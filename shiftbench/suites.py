@@ -110,10 +110,11 @@ def _families() -> dict[str, Family]:
     point = "shiftbench.envs.point_nav"
     wind = "shiftbench.envs.wind_nav"
     ant = "shiftbench.envs.ant_nav"
+    wheeled = "shiftbench.envs.wheeled_nav"
     rows = [
         Family("PointNav", 2, 2, 60, 1, 2, "reward", f"{point}:PointNavEnv", f"{point}:PointNavPhysics"),
         Family("WindNav", 2, 2, 25, 1, 1, "dynamics", f"{wind}:WindNavEnv", f"{wind}:WindNavPhysics"),
-        Family("WheeledNav", 12, 2, 60, 10, 2, "reward"),
+        Family("WheeledNav", 12, 2, 60, 10, 2, "reward", f"{wheeled}:WheeledNavEnv"),
         Family("AntNav", 29, 8, 200, 5, 2, "reward", f"{ant}:AntNavEnv"),
         Family("DenseAntNav", 29, 8, 200, 5, 2, "reward", f"{ant}:DenseAntNavEnv"),
         Family("ObjectLoc", 17, 6, 50, 10, 2, "reward"),

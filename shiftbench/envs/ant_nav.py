@@ -34,9 +34,10 @@ class AntNavEnv(TaskEnv):
     Gymnasium's Ant (the v5 model: a torso and four two-joint legs, 8 actuators) starts at the origin and must walk
     to a target on the floor at ``s_T = (D cos t, D sin t)`` metres, which it never observes. Reward is sparse: 1 on
     every step whose torso ``(x, y)`` lies within ``goal_radius`` (0.2 m) of the target. With ``k = 2`` inner
-    episodes of 200 steps the agent must find the target in the first and return to it in the second. The train
-    disc (D <= 0.5 m) is about two body lengths across; the Ant's gait covers 0.5 m in well under 100 steps
-    (10 s of simulated time), so the coverage trade-off of PointNav holds: searching the 0.7 m disc costs more.
+    episodes of 200 steps (10 s of simulated time each: frame skip 5 of the model's 0.01 s) the agent must find
+    the target in the first and return to it in the second. The whole train disc (D <= 0.5 m) lies within the
+    Ant's own span (in the model's nominal pose each foot tip is about 1.1 m from the torso's centre); no gait is
+    scripted, so how fast a policy covers the disc is not measured here.
 
     ## Action Space
 
@@ -45,9 +46,9 @@ class AntNavEnv(TaskEnv):
 
     ## Observation Space
 
-    ``Box(-1e6, 1e6, (29,), float32)`` (entries clipped to that): ``qpos`` (15: torso ``x, y, z``, its orientation quaternion, the eight
-    joint angles) then ``qvel`` (14). Unlike Gymnasium's Ant, ``x, y`` are kept (the agent must know where it
-    is) and the contact forces are left out. The target is never observed.
+    ``Box(-1e6, 1e6, (29,), float32)`` (entries clipped to that): ``qpos`` (15: torso ``x, y, z``, its orientation
+    quaternion, the eight joint angles) then ``qvel`` (14). Unlike Gymnasium's Ant, ``x, y`` are kept (the agent
+    must know where it is) and the contact forces are left out. The target is never observed.
 
     ## Rewards
 
@@ -62,19 +63,22 @@ class AntNavEnv(TaskEnv):
     ## Episode End
 
     The plain env never truncates (``gym.make(..., meta_episode=False)`` adds ``TimeLimit(H = 200)``). It
-    **terminates when the Ant flips**: the torso's up axis points below the horizon (its world z component < 0:
-    on its back the Ant cannot right itself) or the state is not finite. ``info["flipped"]`` says which step
-    that was. Unlike Gymnasium's Ant it does not end when the torso leaves (0.2, 1.0) m: a jump is not a fall
-    (measured: random torques leave that range in 190 of 249 episodes of 200 steps, and flip the Ant in 20). In a meta-episode the flip ends the *inner* episode only: the meta-episode wrapper
-    starts the next inner episode from a fresh start pose, with the inner-done flag set to 1 in that observation
-    (the agent can tell), and the reward of the lost steps is simply not earned. A flip in the last inner episode
-    ends the meta-episode with ``terminated = True``.
+    **terminates when the Ant flips**: the torso's up axis points below the horizon (its world z component < 0: on
+    its back the Ant cannot right itself) or the state is not finite. ``info["flipped"]`` says which step that was.
+    Unlike Gymnasium's Ant it does not end when the torso leaves (0.2, 1.0) m: a jump is not a fall (measured with
+    uniform random torques over 20,000 steps: that rule ends 190 of 249 episodes early; the flip rule ends 134 of
+    173, so random exploration flips the Ant often). In a meta-episode
+    the flip ends the *inner* episode only: the meta-episode wrapper starts the next inner episode from a fresh
+    start pose, with the inner-done flag set to 1 in that observation (the agent can tell), and the reward of the
+    lost steps is simply not earned. A flip in the last inner episode ends the meta-episode with ``terminated =
+    True``.
 
     ## Arguments
 
     ``gym.make("ShiftBench/AntNav-OOS-v0", split="train", k=2, goal_radius=0.2, reset_noise_scale=0.1,
-    render_mode=None)``: ``goal_radius`` in metres (> 0), ``reset_noise_scale`` in [0, 1]; ``render_mode="rgb_array"`` renders 256 x 256 frames (headless through OSMesa when no
-    display is set, see :func:`headless_gl`).
+    render_mode=None)``: ``goal_radius`` in metres (> 0), ``reset_noise_scale`` in [0, 1];
+    ``render_mode="rgb_array"`` renders 256 x 256 frames (headless through OSMesa when no display is set, see
+    :func:`headless_gl`).
 
     ## Shift
 
@@ -166,9 +170,7 @@ class AntNavEnv(TaskEnv):
 
 
 class DenseAntNavEnv(AntNavEnv):
-    __doc__ = (AntNavEnv.__doc__ or "").replace(
-        "Reward is sparse: 1 on\n    every step whose torso ``(x, y)`` lies within ``goal_radius`` (0.2 m) of the target.",
-        "Reward is dense (DenseAntNav):\n    ``-||xy - s_T||`` every step; ``is_success`` is being within "
-        "``goal_radius`` (0.2 m).",
-    )
+    """DenseAntNav: :class:`AntNavEnv` with the dense reward ``-||xy - s_T||`` (metres) on every step, appendix D;
+    ``info["is_success"]`` is still being within ``goal_radius``. Everything else is :class:`AntNavEnv`'s."""
+
     dense = True

@@ -18,8 +18,9 @@ SUITES = [s for s in shiftbench.suites() if s.has_env]
 SPLITS = [(s, split) for s in SUITES for split in s.split_names]
 #: The 2-D navigation families (numpy physics, a scripted oracle, a drawn frame); the rest run on MuJoCo.
 NAV = [s for s in SUITES if s.family.physics_entry_point is not None]
-NAV_SPLITS = [(s, split) for s, split in SPLITS if s in NAV]
 MUJOCO = [s for s in SUITES if s not in NAV]
+#: Every family with a scripted controller told the task (all but the Ant, which is owed no gait).
+ORACLE_SPLITS = [(s, split) for s, split in SPLITS if hasattr(gym.make(s.env_id).unwrapped, "oracle_action")]
 
 
 def ids(param):
@@ -90,7 +91,7 @@ def test_same_seed_same_trajectory(s):
     assert not np.array_equal(a[0][1]["task"], c[0][1]["task"])
 
 
-@pytest.mark.parametrize(("s", "split"), NAV_SPLITS, ids=ids)
+@pytest.mark.parametrize(("s", "split"), ORACLE_SPLITS, ids=ids)
 def test_oracle_told_the_task_reaches_every_heldout_task(s, split):
     """Proof that every split is solvable within H steps, on the plain env."""
     env = gym.make(s.env_id, split=split, meta_episode=False)

@@ -1,4 +1,5 @@
-"""The MuJoCo families (Ant): rewards where the docstring puts them, what a flip does, vector envs, frames."""
+"""The MuJoCo families (Ant, WheeledNav): rewards where the docstrings put them, what a flip does, vector envs,
+frames."""
 
 import gymnasium as gym
 import numpy as np
@@ -7,6 +8,7 @@ import pytest
 import shiftbench
 
 ANT = ["ShiftBench/AntNav-OOS-v0", "ShiftBench/AntNav-IS-v0", "ShiftBench/DenseAntNav-IS-v0"]
+MUJOCO = [*ANT, "ShiftBench/WheeledNav-OOS-v0", "ShiftBench/WheeledNav-IS-v0"]
 
 
 def place(env, xy, upside_down=False):
@@ -53,7 +55,7 @@ def test_a_flip_ends_the_inner_episode_and_the_agent_sees_it():
     assert terminated and not truncated  # a flip in the last inner episode ends the meta-episode
 
 
-@pytest.mark.parametrize("env_id", ANT)
+@pytest.mark.parametrize("env_id", MUJOCO)
 @pytest.mark.parametrize("mode", ["sync", "async"])
 def test_make_vec_runs_each_mujoco_suite(env_id, mode):
     f = shiftbench.suite(env_id).family
@@ -88,3 +90,35 @@ def test_rgb_array_renders_headless_with_the_target_on_the_floor():
 def test_ant_keywords_are_checked(kwargs, message):
     with pytest.raises(ValueError, match=message):
         gym.make("ShiftBench/AntNav-OOS-v0", **kwargs)
+
+
+def test_wheeled_frame_is_top_down_with_the_robot_at_the_origin_and_the_target_where_the_task_says():
+    env = gym.make("ShiftBench/WheeledNav-OOS-v0", meta_episode=False, render_mode="rgb_array")
+    env.reset(seed=0, options={"task": [-0.5, 0.4]})
+    frame = env.render()
+    assert frame.shape == (256, 256, 3) and frame.dtype == np.uint8
+
+    def pixel(x, y):  # the top camera shows +-0.9 m: x to the right, y up
+        return frame[int((0.9 - y) / 1.8 * 256), int((x + 0.9) / 1.8 * 256)].astype(int)
+
+    r, g, b = pixel(-0.5, 0.4)
+    assert g > 150 and r < 120 and b < 120  # the target disc
+    r, g, b = pixel(0.0, 0.0)
+    assert b > r + 40  # the blue chassis
+    r, g, b = pixel(0.5, -0.4)
+    assert abs(r - g) < 30 and abs(g - b) < 30  # bare (grey) floor
+    env.close()
+
+
+def test_wheeled_robot_drives_forward_spins_and_earns_the_reward_on_the_target():
+    env = gym.make("ShiftBench/WheeledNav-OOS-v0", meta_episode=False)
+    obs, _ = env.reset(seed=0, options={"task": [0.45, 0.0]})
+    assert obs.shape == (12,) and obs[:2] == pytest.approx([0.0, 0.0], abs=1e-6)
+    rewards = []
+    for _ in range(5):  # full forward: about 0.09 m a step (0.9 m/s)
+        obs, reward, *_ = env.step(np.ones(2))
+        rewards.append(reward)
+    assert 0.3 < obs[0] < 0.5 and abs(obs[1]) < 0.01 and rewards[-1] == 1.0 and rewards[0] == 0.0
+    for _ in range(5):  # left wheel back, right forward: it spins left in place
+        obs, *_ = env.step(np.array([-1.0, 1.0]))
+    assert obs[9] > 3.0  # yaw rate, rad/s
