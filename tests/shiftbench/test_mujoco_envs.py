@@ -1,5 +1,5 @@
-"""The MuJoCo families (Ant, WheeledNav): rewards where the docstrings put them, what a flip does, vector envs,
-frames."""
+"""The MuJoCo families (Ant, WheeledNav, BlockPush): rewards where the docstrings put them, what a flip does,
+vector envs, frames."""
 
 import gymnasium as gym
 import numpy as np
@@ -8,7 +8,7 @@ import pytest
 import shiftbench
 
 ANT = ["ShiftBench/AntNav-OOS-v0", "ShiftBench/AntNav-IS-v0", "ShiftBench/DenseAntNav-IS-v0"]
-MUJOCO = [*ANT, "ShiftBench/WheeledNav-OOS-v0", "ShiftBench/WheeledNav-IS-v0"]
+MUJOCO = [*ANT, "ShiftBench/WheeledNav-OOS-v0", "ShiftBench/WheeledNav-IS-v0", "ShiftBench/BlockPush-OOS-v0"]
 
 
 def place(env, xy, upside_down=False):
@@ -122,3 +122,22 @@ def test_wheeled_robot_drives_forward_spins_and_earns_the_reward_on_the_target()
     for _ in range(5):  # left wheel back, right forward: it spins left in place
         obs, *_ = env.step(np.array([-1.0, 1.0]))
     assert obs[9] > 3.0  # yaw rate, rad/s
+
+
+def test_block_push_pays_when_the_block_is_on_the_target_scaled_to_the_table():
+    from shiftbench.envs.block_push import BLOCK_START, SCALE
+
+    env = gym.make("ShiftBench/BlockPush-OOS-v0", meta_episode=False, render_mode="rgb_array")
+    obs, info = env.reset(seed=0, options={"task": [1.0, 0.0]})
+    unwrapped = env.unwrapped
+    assert obs.shape == (10,) and obs[6:8] == pytest.approx(BLOCK_START, abs=1e-4) and not info["is_success"]
+    assert unwrapped.target() == pytest.approx(BLOCK_START + np.array([SCALE, 0.0]))
+    assert 1.05 + 0.1 <= unwrapped.target()[0] <= 1.55 - 0.1  # the farthest test target is well on the table
+    assert env.render().std() > 10
+    utils, model, data = unwrapped._utils, unwrapped.fetch.model, unwrapped.fetch.data
+    qpos = utils.get_joint_qpos(model, data, "object0:joint").copy()
+    qpos[:2] = unwrapped.target() + np.array([0.03, 0.0])  # 3 cm off: within the 5 cm radius
+    utils.set_joint_qpos(model, data, "object0:joint", qpos)
+    _, reward, terminated, truncated, info = env.step(np.zeros(4))
+    assert reward == 1.0 and info["is_success"] and not (terminated or truncated)
+    env.close()

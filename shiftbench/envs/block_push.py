@@ -1,0 +1,201 @@
+"""BlockPush: the Fetch arm of gymnasium-robotics pushes a block to an unobserved target on the table (appendix D)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from shiftbench.distributions import Distribution
+from shiftbench.envs.ant_nav import headless_gl
+from shiftbench.envs.base import TaskEnv, positive, sanitize_action
+
+__all__ = ["BlockPushEnv"]
+
+#: Where the block starts (world metres, on the table's surface) and the metres one task unit spans.
+BLOCK_START = np.array([1.15, 0.60])
+SCALE = 0.3
+FRAME_SKIP = 10  # Table 1; with the model's 0.002 s timestep one env step is 0.02 s
+#: Observation bounds (m, m per step, rad); observations are clipped to them.
+_HIGH = np.array([2.0, 1.5, 1.2, 0.1, 0.1, 0.1, 2.0, 1.5, 1.2, math.pi], dtype=np.float32)
+_LOW = np.array([0.5, 0.0, 0.0, -0.1, -0.1, -0.1, 0.5, 0.0, 0.0, -math.pi], dtype=np.float32)
+
+
+class BlockPushEnv(TaskEnv):
+    """
+    ## Description
+
+    The Fetch arm of gymnasium-robotics (its ``FetchPush`` scene: the robot, a table, a 5 cm block; fingers held
+    closed) must push the block to a target it never observes. The block starts at ``(1.15, 0.60)`` m, near the
+    table's near-left corner (the table top spans x 1.05-1.55 m, y 0.40-1.10 m); the target lies at
+    ``BLOCK_START + 0.3 * (D cos t, D sin t)`` with ``t ~ U(0, pi/2)``: **one task unit is 0.3 m**, so the
+    farthest test target (D = 1) is at ``(1.45, 0.90)`` at most, at least 0.1 m inside every table edge.
+
+    ## Action Space
+
+    ``Box(-1, 1, (4,), float32)``: Fetch's own: the gripper's ``dx, dy, dz`` (times 0.05 m per step, through the
+    mocap weld) and a gripper command, which is ignored (the fingers stay closed, as in ``FetchPush``). Actions are
+    clipped to ``[-1, 1]`` and NaN entries are treated as 0.
+
+    ## Observation Space
+
+    ``Box(low, high, (10,), float32)`` (entries clipped to the bounds): the gripper's position (3, m) and its
+    displacement over the last step (3, m), the block's position (3, m) and its yaw (1, rad). The target is never
+    observed.
+
+    ## Rewards
+
+    1 on every step on which the block's centre lies within ``goal_radius`` (0.05 m, ``FetchPush``'s threshold)
+    of the target in ``(x, y)``, else 0.
+
+    ## Starting State
+
+    Fetch's start pose (gripper above the table at about ``(1.34, 0.75, 0.41)`` m), the block at rest at
+    ``BLOCK_START``: no noise, the task is the only randomness.
+
+    ## Episode End
+
+    Never terminates or truncates (``gym.make(..., meta_episode=False)`` adds ``TimeLimit(H = 60)``).
+
+    ## Arguments
+
+    ``gym.make("ShiftBench/BlockPush-OOS-v0", split="train", k=2, goal_radius=0.05, render_mode=None)``;
+    ``render_mode="rgb_array"`` renders 256 x 256 frames of Fetch's default camera, the target shown as Fetch's
+    red sphere (headless through OSMesa when no display is set).
+
+    ## Shift
+
+    ``D`` follows Table 2 (``U(0, 0.5)`` or ``Exp(4)`` to train, rings out to 1.0 to test), ``t ~ U(0, pi/2)``.
+
+    ## Version History
+
+    * v0: first version.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    reward_bounds = (0.0, 1.0)
+
+    def __init__(
+        self, task_distribution: Distribution, render_mode: str | None = None, goal_radius: float = 0.05
+    ) -> None:
+        super().__init__(task_distribution)
+        from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
+        from gymnasium_robotics.envs.fetch.push import MODEL_XML_PATH
+
+        class Fetch(MujocoFetchEnv):  # Fetch checks render_fps against 1 / dt: 50 at frame skip 10
+            metadata = {**MujocoFetchEnv.metadata, "render_fps": round(1 / (FRAME_SKIP * 0.002))}
+
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.goal_radius = positive("goal_radius", goal_radius)
+        headless_gl(render_mode)
+        self.render_mode = render_mode
+        self.fetch = Fetch(
+            model_path=MODEL_XML_PATH,
+            has_object=True,
+            block_gripper=True,
+            n_substeps=FRAME_SKIP,
+            gripper_extra_height=0.0,
+            target_in_the_air=False,
+            target_offset=0.0,
+            obj_range=0.15,
+            target_range=0.15,
+            distance_threshold=self.goal_radius,
+            initial_qpos={
+                "robot0:slide0": 0.405,
+                "robot0:slide1": 0.48,
+                "robot0:slide2": 0.0,
+                "object0:joint": [*BLOCK_START, 0.4, 1.0, 0.0, 0.0, 0.0],
+            },
+            reward_type="sparse",
+            render_mode=render_mode,
+            width=256,
+            height=256,
+        )
+        self.observation_space = gym.spaces.Box(_LOW, _HIGH, dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
+        self._utils = self.fetch._utils
+
+    # ------------------------------------------------------------------------------------------------ state
+    def target(self) -> np.ndarray:
+        """The target's world ``(x, y)`` in metres."""
+        return BLOCK_START + SCALE * self.task
+
+    def _grip(self) -> np.ndarray:
+        return self._utils.get_site_xpos(self.fetch.model, self.fetch.data, "robot0:grip").copy()
+
+    def _block(self) -> np.ndarray:
+        return self._utils.get_site_xpos(self.fetch.model, self.fetch.data, "object0").copy()
+
+    def _obs(self) -> np.ndarray:
+        model, data = self.fetch.model, self.fetch.data
+        dt = self.fetch.n_substeps * model.opt.timestep
+        grip_velp = self._utils.get_site_xvelp(model, data, "robot0:grip") * dt
+        xmat = self._utils.get_site_xmat(model, data, "object0")
+        yaw = math.atan2(xmat[1, 0], xmat[0, 0])
+        raw = np.concatenate([self._grip(), grip_velp, self._block(), [yaw]])
+        return np.clip(np.nan_to_num(raw, nan=0.0), _LOW, _HIGH).astype(np.float32)
+
+    def _success(self) -> bool:
+        return bool(np.hypot(*(self._block()[:2] - self.target())) <= self.goal_radius)
+
+    def _info(self, success: bool) -> dict[str, Any]:
+        return {"task": self.task.copy(), "is_success": success}
+
+    # ----------------------------------------------------------------------------------------------- gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self._reset_task(seed, options)
+        self.fetch.reset(seed=seed)
+        model, data = self.fetch.model, self.fetch.data
+        qpos = self._utils.get_joint_qpos(model, data, "object0:joint").copy()
+        qpos[:2], qpos[3:] = BLOCK_START, [1.0, 0.0, 0.0, 0.0]  # Fetch draws a block position; ours is fixed
+        self._utils.set_joint_qpos(model, data, "object0:joint", qpos)
+        self._utils.set_joint_qvel(model, data, "object0:joint", np.zeros(6))
+        self.fetch.goal = np.array([*self.target(), self.fetch.height_offset])  # drawn as Fetch's target sphere
+        self.fetch._mujoco.mj_forward(model, data)
+        return self._obs(), self._info(self._success())
+
+    def step(self, action):
+        self.fetch.step(sanitize_action(action, self.action_space).astype(np.float32))
+        success = self._success()
+        return self._obs(), float(success), False, False, self._info(success)
+
+    def oracle_action(self) -> np.ndarray:
+        """A pusher told the task: go behind the block (above it when near, so as not to knock it), descend, push
+        it along the block-to-target line while steering the contact point back onto it. Shape ``(4,)``."""
+        grip, block = self._grip(), self._block()
+        to_target = self.target() - block[:2]
+        distance = float(np.hypot(*to_target))
+        if distance < 0.3 * self.goal_radius:
+            return np.zeros(4, dtype=np.float32)
+        d = to_target / distance
+        rel = grip[:2] - block[:2]
+        along, across = float(rel @ d), float(rel[0] * -d[1] + rel[1] * d[0])
+        low = grip[2] < block[2] + 0.02
+        if along < -0.03 and abs(across) < 0.015 and low:  # in pushing position: push on, steering back on line
+            step = min(distance, 0.05)
+            goal = np.array([*(grip[:2] + step * d - across * np.array([-d[1], d[0]])), block[2]])
+        else:
+            behind = block[:2] - 0.055 * d
+            high = block[2] + 0.07
+            if np.hypot(*(grip[:2] - behind)) > 0.01:  # travel above the block, rising first when near it
+                near = np.hypot(*rel) < 0.15
+                xy = grip[:2] if near and grip[2] < block[2] + 0.05 else behind
+                goal = np.array([*xy, high])
+            else:  # behind it: come down
+                goal = np.array([*behind, block[2]])
+        move = np.clip((goal - grip) / 0.05, -1.0, 1.0)
+        return np.array([*move, 0.0], dtype=np.float32)
+
+    def render(self) -> np.ndarray | None:
+        """A ``(256, 256, 3)`` uint8 frame of Fetch's default camera: the robot, the table, the block, and the
+        target as the red sphere."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")
+            return None
+        return self.fetch.render()
+
+    def close(self) -> None:
+        self.fetch.close()
