@@ -112,13 +112,14 @@ def _families() -> dict[str, Family]:
     ant = "shiftbench.envs.ant_nav"
     wheeled = "shiftbench.envs.wheeled_nav"
     push = "shiftbench.envs.block_push"
+    loc = "shiftbench.envs.object_loc"
     rows = [
         Family("PointNav", 2, 2, 60, 1, 2, "reward", f"{point}:PointNavEnv", f"{point}:PointNavPhysics"),
         Family("WindNav", 2, 2, 25, 1, 1, "dynamics", f"{wind}:WindNavEnv", f"{wind}:WindNavPhysics"),
         Family("WheeledNav", 12, 2, 60, 10, 2, "reward", f"{wheeled}:WheeledNavEnv"),
         Family("AntNav", 29, 8, 200, 5, 2, "reward", f"{ant}:AntNavEnv"),
         Family("DenseAntNav", 29, 8, 200, 5, 2, "reward", f"{ant}:DenseAntNavEnv"),
-        Family("ObjectLoc", 17, 6, 50, 10, 2, "reward"),
+        Family("ObjectLoc", 17, 6, 50, 10, 2, "reward", f"{loc}:ObjectLocEnv"),
         Family("BlockPush", 10, 4, 60, 10, 2, "reward", f"{push}:BlockPushEnv"),
     ]
     return {f.name: f for f in rows}

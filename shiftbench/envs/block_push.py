@@ -9,21 +9,20 @@ import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.ant_nav import headless_gl
-from shiftbench.envs.base import TaskEnv, positive, sanitize_action
+from shiftbench.envs.base import sanitize_action
+from shiftbench.envs.fetch import FetchTaskEnv
 
 __all__ = ["BlockPushEnv"]
 
 #: Where the block starts (world metres, on the table's surface) and the metres one task unit spans.
 BLOCK_START = np.array([1.15, 0.60])
 SCALE = 0.3
-FRAME_SKIP = 10  # Table 1; with the model's 0.002 s timestep one env step is 0.02 s
 #: Observation bounds (m, m per step, rad); observations are clipped to them.
 _HIGH = np.array([2.0, 1.5, 1.2, 0.1, 0.1, 0.1, 2.0, 1.5, 1.2, math.pi], dtype=np.float32)
 _LOW = np.array([0.5, 0.0, 0.0, -0.1, -0.1, -0.1, 0.5, 0.0, 0.0, -math.pi], dtype=np.float32)
 
 
-class BlockPushEnv(TaskEnv):
+class BlockPushEnv(FetchTaskEnv):
     """
     ## Description
 
@@ -74,87 +73,37 @@ class BlockPushEnv(TaskEnv):
     * v0: first version.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
-    reward_bounds = (0.0, 1.0)
-
     def __init__(
         self, task_distribution: Distribution, render_mode: str | None = None, goal_radius: float = 0.05
     ) -> None:
-        super().__init__(task_distribution)
-        from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
-        from gymnasium_robotics.envs.fetch.push import MODEL_XML_PATH
-
-        class Fetch(MujocoFetchEnv):  # Fetch checks render_fps against 1 / dt: 50 at frame skip 10
-            metadata = {**MujocoFetchEnv.metadata, "render_fps": round(1 / (FRAME_SKIP * 0.002))}
-
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.goal_radius = positive("goal_radius", goal_radius)
-        headless_gl(render_mode)
-        self.render_mode = render_mode
-        self.fetch = Fetch(
-            model_path=MODEL_XML_PATH,
-            has_object=True,
-            block_gripper=True,
-            n_substeps=FRAME_SKIP,
-            gripper_extra_height=0.0,
-            target_in_the_air=False,
-            target_offset=0.0,
-            obj_range=0.15,
-            target_range=0.15,
-            distance_threshold=self.goal_radius,
-            initial_qpos={
-                "robot0:slide0": 0.405,
-                "robot0:slide1": 0.48,
-                "robot0:slide2": 0.0,
-                "object0:joint": [*BLOCK_START, 0.4, 1.0, 0.0, 0.0, 0.0],
-            },
-            reward_type="sparse",
-            render_mode=render_mode,
-            width=256,
-            height=256,
-        )
+        super().__init__(task_distribution, render_mode, goal_radius)
         self.observation_space = gym.spaces.Box(_LOW, _HIGH, dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
-        self._utils = self.fetch._utils
 
-    # ------------------------------------------------------------------------------------------------ state
+    def object_start(self) -> np.ndarray:
+        return BLOCK_START
+
     def target(self) -> np.ndarray:
         """The target's world ``(x, y)`` in metres."""
         return BLOCK_START + SCALE * self.task
 
-    def _grip(self) -> np.ndarray:
-        return self._utils.get_site_xpos(self.fetch.model, self.fetch.data, "robot0:grip").copy()
-
-    def _block(self) -> np.ndarray:
-        return self._utils.get_site_xpos(self.fetch.model, self.fetch.data, "object0").copy()
-
     def _obs(self) -> np.ndarray:
-        model, data = self.fetch.model, self.fetch.data
-        dt = self.fetch.n_substeps * model.opt.timestep
-        grip_velp = self._utils.get_site_xvelp(model, data, "robot0:grip") * dt
-        xmat = self._utils.get_site_xmat(model, data, "object0")
+        dt = self.fetch.n_substeps * self.model.opt.timestep
+        grip_velp = self._utils.get_site_xvelp(self.model, self.data, "robot0:grip") * dt
+        xmat = self._utils.get_site_xmat(self.model, self.data, "object0")
         yaw = math.atan2(xmat[1, 0], xmat[0, 0])
-        raw = np.concatenate([self._grip(), grip_velp, self._block(), [yaw]])
+        raw = np.concatenate([self.grip(), grip_velp, self.cube(), [yaw]])
         return np.clip(np.nan_to_num(raw, nan=0.0), _LOW, _HIGH).astype(np.float32)
 
     def _success(self) -> bool:
-        return bool(np.hypot(*(self._block()[:2] - self.target())) <= self.goal_radius)
+        return bool(np.hypot(*(self.cube()[:2] - self.target())) <= self.goal_radius)
 
     def _info(self, success: bool) -> dict[str, Any]:
         return {"task": self.task.copy(), "is_success": success}
 
-    # ----------------------------------------------------------------------------------------------- gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        self._reset_task(seed, options)
-        self.fetch.reset(seed=seed)
-        model, data = self.fetch.model, self.fetch.data
-        qpos = self._utils.get_joint_qpos(model, data, "object0:joint").copy()
-        qpos[:2], qpos[3:] = BLOCK_START, [1.0, 0.0, 0.0, 0.0]  # Fetch draws a block position; ours is fixed
-        self._utils.set_joint_qpos(model, data, "object0:joint", qpos)
-        self._utils.set_joint_qvel(model, data, "object0:joint", np.zeros(6))
+        self._reset_fetch(seed, options)
         self.fetch.goal = np.array([*self.target(), self.fetch.height_offset])  # drawn as Fetch's target sphere
-        self.fetch._mujoco.mj_forward(model, data)
         return self._obs(), self._info(self._success())
 
     def step(self, action):
@@ -165,7 +114,7 @@ class BlockPushEnv(TaskEnv):
     def oracle_action(self) -> np.ndarray:
         """A pusher told the task: go behind the block (above it when near, so as not to knock it), descend, push
         it along the block-to-target line while steering the contact point back onto it. Shape ``(4,)``."""
-        grip, block = self._grip(), self._block()
+        grip, block = self.grip(), self.cube()
         to_target = self.target() - block[:2]
         distance = float(np.hypot(*to_target))
         if distance < 0.3 * self.goal_radius:
@@ -188,14 +137,3 @@ class BlockPushEnv(TaskEnv):
                 goal = np.array([*behind, block[2]])
         move = np.clip((goal - grip) / 0.05, -1.0, 1.0)
         return np.array([*move, 0.0], dtype=np.float32)
-
-    def render(self) -> np.ndarray | None:
-        """A ``(256, 256, 3)`` uint8 frame of Fetch's default camera: the robot, the table, the block, and the
-        target as the red sphere."""
-        if self.render_mode is None:
-            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")
-            return None
-        return self.fetch.render()
-
-    def close(self) -> None:
-        self.fetch.close()

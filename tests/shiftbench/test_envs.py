@@ -205,7 +205,6 @@ def test_a_user_distribution_is_used():
             {"task_distribution": TaskDistribution(Uniform(0, 0.5)), "split": "test-1"},
             "pass split or task_distribution, not both",
         ),
-        ({"goal_radius": float("nan")}, "goal_radius must be a finite number > 0"),
         ({"render_mode": "human"}, "render_mode must be one of"),
     ],
 )
@@ -226,6 +225,13 @@ def test_bad_keywords_raise_value_errors_naming_them(s, kwargs, message):
 def test_bad_physics_keywords_raise_value_errors_naming_them(s, kwargs, message):
     with pytest.raises(ValueError, match=message):
         gym.make(s.env_id, **kwargs)
+
+
+@pytest.mark.parametrize("s", [s for s in SUITES if s.family.name != "ObjectLoc"], ids=ids)  # its reward is contact
+@pytest.mark.parametrize("value", [float("nan"), -0.1, 0.0, "wide"])
+def test_a_bad_goal_radius_is_refused(s, value):
+    with pytest.raises(ValueError, match="goal_radius must be a finite number > 0"):
+        gym.make(s.env_id, goal_radius=value)
 
 
 @pytest.mark.parametrize("s", SUITES, ids=ids)

@@ -1,4 +1,4 @@
-"""The MuJoCo families (Ant, WheeledNav, BlockPush): rewards where the docstrings put them, what a flip does,
+"""The MuJoCo families (Ant, WheeledNav, BlockPush, ObjectLoc): rewards where the docstrings put them, what a flip does,
 vector envs, frames."""
 
 import gymnasium as gym
@@ -8,7 +8,13 @@ import pytest
 import shiftbench
 
 ANT = ["ShiftBench/AntNav-OOS-v0", "ShiftBench/AntNav-IS-v0", "ShiftBench/DenseAntNav-IS-v0"]
-MUJOCO = [*ANT, "ShiftBench/WheeledNav-OOS-v0", "ShiftBench/WheeledNav-IS-v0", "ShiftBench/BlockPush-OOS-v0"]
+MUJOCO = [
+    *ANT,
+    "ShiftBench/WheeledNav-OOS-v0",
+    "ShiftBench/WheeledNav-IS-v0",
+    "ShiftBench/BlockPush-OOS-v0",
+    "ShiftBench/ObjectLoc-OOS-v0",
+]
 
 
 def place(env, xy, upside_down=False):
@@ -140,4 +146,26 @@ def test_block_push_pays_when_the_block_is_on_the_target_scaled_to_the_table():
     utils.set_joint_qpos(model, data, "object0:joint", qpos)
     _, reward, terminated, truncated, info = env.step(np.zeros(4))
     assert reward == 1.0 and info["is_success"] and not (terminated or truncated)
+    env.close()
+
+
+def test_object_loc_pays_on_touch_and_each_inner_episode_puts_the_cube_back():
+    env = gym.make("ShiftBench/ObjectLoc-OOS-v0", render_mode="rgb_array")  # the meta-episode: k = 2 of H = 50
+    obs, info = env.reset(seed=0, options={"task": [0.15, 0.0]})
+    unwrapped = env.unwrapped
+    place = unwrapped.fetch.initial_gripper_xpos[:2] + np.array([0.15, 0.0])
+    assert obs.shape == (25,) and not info["success"] and env.render().std() > 10
+    assert unwrapped.cube()[:2] == pytest.approx(place, abs=1e-6)
+    rewards = []
+    for _ in range(8):  # straight at it, 6-d action: translation, no rotation
+        obs, reward, *_ = env.step(np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0]))
+        rewards.append(reward)
+    assert rewards[0] == 0.0 and rewards[-1] == 1.0 and obs[-2] == 1.0  # touched; prev_reward shows it
+    for _ in range(2):  # a turn about the world z axis shows in the observation (the weld lags the command)
+        obs, *_ = env.step(np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0]))
+    assert 0.01 < obs[12] <= 0.1 and np.abs(obs[10:12]).max() < 0.3 * obs[12]  # rad over the last step
+    for _ in range(40):  # to the end of the first inner episode
+        obs, _, terminated, truncated, info = env.step(np.zeros(6))
+    assert obs[-1] == 1.0 and info["inner_episode"] == 1 and not (terminated or truncated)
+    assert unwrapped.cube()[:2] == pytest.approx(place, abs=1e-6)  # back where the task puts it
     env.close()

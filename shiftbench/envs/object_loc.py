@@ -1,0 +1,162 @@
+"""ObjectLoc: the Fetch arm must find and touch a cube at an unobserved place on the table (appendix D)."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from shiftbench.distributions import Distribution
+from shiftbench.envs.base import sanitize_action
+from shiftbench.envs.fetch import FRAME_SKIP, FetchTaskEnv
+
+__all__ = ["ObjectLocEnv"]
+
+#: Largest gripper translation (m) and rotation (rad) per step at a full action.
+MAX_MOVE, MAX_TURN = 0.05, 0.1
+#: Observation bounds: positions (m), the quaternion, per-step displacements (m, rad), fingers (m, m per step).
+_HIGH = np.array([2.0, 1.5, 1.2, *[1.0] * 4, *[0.1] * 3, *[0.2] * 3, 0.06, 0.06, 0.01, 0.01], dtype=np.float32)
+_LOW = np.array([0.5, 0.0, 0.0, *[-1.0] * 4, *[-0.1] * 3, *[-0.2] * 3, -0.01, -0.01, -0.01, -0.01], dtype=np.float32)
+
+
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
+
+
+class ObjectLocEnv(FetchTaskEnv):
+    """
+    ## Description
+
+    The Fetch arm of gymnasium-robotics (its push scene: robot, table, a 5 cm cube; fingers held closed) must
+    find a cube it never observes, at ``(D cos t, D sin t)`` metres from the gripper's start ``(1.349, 0.749)`` on
+    the table, and touch it. The cube is FetchPush's (free to slide: a push moves it, and the reward lasts while
+    the gripper stays in contact); every inner episode puts it back at the task's place, so the second inner
+    episode finds it where the first began. The gripper
+    starts with its fingertips 1.3 cm above the table, below the cube's top (5 cm): moving sideways at that height
+    sweeps the cube's side. A cube closer than about 4 cm overlaps the gripper at the start and counts as
+    touched at once.
+
+    ## Action Space
+
+    ``Box(-1, 1, (6,), float32)``: the gripper's translation ``dx, dy, dz`` (times 0.05 m per step) and rotation
+    about the world ``x, y, z`` axes (times 0.1 rad per step), through Fetch's mocap weld. Table 1 gives 6 action
+    dimensions; Fetch's own action is 4 (translation and a finger command), and its fingers are of no use here
+    (touching needs no grasp), so the nearest honest 6 is the gripper's full pose change: 3 translations and 3
+    rotations. Actions are clipped to ``[-1, 1]`` and NaN entries are treated as 0.
+
+    ## Observation Space
+
+    ``Box(low, high, (17,), float32)`` (entries clipped to the bounds), Table 1's 17: the gripper's position (3,
+    m), its orientation quaternion (4), its translation and rotation (about the world axes) over the last step
+    (3 + 3; m, rad) and the
+    two finger joints' positions and per-step changes (2 + 2; m), which stay near 0 since the fingers are held
+    closed. The cube is never observed.
+
+    ## Rewards
+
+    1 on every step on which a gripper geom (either finger or the gripper body) touches the cube, else 0.
+
+    ## Starting State
+
+    Fetch's start pose, the cube at rest at its task's place: no noise, the task is the only randomness.
+
+    ## Episode End
+
+    Never terminates or truncates (``gym.make(..., meta_episode=False)`` adds ``TimeLimit(H = 50)``).
+
+    ## Arguments
+
+    ``gym.make("ShiftBench/ObjectLoc-OOS-v0", split="train", k=2, render_mode=None)``; ``render_mode="rgb_array"``
+    renders 256 x 256 frames of Fetch's default camera, the cube visible (headless through OSMesa when no display
+    is set).
+
+    ## Shift
+
+    ``D`` follows Table 2 (``U(0, 0.1)`` or ``Exp(20)`` to train, rings out to 0.2 m to test), ``t ~ U(0, 2 pi)``:
+    every split lies on the table (at most 0.2 m from the gripper's start, which is 0.29 m from the nearest table
+    edge).
+
+    ## Version History
+
+    * v0: first version.
+    """
+
+    def __init__(self, task_distribution: Distribution, render_mode: str | None = None) -> None:
+        super().__init__(task_distribution, render_mode, goal_radius=0.05)
+        self.observation_space = gym.spaces.Box(_LOW, _HIGH, dtype=np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+        names = ("robot0:r_gripper_finger_link", "robot0:l_gripper_finger_link", "robot0:gripper_link")
+        bodies = {self.model.body(name).id for name in names}
+        self._gripper_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] in bodies}
+        self._cube_geom = self.model.geom("object0").id
+        self._fingers = [self.model.joint(f"robot0:{side}_gripper_finger_joint").qposadr[0] for side in "rl"]
+        self._previous = np.zeros(8)
+
+    def object_start(self) -> np.ndarray:
+        return self.fetch.initial_gripper_xpos[:2] + self.task
+
+    def touching(self) -> bool:
+        """Whether a gripper geom is in contact with the cube now."""
+        for contact in self.data.contact[: self.data.ncon]:
+            pair = {contact.geom1, contact.geom2}
+            if self._cube_geom in pair and pair & self._gripper_geoms:
+                return True
+        return False
+
+    def _pose(self) -> np.ndarray:
+        """The gripper's position and orientation quaternion, ``(7,)``."""
+        quat = np.empty(4)
+        self._mujoco.mju_mat2Quat(quat, self.data.site("robot0:grip").xmat)
+        return np.concatenate([self.grip(), quat])
+
+    def _obs(self) -> np.ndarray:
+        pose = self._pose()
+        fingers = self.data.qpos[self._fingers]
+        move = pose[:3] - self._previous[:3]
+        inverse, change, turn = np.empty(4), np.empty(4), np.empty(3)
+        self._mujoco.mju_negQuat(inverse, self._previous[3:7])
+        self._mujoco.mju_mulQuat(change, pose[3:], inverse)
+        self._mujoco.mju_quat2Vel(turn, change, 1.0)  # the last step's rotation about the world axes, rad
+        raw = np.concatenate([pose, move, turn, fingers, fingers - self._previous_fingers])
+        self._previous, self._previous_fingers = pose, fingers.copy()
+        return np.clip(np.nan_to_num(raw, nan=0.0), _LOW, _HIGH).astype(np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        self._reset_fetch(seed, options)
+        self.fetch.goal = np.array([*self.object_start(), -1.0])  # Fetch's target sphere: out of sight
+        self._previous, self._previous_fingers = self._pose(), self.data.qpos[self._fingers].copy()
+        success = self.touching()
+        return self._obs(), {"task": self.task.copy(), "is_success": success}
+
+    def step(self, action):
+        a = sanitize_action(action, self.action_space)
+        self._utils.reset_mocap2body_xpos(self.model, self.data)
+        self.data.mocap_pos[0] += MAX_MOVE * a[:3]
+        angle = MAX_TURN * a[3:]
+        theta = float(np.linalg.norm(angle))
+        if theta > 0:
+            half = 0.5 * theta
+            turn = np.array([math.cos(half), *(math.sin(half) * angle / theta)])
+            self.data.mocap_quat[0] = _quat_mul(turn, self.data.mocap_quat[0])
+        self._mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
+        self.fetch._step_callback()  # the fingers stay closed
+        success = self.touching()
+        return self._obs(), float(success), False, False, {"task": self.task.copy(), "is_success": success}
+
+    def oracle_action(self) -> np.ndarray:
+        """A controller told the task: move the gripper straight at the cube at its start height, no rotation;
+        once touching, press on gently. Shape ``(6,)``."""
+        offset = self.object_start() - self.grip()[:2]
+        move = np.clip(offset / MAX_MOVE, -1.0, 1.0)
+        return np.array([*move, 0.0, 0.0, 0.0, 0.0], dtype=np.float32)
