@@ -8,13 +8,7 @@ import pytest
 import shiftbench
 
 ANT = ["ShiftBench/AntNav-OOS-v0", "ShiftBench/AntNav-IS-v0", "ShiftBench/DenseAntNav-IS-v0"]
-MUJOCO = [
-    *ANT,
-    "ShiftBench/WheeledNav-OOS-v0",
-    "ShiftBench/WheeledNav-IS-v0",
-    "ShiftBench/BlockPush-OOS-v0",
-    "ShiftBench/ObjectLoc-OOS-v0",
-]
+MUJOCO = [s.env_id for s in shiftbench.suites() if s.family.physics_entry_point is None]  # every MuJoCo suite
 
 
 def place(env, xy, upside_down=False):
