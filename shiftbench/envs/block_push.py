@@ -67,6 +67,8 @@ class BlockPushEnv(FetchTaskEnv):
     ## Shift
 
     ``D`` follows Table 2 (``U(0, 0.5)`` or ``Exp(4)`` to train, rings out to 1.0 to test), ``t ~ U(0, pi/2)``.
+    BlockPush-IS's ``Exp(4)`` train law is unbounded: beyond ``D = 4/3`` (0.4 m, the table's far edge along x) a
+    target can be off the table, ``P(D > 4/3) = exp(-16/3) = 0.5%`` of its train tasks.
 
     ## Version History
 

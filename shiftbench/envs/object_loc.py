@@ -84,8 +84,9 @@ class ObjectLocEnv(FetchTaskEnv):
     ## Shift
 
     ``D`` follows Table 2 (``U(0, 0.1)`` or ``Exp(20)`` to train, rings out to 0.2 m to test), ``t ~ U(0, 2 pi)``:
-    every split lies on the table (at most 0.2 m from the gripper's start, which is 0.29 m from the nearest table
-    edge).
+    every test split lies on the table (at most 0.2 m from the gripper's start, which is 0.29 m from the nearest
+    table edge). ObjectLoc-IS's ``Exp(20)`` train law is unbounded: ``P(D > 0.29) = exp(-5.8) = 0.3%`` of its train
+    tasks put the cube beyond the edge, where it falls to the floor (such a task cannot be solved).
 
     ## Version History
 
