@@ -88,12 +88,13 @@ def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
     run = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(run)])
     checkpoint = run / "checkpoints" / "latest.pt"
-    deadline = time.time() + 120
+    deadline = time.time() + 600  # generous: a loaded machine is slow to write the first checkpoint
     while not checkpoint.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.01)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
+    assert checkpoint.exists(), "no checkpoint was written within 600 s"
     state = torch.load(checkpoint, weights_only=False)
     killed_at = state["iteration"]
     assert 1 <= killed_at < ITERATIONS
