@@ -31,5 +31,5 @@ def test_the_committed_leaderboard_links_only_files_it_has():
     links = re.findall(r'(?:src|href)="([^"#:]+)"', page)
     assert len(links) > 10
     assert [link for link in links if not (site / link).is_file()] == []
-    for table in ("PointNav-OOS", "WindNav-OOS", "overall"):
+    for table in ("PointNav-OOS", "PointNav-IS", "WindNav-OOS", "overall"):
         assert f"tables/{table}.md" in (ROOT / "README.md").read_text()
