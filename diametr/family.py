@@ -113,6 +113,35 @@ def task_models_of(suite: str) -> tuple[str, ...]:
     return ("dynamics",) if shiftbench.suite(suite).family.shifts == "dynamics" else ("structured", "vanilla")
 
 
+def resolve_variant(suite: str, task_model: str | None, rejection_sampling: bool = False) -> str:
+    """The task model a family of ``suite`` learns (``None``: the suite's default), checked with the Adapt-RS
+    switch; a :class:`FamilyError` names what does not apply (cheap: ``shiftbench reproduce`` calls it first)."""
+    s = shiftbench.suite(suite)
+    if s.family.physics_entry_point is None:
+        raise FamilyError(
+            f"DiAMetR families are built for the suites with a native vector env (PointNav, WindNav; OOS and IS); "
+            f"{s.name} has none to train members on yet"
+        )
+    if rejection_sampling and (s.support == "IS" or s.family.shifts == "dynamics"):
+        raise FamilyError(
+            f"Adapt-RS (rejection sampling, appendix I) is built for reward-shift OOS suites; not {s.name}"
+        )
+    if s.support == "IS":
+        if task_model not in (None, REWEIGHTING):
+            raise FamilyError(
+                f"{s.name} is an in-support suite: its adversary reweights train tasks and learns no task model "
+                f"(appendix B), so task model {task_model!r} does not apply"
+            )
+        return REWEIGHTING
+    if task_model is None:
+        return task_models_of(s.name)[0]
+    if task_model not in task_models_of(s.name):
+        raise FamilyError(
+            f"task model for {s.name} must be one of {', '.join(task_models_of(s.name))}, got {task_model!r}"
+        )
+    return task_model
+
+
 def make_task_model(
     kind: str, suite: str, config: DiAMetRConfig
 ) -> StructuredRewardVAE | VanillaRewardVAE | StructuredDynamicsVAE:
@@ -387,36 +416,15 @@ class FamilyBuild:
     ) -> None:
         from baselines.rl2.train import load_learner, load_run
 
-        s = shiftbench.suite(suite)
-        name, self.in_support = s.name, s.support == "IS"
-        if s.family.physics_entry_point is None:
-            raise FamilyError(
-                f"DiAMetR families are built for the suites with a native vector env (PointNav, WindNav; OOS and "
-                f"IS); {name} has none to train members on yet"
-            )
-        if rejection_sampling and (self.in_support or s.family.shifts == "dynamics"):
-            raise FamilyError(
-                f"Adapt-RS (rejection sampling, appendix I) is built for reward-shift OOS suites; not {name}"
-            )
+        name = shiftbench.suite(suite).name
+        self.in_support = shiftbench.suite(name).support == "IS"
+        task_model = resolve_variant(name, task_model, rejection_sampling)
         self.suite, self.rl2_run, self.out = name, pathlib.Path(rl2_run), pathlib.Path(out)
         self.rl2 = load_run(rl2_run, name)
         if self.rl2["backbone"] != "sac":
             raise FamilyError(f"{rl2_run} is an RL2 run with the {self.rl2['backbone']} backbone; DiAMetR needs sac")
         if not load_learner(rl2_run, self.rl2)[1]:
             raise FamilyError(f"{rl2_run} is not finished: resume its training first")
-        if self.in_support:
-            if task_model not in (None, REWEIGHTING):
-                raise FamilyError(
-                    f"{name} is an in-support suite: its adversary reweights train tasks and learns no task model "
-                    f"(appendix B), so task model {task_model!r} does not apply"
-                )
-            task_model = REWEIGHTING
-        elif task_model is None:
-            task_model = task_models_of(name)[0]
-        elif task_model not in task_models_of(name):
-            raise FamilyError(
-                f"task model for {name} must be one of {', '.join(task_models_of(name))}, got {task_model!r}"
-            )
         self.rejection_sampling = bool(rejection_sampling)
         self.config = diametr_config(name, budget, **overrides)
         self.task_model, self.resume, self.checkpoint_every_s = task_model, resume, checkpoint_every_s

@@ -331,8 +331,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=_positive_int, default=2, help="processes for per-seed stages (default 2)")
     p.add_argument(
         "--task-model",
-        choices=["structured", "vanilla"],
-        help="out of support: DiAMetR's reward VAE (vanilla: the Fig. 8 ablation, next to the structured runs in OUT)",
+        choices=["structured", "vanilla", "dynamics"],
+        help="out of support: DiAMetR's task model (vanilla: the Fig. 8 ablation, next to the structured runs in OUT)",
     )
     p.add_argument(
         "--rejection-sampling",

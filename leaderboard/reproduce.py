@@ -124,13 +124,14 @@ def reproduce(
 
     from tqdm.auto import tqdm
 
-    from diametr.family import FAMILY, FamilyBuild, load_family
+    from diametr.family import FAMILY, FamilyBuild, load_family, resolve_variant
     from leaderboard import figures
     from leaderboard.protocol import score_reference
     from leaderboard.records import read_store
     from leaderboard.site import publish
 
     s = shiftbench.suite(suite)
+    resolve_variant(s.name, task_model, rejection_sampling)  # refuse a variant that does not apply before training
     seeds = [int(v) for v in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct integers, got {list(seeds)}")

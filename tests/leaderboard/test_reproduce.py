@@ -53,3 +53,13 @@ def test_reproduce_refuses_bad_seeds(capsys):
     assert "seeds must be distinct integers" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["reproduce", "PointNav-XL"])
+
+
+def test_reproduce_refuses_a_variant_that_does_not_apply_before_training(tmp_path, capsys):
+    out = tmp_path / "repro"
+    assert main(["reproduce", "WindNav-OOS", "--task-model", "vanilla", "--out", str(out)]) == 2
+    assert "task model for WindNav-OOS must be one of dynamics, got 'vanilla'" in capsys.readouterr().err
+    assert main(["reproduce", "PointNav-IS", "--rejection-sampling", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "Adapt-RS" in err and "not PointNav-IS" in err
+    assert not (out / "runs").exists()  # nothing trained
