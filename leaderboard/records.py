@@ -33,6 +33,7 @@ __all__ = [
     "make_record",
     "read_record",
     "read_store",
+    "record_key",
     "record_name",
     "validate_files",
     "validate_record",
@@ -296,7 +297,8 @@ def read_record(path: str | os.PathLike) -> dict[str, Any]:
     return validate_record(record, where=path.name)
 
 
-def _key(record: dict[str, Any]) -> tuple[str, str, str, int]:
+def record_key(record: dict[str, Any]) -> tuple[str, str, str, int]:
+    """What identifies a record in a store: ``(suite, split, method, seed)``."""
     return record["suite"], record["split"], record["method"], record["seed"]
 
 
@@ -315,14 +317,14 @@ def validate_files(paths: list[str | os.PathLike], store: str | os.PathLike | No
     whatever its file is called.
     """
     problems, seen = [], set()
-    existing = {} if store is None else {_key(r): name for r, name in _named(read_store(store))}
+    existing = {} if store is None else {record_key(r): name for r, name in _named(read_store(store))}
     for path in map(pathlib.Path, paths):
         try:
             record = read_record(path)
         except RecordError as e:
             problems.append(str(e))
             continue
-        key = _key(record)
+        key = record_key(record)
         what = f"({key[0]}, {key[1]}, {key[2]}, seed {key[3]})"
         if key in existing:
             problems.append(f"{path.name}: a record of {what} is already in the store ({existing[key]})")
@@ -333,4 +335,4 @@ def validate_files(paths: list[str | os.PathLike], store: str | os.PathLike | No
 
 
 def _named(records: list[dict[str, Any]]):
-    return [(r, record_name(*_key(r))) for r in records]
+    return [(r, record_name(*record_key(r))) for r in records]

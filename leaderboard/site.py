@@ -31,7 +31,7 @@ import pandas as pd
 import shiftbench
 from leaderboard import figures, tables
 from leaderboard.aggregate import BASELINE, aggregate, aggregate_overall
-from leaderboard.records import RecordError, read_store
+from leaderboard.records import RecordError, read_store, record_key
 
 __all__ = ["MARKER", "SiteError", "build", "publish"]
 
@@ -333,7 +333,7 @@ def build(
         except RecordError as e:
             raise SiteError(f"cannot build from {directory}: {e}") from None
         for record in found:
-            key = (record["suite"], record["split"], record["method"], record["seed"])
+            key = record_key(record)
             if key in where:
                 raise SiteError(
                     f"({key[0]}, {key[1]}, {key[2]}, seed {key[3]}) has a record in both {where[key]} and {directory}"

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import pathlib
 from typing import Any
 
@@ -10,21 +9,14 @@ import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import TaskEnv, positive, sanitize_action
+from shiftbench.envs.base import TaskEnv, headless_gl, positive, sanitize_action
 
-__all__ = ["AntNavEnv", "DenseAntNavEnv", "headless_gl"]
+__all__ = ["AntNavEnv", "DenseAntNavEnv"]
 
 #: Gymnasium's ant.xml with a drawn-only target site.
 MODEL = pathlib.Path(__file__).parent / "assets" / "ant_nav.xml"
 #: Observations are clipped to this (the simulator's state stays finite; a runaway velocity reads as the bound).
 OBS_BOUND = 1e6
-
-
-def headless_gl(render_mode: str | None) -> None:
-    """Pick MuJoCo's OSMesa software renderer for ``rgb_array`` frames when no display and no ``MUJOCO_GL`` is set
-    (machines without a GPU; Debian's ``libosmesa6``). A ``MUJOCO_GL`` the user set is kept."""
-    if render_mode == "rgb_array" and "MUJOCO_GL" not in os.environ and "DISPLAY" not in os.environ:
-        os.environ["MUJOCO_GL"] = "osmesa"
 
 
 class AntNavEnv(TaskEnv):
@@ -78,7 +70,7 @@ class AntNavEnv(TaskEnv):
     ``gym.make("ShiftBench/AntNav-OOS-v0", split="train", k=2, goal_radius=0.2, reset_noise_scale=0.1,
     render_mode=None)``: ``goal_radius`` in metres (> 0), ``reset_noise_scale`` in [0, 1];
     ``render_mode="rgb_array"`` renders 256 x 256 frames (headless through OSMesa when no display is set, see
-    :func:`headless_gl`).
+    :func:`shiftbench.envs.base.headless_gl`).
 
     ## Shift
 

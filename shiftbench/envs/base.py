@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import os
 from abc import ABC, abstractmethod
 from typing import Any
 
@@ -16,7 +17,7 @@ import numpy as np
 
 from shiftbench.distributions import Distribution, check_distribution
 
-__all__ = ["NavEnv", "NavPhysics", "TaskEnv", "positive", "sanitize_action", "task_vector"]
+__all__ = ["NavEnv", "NavPhysics", "TaskEnv", "headless_gl", "positive", "sanitize_action", "task_vector"]
 
 
 def positive(name: str, value: Any, at_most: float = math.inf) -> float:
@@ -30,6 +31,13 @@ def positive(name: str, value: Any, at_most: float = math.inf) -> float:
         bound = "> 0" if at_most == math.inf else f"in (0, {at_most:g}]"
         raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
     return float(value)
+
+
+def headless_gl(render_mode: str | None) -> None:
+    """Pick MuJoCo's OSMesa software renderer for ``rgb_array`` frames when no display and no ``MUJOCO_GL`` is set
+    (machines without a GPU; Debian's ``libosmesa6``). A ``MUJOCO_GL`` the user set is kept."""
+    if render_mode == "rgb_array" and "MUJOCO_GL" not in os.environ and "DISPLAY" not in os.environ:
+        os.environ["MUJOCO_GL"] = "osmesa"
 
 
 def task_vector(value: Any, name: str = "task") -> np.ndarray:

@@ -9,8 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.ant_nav import headless_gl
-from shiftbench.envs.base import TaskEnv, positive
+from shiftbench.envs.base import TaskEnv, headless_gl, positive
 
 __all__ = ["FRAME_SKIP", "FetchTaskEnv"]
 

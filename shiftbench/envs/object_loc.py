@@ -102,7 +102,6 @@ class ObjectLocEnv(FetchTaskEnv):
         self._gripper_geoms = {g for g in range(self.model.ngeom) if self.model.geom_bodyid[g] in bodies}
         self._cube_geom = self.model.geom("object0").id
         self._fingers = [self.model.joint(f"robot0:{side}_gripper_finger_joint").qposadr[0] for side in "rl"]
-        self._previous = np.zeros(8)
 
     def object_start(self) -> np.ndarray:
         return self.fetch.initial_gripper_xpos[:2] + self.task

@@ -10,8 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.ant_nav import headless_gl
-from shiftbench.envs.base import TaskEnv, positive, sanitize_action
+from shiftbench.envs.base import TaskEnv, headless_gl, positive, sanitize_action
 
 __all__ = ["WheeledNavEnv"]
 
