@@ -292,7 +292,6 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
             job["suite"], config.adversary.trajectories, model, adversary.sample, 1.0, seed=seed + 7919 + iteration
         )
         imagined = learner.envs.imagined
-    learner._envs_seeded = False
     probe.reset(seed=seed + iteration)
     started = time.perf_counter()
     logger = _member_logger(out, iteration)

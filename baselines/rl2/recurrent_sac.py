@@ -156,7 +156,6 @@ class RecurrentSAC:
         self.buffer = SequenceReplayBuffer(config.buffer_episodes, self.horizon, obs_dim, action_dim)
         self.iteration = 0
         self.env_steps = 0
-        self._envs_seeded = False
 
     # ----------------------------------------------------------------------------------------------- collect
     def collect(self) -> dict[str, float]:
@@ -168,8 +167,9 @@ class RecurrentSAC:
         rew_seq = np.zeros((n, horizon), dtype=np.float32)
         term_seq = np.zeros((n, horizon), dtype=np.float32)
         mask = np.zeros((n, horizon), dtype=np.float32)
-        obs, _ = self.envs.reset(seed=None if self._envs_seeded else self.seed)
-        self._envs_seeded = True
+        # every iteration reseeds the copies from the learner's own generator: a checkpoint of ``self.rng``
+        # then fixes the next tasks and start states exactly, also for subprocess (MuJoCo) copies
+        obs, _ = self.envs.reset(seed=int(self.rng.integers(2**31)))
         agent = RL2Agent(self.actor, deterministic=False, generator=self.torch_rng)
         agent.reset(n)
         warmup = self.iteration < self.config.warmup_iterations
@@ -290,10 +290,6 @@ class RecurrentSAC:
             "rng": self.rng.bit_generator.state,
             "torch_rng": self.torch_rng.get_state(),
             "torch_global_rng": torch.get_rng_state(),
-            "env_rngs": [
-                None if g is None else g.bit_generator.state for g in getattr(self.envs.unwrapped, "_rngs", [])
-            ],
-            "envs_seeded": self._envs_seeded,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -310,9 +306,3 @@ class RecurrentSAC:
         self.rng.bit_generator.state = state["rng"]
         self.torch_rng.set_state(state["torch_rng"])
         torch.set_rng_state(state["torch_global_rng"])
-        rngs = self.envs.unwrapped._rngs
-        for i, g_state in enumerate(state["env_rngs"]):
-            if g_state is not None:
-                rngs[i] = np.random.Generator(getattr(np.random, g_state["bit_generator"])())
-                rngs[i].bit_generator.state = g_state
-        self._envs_seeded = state["envs_seeded"]

@@ -16,7 +16,7 @@ import torch
 import shiftbench
 from baselines.rl2.config import sac_config
 from baselines.rl2.recurrent_sac import RecurrentSAC
-from baselines.rl2.train import RunError, evaluate, train_rl2
+from baselines.rl2.train import RunError, evaluate, load_learner, load_run, train_rl2
 from leaderboard.cli import main
 
 SUITE = "PointNav-OOS"
@@ -109,6 +109,28 @@ def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
         SUITE, tmp_path / "straight", seed=1, budget="smoke", iterations=ITERATIONS, eval_every=0, progress=False
     )
     assert torch.equal(params(resumed), params(straight))
+
+
+def test_a_mujoco_run_resumes_exactly_from_its_checkpoint(tmp_path):
+    """Subprocess (MuJoCo) copies keep their RNGs out of reach: the learner reseeds them each iteration."""
+    suite, overrides = "WheeledNav-OOS", {"num_envs": 2, "eval_every": 0, "buffer_episodes": 8}
+    straight = train_rl2(suite, tmp_path / "straight", seed=5, budget="smoke", progress=False, **overrides)
+    half = RecurrentSAC(suite, sac_config(suite, "smoke", **overrides), seed=5)
+    for _ in range(2):
+        half.train_iteration()
+    torch.save(half.state_dict(), tmp_path / "half.pt")  # before a new learner reseeds torch
+    half.envs.close()
+    resumed = RecurrentSAC(suite, sac_config(suite, "smoke", **overrides), seed=5)
+    resumed.load_state_dict(torch.load(tmp_path / "half.pt", weights_only=False))
+    resumed.train_iteration()
+    assert resumed.iteration == straight.iteration == 3 and resumed.env_steps == straight.env_steps
+    assert torch.equal(params(resumed), params(straight))
+    np.testing.assert_array_equal(resumed.buffer.data["obs"], straight.buffer.data["obs"])
+    config = load_run(tmp_path / "straight", suite)
+    loaded, finished = load_learner(tmp_path / "straight", config)  # what `shiftbench score` loads
+    assert finished and torch.equal(params(loaded), params(straight))
+    for learner in (resumed, straight, loaded):
+        learner.envs.close()
 
 
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
