@@ -35,8 +35,9 @@ _TABLE: dict[tuple[str, str], SACConfig] = {
     ("*", "smoke"): _SMOKE,
     ("*", "paper"): _PAPER,
     ("*", "default"): SACConfig(),
-    # PointNav: about 1.5M env steps; the train score first passes 40 after about 0.45M (see the RL2 issue's note)
-    ("PointNav", "default"): SACConfig(iterations=400),
+    # PointNav: about 1.5M env steps. Updates sample the newest 1,600 meta-episodes (50 iterations): with all
+    # 10,000 kept (312 iterations, mostly older policies') episode 2 scored below episode 1 (see the RL2 issue's note)
+    ("PointNav", "default"): SACConfig(iterations=400, replay_window=1_600),
     ("WindNav", "default"): SACConfig(iterations=300),
 }
 

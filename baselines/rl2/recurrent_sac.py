@@ -38,7 +38,8 @@ class SACConfig:
     init_alpha: float = 0.1  # initial entropy temperature (auto-tuned from there)
     hidden: int = 64
     layers: tuple[int, ...] = (64, 64)
-    buffer_episodes: int = 10_000
+    buffer_episodes: int = 10_000  # meta-episodes kept (also DiAMetR's trajectory dataset, appendix L)
+    replay_window: int | None = None  # updates sample the newest this many of them (None: all that are kept)
     warmup_iterations: int = 2  # iterations of uniform random actions before the actor acts
     eval_every: int = 10  # iterations between evaluations on the train split's held-out tasks (0: never)
     torch_threads: int = 1  # small recurrent nets: one thread is as fast; run seeds in parallel instead
@@ -74,8 +75,12 @@ class SequenceReplayBuffer:
         self.pos = int((self.pos + n) % self.capacity)
         self.size = min(self.size + n, self.capacity)
 
-    def sample(self, rng: np.random.Generator, batch: int) -> dict[str, torch.Tensor]:
-        rows = rng.integers(self.size, size=batch)
+    def sample(self, rng: np.random.Generator, batch: int, window: int | None = None) -> dict[str, torch.Tensor]:
+        """``batch`` meta-episodes drawn uniformly from the newest ``window`` stored (all stored if None)."""
+        if window is None or window >= self.size:
+            rows = rng.integers(self.size, size=batch)
+        else:
+            rows = (self.pos - 1 - rng.integers(window, size=batch)) % self.capacity
         return {name: torch.from_numpy(self.data[name][rows]) for name in self.FIELDS}
 
     def state_dict(self) -> dict[str, Any]:
@@ -125,6 +130,10 @@ class RecurrentSAC:
 
     def __init__(self, suite: str, config: SACConfig, seed: int = 0, split: str = "train") -> None:
         self.suite = shiftbench.suite(suite)
+        if config.replay_window is not None and config.replay_window < 1:
+            raise ValueError(
+                f"replay_window must be a positive number of meta-episodes or None, got {config.replay_window}"
+            )
         self.config = config
         self.seed = seed
         torch.set_num_threads(config.torch_threads)
@@ -195,7 +204,7 @@ class RecurrentSAC:
     # -------------------------------------------------------------------------------------------------- update
     def update(self) -> dict[str, float]:
         """One SAC gradient step on a batch of whole meta-episodes."""
-        batch = self.buffer.sample(self.rng, self.config.batch_size)
+        batch = self.buffer.sample(self.rng, self.config.batch_size, self.config.replay_window)
         x, a, r = batch["obs"], batch["actions"], batch["rewards"]
         terminal, m = batch["terminals"], batch["mask"]
         alpha = self.log_alpha.exp().detach()

@@ -15,7 +15,7 @@ import torch
 
 import shiftbench
 from baselines.rl2.config import sac_config
-from baselines.rl2.recurrent_sac import RecurrentSAC
+from baselines.rl2.recurrent_sac import RecurrentSAC, SequenceReplayBuffer
 from baselines.rl2.train import RunError, evaluate, load_learner, load_run, train_rl2
 from leaderboard.cli import main
 
@@ -51,6 +51,27 @@ def test_hidden_state_survives_the_inner_episode_boundary(cell):
 
 def params(algo):
     return torch.cat([p.detach().flatten() for p in algo.actor.parameters()])
+
+
+def test_updates_sample_only_the_replay_window_of_newest_meta_episodes():
+    buffer = SequenceReplayBuffer(capacity=10, horizon=3, obs_dim=2, action_dim=1)
+    rng = np.random.default_rng(0)
+    for start in (0, 8):  # 8 meta-episodes, then 5 more: the FIFO wraps around
+        n = 8 if start == 0 else 5
+        ids = np.arange(start, start + n, dtype=np.float32)
+        buffer.add(
+            obs=np.zeros((n, 4, 2)),
+            actions=np.zeros((n, 3, 1)),
+            rewards=np.repeat(ids[:, None], 3, axis=1),
+            terminals=np.zeros((n, 3)),
+            mask=np.ones((n, 3)),
+        )
+        newest = set(range(start + n - 3, start + n))
+        drawn = set(buffer.sample(rng, 200, window=3)["rewards"][:, 0].int().tolist())
+        assert drawn == newest
+    assert set(buffer.sample(rng, 500)["rewards"][:, 0].int().tolist()) == set(range(3, 13))  # all kept
+    with pytest.raises(ValueError, match="replay_window must be a positive number"):
+        RecurrentSAC(SUITE, sac_config(SUITE, "smoke", replay_window=0))
 
 
 def test_same_seed_same_training(tmp_path):

@@ -1,0 +1,75 @@
+"""How well can any agent that is not told the target score on each split? And what ratio over RL2 can it reach?
+
+    python benchmarks/shift_ceiling.py --suite PointNav-OOS --results docs/results/diametr-2026-12-12
+
+A searcher told the split's *distribution* (not the target) circles the origin at one radius until the reward
+comes, stays, and goes straight back in episode 2 (``baselines.scripted.ScriptedSearcher``). For each split this
+prints the best such searcher over a grid of radii, scored on the split's 100 held-out tasks by eq. 14: an
+estimate of the Bayes ceiling of a policy that knows the shift level (what the best member of a robust family
+can at most do after selection), next to the oracle (told the target). With ``--results``, it also prints, per
+split, each method's mean score over seeds and the largest ratio over RL2 (``--baseline``) the ceiling allows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+from collections import defaultdict
+
+import numpy as np
+
+import shiftbench
+from baselines.agent import run_heldout
+from baselines.scripted import Oracle, ScriptedSearcher
+from leaderboard.records import read_record
+
+
+def ceilings(suite: str, radii: np.ndarray) -> dict[str, tuple[float, float, float]]:
+    """``split -> (best searcher score, its radius, oracle score)`` on the held-out tasks of every split."""
+    out = {}
+    for split in shiftbench.suite(suite).split_names:
+        scores = [run_heldout(ScriptedSearcher(float(r)), suite, split).scores.mean() for r in radii]
+        best = int(np.argmax(scores))
+        out[split] = (
+            float(scores[best]),
+            float(radii[best]),
+            float(run_heldout(Oracle(suite), suite, split).scores.mean()),
+        )
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--suite", default="PointNav-OOS", help="a PointNav suite (the searcher is 2-D)")
+    parser.add_argument("--results", help="a results directory: the methods' scores and the ratios allowed")
+    parser.add_argument("--baseline", default="rl2-sac", help="the method the ratios are taken over")
+    parser.add_argument("--radii", default="0.2:0.75:0.025", help="start:stop:step of the searcher's radii")
+    args = parser.parse_args()
+    suite = shiftbench.suite(args.suite)
+    if suite.family.name != "PointNav":
+        parser.error(f"--suite must be a PointNav suite (the scripted searcher is 2-D point control), got {suite.name}")
+    start, stop, step = (float(v) for v in args.radii.split(":"))
+    table = ceilings(suite.name, np.arange(start, stop + 1e-9, step))
+    means: dict[tuple[str, str], list[float]] = defaultdict(list)
+    if args.results:
+        for path in sorted(pathlib.Path(args.results).glob("*.json")):
+            record = read_record(path)
+            if record["suite"] == suite.name:
+                means[(record["method"], record["split"])].append(record["summary"]["score_mean"])
+    methods = sorted({m for m, _ in means})
+    print(f"### {suite.name}: score per meta-episode (eq. 14), mean over seeds\n")
+    header = ["split", "searcher told the split (radius)", "oracle", *methods]
+    if args.baseline in methods:
+        header.append(f"ceiling / {args.baseline}")
+    print("| " + " | ".join(header) + " |")
+    print("|---" * len(header) + "|")
+    for split, (best, radius, oracle) in table.items():
+        cells = [split, f"{best:.1f} ({radius:.3f})", f"{oracle:.1f}"]
+        cells += [f"{np.mean(means[(m, split)]):.1f}" if means[(m, split)] else "" for m in methods]
+        if args.baseline in methods and means[(args.baseline, split)]:
+            cells.append(f"{best / np.mean(means[(args.baseline, split)]):.2f}x")
+        print("| " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
