@@ -1,6 +1,6 @@
 """How well can any agent that is not told the target score on each split? And what ratio over RL2 can it reach?
 
-    python benchmarks/shift_ceiling.py --suite PointNav-OOS --results docs/results/diametr-2026-12-12
+    python benchmarks/shift_ceiling.py --suite PointNav-OOS --results docs/results/* --methods rl2-sac diametr-adapt
 
 A searcher told the split's *distribution* (not the target) circles the origin at one radius until the reward
 comes, stays, and goes straight back in episode 2 (``baselines.scripted.ScriptedSearcher``). For each split this
@@ -13,7 +13,6 @@ split, each method's mean score over seeds and the largest ratio over RL2 (``--b
 from __future__ import annotations
 
 import argparse
-import pathlib
 from collections import defaultdict
 
 import numpy as np
@@ -21,7 +20,7 @@ import numpy as np
 import shiftbench
 from baselines.agent import run_heldout
 from baselines.scripted import Oracle, ScriptedSearcher
-from leaderboard.records import read_record
+from leaderboard.records import read_store, record_key
 
 
 def ceilings(suite: str, radii: np.ndarray) -> dict[str, tuple[float, float, float]]:
@@ -41,7 +40,8 @@ def ceilings(suite: str, radii: np.ndarray) -> dict[str, tuple[float, float, flo
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--suite", default="PointNav-OOS", help="a PointNav suite (the searcher is 2-D)")
-    parser.add_argument("--results", help="a results directory: the methods' scores and the ratios allowed")
+    parser.add_argument("--results", nargs="*", default=[], help="results directories: methods' scores, ratios allowed")
+    parser.add_argument("--methods", nargs="*", help="only these methods of --results (default: all)")
     parser.add_argument("--baseline", default="rl2-sac", help="the method the ratios are taken over")
     parser.add_argument("--radii", default="0.2:0.75:0.025", help="start:stop:step of the searcher's radii")
     args = parser.parse_args()
@@ -50,12 +50,11 @@ def main() -> None:
         parser.error(f"--suite must be a PointNav suite (the scripted searcher is 2-D point control), got {suite.name}")
     start, stop, step = (float(v) for v in args.radii.split(":"))
     table = ceilings(suite.name, np.arange(start, stop + 1e-9, step))
+    records = {record_key(r): r for results in args.results for r in read_store(results)}  # a record once
     means: dict[tuple[str, str], list[float]] = defaultdict(list)
-    if args.results:
-        for path in sorted(pathlib.Path(args.results).glob("*.json")):
-            record = read_record(path)
-            if record["suite"] == suite.name:
-                means[(record["method"], record["split"])].append(record["summary"]["score_mean"])
+    for record in records.values():
+        if record["suite"] == suite.name and (not args.methods or record["method"] in args.methods):
+            means[(record["method"], record["split"])].append(record["summary"]["score_mean"])
     methods = sorted({m for m, _ in means})
     print(f"### {suite.name}: score per meta-episode (eq. 14), mean over seeds\n")
     header = ["split", "searcher told the split (radius)", "oracle", *methods]

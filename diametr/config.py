@@ -2,8 +2,8 @@
 
 ``paper`` is appendix L (Tables 3 and 4): nine epsilons per shift type, 1500 meta-RL iterations per member.
 ``default`` is what a 2-core laptop runs: four OOS epsilons spanning Table 3's range (0, 0.2, 0.4, 0.8; Mid is
-0.4 as in the paper), 150 iterations per member
-warm-started from the epsilon = 0 policy (RL2). The RL2 hyperparameters of a member are its RL2 run's.
+0.4 as in the paper), 150 iterations per member (epsilon = 0 too)
+warm-started from the RL2 policy. The RL2 hyperparameters of a member are its RL2 run's.
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ class DiAMetRConfig:
 
     Attributes:
         epsilons: the members' KL budgets, sorted, starting at 0 (the RL2 policy itself).
-        member_iterations: meta-RL iterations of each member with epsilon > 0 (warm-started from RL2).
+        member_iterations: meta-RL iterations of each member after its warm start from RL2 (epsilon = 0 too).
         imagined_fraction: share of the collecting copies that play imagined tasks (step 7's mix).
         latent_dim, vae_hidden: Table 3 (16; 256, 256, 256).
         init_log_sigma: initial log sigma of the reward model. Table 3 says -5; on PointNav's positions that

@@ -10,12 +10,15 @@ Stages, each reused when a run resumes (``train_family(..., resume=True)``):
    1e6 / H trajectories; we keep ``dataset_episodes``): observations, actions, rewards, mask.
 2. ``task_model.pt``: the structured reward VAE of appendix A.1 (eq. 11; or the vanilla one of the Fig. 8
    ablation) trained on the dataset's rewarded meta-episodes, prior ``p_train(z) = N(0, I)``.
-3. ``members/eps-<e>/``: one meta-policy per epsilon. epsilon = 0 is the RL2 policy itself. Every other member
-   is warm-started from it and trained by Algorithm 3's loop: step 7, recurrent SAC on copies that play real
-   train tasks and copies that play imagined tasks ``z ~ q_phi`` (learned reward, real dynamics), or in support
-   copies that play train tasks drawn from ``q_phi``; step 8, PPO on ``q_phi`` against the member's return plus
-   ``lambda KL``; step 9, the multiplier. Checkpointed every two
-   minutes of work (learner, adversary, traces) and resumable; members train in ``workers`` processes.
+3. ``members/eps-<e>/``: one meta-policy per epsilon, each warm-started from the RL2 policy (networks,
+   temperature, optimisers; a fresh replay buffer) and trained ``member_iterations`` more, so that every member
+   has the same budget. epsilon = 0 (Algorithm 3's step 2, off-policy RL2 on ``p_train``) continues RL2 on the
+   real train tasks: the only ``q_phi`` with ``KL(p_train || q_phi) <= 0`` is ``p_train``. Every other member
+   follows Algorithm 3's loop: step 7, recurrent SAC on copies that play real train tasks and copies that play
+   imagined tasks ``z ~ q_phi`` (learned reward, real dynamics), or in support copies that play train tasks
+   drawn from ``q_phi``; step 8, PPO on ``q_phi`` against the member's return plus ``lambda KL``; step 9, the
+   multiplier. Checkpointed every two minutes of work (learner, adversary, traces) and resumable; members train
+   in ``workers`` processes.
 4. ``family.json``, written last: suite, epsilons, per member the KL reached, the lambda and KL traces and
    ``q_phi``; the RL2 run it came from; the budget and the code version.
 """
@@ -24,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import datetime as dt
-import itertools
 import json
 import math
 import multiprocessing as mp
@@ -234,7 +236,10 @@ def _load_task_model(family_dir: pathlib.Path) -> tuple[torch.nn.Module, dict[st
 
 
 def train_member(job: dict[str, Any]) -> dict[str, Any]:
-    """Algorithm 3, steps 5-9, for one epsilon > 0 (runs in a worker process); returns the member's summary."""
+    """Algorithm 3, steps 5-9, for one epsilon (runs in a worker process); returns the member's summary.
+
+    epsilon = 0 has no adversary: it is RL2 (step 2) continued on the real train tasks for the members' budget.
+    """
     family_dir, epsilon = pathlib.Path(job["family_dir"]), job["epsilon"]
     config: DiAMetRConfig = job["config"]
     sac: SACConfig = job["sac"]
@@ -243,25 +248,32 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     checkpoint = out / "checkpoint.pt"
     seed = job["seed"] * 1000 + round(epsilon * 100)
+    rejection = job["rejection_sampling"] and epsilon > 0  # appendix I's sampler and second multiplier
 
     learner = RecurrentSAC(job["suite"], sac, seed=seed)
-    if job["in_support"]:
+    adversary = None
+    if epsilon == 0:
+        pass  # KL(p_train || q_phi) <= 0 leaves q_phi = p_train: the real train tasks, nothing to learn
+    elif job["in_support"]:
         train_tasks = np.load(family_dir / TRAIN_TASKS)
         adversary = ReweightingAdversary(len(train_tasks), epsilon, config.adversary)
     else:
         model, _ = _load_task_model(family_dir)
-        lower = job["previous_epsilon"] if job["rejection_sampling"] else 0.0  # appendix I: KL in (eps_{i-1}, eps_i)
+        lower = job["previous_epsilon"] if rejection else 0.0  # appendix I: KL in (eps_{i-1}, eps_i)
         adversary = GaussianAdversary(config.latent_dim, epsilon, config.adversary, lower_epsilon=lower)
-    trace: dict[str, list[float]] = {"kl": [], "lambda": [], "imagined_return": [], "train_return": []}
-    if job["rejection_sampling"]:
+    trace: dict[str, list[float]] = {"train_return": []}
+    if adversary is not None:
+        trace.update({"kl": [], "lambda": [], "imagined_return": []})
+    if rejection:
         trace.update({"lambda_lower": [], "acceptance": []})
     iteration = 0
     if checkpoint.exists():
         state = torch.load(checkpoint, weights_only=False)
         learner.load_state_dict(state["learner"])
-        adversary.load_state_dict(state["adversary"])
+        if adversary is not None:
+            adversary.load_state_dict(state["adversary"])
         trace, iteration = state["trace"], state["iteration"]
-    else:  # step 5: warm start from the epsilon = 0 policy (networks, temperature, optimisers; a fresh buffer)
+    else:  # step 5: warm start from the RL2 policy (networks, temperature, optimisers; a fresh buffer)
         from baselines.rl2.train import CHECKPOINTS
 
         rl2 = torch.load(pathlib.Path(job["rl2_run"]) / CHECKPOINTS["sac"], weights_only=False)
@@ -270,8 +282,11 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         with torch.no_grad():
             learner.log_alpha.copy_(rl2["log_alpha"])
         learner.iteration = sac.warmup_iterations  # no random warm-up: the policy is already trained
-    learner.envs.close()
-    if job["in_support"]:  # eq. 13: every copy plays train tasks drawn from q_phi
+    probe = None
+    if adversary is None:
+        imagined = np.zeros(sac.num_envs, dtype=bool)  # the learner's own envs: the real train split
+    elif job["in_support"]:  # eq. 13: every copy plays train tasks drawn from q_phi
+        learner.envs.close()
         learner.envs = make_reweighted_envs(
             job["suite"], sac.num_envs, train_tasks, adversary.sample, seed=seed + iteration
         )
@@ -280,10 +295,9 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         )
         imagined = np.ones(sac.num_envs, dtype=bool)
     else:
+        learner.envs.close()
         sampler = (  # appendix I, step 7: only tasks the previous member's q^{i-1} gives log density <= beta
-            RejectionSampler(adversary, job["previous_q"], config.rs_beta)
-            if job["rejection_sampling"]
-            else adversary.sample
+            RejectionSampler(adversary, job["previous_q"], config.rs_beta) if rejection else adversary.sample
         )
         learner.envs = make_imagined_envs(
             job["suite"], sac.num_envs, model, sampler, config.imagined_fraction, seed=seed + iteration
@@ -292,22 +306,24 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
             job["suite"], config.adversary.trajectories, model, adversary.sample, 1.0, seed=seed + 7919 + iteration
         )
         imagined = learner.envs.imagined
-    probe.reset(seed=seed + iteration)
+    if probe is not None:
+        probe.reset(seed=seed + iteration)
     started = time.perf_counter()
     logger = _member_logger(out, iteration)
     last_save = time.perf_counter()
     while iteration < config.member_iterations:
         logs = learner.train_iteration()  # step 7 on the real/imagined mix
-        for _ in range(config.adversary.iterations):  # step 8
-            z, returns = _imagined_returns(probe, learner.actor)
-            logs.update(adversary.update(z, returns))
-        logs["adversary/lambda"] = adversary.update_lambda()  # step 9
+        if adversary is not None:
+            for _ in range(config.adversary.iterations):  # step 8
+                z, returns = _imagined_returns(probe, learner.actor)
+                logs.update(adversary.update(z, returns))
+            logs["adversary/lambda"] = adversary.update_lambda()  # step 9
+            trace["kl"].append(adversary.kl())
+            trace["lambda"].append(adversary.lam)
+            trace["imagined_return"].append(float(returns.mean()))
         iteration += 1
-        trace["kl"].append(adversary.kl())
-        trace["lambda"].append(adversary.lam)
-        trace["imagined_return"].append(float(returns.mean()))
         trace["train_return"].append(logs["rollout/score"])
-        if job["rejection_sampling"]:
+        if rejection:
             trace["lambda_lower"].append(adversary.lam_lower)
             trace["acceptance"].append(sampler.acceptance)
             logs.update({"adversary/lambda_lower": adversary.lam_lower, "adversary/rs_acceptance": sampler.acceptance})
@@ -318,21 +334,23 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         if time.perf_counter() - last_save >= job["checkpoint_every_s"] or iteration == config.member_iterations:
             state = {
                 "learner": learner.state_dict(),
-                "adversary": adversary.state_dict(),
+                "adversary": None if adversary is None else adversary.state_dict(),
                 "trace": trace,
                 "iteration": iteration,
             }
             _save_torch(checkpoint, state)
             last_save = time.perf_counter()
     logger.close()
-    probe.close()
+    learner.envs.close()
+    if probe is not None:
+        probe.close()
     _save_torch(out / "actor.pt", {"actor": learner.actor.state_dict(), "epsilon": epsilon})
     summary = {
         "epsilon": epsilon,
         "iterations": iteration,
-        "kl": adversary.kl(),
-        "lambda": adversary.lam,
-        "q_phi": adversary.summary(),
+        "kl": 0.0 if adversary is None else adversary.kl(),
+        "lambda": None if adversary is None else adversary.lam,
+        "q_phi": None if adversary is None else adversary.summary(),  # None: p_train itself
         "trace": trace,
         "wall_s": time.perf_counter() - started,  # of this session (a resumed member: since it resumed)
     }
@@ -397,8 +415,8 @@ def train_family(
 
 class FamilyBuild:
     """The stages of :func:`train_family` for a caller that runs the member jobs itself (``shiftbench reproduce``
-    schedules every seed's members in one pool): :meth:`prepare` (checks, dataset, task model, the epsilon = 0
-    member; returns the member jobs still to run, each for :func:`train_member`), then :meth:`finish`."""
+    schedules every seed's members in one pool): :meth:`prepare` (checks, dataset, task model; returns the member
+    jobs still to run, each for :func:`train_member`), then :meth:`finish`."""
 
     def __init__(
         self,
@@ -466,23 +484,15 @@ class FamilyBuild:
         else:
             self._task_model()
 
-        from baselines.rl2.train import CHECKPOINTS
-
-        zero = member_dir(out, 0.0)  # epsilon = 0: the RL2 policy itself
-        if not (zero / "member.json").is_file():
-            rl2_state = torch.load(self.rl2_run / CHECKPOINTS["sac"], weights_only=False)
-            _save_torch(zero / "actor.pt", {"actor": rl2_state["actor"], "epsilon": 0.0})
-            summary = {"epsilon": 0.0, "iterations": 0, "kl": 0.0, "lambda": None, "q_phi": None, "trace": None}
-            atomic_write(zero / "member.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
-
         return self.ready_jobs()
 
     def ready_jobs(self) -> list[dict[str, Any]]:
         """The member jobs (for :func:`train_member`) not finished, not handed out before, and ready: every one
-        at once, or under Adapt-RS the next one once its predecessor has finished."""
+        at once, or under Adapt-RS each once its predecessor has finished (the first after epsilon = 0 needs
+        only the prior, so it runs beside epsilon = 0)."""
         sac = SACConfig(**{**self.rl2["sac"], "layers": tuple(self.rl2["sac"]["layers"]), "eval_every": 0})
         jobs = []
-        for previous, e in itertools.pairwise(self.config.epsilons):
+        for previous, e in zip((None, *self.config.epsilons), self.config.epsilons, strict=False):
             if e in self._issued or _finished_member(self.out, e) is not None:
                 continue
             job = {
@@ -497,16 +507,14 @@ class FamilyBuild:
                 "in_support": self.in_support,
                 "rejection_sampling": self.rejection_sampling,
             }
-            if self.rejection_sampling:
-                before = _finished_member(self.out, previous)
-                if before is None:
-                    break
+            if self.rejection_sampling and previous is not None:
                 prior = {"mu": [0.0] * self.config.latent_dim, "sigma": [1.0] * self.config.latent_dim}
+                before = _finished_member(self.out, previous) if previous > 0 else {"q_phi": prior}
+                if before is None:
+                    break  # the predecessor is still training
                 job.update({"previous_epsilon": previous, "previous_q": before["q_phi"] or prior})
             jobs.append(job)
             self._issued.add(e)
-            if self.rejection_sampling:
-                break
         return jobs
 
     def _task_model(self) -> None:
@@ -562,7 +570,7 @@ class FamilyBuild:
                 for m in members
             ],
             "rl2_config": self.rl2["sac"],
-            "warm_start": "members with epsilon > 0 start from the epsilon = 0 (RL2) policy's networks",
+            "warm_start": "every member starts from the RL2 policy's networks and trains member_iterations more",
             "code_version": shiftbench.__version__,
             "created": dt.datetime.now(dt.timezone.utc).isoformat(),
             "wall_s": {**stages, **self.wall},  # stages 1-2 (whichever process ran them) and the members

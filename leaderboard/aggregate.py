@@ -41,7 +41,7 @@ __all__ = [
     "score_matrix",
 ]
 
-#: The method every other is compared with (``p_improve``): RL2 is DiAMetR's epsilon = 0 member.
+#: The method every other is compared with (``p_improve``): RL2 is where DiAMetR's members start.
 BASELINE = "rl2-sac"
 
 

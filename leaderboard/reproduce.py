@@ -82,7 +82,7 @@ def _score_stage(job: tuple[str, str, str, int, str]) -> float:
 
 
 def _family_stage(kwargs: dict[str, Any]) -> float:
-    """A family's first stages (dataset, task model or train tasks, the epsilon = 0 member), in a worker: the
+    """A family's first stages (dataset, task model or train tasks), in a worker: the
     vanilla VAE's GRU takes minutes, and the scheduler must not wait on it."""
     from diametr.family import FamilyBuild
 

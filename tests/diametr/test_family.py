@@ -5,6 +5,7 @@ import os
 
 import numpy as np
 import pytest
+import torch
 
 from baselines.rl2.train import train_rl2
 from diametr.config import check_epsilons, diametr_config
@@ -32,8 +33,10 @@ def test_the_family_is_one_artifact_with_its_metadata(family_dir):
     meta = json.loads((family_dir / "family.json").read_text())
     assert meta["suite"] == "PointNav-OOS" and meta["epsilons"] == [0.0, 0.4]
     zero, robust = meta["members"]
-    assert zero["kl"] == 0.0 and zero["iterations"] == 0  # epsilon 0 is the RL2 policy itself
-    assert robust["iterations"] == diametr_config("PointNav-OOS", "smoke").member_iterations
+    budget = diametr_config("PointNav-OOS", "smoke").member_iterations
+    # every member has the same budget; epsilon 0 is RL2 continued on the real train tasks, q_phi = p_train
+    assert zero["iterations"] == robust["iterations"] == budget
+    assert zero["kl"] == 0.0 and zero["q_phi"] is None and zero["lambda"] is None
     assert robust["kl"] >= 0 and len(robust["q_phi"]["mu"]) == 16 and robust["lambda"] >= 0
     member = json.loads((member_dir(family_dir, 0.4) / "member.json").read_text())
     assert len(member["trace"]["lambda"]) == len(member["trace"]["kl"]) == robust["iterations"]
@@ -48,6 +51,19 @@ def test_members_with_epsilon_start_from_rl2_and_train_on_imagined_tasks(family_
     logs = member_dir(family_dir, 0.4) / "logs" / "0" / "progress.csv"
     header = logs.read_text().splitlines()[0].split(",")
     assert {"adversary/kl", "adversary/lambda", "rollout/score", "member/imagined_copies"} <= set(header)
+    zero = (member_dir(family_dir, 0.0) / "logs" / "0" / "progress.csv").read_text().splitlines()
+    assert "adversary/kl" not in zero[0].split(",")  # no adversary at epsilon 0
+    imagined = zero[0].split(",").index("member/imagined_copies")
+    assert all(float(row.split(",")[imagined]) == 0 for row in zero[1:])  # real train tasks only
+
+
+def test_every_member_starts_from_rl2_and_then_trains(rl2_run, family_dir):
+    rl2 = torch.load(rl2_run / "checkpoints" / "latest.pt", weights_only=False)["actor"]
+    for epsilon in (0.0, 0.4):
+        member = torch.load(member_dir(family_dir, epsilon) / "actor.pt", weights_only=False)["actor"]
+        assert member.keys() == rl2.keys()
+        moved = max(float((member[k] - rl2[k]).abs().max()) for k in rl2)
+        assert 0 < moved < 0.01  # RL2's weights, then a few Adam steps (lr 3e-4) of its own training
 
 
 def test_resume_reuses_finished_stages_and_continues_a_member(rl2_run, family_dir, tmp_path):
@@ -196,7 +212,8 @@ def test_adapt_rs_trains_members_one_after_another_with_the_previous_q_phi(rl2_r
 
     out = tmp_path / "fam-rs"
     build = FamilyBuild("PointNav-OOS", rl2_run, out, "smoke", rejection_sampling=True, epsilons=(0.0, 0.2, 0.4))
-    (first,) = build.prepare()  # only the member after RL2 is ready: the next needs its q_phi
+    zero, first = build.prepare()  # epsilon 0 and the member after it (it needs only the prior); not 0.4
+    assert zero["epsilon"] == 0.0 and "previous_q" not in zero
     assert first["epsilon"] == 0.2 and first["previous_epsilon"] == 0.0
     assert first["previous_q"] == {"mu": [0.0] * 16, "sigma": [1.0] * 16}  # after RL2: the prior
     assert build.ready_jobs() == []  # handed out already, not finished
@@ -208,6 +225,9 @@ def test_adapt_rs_trains_members_one_after_another_with_the_previous_q_phi(rl2_r
     assert second["epsilon"] == 0.4 and second["previous_epsilon"] == 0.2
     assert second["previous_q"] == summary["q_phi"]
     train_member(second)
+    with pytest.raises(FamilyError, match=r"members \[0.0\] have not finished"):
+        build.finish()
+    train_member(zero)
     build.finish()
     meta = json.loads((out / "family.json").read_text())
     assert meta["rejection_sampling"] is True and meta["epsilons"] == [0.0, 0.2, 0.4]
