@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import multiprocessing as mp
 import pathlib
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 __all__ = ["main", "suites_table"]
@@ -379,8 +382,23 @@ def _suite_name(value: str) -> str:
         raise argparse.ArgumentTypeError(str(e)) from e
 
 
+def _stop_with_workers(signum, frame) -> None:
+    """SIGTERM: stop the worker processes too (training members, scoring), then exit. Without this a killed
+    ``shiftbench reproduce`` leaves its pool workers finishing their jobs and writing into the run directories."""
+    for child in mp.active_children():
+        child.terminate()
+    raise SystemExit(128 + signum)
+
+
+def stop_workers_on_sigterm() -> None:
+    """Install :func:`_stop_with_workers` for SIGTERM (in the main thread of the command's own process)."""
+    if mp.parent_process() is None and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _stop_with_workers)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    stop_workers_on_sigterm()
     return args.func(args)
 
 

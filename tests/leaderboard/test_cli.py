@@ -3,7 +3,10 @@
 import pathlib
 import re
 import shutil
+import signal
 import subprocess
+import sys
+import time
 
 import pytest
 
@@ -50,3 +53,41 @@ def test_ci_runs_exactly_the_readme_test_command():
     assert commands[0].endswith("shiftbench reproduce PointNav-OOS")  # the main job
     ci = (ROOT / ".ci" / "run").read_text().strip().splitlines()
     assert ci[-1] == commands[1]
+
+
+STOPPED_POOL = """
+import multiprocessing as mp, time
+from concurrent.futures import ProcessPoolExecutor
+from leaderboard.cli import stop_workers_on_sigterm
+if __name__ == "__main__":
+    stop_workers_on_sigterm()
+    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
+        pool.submit(time.sleep, 120)  # a member job that would go on writing after its command was killed
+        while not mp.active_children():
+            time.sleep(0.05)
+        time.sleep(1.0)
+        print(*[child.pid for child in mp.active_children()], flush=True)
+        time.sleep(120)
+"""
+
+
+def _alive(pid: int) -> bool:
+    status = pathlib.Path(f"/proc/{pid}/status")
+    try:
+        return "\tZ" not in next(line for line in status.read_text().splitlines() if line.startswith("State:"))
+    except FileNotFoundError:
+        return False
+
+
+def test_sigterm_stops_the_worker_processes_too(tmp_path):
+    script = tmp_path / "pool.py"
+    script.write_text(STOPPED_POOL)
+    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    workers = [int(pid) for pid in proc.stdout.readline().split()]
+    assert workers and all(_alive(pid) for pid in workers)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
+    deadline = time.time() + 10
+    while any(_alive(pid) for pid in workers) and time.time() < deadline:
+        time.sleep(0.05)
+    assert not any(_alive(pid) for pid in workers)
