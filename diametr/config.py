@@ -28,7 +28,7 @@ class DiAMetRConfig:
     """Hyperparameters of one family.
 
     Attributes:
-        epsilons: the members' KL budgets, sorted, starting at 0 (the RL2 policy itself).
+        epsilons: the members' KL budgets, sorted, starting at 0 (RL2 continued on the train tasks).
         member_iterations: meta-RL iterations of each member after its warm start from RL2 (epsilon = 0 too).
         imagined_fraction: share of the collecting copies that play imagined tasks (step 7's mix).
         latent_dim, vae_hidden: Table 3 (16; 256, 256, 256).

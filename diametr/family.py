@@ -492,7 +492,8 @@ class FamilyBuild:
         only the prior, so it runs beside epsilon = 0)."""
         sac = SACConfig(**{**self.rl2["sac"], "layers": tuple(self.rl2["sac"]["layers"]), "eval_every": 0})
         jobs = []
-        for previous, e in zip((None, *self.config.epsilons), self.config.epsilons, strict=False):
+        for i, e in enumerate(self.config.epsilons):
+            previous = self.config.epsilons[i - 1] if i else None
             if e in self._issued or _finished_member(self.out, e) is not None:
                 continue
             job = {
