@@ -509,11 +509,14 @@ class FamilyBuild:
                 "rejection_sampling": self.rejection_sampling,
             }
             if self.rejection_sampling and previous is not None:
-                prior = {"mu": [0.0] * self.config.latent_dim, "sigma": [1.0] * self.config.latent_dim}
-                before = _finished_member(self.out, previous) if previous > 0 else {"q_phi": prior}
-                if before is None:
-                    break  # the predecessor is still training
-                job.update({"previous_epsilon": previous, "previous_q": before["q_phi"] or prior})
+                if previous == 0:  # q^0 is the prior: nothing is needed from the epsilon = 0 member
+                    previous_q = {"mu": [0.0] * self.config.latent_dim, "sigma": [1.0] * self.config.latent_dim}
+                else:
+                    before = _finished_member(self.out, previous)
+                    if before is None:
+                        break  # the predecessor is still training
+                    previous_q = before["q_phi"]
+                job.update({"previous_epsilon": previous, "previous_q": previous_q})
             jobs.append(job)
             self._issued.add(e)
         return jobs
