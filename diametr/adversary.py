@@ -20,6 +20,7 @@ unbounded below (the KL grows without limit as sigma shrinks), and on a toy retu
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -48,6 +49,8 @@ class AdversaryConfig:
     init_lambda: float = 1.0
     lambda_lr: float = 1.0  # alpha of step 9, per unit of KL excess (nats)
     min_log_sigma: float = -3.0
+    #: out of support: one sigma shared by the moved latent dims (``N(mu, sigma^2 I)``) instead of one per dim
+    isotropic: bool = True
 
 
 class _PPOAdversary:
@@ -147,34 +150,59 @@ class _PPOAdversary:
 class GaussianAdversary(_PPOAdversary):
     """``q_phi(z) = N(mu, diag sigma^2)``, starting at the prior ``N(0, I)`` (KL 0), with its multiplier.
 
+    ``dims`` restricts ``q_phi`` to some latent dims (the task model's active ones): the others keep the prior
+    ``N(0, 1)``, so they add nothing to the KL and cancel in the PPO ratio. With ``config.isotropic`` the moved
+    dims share one ``sigma``. Why both (measured on PointNav-OOS, the structured VAE of 2 active dims out of 16,
+    the default budget): a per-dim ``sigma`` over all 16 dims widened one active dim (``sigma`` 2.3-3.7 on it, about
+    1 elsewhere), i.e. targets along one axis of the plane, and the members learned to search that axis: an
+    epsilon = 0.8 member scored 29.5 on its imagined targets at radius 0.6-0.7 and 9.5 on real ones at the same radii
+    in every direction.
+
     Args:
         latent_dim: dimension of ``z``.
         epsilon: the KL budget of this member (Table 3's epsilons), nats.
         config: hyperparameters.
         lower_epsilon: Adapt-RS's lower bound on the KL (appendix I), nats; 0 for none.
+        dims: the latent dims ``q_phi`` moves (default: all).
     """
 
     def __init__(
-        self, latent_dim: int, epsilon: float, config: AdversaryConfig = AdversaryConfig(), lower_epsilon: float = 0.0
+        self,
+        latent_dim: int,
+        epsilon: float,
+        config: AdversaryConfig = AdversaryConfig(),
+        lower_epsilon: float = 0.0,
+        dims: Sequence[int] | None = None,
     ) -> None:
         self.latent_dim = latent_dim
-        self.mu = torch.zeros(latent_dim, requires_grad=True)
-        self.log_sigma = torch.zeros(latent_dim, requires_grad=True)
+        dims = list(range(latent_dim)) if dims is None else sorted({int(d) for d in dims})
+        if not dims or dims[0] < 0 or dims[-1] >= latent_dim:
+            raise ValueError(f"dims must be a non-empty set of latent dims in [0, {latent_dim}), got {dims!r}")
+        self.dims = torch.tensor(dims, dtype=torch.long)
+        self.mu = torch.zeros(len(dims), requires_grad=True)
+        self.log_sigma = torch.zeros(1 if config.isotropic else len(dims), requires_grad=True)
         self.params = [self.mu, self.log_sigma]
         super().__init__(epsilon, config, lower_epsilon)
 
+    def _sigma(self) -> torch.Tensor:
+        """``log sigma`` of each moved dim, ``(len(dims),)``."""
+        return self.log_sigma.expand(len(self.dims))
+
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """``n`` latents from ``q_phi``, ``(n, latent_dim)`` float32."""
-        mu, sigma = self.mu.detach().numpy(), np.exp(self.log_sigma.detach().numpy())
-        return (mu + sigma * rng.standard_normal((n, self.latent_dim))).astype(np.float32)
+        """``n`` latents from ``q_phi``, ``(n, latent_dim)`` float32 (the prior's on the dims it does not move)."""
+        z = rng.standard_normal((n, self.latent_dim))
+        mu, sigma = self.mu.detach().numpy(), np.exp(self._sigma().detach().numpy())
+        z[:, self.dims.numpy()] = mu + sigma * z[:, self.dims.numpy()]
+        return z.astype(np.float32)
 
     def log_prob(self, z: torch.Tensor) -> torch.Tensor:
-        """``log q_phi(z)`` of ``(n, latent_dim)`` latents, ``(n,)``."""
-        dist = torch.distributions.Normal(self.mu, self.log_sigma.exp())
-        return dist.log_prob(z).sum(-1)
+        """``log q_phi(z)`` of ``(n, latent_dim)`` latents, ``(n,)``, up to the prior's density on the other dims
+        (the same for every ``phi``)."""
+        dist = torch.distributions.Normal(self.mu, self._sigma().exp())
+        return dist.log_prob(z[:, self.dims]).sum(-1)
 
     def _kl(self) -> torch.Tensor:
-        return kl_from_prior(self.mu, self.log_sigma)
+        return kl_from_prior(self.mu, self._sigma())
 
     def _check(self, z: torch.Tensor, returns: torch.Tensor) -> None:
         if z.ndim != 2 or z.shape[1] != self.latent_dim or returns.shape != (z.shape[0],):
@@ -186,8 +214,12 @@ class GaussianAdversary(_PPOAdversary):
         self.log_sigma.clamp_(min=self.config.min_log_sigma)
 
     def summary(self) -> dict[str, list[float]]:
-        """``q_phi`` for the family's metadata: ``mu`` and ``sigma``."""
-        return {"mu": self.mu.detach().tolist(), "sigma": self.log_sigma.detach().exp().tolist()}
+        """``q_phi`` for the family's metadata: ``mu`` and ``sigma`` of every latent dim (the prior's 0 and 1 on the
+        dims it does not move), and the moved ``dims``."""
+        mu, sigma = np.zeros(self.latent_dim), np.ones(self.latent_dim)
+        mu[self.dims.numpy()] = self.mu.detach().numpy()
+        sigma[self.dims.numpy()] = self._sigma().detach().exp().numpy()
+        return {"mu": mu.tolist(), "sigma": sigma.tolist(), "dims": self.dims.tolist()}
 
 
 class ReweightingAdversary(_PPOAdversary):

@@ -18,6 +18,7 @@ from shiftbench.suites import N_EMPIRICAL_TRAIN
 __all__ = ["BUDGETS", "IS_EPSILONS", "OOS_EPSILONS", "DiAMetRConfig", "check_epsilons", "diametr_config"]
 
 BUDGETS = ("smoke", "default", "paper")
+ADVERSARY_DIMS = ("active", "all")
 #: Table 3.
 OOS_EPSILONS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 IS_EPSILONS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4)
@@ -30,7 +31,13 @@ class DiAMetRConfig:
     Attributes:
         epsilons: the members' KL budgets, sorted, starting at 0 (RL2 continued on the train tasks).
         member_iterations: meta-RL iterations of each member after its warm start from RL2 (epsilon = 0 too).
-        imagined_fraction: share of the collecting copies that play imagined tasks (step 7's mix).
+        imagined_fraction: share of the collecting copies that play imagined tasks (step 7's mix); the rest play
+            real train tasks. 1 is Algorithm 3's step 7 out of support (the update is over ``z ~ q_phi`` only,
+            whose draws near the prior are the train tasks' model). Measured on PointNav-OOS (seed 0, 150 member
+            iterations, the best member on test-3 / test-4): 33.2 / 24.7 with 1, 27.4 / 11.2 with 0.5.
+        binary_imagined_reward: imagined steps of a reward model earn 0/1 (its predicted reward thresholded at
+            0.5, the navigation suites' sparse reward) rather than the predicted value; measured in
+            ``diametr.imagined.ImaginedNavVectorEnv``.
         latent_dim, vae_hidden: Table 3 (16; 256, 256, 256).
         init_log_sigma: initial log sigma of the reward model. Table 3 says -5; on PointNav's positions that
             leaves the reward term flat (measured, see ``StructuredRewardVAE``), so log 0.15 is used.
@@ -38,6 +45,8 @@ class DiAMetRConfig:
         dataset_episodes: meta-episodes kept from the RL2 replay buffer (appendix L keeps 1e6 / H).
         dynamics_noise_std: the dynamics VAE's likelihood scale (``StructuredDynamicsVAE``): eq. 12 as printed
             is ``1/sqrt 2``, under which the posterior collapses on WindNav's small winds (measured there).
+        adversary_dims: ``"active"``: ``q_phi`` moves only the task model's active latent dims
+            (:func:`diametr.task_models.active_dims`), the prior stays on the rest; ``"all"``: every dim.
         rs_beta: Adapt-RS's threshold on ``log q^{i-1}(z)`` (appendix I: -45).
         n_train_tasks: in support, the empirical train tasks that ``q_phi`` reweights (appendix B; 200).
         adversary: q_phi and lambda (Table 4).
@@ -46,7 +55,8 @@ class DiAMetRConfig:
 
     epsilons: tuple[float, ...]
     member_iterations: int
-    imagined_fraction: float = 0.5
+    imagined_fraction: float = 1.0
+    binary_imagined_reward: bool = True
     latent_dim: int = 16
     vae_hidden: tuple[int, ...] = (256, 256, 256)
     init_log_sigma: float = math.log(0.15)
@@ -57,6 +67,7 @@ class DiAMetRConfig:
     dynamics_noise_std: float = 0.01
     n_train_tasks: int = N_EMPIRICAL_TRAIN
     rs_beta: float = -45.0
+    adversary_dims: str = "active"
     adversary: AdversaryConfig = field(default_factory=AdversaryConfig)
     workers: int = 2
 
@@ -110,4 +121,6 @@ def diametr_config(suite: str, budget: str, **overrides) -> DiAMetRConfig:
         config = replace(config, epsilons=tuple(e * scale for e in config.epsilons))
     config = replace(config, **overrides)
     check_epsilons(config.epsilons)
+    if config.adversary_dims not in ADVERSARY_DIMS:
+        raise ValueError(f"adversary_dims must be one of {', '.join(ADVERSARY_DIMS)}, got {config.adversary_dims!r}")
     return config

@@ -46,7 +46,7 @@ from baselines.rl2.recurrent_sac import RecurrentSAC, RL2Agent, SACConfig
 from diametr.adversary import AdversaryConfig, GaussianAdversary, RejectionSampler, ReweightingAdversary
 from diametr.config import DiAMetRConfig, check_epsilons, diametr_config
 from diametr.imagined import make_imagined_envs, make_reweighted_envs
-from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE
+from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE, active_dims
 from shiftbench.io import atomic_write
 
 __all__ = [
@@ -173,7 +173,8 @@ def train_task_model(
     meta-episode, so no transition crosses an inner reset.
 
     Returns:
-        The trained model (eval mode) and its loss every 50 steps.
+        The trained model (eval mode), its loss every 50 steps, and its active latent dims
+        (:func:`diametr.task_models.active_dims`, over up to 4,096 of the dataset's trajectories).
     """
     torch.manual_seed(seed)
     d = _state_dim(suite)
@@ -208,7 +209,10 @@ def train_task_model(
         opt.step()
         if step % 50 == 0 or step == config.vae_steps - 1:
             losses.append(float(loss.detach()))
-    return model.eval(), losses
+    model.eval()
+    with torch.no_grad():
+        dims = active_dims(model.posterior_mean(*(x[:4096] for x in inputs)))
+    return model, losses, dims
 
 
 # -------------------------------------------------------------------------------------------- 3. members
@@ -258,9 +262,10 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         train_tasks = np.load(family_dir / TRAIN_TASKS)
         adversary = ReweightingAdversary(len(train_tasks), epsilon, config.adversary)
     else:
-        model, _ = _load_task_model(family_dir)
+        model, saved = _load_task_model(family_dir)
         lower = job["previous_epsilon"] if rejection else 0.0  # appendix I: KL in (eps_{i-1}, eps_i)
-        adversary = GaussianAdversary(config.latent_dim, epsilon, config.adversary, lower_epsilon=lower)
+        dims = saved["active_dims"] if config.adversary_dims == "active" else None
+        adversary = GaussianAdversary(config.latent_dim, epsilon, config.adversary, lower_epsilon=lower, dims=dims)
     trace: dict[str, list[float]] = {"train_return": []}
     if adversary is not None:
         trace.update({"kl": [], "lambda": [], "imagined_return": []})
@@ -299,11 +304,24 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         sampler = (  # appendix I, step 7: only tasks the previous member's q^{i-1} gives log density <= beta
             RejectionSampler(adversary, job["previous_q"], config.rs_beta) if rejection else adversary.sample
         )
+        binary = config.binary_imagined_reward
         learner.envs = make_imagined_envs(
-            job["suite"], sac.num_envs, model, sampler, config.imagined_fraction, seed=seed + iteration
+            job["suite"],
+            sac.num_envs,
+            model,
+            sampler,
+            config.imagined_fraction,
+            seed=seed + iteration,
+            binary_reward=binary,
         )
         probe = make_imagined_envs(
-            job["suite"], config.adversary.trajectories, model, adversary.sample, 1.0, seed=seed + 7919 + iteration
+            job["suite"],
+            config.adversary.trajectories,
+            model,
+            adversary.sample,
+            1.0,
+            seed=seed + 7919 + iteration,
+            binary_reward=binary,
         )
         imagined = learner.envs.imagined
     if probe is not None:
@@ -534,13 +552,14 @@ class FamilyBuild:
             data = extract_dataset(self.rl2_run, out / DATASET, config.dataset_episodes)
             self._stage_time("dataset_s", time.perf_counter() - start)
         start = time.perf_counter()
-        model, losses = train_task_model(data, self.suite, config, self.task_model, self.seed)
+        model, losses, dims = train_task_model(data, self.suite, config, self.task_model, self.seed)
         saved = {
             "kind": self.task_model,
             "suite": self.suite,
             "config": dataclasses.asdict(config),
             "state": model.state_dict(),
             "losses": losses,
+            "active_dims": dims,
         }
         _save_torch(out / TASK_MODEL, saved)
         self._stage_time("task_model_s", time.perf_counter() - start)

@@ -13,7 +13,14 @@ from torch import nn
 
 from baselines.rl2.networks import mlp
 
-__all__ = ["StructuredDynamicsVAE", "StructuredRewardVAE", "VanillaRewardVAE", "gaussian_kl", "mean_rewarded_state"]
+__all__ = [
+    "StructuredDynamicsVAE",
+    "StructuredRewardVAE",
+    "VanillaRewardVAE",
+    "active_dims",
+    "gaussian_kl",
+    "mean_rewarded_state",
+]
 
 
 def gaussian_kl(mu: torch.Tensor, log_var: torch.Tensor) -> torch.Tensor:
@@ -33,6 +40,16 @@ class _TrajectoryEncoder(nn.Module):
         _, h = self.gru(features)
         mu, log_var = self.head(h[-1]).chunk(2, dim=-1)
         return mu, log_var.clamp(-10.0, 5.0)
+
+
+def active_dims(posterior_means: torch.Tensor, threshold: float = 0.01) -> list[int]:
+    """The latent dims a task model uses: those whose posterior mean varies over the data, ``Var_x E[z_j | x] >
+    threshold`` (the "active units" of Burda et al., 2016, with their 0.01), for ``(N, latent_dim)`` posterior means.
+    The others carry no task: the decoder learned to ignore them, so moving ``q_phi`` there changes nothing but the
+    KL. At least the most active dim is returned."""
+    variance = posterior_means.var(dim=0)
+    dims = [int(j) for j in torch.nonzero(variance > threshold).flatten()]
+    return dims or [int(variance.argmax())]
 
 
 def _sample(mu: torch.Tensor, log_var: torch.Tensor) -> torch.Tensor:
@@ -92,6 +109,11 @@ class StructuredRewardVAE(nn.Module):
         """``(mu, log_var)`` of ``q_psi(z | h_bar)``, each ``(B, latent_dim)``."""
         mu, log_var = self.encoder(h_bar).chunk(2, dim=-1)
         return mu, log_var.clamp(-10.0, 5.0)
+
+    def posterior_mean(self, states: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        """``E[z | trajectory]`` of :meth:`loss`'s inputs that earned a reward, ``(B', latent_dim)``."""
+        h_bar, rewarded = mean_rewarded_state(states, rewards)
+        return self.encode(h_bar[rewarded])[0]
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         """``h_hat = r^h_omega(z)``, ``(..., d)``."""
@@ -171,6 +193,10 @@ class StructuredDynamicsVAE(nn.Module):
         """``(mu, log_var)`` of ``q_psi(z | (s_t, a_t)_{t=1..T})`` for ``(B, T, d)`` and ``(B, T, A)``."""
         return self.encoder(torch.cat([states, actions], dim=-1))
 
+    def posterior_mean(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """``E[z | trajectory]`` of :meth:`loss`'s inputs, ``(B, latent_dim)``."""
+        return self.encode(states, actions)[0]
+
     def predict(self, states: torch.Tensor, actions: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """Next states ``p_dyn(s, a) + W z``, ``(B, T, d)``, for a latent ``z`` of shape ``(B, latent_dim)``."""
         return self.dynamics(torch.cat([states, actions], dim=-1)) + self.W(z).unsqueeze(-2)
@@ -201,6 +227,10 @@ class VanillaRewardVAE(nn.Module):
     def encode(self, states: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(mu, log_var)`` of ``q_psi(z | (s_t, r_t)_t)`` for ``(B, T, d)`` and ``(B, T)``."""
         return self.encoder(torch.cat([states, rewards.unsqueeze(-1)], dim=-1))
+
+    def posterior_mean(self, states: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
+        """``E[z | trajectory]`` of :meth:`loss`'s inputs, ``(B, latent_dim)``."""
+        return self.encode(states, rewards)[0]
 
     def reward(self, states: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """``r_hat(s, z)`` for states ``(B, T, d)`` and ``z`` ``(B, latent_dim)``, shape ``(B, T)``."""

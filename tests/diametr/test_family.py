@@ -38,6 +38,10 @@ def test_the_family_is_one_artifact_with_its_metadata(family_dir):
     assert zero["iterations"] == robust["iterations"] == budget
     assert zero["kl"] == 0.0 and zero["q_phi"] is None and zero["lambda"] is None
     assert robust["kl"] >= 0 and len(robust["q_phi"]["mu"]) == 16 and robust["lambda"] >= 0
+    active = torch.load(family_dir / "task_model.pt", weights_only=False)["active_dims"]
+    assert active and set(active) <= set(range(16)) and robust["q_phi"]["dims"] == active  # q_phi moves only those
+    others = [j for j in range(16) if j not in active]
+    assert all(robust["q_phi"]["mu"][j] == 0.0 and robust["q_phi"]["sigma"][j] == 1.0 for j in others)
     member = json.loads((member_dir(family_dir, 0.4) / "member.json").read_text())
     assert len(member["trace"]["lambda"]) == len(member["trace"]["kl"]) == robust["iterations"]
     assert {"dataset_s", "task_model_s", "members_s"} <= set(meta["wall_s"])  # each stage's wall time, once
@@ -118,6 +122,11 @@ def test_refusals_name_what_is_wrong(rl2_run, family_dir, tmp_path):
 def test_bad_epsilons_are_refused(epsilons, message):
     with pytest.raises(ValueError, match=message):
         check_epsilons(epsilons)
+
+
+def test_a_bad_adversary_dims_is_refused():
+    with pytest.raises(ValueError, match="adversary_dims must be one of active, all, got 'some'"):
+        diametr_config("PointNav-OOS", "smoke", adversary_dims="some")
 
 
 def test_test_time_rules_write_records_with_the_selection(family_dir, tmp_path, capsys):

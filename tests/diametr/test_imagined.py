@@ -13,7 +13,7 @@ from diametr.adversary import (
     kl_from_prior,
 )
 from diametr.imagined import make_imagined_envs, make_reweighted_envs, prior_sampler
-from diametr.task_models import StructuredRewardVAE
+from diametr.task_models import StructuredRewardVAE, active_dims
 
 
 def test_kl_from_prior_matches_torch():
@@ -41,6 +41,41 @@ def test_the_adversary_seeks_low_return_and_stops_at_the_kl_bound(epsilon):
     assert 0.6 * epsilon < np.mean(kls[-50:]) < 1.5 * epsilon  # and hovers at the bound, not past it
     violated = [i for i in range(1, len(kls)) if kls[i] > epsilon + 0.05]
     assert violated and all(lambdas[i] > lambdas[i - 1] for i in violated)  # lambda rises while violated
+
+
+def test_an_isotropic_adversary_on_chosen_dims_widens_them_together_and_leaves_the_rest_at_the_prior():
+    """A toy return that is low far from the origin of dims 1 and 3 (a ring, as PointNav's outer targets): the
+    adversary moves only dims 1 and 3, with one sigma, and the other dims keep N(0, 1) and cost no KL."""
+    epsilon, rng = 0.4, np.random.default_rng(0)
+    adversary = GaussianAdversary(6, epsilon, AdversaryConfig(isotropic=True), dims=[3, 1])
+    assert adversary.mu.shape == (2,) and adversary.log_sigma.shape == (1,) and adversary.kl() == 0.0
+    kls = []
+    for _ in range(150):
+        for _ in range(3):
+            z = adversary.sample(100, rng)
+            adversary.update(z, -np.hypot(z[:, 1], z[:, 3]))
+        kls.append(adversary.kl())
+        adversary.update_lambda()
+    q = adversary.summary()
+    assert q["dims"] == [1, 3]
+    assert q["sigma"][1] == q["sigma"][3] > 1.3 and np.allclose(np.delete(q["sigma"], [1, 3]), 1.0)  # widened both
+    assert np.allclose(np.delete(q["mu"], [1, 3]), 0.0)
+    expected = float(kl_from_prior(torch.tensor(q["mu"]), torch.tensor(q["sigma"]).log()))
+    assert adversary.kl() == pytest.approx(expected, rel=1e-5)  # the prior's dims add nothing
+    assert 0.6 * epsilon < np.mean(kls[-50:]) < 1.5 * epsilon
+    z = adversary.sample(20_000, rng)
+    assert np.std(z[:, [0, 2, 4, 5]], axis=0) == pytest.approx(np.ones(4), abs=0.03)  # the rest: N(0, 1)
+    with pytest.raises(ValueError, match="dims must be a non-empty set of latent dims in"):
+        GaussianAdversary(6, epsilon, dims=[6])
+
+
+def test_active_dims_are_those_whose_posterior_mean_varies_over_the_data():
+    means = torch.zeros(500, 8)
+    means[:, 2] = torch.linspace(-2, 2, 500)
+    means[:, 5] = torch.linspace(1, -1, 500)
+    means[:, 7] = 0.05 * torch.randn(500, generator=torch.Generator().manual_seed(0))  # variance 0.0025
+    assert active_dims(means) == [2, 5]
+    assert active_dims(torch.zeros(10, 4)) == [0]  # none varies: the most active one still
 
 
 def test_the_reweighting_adversary_moves_mass_to_low_return_tasks_up_to_the_kl_bound():
@@ -175,6 +210,23 @@ def test_imagined_copies_get_the_models_reward_and_real_copies_the_envs():
         assert set(np.unique(reward[2:])) <= {0.0, 1.0}  # real copies: the env's sparse reward
     assert np.array(rewards)[-10:, :2].min() > 0.9  # the oracle told the imagined target sits on it
     assert envs.latents[:2].any(axis=1).all() and not envs.latents[2:].any()  # real copies have no latent
+
+
+def test_binary_imagined_rewards_are_the_models_reward_thresholded_at_its_success():
+    envs = make_imagined_envs("PointNav-OOS", 4, FixedGoal(), prior_sampler(16), 0.5, seed=3, binary_reward=True)
+    obs, info = envs.reset(seed=0)
+    agent = Oracle("PointNav-OOS")
+    agent.tell(info["task"])
+    agent.reset(4)
+    seen = []
+    for _ in range(59):
+        obs, reward, _, _, info = envs.step(agent.act(obs))
+        predicted = np.exp(-((obs[:2, :2] - [0.6, 0.0]) ** 2).sum(-1) / 0.01)
+        assert np.array_equal(reward[:2], (predicted >= 0.5).astype(float))  # 1 exactly where r_hat >= 0.5
+        assert np.array_equal(obs[:2, 4], reward[:2])  # and the meta-observation carries the 0/1 reward
+        seen.append(predicted)
+    seen = np.array(seen)
+    assert ((seen > 0.01) & (seen < 0.5)).any() and (seen >= 0.5).any()  # the path crosses both sides
 
 
 def test_latents_come_from_the_sampler_per_meta_episode():

@@ -1,0 +1,89 @@
+"""What each member of a DiAMetR family does alone: its score on every split, and where its q_phi sends the targets.
+
+    python benchmarks/family_members.py reproduce/runs/diametr-PointNav-OOS-seed*
+
+For each family directory this prints one row per member (epsilon): the member's mean score (eq. 14) on each
+split's 100 held-out tasks, deterministic and without test-time selection (so the rows show what Thompson sampling
+chooses between, and whether the members trade train performance for robustness, Fig. 9), the KL its adversary
+reached, and for a reward model (appendix A.1) the radius quantiles of the targets ``r^h_omega(z)`` decoded from
+4,000 draws ``z ~ q_phi``, with the share that falls on PointNav-OOS's test rings (radius 0.5 to 0.7) and beyond.
+With several directories, a last table gives the mean over them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import numpy as np
+import torch
+
+import shiftbench
+from baselines.agent import run_heldout
+from diametr.family import TASK_MODEL, _load_task_model, load_family
+
+RING = (0.5, 0.7)  # the radii of PointNav-OOS's test-1..4 targets (ENVIRONMENTS.md)
+
+
+def target_radii(model, q_phi: dict, n: int = 4000, seed: int = 0) -> np.ndarray | None:
+    """Radii of the targets the reward model decodes from ``n`` draws of ``q_phi``; ``None`` without a decoder."""
+    if not hasattr(model, "latent_goal") or not q_phi or "mu" not in q_phi:
+        return None
+    mu, sigma = np.asarray(q_phi["mu"]), np.asarray(q_phi["sigma"])
+    z = mu + sigma * np.random.default_rng(seed).standard_normal((n, len(mu)))
+    with torch.no_grad():
+        goals = model.latent_goal(torch.as_tensor(z, dtype=torch.float32)).numpy()
+    return np.linalg.norm(goals[:, :2], axis=1)
+
+
+def member_rows(directory: pathlib.Path) -> tuple[list[str], list[tuple[float, list[float], str]]]:
+    family = load_family(directory)
+    splits = list(shiftbench.suite(family.suite).split_names)
+    model = _load_task_model(directory)[0] if (directory / TASK_MODEL).is_file() else None
+    prior = {"mu": [0.0] * getattr(model, "latent_dim", 0), "sigma": [1.0] * getattr(model, "latent_dim", 0)}
+    rows = []
+    for epsilon, agent, member in zip(family.epsilons, family.agents, family.meta["members"], strict=True):
+        scores = [float(run_heldout(agent, family.suite, split).scores.mean()) for split in splits]
+        radii = None if model is None else target_radii(model, member["q_phi"] or prior)
+        extra = f"KL {member['kl']:.2f}"
+        if radii is not None:
+            q50, q90, q99 = np.quantile(radii, [0.5, 0.9, 0.99])
+            on_ring = np.mean((radii >= RING[0]) & (radii < RING[1]))
+            extra += f"; radius q50/q90/q99 {q50:.2f}/{q90:.2f}/{q99:.2f}, on the rings {on_ring:.2f}, "
+            extra += f"beyond {np.mean(radii >= RING[1]):.2f}"
+        rows.append((epsilon, scores, extra))
+    return splits, rows
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("families", nargs="+", type=pathlib.Path, help="family directories")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    tables = {}
+    for directory in args.families:
+        splits, rows = member_rows(directory)
+        tables[directory] = rows
+        print(
+            f"\n### {directory}\n\n| epsilon | "
+            + " | ".join(splits)
+            + " | q_phi |\n"
+            + "|---" * (len(splits) + 2)
+            + "|"
+        )
+        for epsilon, scores, extra in rows:
+            print(f"| {epsilon:g} | " + " | ".join(f"{s:.1f}" for s in scores) + f" | {extra} |")
+    if len(tables) > 1:
+        by_epsilon: dict[float, list[list[float]]] = {}
+        for rows in tables.values():
+            for epsilon, scores, _ in rows:
+                by_epsilon.setdefault(epsilon, []).append(scores)
+        print(f"\n### mean over {len(tables)} families\n\n| epsilon | n | " + " | ".join(splits) + " |")
+        print("|---" * (len(splits) + 2) + "|")
+        for epsilon in sorted(by_epsilon):
+            mean = np.mean(by_epsilon[epsilon], axis=0)
+            print(f"| {epsilon:g} | {len(by_epsilon[epsilon])} | " + " | ".join(f"{s:.1f}" for s in mean) + " |")
+
+
+if __name__ == "__main__":
+    main()
