@@ -2,8 +2,9 @@
 
 Two parameterisations of ``q_phi``, one update:
 
-- out of support (appendix A, eq. 10): :class:`GaussianAdversary`, ``q_phi(z) = N(mu, diag sigma^2)`` over the
-  task model's latent, ``KL(p_train(z) || q_phi(z))`` in closed form with ``p_train = N(0, I)``;
+- out of support (appendix A, eq. 10): :class:`GaussianAdversary`, ``q_phi(z) = N(mu, sigma^2 I)`` (or a
+  per-dim ``sigma``) over the task model's active latent dims, ``KL(p_train(z) || q_phi(z))`` in closed form with
+  ``p_train = N(0, I)``;
 - in support (appendix B, eq. 13): :class:`ReweightingAdversary`, ``q_phi(T_i) = w_i / sum_j w_j`` over the
   ``n`` empirical train tasks (``w = exp(logits)``), ``KL(p_train || q_phi) = -log n - (1/n) sum_i log q_i`` with
   ``p_train`` uniform over them.
@@ -148,7 +149,8 @@ class _PPOAdversary:
 
 
 class GaussianAdversary(_PPOAdversary):
-    """``q_phi(z) = N(mu, diag sigma^2)``, starting at the prior ``N(0, I)`` (KL 0), with its multiplier.
+    """``q_phi(z) = N(mu, diag sigma^2)`` (one shared ``sigma`` with ``config.isotropic``), starting at the prior
+    ``N(0, I)`` (KL 0), with its multiplier.
 
     ``dims`` restricts ``q_phi`` to some latent dims (the task model's active ones): the others keep the prior
     ``N(0, 1)``, so they add nothing to the KL and cancel in the PPO ratio. With ``config.isotropic`` the moved

@@ -2,8 +2,10 @@
 
 ``paper`` is appendix L (Tables 3 and 4): nine epsilons per shift type, 1500 meta-RL iterations per member.
 ``default`` is what a 2-core laptop runs: four OOS epsilons spanning Table 3's range (0, 0.2, 0.4, 0.8; Mid is
-0.4 as in the paper), 150 iterations per member (epsilon = 0 too)
-warm-started from the RL2 policy. The RL2 hyperparameters of a member are its RL2 run's.
+0.4 as in the paper), 150 iterations per member (epsilon = 0 too) warm-started from the RL2 policy. The RL2
+hyperparameters of a member are its RL2 run's. Every budget trains the members with epsilon > 0 on imagined tasks
+only, paid 0/1, with an isotropic ``q_phi`` on the task model's active latent dims (the fields' notes say what was
+measured).
 """
 
 from __future__ import annotations
