@@ -14,11 +14,11 @@ Stages, each reused when a run resumes (``train_family(..., resume=True)``):
    temperature, optimisers; a fresh replay buffer) and trained ``member_iterations`` more, so that every member
    has the same budget. epsilon = 0 (Algorithm 3's step 2, off-policy RL2 on ``p_train``) continues RL2 on the
    real train tasks: the only ``q_phi`` with ``KL(p_train || q_phi) <= 0`` is ``p_train``. Every other member
-   follows Algorithm 3's loop: step 7, recurrent SAC on copies that play real train tasks and copies that play
-   imagined tasks ``z ~ q_phi`` (learned reward, real dynamics), or in support copies that play train tasks
-   drawn from ``q_phi``; step 8, PPO on ``q_phi`` against the member's return plus ``lambda KL``; step 9, the
-   multiplier. Checkpointed every two minutes of work (learner, adversary, traces) and resumable; members train
-   in ``workers`` processes.
+   follows Algorithm 3's loop: step 7, recurrent SAC on copies that play imagined tasks ``z ~ q_phi`` (learned
+   reward paid 0/1 on the real dynamics, or learned dynamics; ``imagined_fraction`` below 1 mixes in copies
+   that play real train tasks), or in support copies that play train tasks drawn from ``q_phi``; step 8, PPO on
+   ``q_phi`` against the member's return plus ``lambda KL``; step 9, the multiplier. Checkpointed every two
+   minutes of work (learner, adversary, traces) and resumable; members train in ``workers`` processes.
 4. ``family.json``, written last: suite, epsilons, per member the KL reached, the lambda and KL traces and
    ``q_phi``; the RL2 run it came from; the budget and the code version.
 """
