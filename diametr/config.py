@@ -21,6 +21,11 @@ __all__ = ["BUDGETS", "IS_EPSILONS", "OOS_EPSILONS", "DiAMetRConfig", "check_eps
 
 BUDGETS = ("smoke", "default", "paper")
 ADVERSARY_DIMS = ("active", "all")
+#: ``imagined_fraction`` where tasks differ in dynamics (WindNav): the dynamics VAE is not accurate enough to train
+#: on alone. Measured on WindNav-OOS (default budget, 3 seeds, five members): with every copy in the learned
+#: dynamics, DiAMetR (Conservative) scored 9.2 on train (RL2 22.0, the oracle 22.2) and (Mid) 17.4; with half of
+#: them (the last stop's default) Conservative's lowest split was 20.3.
+DYNAMICS_IMAGINED_FRACTION = 0.5
 #: Table 3.
 OOS_EPSILONS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
 IS_EPSILONS = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.35, 0.4)
@@ -36,7 +41,8 @@ class DiAMetRConfig:
         imagined_fraction: share of the collecting copies that play imagined tasks (step 7's mix); the rest play
             real train tasks. 1 is Algorithm 3's step 7 out of support (the update is over ``z ~ q_phi`` only,
             whose draws near the prior are the train tasks' model). Measured on PointNav-OOS (seed 0, 150 member
-            iterations, the best member on test-3 / test-4): 33.2 / 24.7 with 1, 27.4 / 11.2 with 0.5.
+            iterations, the best member on test-3 / test-4): 33.2 / 24.7 with 1, 27.4 / 11.2 with 0.5. Suites
+            whose tasks differ in dynamics get :data:`DYNAMICS_IMAGINED_FRACTION` instead.
         binary_imagined_reward: imagined steps of a reward model earn 0/1 (its predicted reward thresholded at
             0.5, the navigation suites' sparse reward) rather than the predicted value; measured in
             ``diametr.imagined.ImaginedNavVectorEnv``.
@@ -112,15 +118,19 @@ def check_epsilons(epsilons) -> tuple[float, ...]:
 
 
 def diametr_config(suite: str, budget: str, **overrides) -> DiAMetRConfig:
-    """The family hyperparameters of ``suite`` at ``budget``; in-support suites use Table 3's IS epsilons."""
+    """The family hyperparameters of ``suite`` at ``budget``; in-support suites use Table 3's IS epsilons, and
+    dynamics-shift suites keep half the copies on real train tasks (:data:`DYNAMICS_IMAGINED_FRACTION`)."""
     import shiftbench
 
     if budget not in BUDGETS:
         raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
     config = _TABLE[budget]
-    if shiftbench.suite(suite).name.endswith("-IS") and budget != "smoke":
+    s = shiftbench.suite(suite)
+    if s.name.endswith("-IS") and budget != "smoke":
         scale = 0.5  # Table 3: the IS epsilons are half the OOS ones
         config = replace(config, epsilons=tuple(e * scale for e in config.epsilons))
+    if s.family.shifts == "dynamics":
+        config = replace(config, imagined_fraction=DYNAMICS_IMAGINED_FRACTION)
     config = replace(config, **overrides)
     check_epsilons(config.epsilons)
     if config.adversary_dims not in ADVERSARY_DIMS:

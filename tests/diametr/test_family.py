@@ -124,6 +124,12 @@ def test_bad_epsilons_are_refused(epsilons, message):
         check_epsilons(epsilons)
 
 
+def test_members_train_on_imagined_tasks_only_except_where_dynamics_differ():
+    assert diametr_config("PointNav-OOS", "default").imagined_fraction == 1.0  # Algorithm 3's step 7
+    assert diametr_config("WindNav-OOS", "default").imagined_fraction == 0.5  # half on real train tasks
+    assert diametr_config("WindNav-OOS", "default", imagined_fraction=0.8).imagined_fraction == 0.8  # an override wins
+
+
 def test_a_bad_adversary_dims_is_refused():
     with pytest.raises(ValueError, match="adversary_dims must be one of active, all, got 'some'"):
         diametr_config("PointNav-OOS", "smoke", adversary_dims="some")
