@@ -186,25 +186,25 @@ class GaussianAdversary(_PPOAdversary):
         self.params = [self.mu, self.log_sigma]
         super().__init__(epsilon, config, lower_epsilon)
 
-    def _sigma(self) -> torch.Tensor:
+    def _log_sigma(self) -> torch.Tensor:
         """``log sigma`` of each moved dim, ``(len(dims),)``."""
         return self.log_sigma.expand(len(self.dims))
 
     def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
         """``n`` latents from ``q_phi``, ``(n, latent_dim)`` float32 (the prior's on the dims it does not move)."""
         z = rng.standard_normal((n, self.latent_dim))
-        mu, sigma = self.mu.detach().numpy(), np.exp(self._sigma().detach().numpy())
+        mu, sigma = self.mu.detach().numpy(), np.exp(self._log_sigma().detach().numpy())
         z[:, self.dims.numpy()] = mu + sigma * z[:, self.dims.numpy()]
         return z.astype(np.float32)
 
     def log_prob(self, z: torch.Tensor) -> torch.Tensor:
         """``log q_phi(z)`` of ``(n, latent_dim)`` latents, ``(n,)``, up to the prior's density on the other dims
         (the same for every ``phi``)."""
-        dist = torch.distributions.Normal(self.mu, self._sigma().exp())
+        dist = torch.distributions.Normal(self.mu, self._log_sigma().exp())
         return dist.log_prob(z[:, self.dims]).sum(-1)
 
     def _kl(self) -> torch.Tensor:
-        return kl_from_prior(self.mu, self._sigma())
+        return kl_from_prior(self.mu, self._log_sigma())
 
     def _check(self, z: torch.Tensor, returns: torch.Tensor) -> None:
         if z.ndim != 2 or z.shape[1] != self.latent_dim or returns.shape != (z.shape[0],):
@@ -220,7 +220,7 @@ class GaussianAdversary(_PPOAdversary):
         dims it does not move), and the moved ``dims``."""
         mu, sigma = np.zeros(self.latent_dim), np.ones(self.latent_dim)
         mu[self.dims.numpy()] = self.mu.detach().numpy()
-        sigma[self.dims.numpy()] = self._sigma().detach().exp().numpy()
+        sigma[self.dims.numpy()] = self._log_sigma().detach().exp().numpy()
         return {"mu": mu.tolist(), "sigma": sigma.tolist(), "dims": self.dims.tolist()}
 
 

@@ -24,7 +24,7 @@ ADVERSARY_DIMS = ("active", "all")
 #: ``imagined_fraction`` where tasks differ in dynamics (WindNav): the dynamics VAE is not accurate enough to train
 #: on alone. Measured on WindNav-OOS (default budget, 3 seeds, five members): with every copy in the learned
 #: dynamics, DiAMetR (Conservative) scored 9.2 on train (RL2 22.0, the oracle 22.2) and (Mid) 17.4; with half of
-#: them (the last stop's default) Conservative's lowest split was 20.3.
+#: them, 22.1 and 22.0 (Conservative's lowest split: 20.5, test-4).
 DYNAMICS_IMAGINED_FRACTION = 0.5
 #: Table 3.
 OOS_EPSILONS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
