@@ -128,7 +128,7 @@ def diametr_config(suite: str, budget: str, **overrides) -> DiAMetRConfig:
         raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
     config = _TABLE[budget]
     s = shiftbench.suite(suite)
-    if s.name.endswith("-IS") and budget != "smoke":
+    if s.support == "IS" and budget != "smoke":
         scale = 0.5  # Table 3: the IS epsilons are half the OOS ones
         config = replace(config, epsilons=tuple(e * scale for e in config.epsilons))
     if s.family.shifts == "dynamics":
