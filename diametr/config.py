@@ -60,6 +60,15 @@ class DiAMetRConfig:
         rs_beta: Adapt-RS's threshold on ``log q^{i-1}(z)`` (appendix I: -45).
         n_train_tasks: in support, the empirical train tasks that ``q_phi`` reweights (appendix B; 200).
         adversary: q_phi and lambda (Table 4).
+        snapshots: a member keeps the best of its policies after the last ``snapshots`` iterations (1: the last),
+            each scored, deterministic, on the same ``snapshot_tasks`` fresh meta-episodes of the member's own
+            training distribution (the real train split for epsilon = 0, ``q_phi`` otherwise), as sb3's
+            ``EvalCallback`` keeps a best model; not in the paper. Measured on PointNav-OOS: a member's last
+            update can land in a trough recurrent SAC climbs out of (seed 0's epsilon = 0 member, 180 iterations:
+            policy entropy -1.9 to -4.15 in the last iteration, score 26.1 on train against 55.4 and 56.6 for the
+            other seeds' epsilon = 0 members; collection scores 53.8, 26.3, 13.2, 30.2, 45.4 over iterations
+            180-184 when trained on).
+        snapshot_tasks: meta-episodes each snapshot plays.
         workers: member trainings run side by side in this many processes.
     """
 
@@ -79,6 +88,8 @@ class DiAMetRConfig:
     rs_beta: float = -45.0
     adversary_dims: str = "active"
     adversary: AdversaryConfig = field(default_factory=AdversaryConfig)
+    snapshots: int = 10
+    snapshot_tasks: int = 200
     workers: int = 2
 
 
@@ -92,6 +103,8 @@ _TABLE = {
         dataset_episodes=64,
         n_train_tasks=16,
         adversary=AdversaryConfig(iterations=1, trajectories=4, epochs=2),
+        snapshots=2,
+        snapshot_tasks=4,
         workers=1,
     ),
     "default": DiAMetRConfig(epsilons=(0.0, 0.2, 0.4, 0.6, 0.8), member_iterations=180),
@@ -135,6 +148,10 @@ def diametr_config(suite: str, budget: str, **overrides) -> DiAMetRConfig:
         config = replace(config, imagined_fraction=DYNAMICS_IMAGINED_FRACTION)
     config = replace(config, **overrides)
     check_epsilons(config.epsilons)
+    for name in ("snapshots", "snapshot_tasks"):
+        value = getattr(config, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
     if config.adversary_dims not in ADVERSARY_DIMS:
         raise ValueError(f"adversary_dims must be one of {', '.join(ADVERSARY_DIMS)}, got {config.adversary_dims!r}")
     return config

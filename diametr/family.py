@@ -17,10 +17,11 @@ Stages, each reused when a run resumes (``train_family(..., resume=True)``):
    follows Algorithm 3's loop: step 7, recurrent SAC on copies that play imagined tasks ``z ~ q_phi`` (learned
    reward paid 0/1 on the real dynamics, or learned dynamics; ``imagined_fraction`` below 1 mixes in copies
    that play real train tasks), or in support copies that play train tasks drawn from ``q_phi``; step 8, PPO on
-   ``q_phi`` against the member's return plus ``lambda KL``; step 9, the multiplier. Checkpointed every two
-   minutes of work (learner, adversary, traces) and resumable; members train in ``workers`` processes.
-4. ``family.json``, written last: suite, epsilons, per member the KL reached, the lambda and KL traces and
-   ``q_phi``; the RL2 run it came from; the budget and the code version.
+   ``q_phi`` against the member's return plus ``lambda KL``; step 9, the multiplier. The member kept is the best
+   of its last ``snapshots`` policies on fresh tasks of its own training distribution. Checkpointed every two
+   minutes of work (learner, adversary, traces, snapshots) and resumable; members train in ``workers`` processes.
+4. ``family.json``, written last: suite, epsilons, per member the KL reached, the lambda and KL traces,
+   ``q_phi`` and the snapshot kept; the RL2 run it came from; the budget and the code version.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import time
 from collections.abc import Sequence
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -216,11 +218,10 @@ def train_task_model(
 
 
 # -------------------------------------------------------------------------------------------- 3. members
-def _imagined_returns(env, actor: RecurrentActor) -> tuple[np.ndarray, np.ndarray]:
-    """One meta-episode per copy of ``env`` (every copy drawing from ``q_phi``) with the deterministic policy:
-    the draws (latents or task indices) and the scores."""
+def _scores(env, actor: RecurrentActor, seed: int | None = None) -> np.ndarray:
+    """One meta-episode per copy of ``env`` with the deterministic policy: the scores (eq. 14), ``(num_envs,)``."""
     agent = RL2Agent(actor, deterministic=True)
-    obs, _ = env.reset()
+    obs, _ = env.reset(seed=seed)
     agent.reset(env.num_envs)
     scores, done = np.zeros(env.num_envs), np.zeros(env.num_envs, dtype=bool)
     while not done.all():
@@ -228,7 +229,69 @@ def _imagined_returns(env, actor: RecurrentActor) -> tuple[np.ndarray, np.ndarra
         finished = (terminated | truncated) & ~done
         scores[finished] = info["score"][finished]
         done |= finished
+    return scores
+
+
+def _imagined_returns(env, actor: RecurrentActor) -> tuple[np.ndarray, np.ndarray]:
+    """One meta-episode per copy of ``env`` (every copy drawing from ``q_phi``) with the deterministic policy:
+    the draws (latents or task indices) and the scores."""
+    scores = _scores(env, actor)
     return env.draws.copy(), scores
+
+
+def _selection_env(job: dict[str, Any], config: DiAMetRConfig, sampler, model, train_tasks, seed: int):
+    """``config.snapshot_tasks`` copies playing the member's own training distribution, for
+    :func:`_keep_best_snapshot`: the real train split (epsilon = 0), train tasks drawn from the final ``q_phi``
+    (in support), or the mix of imagined tasks ``z ~ q_phi`` (through Adapt-RS's sampler where it trains on
+    one) and real train tasks that step 7 trains on (out of support)."""
+    n = config.snapshot_tasks
+    if sampler is None:
+        return gym.make_vec(
+            shiftbench.suite(job["suite"]).env_id, num_envs=n, vectorization_mode="vector_entry_point", split="train"
+        )
+    if job["in_support"]:
+        return make_reweighted_envs(job["suite"], n, train_tasks, sampler, seed=seed)
+    return make_imagined_envs(
+        job["suite"],
+        n,
+        model,
+        sampler,
+        config.imagined_fraction,
+        seed=seed,
+        binary_reward=config.binary_imagined_reward,
+    )
+
+
+def _keep_best_snapshot(
+    actor: RecurrentActor, snapshots: list[tuple[int, dict]], make_env, seed: int
+) -> dict[str, Any]:
+    """Load into ``actor`` the snapshot of largest mean score on one fixed set of meta-episodes.
+
+    Every snapshot plays the same tasks (a fresh env from ``make_env()``, reset with ``seed``), so the scores are
+    paired; ties go to the later iteration. With one snapshot nothing is played.
+
+    Args:
+        snapshots: ``(iteration, actor state_dict)`` of the last iterations, oldest first.
+
+    Returns:
+        ``{"iterations", "scores" (mean per snapshot; empty when nothing was played), "kept", "tasks"}``.
+    """
+    if len(snapshots) == 1:
+        actor.load_state_dict(snapshots[0][1])
+        return {"iterations": [snapshots[0][0]], "scores": [], "kept": snapshots[0][0], "tasks": 0}
+    means, tasks = [], 0
+    for _, state in snapshots:
+        actor.load_state_dict(state)
+        env = make_env()
+        try:
+            scores = _scores(env, actor, seed=seed)
+        finally:
+            env.close()
+        means.append(float(scores.mean()))
+        tasks = len(scores)
+    best = len(means) - 1 - int(np.argmax(means[::-1]))  # the latest of the best
+    actor.load_state_dict(snapshots[best][1])
+    return {"iterations": [i for i, _ in snapshots], "scores": means, "kept": snapshots[best][0], "tasks": tasks}
 
 
 def _load_task_model(family_dir: pathlib.Path) -> tuple[torch.nn.Module, dict[str, Any]]:
@@ -243,6 +306,9 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
     """Algorithm 3, steps 5-9, for one epsilon (runs in a worker process); returns the member's summary.
 
     epsilon = 0 has no adversary: it is RL2 (step 2) continued on the real train tasks for the members' budget.
+    The member saved (``actor.pt``) is the best of the policies after its last ``config.snapshots`` iterations,
+    each scored on the same ``config.snapshot_tasks`` fresh meta-episodes of the member's own training
+    distribution (:func:`_selection_env`): recurrent SAC can end in a trough it would climb out of.
     """
     family_dir, epsilon = pathlib.Path(job["family_dir"]), job["epsilon"]
     config: DiAMetRConfig = job["config"]
@@ -255,7 +321,7 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
     rejection = job["rejection_sampling"] and epsilon > 0  # appendix I's sampler and second multiplier
 
     learner = RecurrentSAC(job["suite"], sac, seed=seed)
-    adversary = None
+    adversary = model = train_tasks = None
     if epsilon == 0:
         pass  # KL(p_train || q_phi) <= 0 leaves q_phi = p_train: the real train tasks, nothing to learn
     elif job["in_support"]:
@@ -272,12 +338,13 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
     if rejection:
         trace.update({"lambda_lower": [], "acceptance": []})
     iteration = 0
+    snapshots: list[tuple[int, dict]] = []  # (iteration, actor state) of the last config.snapshots iterations
     if checkpoint.exists():
         state = torch.load(checkpoint, weights_only=False)
         learner.load_state_dict(state["learner"])
         if adversary is not None:
             adversary.load_state_dict(state["adversary"])
-        trace, iteration = state["trace"], state["iteration"]
+        trace, iteration, snapshots = state["trace"], state["iteration"], state["snapshots"]
     else:  # step 5: warm start from the RL2 policy (networks, temperature, optimisers; a fresh buffer)
         from baselines.rl2.train import CHECKPOINTS
 
@@ -287,14 +354,13 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         with torch.no_grad():
             learner.log_alpha.copy_(rl2["log_alpha"])
         learner.iteration = sac.warmup_iterations  # no random warm-up: the policy is already trained
-    probe = None
+    probe = sampler = None
     if adversary is None:
         imagined = np.zeros(sac.num_envs, dtype=bool)  # the learner's own envs: the real train split
     elif job["in_support"]:  # eq. 13: every copy plays train tasks drawn from q_phi
         learner.envs.close()
-        learner.envs = make_reweighted_envs(
-            job["suite"], sac.num_envs, train_tasks, adversary.sample, seed=seed + iteration
-        )
+        sampler = adversary.sample
+        learner.envs = make_reweighted_envs(job["suite"], sac.num_envs, train_tasks, sampler, seed=seed + iteration)
         probe = make_reweighted_envs(
             job["suite"], config.adversary.trajectories, train_tasks, adversary.sample, seed=seed + 7919 + iteration
         )
@@ -340,6 +406,8 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
             trace["lambda"].append(adversary.lam)
             trace["imagined_return"].append(float(returns.mean()))
         iteration += 1
+        if iteration > config.member_iterations - config.snapshots:
+            snapshots.append((iteration, {k: v.clone() for k, v in learner.actor.state_dict().items()}))
         trace["train_return"].append(logs["rollout/score"])
         if rejection:
             trace["lambda_lower"].append(adversary.lam_lower)
@@ -355,6 +423,7 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
                 "adversary": None if adversary is None else adversary.state_dict(),
                 "trace": trace,
                 "iteration": iteration,
+                "snapshots": snapshots,
             }
             _save_torch(checkpoint, state)
             last_save = time.perf_counter()
@@ -362,6 +431,11 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
     learner.envs.close()
     if probe is not None:
         probe.close()
+
+    def make_env():
+        return _selection_env(job, config, sampler, model, train_tasks, seed + 104_729)
+
+    kept = _keep_best_snapshot(learner.actor, snapshots, make_env, seed + 104_729)
     _save_torch(out / "actor.pt", {"actor": learner.actor.state_dict(), "epsilon": epsilon})
     summary = {
         "epsilon": epsilon,
@@ -370,6 +444,7 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         "lambda": None if adversary is None else adversary.lam,
         "q_phi": None if adversary is None else adversary.summary(),  # None: p_train itself
         "trace": trace,
+        "snapshots": kept,
         "wall_s": time.perf_counter() - started,  # of this session (a resumed member: since it resumed)
     }
     atomic_write(out / "member.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
@@ -588,6 +663,7 @@ class FamilyBuild:
                     "lambda": m["lambda"],
                     "iterations": m["iterations"],
                     "q_phi": m["q_phi"],
+                    "snapshots": m["snapshots"],
                     "path": str(member_dir(pathlib.Path("."), m["epsilon"]) / "actor.pt"),
                 }
                 for m in members

@@ -250,3 +250,70 @@ def test_adapt_rs_trains_members_one_after_another_with_the_previous_q_phi(rl2_r
     assert FamilyAgent(load_family(out), "conservative").method == "diametr-conservative-rs"
     with pytest.raises(FamilyError, match="Adapt-RS .* not PointNav-IS"):
         FamilyBuild("PointNav-IS", rl2_run, tmp_path / "x", "smoke", rejection_sampling=True)
+
+
+def test_a_member_keeps_its_best_snapshot_on_its_own_training_distribution(family_dir):
+    """The member saved is the best of its last ``snapshots`` policies, all scored on the same fresh tasks."""
+    snapshots = diametr_config("PointNav-OOS", "smoke").snapshots
+    iterations = diametr_config("PointNav-OOS", "smoke").member_iterations
+    for epsilon in (0.0, 0.4):
+        member = json.loads((member_dir(family_dir, epsilon) / "member.json").read_text())
+        kept = member["snapshots"]
+        assert kept["iterations"] == list(range(iterations - snapshots + 1, iterations + 1))
+        assert (
+            len(kept["scores"]) == snapshots and kept["tasks"] == diametr_config("PointNav-OOS", "smoke").snapshot_tasks
+        )
+        best = max(kept["scores"])
+        assert kept["kept"] == max(i for i, s in zip(kept["iterations"], kept["scores"], strict=True) if s == best)
+        saved = torch.load(member_dir(family_dir, epsilon) / "checkpoint.pt", weights_only=False)["snapshots"]
+        actor = torch.load(member_dir(family_dir, epsilon) / "actor.pt", weights_only=False)["actor"]
+        (state,) = [s for i, s in saved if i == kept["kept"]]
+        assert all(torch.equal(actor[k], state[k]) for k in actor)  # actor.pt is that snapshot
+    meta = json.loads((family_dir / "family.json").read_text())
+    assert meta["members"][1]["snapshots"] == member["snapshots"]
+
+
+def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl2_run):
+    import gymnasium as gym
+
+    import shiftbench
+    from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
+    from baselines.rl2.train import CHECKPOINTS, load_run
+    from diametr.family import _keep_best_snapshot, _scores
+
+    learner = torch.load(rl2_run / CHECKPOINTS["sac"], weights_only=False)
+
+    run = load_run(rl2_run, "PointNav-OOS")
+    sac = SACConfig(**{**run["sac"], "layers": tuple(run["sac"]["layers"])})
+    actor = RecurrentSAC("PointNav-OOS", sac, seed=0).actor
+    trained = learner["actor"]
+    generator = torch.Generator().manual_seed(0)
+    noisy = {k: v + 3 * torch.randn(v.shape, generator=generator) for k, v in trained.items()}
+
+    def make_env():
+        return gym.make_vec(
+            shiftbench.suite("PointNav-OOS").env_id, num_envs=6, vectorization_mode="vector_entry_point", split="train"
+        )
+
+    means = []
+    for state in (noisy, trained):
+        actor.load_state_dict(state)
+        first, second = _scores(make_env(), actor, seed=5), _scores(make_env(), actor, seed=5)
+        assert np.array_equal(first, second)  # the same tasks for every snapshot
+        means.append(float(first.mean()))
+    kept = _keep_best_snapshot(actor, [(7, noisy), (8, trained)], make_env, seed=5)
+    assert kept["scores"] == means and kept["kept"] == (7 if means[0] > means[1] else 8)
+    best = noisy if kept["kept"] == 7 else trained
+    assert all(torch.equal(actor.state_dict()[k], best[k]) for k in best)
+    tie = _keep_best_snapshot(actor, [(3, trained), (4, trained)], make_env, seed=5)
+    assert tie["kept"] == 4 and tie["scores"][0] == tie["scores"][1]
+    alone = _keep_best_snapshot(actor, [(9, noisy)], make_env, seed=5)
+    assert alone == {"iterations": [9], "scores": [], "kept": 9, "tasks": 0}  # nothing to compare: not played
+    assert all(torch.equal(actor.state_dict()[k], noisy[k]) for k in noisy)
+
+
+@pytest.mark.parametrize("name", ["snapshots", "snapshot_tasks"])
+@pytest.mark.parametrize("value", [0, -1, 2.5, True])
+def test_a_bad_snapshot_setting_is_refused(name, value):
+    with pytest.raises(ValueError, match=f"{name} must be an integer >= 1, got {value!r}"):
+        diametr_config("PointNav-OOS", "smoke", **{name: value})
