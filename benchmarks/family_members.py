@@ -8,6 +8,11 @@ chooses between, and whether the members trade train performance for robustness,
 reached, and for a reward model (appendix A.1) the radius quantiles of the targets ``r^h_omega(z)`` decoded from
 4,000 draws ``z ~ q_phi``, with the share that falls on PointNav-OOS's test rings (radius 0.5 to 0.7) and beyond.
 With several directories, a last table gives the mean over them.
+
+``--thompson R`` adds, per split, the epsilon that Thompson sampling settles on when it is run ``R`` times with
+the appendix's budget (10 x 25 meta-episodes) over these members, each pull's score drawn (with replacement) from
+the chosen member's held-out scores: what the selection would choose in expectation over its own randomness,
+where ``shiftbench reproduce`` runs it once per seed (Fig. 19).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import torch
 import shiftbench
 from baselines.agent import run_heldout
 from diametr.family import TASK_MODEL, _load_task_model, load_family
+from diametr.selection import ThompsonSampling, run_selection
 
 RING = (0.5, 0.7)  # the radii of PointNav-OOS's test-1..4 targets (ENVIRONMENTS.md)
 
@@ -36,14 +42,26 @@ def target_radii(model, q_phi: dict, n: int = 4000, seed: int = 0) -> np.ndarray
     return np.linalg.norm(goals[:, :2], axis=1)
 
 
-def member_rows(directory: pathlib.Path) -> tuple[list[str], list[tuple[float, list[float], str]]]:
+def settled_epsilons(epsilons: list[float], scores: list[np.ndarray], repeats: int, seed: int = 0) -> np.ndarray:
+    """The epsilon Thompson sampling settles on in each of ``repeats`` selections (appendix C, 10 x 25 pulls), a
+    pull of member ``i`` scoring a draw from ``scores[i]`` (its held-out scores); ``(repeats,)``."""
+    rng = np.random.default_rng(seed)
+
+    def pull(arms: np.ndarray) -> np.ndarray:
+        return np.array([rng.choice(scores[a]) for a in arms])
+
+    chosen = [run_selection(ThompsonSampling(len(epsilons), seed=seed + r), pull).chosen for r in range(repeats)]
+    return np.asarray(epsilons)[chosen]
+
+
+def member_rows(directory: pathlib.Path) -> tuple[list[str], list[tuple[float, list[np.ndarray], str]]]:
     family = load_family(directory)
     splits = list(shiftbench.suite(family.suite).split_names)
     model = _load_task_model(directory)[0] if (directory / TASK_MODEL).is_file() else None
     prior = {"mu": [0.0] * getattr(model, "latent_dim", 0), "sigma": [1.0] * getattr(model, "latent_dim", 0)}
     rows = []
     for epsilon, agent, member in zip(family.epsilons, family.agents, family.meta["members"], strict=True):
-        scores = [float(run_heldout(agent, family.suite, split).scores.mean()) for split in splits]
+        scores = [run_heldout(agent, family.suite, split).scores for split in splits]
         radii = None if model is None else target_radii(model, member["q_phi"] or prior)
         extra = f"KL {member['kl']:.2f}"
         if radii is not None:
@@ -58,9 +76,14 @@ def member_rows(directory: pathlib.Path) -> tuple[list[str], list[tuple[float, l
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("families", nargs="+", type=pathlib.Path, help="family directories")
+    parser.add_argument(
+        "--thompson", type=int, default=0, metavar="R", help="also run Thompson sampling R times per split"
+    )
     args = parser.parse_args()
+    if args.thompson < 0:
+        parser.error(f"--thompson must be >= 0, got {args.thompson}")
     torch.set_num_threads(1)
-    tables = {}
+    tables, settled = {}, {}
     for directory in args.families:
         splits, rows = member_rows(directory)
         tables[directory] = rows
@@ -72,17 +95,31 @@ def main() -> None:
             + "|"
         )
         for epsilon, scores, extra in rows:
-            print(f"| {epsilon:g} | " + " | ".join(f"{s:.1f}" for s in scores) + f" | {extra} |")
+            print(f"| {epsilon:g} | " + " | ".join(f"{s.mean():.1f}" for s in scores) + f" | {extra} |")
+        if args.thompson:
+            epsilons = [row[0] for row in rows]
+            settled[directory] = [
+                settled_epsilons(epsilons, [row[1][j] for row in rows], args.thompson) for j in range(len(splits))
+            ]
+            print(f"| Thompson settles on (mean of {args.thompson}) | ", end="")
+            print(" | ".join(f"{e.mean():.2f}" for e in settled[directory]) + " | |")
     if len(tables) > 1:
         by_epsilon: dict[float, list[list[float]]] = {}
         for rows in tables.values():
             for epsilon, scores, _ in rows:
-                by_epsilon.setdefault(epsilon, []).append(scores)
+                by_epsilon.setdefault(epsilon, []).append([float(s.mean()) for s in scores])
         print(f"\n### mean over {len(tables)} families\n\n| epsilon | n | " + " | ".join(splits) + " |")
         print("|---" * (len(splits) + 2) + "|")
         for epsilon in sorted(by_epsilon):
             mean = np.mean(by_epsilon[epsilon], axis=0)
             print(f"| {epsilon:g} | {len(by_epsilon[epsilon])} | " + " | ".join(f"{s:.1f}" for s in mean) + " |")
+        if settled:
+            mean = np.mean([[e.mean() for e in per_split] for per_split in settled.values()], axis=0)
+            print(
+                f"| Thompson settles on | {len(settled)} x {args.thompson} | "
+                + " | ".join(f"{e:.2f}" for e in mean)
+                + " |"
+            )
 
 
 if __name__ == "__main__":

@@ -476,6 +476,7 @@ def train_family(
     checkpoint_every_s: float = 120.0,
     progress: bool = True,
     rejection_sampling: bool = False,
+    reuse_from: str | os.PathLike | None = None,
     **overrides,
 ) -> pathlib.Path:
     """Train the DiAMetR family of ``suite`` from a finished RL2 (recurrent-SAC) run into ``out``.
@@ -489,13 +490,25 @@ def train_family(
         rejection_sampling: the Adapt-RS variant (appendix I, out of support only): members of different
             support, trained one after another, each on latents its predecessor's ``q_phi`` gives log density
             ``<= rs_beta`` and with ``KL`` between the previous epsilon and its own.
+        reuse_from: a family of the same RL2 run and settings but another task model (or Adapt-RS): its
+            finished epsilon = 0 member is copied rather than trained again (:meth:`FamilyBuild.prepare`).
         **overrides: fields of :class:`DiAMetRConfig` (e.g. ``epsilons``).
 
     Returns:
         The path of ``family.json``.
     """
     build = FamilyBuild(
-        suite, rl2_run, out, budget, seed, task_model, resume, checkpoint_every_s, rejection_sampling, **overrides
+        suite,
+        rl2_run,
+        out,
+        budget,
+        seed,
+        task_model,
+        resume,
+        checkpoint_every_s,
+        rejection_sampling,
+        reuse_from,
+        **overrides,
     )
     jobs = build.prepare()
     start = time.perf_counter()
@@ -522,6 +535,7 @@ class FamilyBuild:
         resume: bool = False,
         checkpoint_every_s: float = 120.0,
         rejection_sampling: bool = False,
+        reuse_from: str | os.PathLike | None = None,
         **overrides,
     ) -> None:
         from baselines.rl2.train import load_learner, load_run
@@ -539,6 +553,7 @@ class FamilyBuild:
         self.config = diametr_config(name, budget, **overrides)
         self.task_model, self.resume, self.checkpoint_every_s = task_model, resume, checkpoint_every_s
         self._issued: set[float] = set()
+        self.reuse_from = None if reuse_from is None else pathlib.Path(reuse_from)
         self.seed = self.rl2["seed"] if seed is None else seed
         self.meta = {
             "suite": name,
@@ -576,8 +591,32 @@ class FamilyBuild:
                 atomic_write(out / TRAIN_TASKS, lambda f: np.save(f, np.asarray(tasks, dtype=np.float64)))
         else:
             self._task_model()
-
+        if self.reuse_from is not None:
+            self._reuse_zero_member(self.reuse_from)
         return self.ready_jobs()
+
+    def _reuse_zero_member(self, source: pathlib.Path) -> None:
+        """Copy ``source``'s finished epsilon = 0 member instead of training it again, where ``source`` is a family
+        of the same RL2 run, seed, budget and config (another task model, or Adapt-RS): that member never sees a
+        task model or an adversary, so its training is the same. Its ``member.json`` says where it came from."""
+        import shutil
+
+        if 0.0 not in self.config.epsilons or _finished_member(self.out, 0.0) is not None:
+            return
+        if _finished_member(source, 0.0) is None or not (source / "run.json").is_file():
+            return
+        variant = ("task_model", "rejection_sampling")
+        theirs = {k: v for k, v in json.loads((source / "run.json").read_text()).items() if k not in variant}
+        if theirs != {k: v for k, v in json.loads(json.dumps(self.meta)).items() if k not in variant}:
+            return
+        dest = member_dir(self.out, 0.0)
+        copying = dest.with_name(dest.name + ".copying")
+        shutil.rmtree(copying, ignore_errors=True)
+        shutil.copytree(member_dir(source, 0.0), copying)
+        summary = {**json.loads((copying / "member.json").read_text()), "copied_from": str(source.resolve())}
+        atomic_write(copying / "member.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
+        shutil.rmtree(dest, ignore_errors=True)  # a start of our own on the same training, if any
+        copying.rename(dest)
 
     def ready_jobs(self) -> list[dict[str, Any]]:
         """The member jobs (for :func:`train_member`) not finished, not handed out before, and ready: every one

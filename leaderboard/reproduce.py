@@ -201,6 +201,8 @@ def reproduce(
                         "task_model": task_model,
                         "resume": (families[seed] / "run.json").is_file(),
                         "rejection_sampling": rejection_sampling,
+                        # a variant copies the structured family's epsilon = 0 member: the same training
+                        "reuse_from": str(runs / f"diametr-{s.name}-seed{seed}") if tag else None,
                     }
                     bar.total += 1
                     submit("family", seed, f"diametr{tag}_task_model_seed{seed}", _family_stage, family_args[seed])

@@ -317,3 +317,29 @@ def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl
 def test_a_bad_snapshot_setting_is_refused(name, value):
     with pytest.raises(ValueError, match=f"{name} must be an integer >= 1, got {value!r}"):
         diametr_config("PointNav-OOS", "smoke", **{name: value})
+
+
+def test_a_variant_copies_the_epsilon_0_member_of_a_family_with_the_same_settings(rl2_run, family_dir, tmp_path):
+    """The vanilla-VAE ablation's epsilon = 0 member trains exactly as the structured family's: it is copied."""
+    out = tmp_path / "vanilla"
+    train_family(
+        "PointNav-OOS", rl2_run, out, budget="smoke", task_model="vanilla", reuse_from=family_dir, progress=False
+    )
+    zero = json.loads((member_dir(out, 0.0) / "member.json").read_text())
+    assert zero["copied_from"] == str(family_dir.resolve())
+    assert (member_dir(out, 0.0) / "actor.pt").read_bytes() == (member_dir(family_dir, 0.0) / "actor.pt").read_bytes()
+    assert "copied_from" not in json.loads((member_dir(out, 0.4) / "member.json").read_text())  # trained here
+    assert len(load_family(out)) == 2
+    # other settings (here another member budget): trained, not copied
+    other = tmp_path / "other"
+    train_family(
+        "PointNav-OOS",
+        rl2_run,
+        other,
+        budget="smoke",
+        task_model="vanilla",
+        reuse_from=family_dir,
+        progress=False,
+        member_iterations=1,
+    )
+    assert "copied_from" not in json.loads((member_dir(other, 0.0) / "member.json").read_text())

@@ -35,6 +35,7 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
 
     # a variant next to it reuses the RL2 run and adds its own rows: Adapt-RS, members one after another
     rl2 = out / "runs" / "rl2-sac-PointNav-OOS-seed0"
+    family_dir = out / "runs" / "diametr-PointNav-OOS-seed0"
     stamp = (rl2 / "checkpoints" / "latest.pt").stat().st_mtime_ns
     reproduce(
         "PointNav-OOS", out, budget="smoke", seeds=[0], workers=2, reps=50, progress=False, rejection_sampling=True
@@ -44,7 +45,13 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     assert {"diametr-adapt-rs", "diametr-mid-rs", "diametr-conservative-rs"} <= methods and "rl2-sac" in methods
     family = json.loads((out / "runs" / "diametr-rs-PointNav-OOS-seed0" / "family.json").read_text())
     assert family["rejection_sampling"] and family["members"][1]["iterations"] > 0
-    assert "diametr-rs_member_seed0_eps0.4" in json.loads((out / "reproduce-rs.json").read_text())
+    rs_timings = json.loads((out / "reproduce-rs.json").read_text())
+    assert "diametr-rs_member_seed0_eps0.4" in rs_timings
+    # its epsilon = 0 member is the structured family's, copied: it never sees a task model or an adversary
+    assert "diametr-rs_member_seed0_eps0" not in rs_timings
+    zero = out / "runs" / "diametr-rs-PointNav-OOS-seed0" / "members" / "eps-0"
+    assert json.loads((zero / "member.json").read_text())["copied_from"] == str(family_dir.resolve())
+    assert (zero / "actor.pt").read_bytes() == (family_dir / "members" / "eps-0" / "actor.pt").read_bytes()
 
 
 def test_reproduce_refuses_bad_seeds(capsys):
