@@ -4,7 +4,8 @@
 ``default`` is what a 2-core laptop runs: five OOS epsilons spanning Table 3's range (0, 0.2, 0.4, 0.6, 0.8; Mid
 is 0.4 as in the paper), 180 iterations per member (epsilon = 0 too) warm-started from the RL2 policy. Measured on
 PointNav-OOS, 3 seeds, one clean ``shiftbench reproduce`` each: DiAMetR (Adapt) / RL2 on test-3 1.49x with 150
-iterations (34.3 min), 1.69x with 180 (37.4 min); the reproduce's 45 minutes are what bound it. The RL2
+iterations (34.3 min), 1.69x with 180 (37.4 min), 1.86x with 180 and the best of the last 10 snapshots kept
+(41.1 min on a machine 19% slower); the reproduce's 45 minutes are what bound it. The RL2
 hyperparameters of a member are its RL2 run's. Every budget trains the members with epsilon > 0 on imagined tasks
 only, paid 0/1, with an isotropic ``q_phi`` on the task model's active latent dims (the fields' notes say what was
 measured).
