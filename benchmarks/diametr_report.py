@@ -4,7 +4,8 @@
 
 Prints, per suite in ``OUT/results``: each DiAMetR method's mean score over seeds divided by RL2's per split
 (the ``>= 1.5x`` and ``within 10%`` bars); the epsilon Thompson sampling chose per split and seed (Fig. 19);
-per family in ``OUT/runs``, each member's KL reached and final lambda; and the stage wall times of
+per family in ``OUT/runs``, each member's KL reached (and its mean over the member's last 100 iterations: the
+multiplier makes the KL oscillate around epsilon), its final lambda and the snapshot kept; and the stage wall times of
 ``OUT/reproduce*.json`` summed by kind (RL2, task model, members, scoring).
 """
 
@@ -60,7 +61,11 @@ def families(runs: pathlib.Path) -> None:
         cells = []
         for m in meta["members"]:
             lam = f" lambda {m['lambda']:.2f}" if m["lambda"] is not None else ""
-            cells.append(f"eps {m['epsilon']:g}: KL {m['kl']:.3f}{lam}")
+            member = json.loads((path.parent / pathlib.Path(m["path"]).parent / "member.json").read_text())
+            kls = member["trace"].get("kl", [])[-100:]
+            recent = f" (last 100 mean {sum(kls) / len(kls):.2f})" if kls else ""
+            kept = f", kept iteration {m['snapshots']['kept']}" if "snapshots" in m else ""
+            cells.append(f"eps {m['epsilon']:g}: KL {m['kl']:.3f}{recent}{lam}{kept}")
         members = ", ".join(cells)
         print(f"{path.parent.name} ({meta['task_model']}): {members}")
 
