@@ -149,7 +149,7 @@ def diametr_config(suite: str, budget: str, **overrides) -> DiAMetRConfig:
         config = replace(config, imagined_fraction=DYNAMICS_IMAGINED_FRACTION)
     config = replace(config, **overrides)
     check_epsilons(config.epsilons)
-    for name in ("snapshots", "snapshot_tasks"):
+    for name in ("member_iterations", "snapshots", "snapshot_tasks"):
         value = getattr(config, name)
         if isinstance(value, bool) or not isinstance(value, int) or value < 1:
             raise ValueError(f"{name} must be an integer >= 1, got {value!r}")

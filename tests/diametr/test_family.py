@@ -312,9 +312,9 @@ def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl
     assert all(torch.equal(actor.state_dict()[k], noisy[k]) for k in noisy)
 
 
-@pytest.mark.parametrize("name", ["snapshots", "snapshot_tasks"])
+@pytest.mark.parametrize("name", ["member_iterations", "snapshots", "snapshot_tasks"])
 @pytest.mark.parametrize("value", [0, -1, 2.5, True])
-def test_a_bad_snapshot_setting_is_refused(name, value):
+def test_a_bad_member_budget_or_snapshot_setting_is_refused(name, value):
     with pytest.raises(ValueError, match=f"{name} must be an integer >= 1, got {value!r}"):
         diametr_config("PointNav-OOS", "smoke", **{name: value})
 
