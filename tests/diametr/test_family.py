@@ -281,12 +281,11 @@ def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl
     from baselines.rl2.train import CHECKPOINTS, load_run
     from diametr.family import _keep_best_snapshot, _scores
 
-    learner = torch.load(rl2_run / CHECKPOINTS["sac"], weights_only=False)
-
+    checkpoint = torch.load(rl2_run / CHECKPOINTS["sac"], weights_only=False)
     run = load_run(rl2_run, "PointNav-OOS")
     sac = SACConfig(**{**run["sac"], "layers": tuple(run["sac"]["layers"])})
     actor = RecurrentSAC("PointNav-OOS", sac, seed=0).actor
-    trained = learner["actor"]
+    trained = checkpoint["actor"]
     generator = torch.Generator().manual_seed(0)
     noisy = {k: v + 3 * torch.randn(v.shape, generator=generator) for k, v in trained.items()}
 
@@ -298,7 +297,10 @@ def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl
     means = []
     for state in (noisy, trained):
         actor.load_state_dict(state)
-        first, second = _scores(make_env(), actor, seed=5), _scores(make_env(), actor, seed=5)
+        envs = make_env(), make_env()
+        first, second = (_scores(env, actor, seed=5) for env in envs)
+        for env in envs:
+            env.close()
         assert np.array_equal(first, second)  # the same tasks for every snapshot
         means.append(float(first.mean()))
     kept = _keep_best_snapshot(actor, [(7, noisy), (8, trained)], make_env, seed=5)
