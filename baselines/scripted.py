@@ -7,6 +7,8 @@ comes, and goes straight back there in the next inner episodes. It is what a met
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from baselines.agent import Agent
@@ -18,17 +20,25 @@ __all__ = ["Oracle", "ScriptedSearcher"]
 class ScriptedSearcher(Agent):
     """Circle search for PointNav-like meta-episodes (observation ``[x, y, prev_action (2), prev_reward, flag]``).
 
-    Each inner episode: head out along +x to ``radius``, then circle the origin at ``radius`` until a reward
-    comes, then stay. Once a reward has been found, later inner episodes go straight to where it came.
-    A circle of radius 0.3 (about 22 steps) covers PointNav's train disc (targets within 0.5, goal radius 0.2).
+    Each inner episode: head out along +x to the first radius, circle the origin once at it, step out to the
+    next radius and circle it, and so on inside out; the last circle is followed until a reward comes, then the
+    searcher stays. Once a reward has been found, later inner episodes go straight to where it came.
+    A circle of radius 0.3 (about 22 steps) covers PointNav's train disc (targets within 0.5, goal radius 0.2);
+    circles of 0.3 and then 0.6 (about 22 + 3 + 38 steps) cover the 0.7 disc of PointNav-OOS's test-4.
 
     Args:
-        radius: radius of the search circle (world units), default 0.3.
+        radius: radius of the search circle (world units), default 0.3, or increasing radii searched in turn.
         step_size: the env's distance per step per unit action (PointNav: 0.1).
     """
 
-    def __init__(self, radius: float = 0.3, step_size: float = 0.1) -> None:
-        self.radius = positive("radius", radius)
+    def __init__(self, radius: float | Sequence[float] = 0.3, step_size: float = 0.1) -> None:
+        radii = np.atleast_1d(np.asarray(radius, dtype=np.float64))
+        if radii.ndim != 1 or len(radii) == 0:
+            raise ValueError(f"radius must be a number or a non-empty list of numbers, got {radius!r}")
+        self.radii = np.array([positive("radius", r) for r in radii])
+        if np.any(np.diff(self.radii) <= 0):
+            raise ValueError(f"radius must increase from circle to circle, got {radii.tolist()}")
+        self.radius = float(self.radii[0]) if len(self.radii) == 1 else self.radii.tolist()
         self.step_size = positive("step_size", step_size)
         self.reset(1)
 
@@ -36,6 +46,8 @@ class ScriptedSearcher(Agent):
         self.found = np.zeros(n, dtype=bool)
         self.found_pos = np.zeros((n, 2))
         self._last_pos = np.zeros((n, 2))
+        self._ring = np.zeros(n, dtype=np.int64)  # the circle being searched this inner episode
+        self._swept = np.zeros(n)  # angle swept on it so far (radians)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         pos, prev_action, prev_reward = obs[:, 0:2].astype(np.float64), obs[:, 2:4], obs[:, 4]
@@ -45,12 +57,25 @@ class ScriptedSearcher(Agent):
         newly = (prev_reward > 0) & ~self.found
         self.found_pos[newly] = landed[newly]
         self.found |= newly
+        self._ring[boundary] = 0
+        self._swept[boundary] = 0.0
 
         r = np.hypot(pos[:, 0], pos[:, 1])
-        outward = np.stack([np.minimum(1.0, (self.radius - r) / self.step_size), np.zeros(len(pos))], axis=1)
-        theta = np.arctan2(pos[:, 1], pos[:, 0]) + self.step_size / self.radius
-        on_circle = self.radius * np.stack([np.cos(theta), np.sin(theta)], axis=1)
-        search = np.where((r < self.radius - 1e-6)[:, None], outward, (on_circle - pos) / self.step_size)
+        radius = self.radii[self._ring]
+        outside = r >= radius - 1e-6
+        # A full turn on a circle that is not the last: on to the next one.
+        done = outside & (self._swept >= 2 * np.pi) & (self._ring < len(self.radii) - 1)
+        self._ring[done] += 1
+        self._swept[done] = 0.0
+        radius = self.radii[self._ring]
+        outside = r >= radius - 1e-6
+        heading = np.where((r > 1e-9)[:, None], pos / np.maximum(r, 1e-9)[:, None], [1.0, 0.0])
+        outward = heading * np.minimum(1.0, (radius - r) / self.step_size)[:, None]
+        dtheta = self.step_size / radius
+        theta = np.arctan2(pos[:, 1], pos[:, 0]) + dtheta
+        on_circle = radius[:, None] * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        search = np.where(outside[:, None], (on_circle - pos) / self.step_size, outward)
+        self._swept += np.where(outside, dtheta, 0.0)
         # Stay while on the reward, go back to it in later inner episodes.
         exploit = (self.found_pos - pos) / self.step_size
         stay = (prev_reward > 0) & ~boundary

@@ -8,6 +8,9 @@ prints the best such searcher over a grid of radii, scored on the split's 100 he
 estimate of the Bayes ceiling of a policy that knows the shift level (what the best member of a robust family
 can at most do after selection), next to the oracle (told the target). With ``--results``, it also prints, per
 split, each method's mean score over seeds and the largest ratio over RL2 (``--baseline``) the ceiling allows.
+
+Then, for each of ``--rings`` (circles searched inside out, e.g. ``0.3,0.6``), one searcher's score on every
+split: what robustness to a larger shift costs on the train distribution when the search goes inside out.
 """
 
 from __future__ import annotations
@@ -44,6 +47,12 @@ def main() -> None:
     parser.add_argument("--methods", nargs="*", help="only these methods of --results (default: all)")
     parser.add_argument("--baseline", default="rl2-sac", help="the method the ratios are taken over")
     parser.add_argument("--radii", default="0.2:0.75:0.025", help="start:stop:step of the searcher's radii")
+    parser.add_argument(
+        "--rings",
+        nargs="*",
+        default=["0.3", "0.3,0.5", "0.3,0.6", "0.35,0.6", "0.5"],
+        help="searchers that circle these radii inside out, each a comma-separated list",
+    )
     args = parser.parse_args()
     suite = shiftbench.suite(args.suite)
     if suite.family.name != "PointNav":
@@ -68,6 +77,21 @@ def main() -> None:
         if args.baseline in methods and means[(args.baseline, split)]:
             cells.append(f"{best / np.mean(means[(args.baseline, split)]):.2f}x")
         print("| " + " | ".join(cells) + " |")
+
+    rings = []
+    for text in args.rings:
+        try:
+            rings.append(ScriptedSearcher([float(r) for r in text.split(",")]))
+        except ValueError as error:
+            parser.error(f"--rings {text!r}: {error}")
+    if rings:
+        print(f"\n### {suite.name}: one searcher on every split (circles searched inside out)\n")
+        print("| circles | " + " | ".join(suite.split_names) + " |")
+        print("|---" * (len(suite.split_names) + 1) + "|")
+        for agent in rings:
+            row = [run_heldout(agent, suite.name, split).scores.mean() for split in suite.split_names]
+            circles = ", ".join(f"{r:g}" for r in agent.radii)
+            print(f"| {circles} | " + " | ".join(f"{v:.1f}" for v in row) + " |")
 
 
 if __name__ == "__main__":

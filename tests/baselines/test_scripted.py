@@ -1,0 +1,46 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import shiftbench  # noqa: F401 - registers the envs
+from baselines.agent import run_meta_episodes
+from baselines.scripted import ScriptedSearcher
+
+
+def _play(agent, tasks):
+    envs = gym.make_vec("ShiftBench/PointNav-OOS-v0", num_envs=len(tasks), vectorization_mode="vector_entry_point")
+    try:
+        return run_meta_episodes(agent, envs, np.asarray(tasks, dtype=np.float64), seed=0, trace=True)
+    finally:
+        envs.close()
+
+
+def test_inside_out_rings_find_far_targets_and_near_ones_as_soon_as_one_ring():
+    near = [[0.45, 0.0], [0.0, -0.4], [-0.3, 0.2]]
+    far = [[0.65, 0.0], [0.0, -0.66], [-0.45, 0.45]]
+    one, two = ScriptedSearcher(0.3), ScriptedSearcher([0.3, 0.6])
+    one_near, two_near = _play(one, near), _play(two, near)
+    # The inner circle comes first, so on targets within it the two searchers walk the same path.
+    np.testing.assert_array_equal(one_near.scores, two_near.scores)
+    assert one_near.successes.all()
+    one_far, two_far = _play(one, far), _play(two, far)
+    assert not one_far.successes.any()
+    assert two_far.successes.all() and (two_far.scores > 0).all()
+
+
+def test_the_second_ring_is_searched_after_one_full_turn_of_the_first():
+    # No target within reach: the path is the search itself. Observations are (k * H, n, 6): x, y first.
+    result = _play(ScriptedSearcher([0.3, 0.6]), [[2.0, 2.0]])
+    xy = result.observations[:, 0, :2]
+    radius = np.hypot(xy[:, 0], xy[:, 1])[:60]  # the first inner episode
+    on_first = np.flatnonzero(np.isclose(radius, 0.3, atol=1e-3))
+    on_second = np.flatnonzero(np.isclose(radius, 0.6, atol=1e-3))
+    assert len(on_first) >= int(2 * np.pi * 0.3 / 0.1)  # a full turn: about 19 steps
+    assert len(on_second) > 0 and on_second[0] > on_first[-1]
+    assert radius.max() <= 0.6 + 1e-3
+
+
+@pytest.mark.parametrize("radius", [[], [0.6, 0.3], [0.3, 0.3], [0.3, -0.1], [[0.3]]])
+def test_bad_radii_are_refused_by_name(radius):
+    with pytest.raises(ValueError, match="radius"):
+        ScriptedSearcher(radius)
