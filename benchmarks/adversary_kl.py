@@ -2,17 +2,20 @@
 fixed member of a family, for several settings of ``AdversaryConfig``.
 
     python benchmarks/adversary_kl.py reproduce/runs/diametr-PointNav-OOS-seed1 --member 0.6 --lr 0.02 0.005 0.002
+    python benchmarks/adversary_kl.py reproduce/runs/diametr-PointNav-OOS-seed1 --member 0.6 --penalty 0 1 10
 
-For each learning rate and each ``--epsilons``, a fresh :class:`diametr.adversary.GaussianAdversary` on the family's
-task model and active latent dims plays ``--iterations`` meta-RL iterations of Table 4's schedule (3 PPO iterations
-of 100 imagined meta-episodes of the fixed member, then the multiplier's step) and prints the KL's mean, std, min
-and max over the last two thirds, the first iteration at which it reached 0.9 epsilon, and every tenth value. The
-member does not learn here, so what moves the KL is the adversary alone. Out-of-support reward-model families only.
+For each learning rate, each augmented-Lagrangian ``--penalty`` (``AdversaryConfig.penalty``) and each
+``--epsilons``, a fresh :class:`diametr.adversary.GaussianAdversary` on the family's task model and active latent
+dims plays ``--iterations`` meta-RL iterations of Table 4's schedule (3 PPO iterations of 100 imagined
+meta-episodes of the fixed member, then the multiplier's step) and prints the KL's mean, std, min and max over the
+last two thirds, the first iteration at which it reached 0.9 epsilon, and every tenth value. The member does not
+learn here, so what moves the KL is the adversary alone. Out-of-support reward-model families only.
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
 import pathlib
 import time
 
@@ -52,6 +55,9 @@ def main() -> None:
     parser.add_argument("--member", type=float, default=0.0, help="the epsilon of the fixed member (default 0)")
     parser.add_argument("--epsilons", type=float, nargs="+", default=[0.4, 0.8])
     parser.add_argument("--lr", type=float, nargs="+", default=[0.02], help="adversary learning rates to compare")
+    parser.add_argument(
+        "--penalty", type=float, nargs="+", default=[0.0], help="augmented-Lagrangian rho values (0: the paper's)"
+    )
     parser.add_argument("--iterations", type=int, default=90)
     args = parser.parse_args()
     if args.iterations < 3:
@@ -64,15 +70,15 @@ def main() -> None:
             f"{args.family} has no reward model (task model {family.meta['task_model']!r}): out of support only"
         )
     torch.set_num_threads(1)
-    for lr in args.lr:
+    for lr, penalty in itertools.product(args.lr, args.penalty):
         for epsilon in args.epsilons:
             start = time.perf_counter()
-            kls = np.array(kl_trace(args.family, args.member, epsilon, args.iterations, lr=lr))
+            kls = np.array(kl_trace(args.family, args.member, epsilon, args.iterations, lr=lr, penalty=penalty))
             tail = kls[len(kls) // 3 :]
             reached = np.flatnonzero(kls >= 0.9 * epsilon)
             print(
-                f"lr {lr:g}, epsilon {epsilon:g}: KL over the last 2/3 mean {tail.mean():.2f} std {tail.std():.2f} "
-                f"min {tail.min():.2f} max {tail.max():.2f}; first >= 0.9 epsilon at iteration "
+                f"lr {lr:g}, penalty {penalty:g}, epsilon {epsilon:g}: KL over the last 2/3 mean {tail.mean():.2f} "
+                f"std {tail.std():.2f} min {tail.min():.2f} max {tail.max():.2f}; first >= 0.9 epsilon at iteration "
                 f"{reached[0] + 1 if len(reached) else 'never'}; every 10th: {np.round(kls[::10], 2).tolist()} "
                 f"({time.perf_counter() - start:.0f} s)",
                 flush=True,

@@ -49,9 +49,38 @@ class AdversaryConfig:
     clip: float = 0.2
     init_lambda: float = 1.0
     lambda_lr: float = 1.0  # alpha of step 9, per unit of KL excess (nats)
+    #: rho of the augmented Lagrangian (method of multipliers): the PPO loss's KL term becomes
+    #: ``(max(0, lambda + rho (KL - epsilon))^2 - lambda^2) / (2 rho)``, whose gradient is the multiplier
+    #: ``max(0, lambda + rho (KL - epsilon))`` at the current KL, so an overshoot is pushed back within the
+    #: iteration rather than one step 9 later. 0 (the default) is the paper's plain ``lambda KL``. Measured on
+    #: PointNav-OOS (default budget, seeds 0 and 1, the epsilon = 0.6 and 0.8 members): with 0 the KL of a member's
+    #: last 100 iterations has std 0.17-0.39 around epsilon (range 0.07-1.83), with 10 std 0.02 (0.55-0.84); but
+    #: the members held at their bound are less robust, 33.4 / 23.5 on test-3 / test-4 for epsilon = 0.6 against
+    #: 40.8 / 34.1 (mean of the 2 seeds; ``benchmarks/family_members.py``): the plain multiplier's overshoots are
+    #: part of what the family's epsilons buy, so 0 stays the default. Against a fixed member,
+    #: ``benchmarks/adversary_kl.py --penalty`` shows the same damping.
+    penalty: float = 0.0
     min_log_sigma: float = -3.0
     #: out of support: one sigma shared by the moved latent dims (``N(mu, sigma^2 I)``) instead of one per dim
     isotropic: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("iterations", "trajectories", "epochs"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ValueError(f"adversary {name} must be an integer >= 1, got {value!r}")
+        for name, low, strict in (
+            ("lr", 0.0, True),
+            ("clip", 0.0, True),
+            ("init_lambda", 0.0, False),
+            ("lambda_lr", 0.0, False),
+            ("penalty", 0.0, False),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"adversary {name} must be a finite number, got {value!r}")
+            if value < low or (strict and value == low):
+                raise ValueError(f"adversary {name} must be {'>' if strict else '>='} {low:g}, got {value!r}")
 
 
 class _PPOAdversary:
@@ -110,13 +139,21 @@ class _PPOAdversary:
             ratio = torch.exp(self.log_prob(draws) - old)
             surrogate = torch.min(ratio * advantage, ratio.clamp(1 - c, 1 + c) * advantage).mean()
             kl = self._kl()
-            loss = -surrogate + self.lam * kl + self.lam_lower * torch.relu(self.lower_epsilon - kl)
+            loss = -surrogate + self._kl_term(kl) + self.lam_lower * torch.relu(self.lower_epsilon - kl)
             self.optimizer.zero_grad()
             loss.backward()
             self.optimizer.step()
             with torch.no_grad():
                 self._project()
         return {"adversary/kl": self.kl(), "adversary/return": float(returns.mean()), "adversary/lambda": self.lam}
+
+    def _kl_term(self, kl: torch.Tensor) -> torch.Tensor:
+        """The upper bound's term of the PPO loss: ``lambda KL``, or with ``penalty = rho > 0`` the augmented
+        Lagrangian's ``(max(0, lambda + rho (KL - epsilon))^2 - lambda^2) / (2 rho)``."""
+        rho = self.config.penalty
+        if rho == 0:
+            return self.lam * kl
+        return (torch.relu(self.lam + rho * (kl - self.epsilon)) ** 2 - self.lam**2) / (2 * rho)
 
     def _as_draws(self, draws: np.ndarray) -> torch.Tensor:
         return torch.as_tensor(draws, dtype=torch.float32)

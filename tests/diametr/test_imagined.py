@@ -43,6 +43,42 @@ def test_the_adversary_seeks_low_return_and_stops_at_the_kl_bound(epsilon):
     assert violated and all(lambdas[i] > lambdas[i - 1] for i in violated)  # lambda rises while violated
 
 
+def test_the_augmented_lagrangian_pushes_back_with_the_multiplier_at_the_current_kl():
+    """Its KL term's slope is ``max(0, lambda + rho (KL - epsilon))``: lambda itself at the bound, more past it,
+    nothing well inside it; with ``penalty = 0`` the paper's ``lambda KL``."""
+    for penalty, kl, slope in [(0.0, 0.9, 2.0), (10.0, 0.5, 2.0), (10.0, 0.7, 4.0), (10.0, 0.2, 0.0)]:
+        adversary = GaussianAdversary(4, 0.5, AdversaryConfig(init_lambda=2.0, penalty=penalty))
+        value = torch.tensor(kl, requires_grad=True)
+        adversary._kl_term(value).backward()
+        assert float(value.grad) == pytest.approx(slope)
+
+
+def test_the_augmented_lagrangian_holds_the_kl_closer_to_the_bound():
+    def last_kls(penalty):
+        rng = np.random.default_rng(0)
+        adversary = GaussianAdversary(16, 0.4, AdversaryConfig(penalty=penalty))
+        kls = []
+        for _ in range(150):
+            for _ in range(3):
+                z = adversary.sample(100, rng)
+                adversary.update(z, z[:, 0])
+            kls.append(adversary.kl())
+            adversary.update_lambda()
+        return np.array(kls[50:])
+
+    plain, augmented = last_kls(0.0), last_kls(10.0)
+    assert augmented.mean() == pytest.approx(0.4, rel=0.05) and plain.mean() == pytest.approx(0.4, rel=0.05)
+    assert augmented.std() < 0.5 * plain.std() and augmented.max() < plain.max()
+
+
+@pytest.mark.parametrize(
+    "field, value", [("penalty", -1.0), ("penalty", float("nan")), ("lr", 0.0), ("epochs", 0), ("lambda_lr", -0.1)]
+)
+def test_bad_adversary_settings_are_refused_by_name(field, value):
+    with pytest.raises(ValueError, match=f"adversary {field} must"):
+        AdversaryConfig(**{field: value})
+
+
 def test_an_isotropic_adversary_on_chosen_dims_widens_them_together_and_leaves_the_rest_at_the_prior():
     """A toy return that is low far from the origin of dims 1 and 3 (a ring, as PointNav's outer targets): the
     adversary moves only dims 1 and 3, with one sigma, and the other dims keep N(0, 1) and cost no KL."""
