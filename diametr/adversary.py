@@ -54,7 +54,7 @@ class AdversaryConfig:
     #: ``max(0, lambda + rho (KL - epsilon))`` at the current KL, so an overshoot is pushed back within the
     #: iteration rather than one step 9 later. 0 (the default) is the paper's plain ``lambda KL``. Measured on
     #: PointNav-OOS (default budget, seeds 0 and 1, the epsilon = 0.6 and 0.8 members): with 0 the KL of a member's
-    #: last 100 iterations has std 0.17-0.39 around epsilon (range 0.07-1.83), with 10 std 0.02 (0.55-0.84); but
+    #: last 100 iterations has std 0.17-0.39 around epsilon (range 0.07-1.83), with 10 std 0.02, within 0.05; but
     #: the members held at their bound are less robust, 33.4 / 23.5 on test-3 / test-4 for epsilon = 0.6 against
     #: 40.8 / 34.1 (mean of the 2 seeds; ``benchmarks/family_members.py``): the plain multiplier's overshoots are
     #: part of what the family's epsilons buy, so 0 stays the default. Against a fixed member,

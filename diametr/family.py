@@ -460,6 +460,23 @@ def _member_logger(out: pathlib.Path, iteration: int):
 
 
 # ------------------------------------------------------------------------------------------- 4. the family
+#: Settings added to ``run.json`` after families had been made without them, each with the value that gives what the
+#: code did before the setting existed: a family an earlier version started resumes (and is reused) as if it had it.
+ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("config", "adversary", "penalty"): 0.0}
+
+
+def _settings(meta: dict[str, Any]) -> dict[str, Any]:
+    """``meta`` (a ``run.json``) as plain JSON, with each of :data:`ADDED_SETTINGS` it lacks at its earlier value."""
+    meta = json.loads(json.dumps(meta))
+    for path, value in ADDED_SETTINGS.items():
+        node = meta
+        for key in path[:-1]:
+            node = node.get(key) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.setdefault(path[-1], value)
+    return meta
+
+
 def _finished_member(family_dir: pathlib.Path, epsilon: float) -> dict[str, Any] | None:
     path = member_dir(family_dir, epsilon) / "member.json"
     return json.loads(path.read_text()) if path.is_file() else None
@@ -577,7 +594,7 @@ class FamilyBuild:
             saved = json.loads(meta_path.read_text())
             if saved["suite"] != name:
                 raise FamilyError(f"{out} holds a family of {saved['suite']}, not of {name}")
-            if saved != json.loads(json.dumps(self.meta)):
+            if _settings(saved) != _settings(self.meta):
                 raise FamilyError(f"{out} was started with other settings ({meta_path}); resume it with the same ones")
         elif self.resume:
             raise FamilyError(f"{out} holds no family run (no run.json); drop --resume to start one")
@@ -606,8 +623,8 @@ class FamilyBuild:
         if _finished_member(source, 0.0) is None or not (source / "run.json").is_file():
             return
         variant = ("task_model", "rejection_sampling")
-        theirs = {k: v for k, v in json.loads((source / "run.json").read_text()).items() if k not in variant}
-        if theirs != {k: v for k, v in json.loads(json.dumps(self.meta)).items() if k not in variant}:
+        theirs = {k: v for k, v in _settings(json.loads((source / "run.json").read_text())).items() if k not in variant}
+        if theirs != {k: v for k, v in _settings(self.meta).items() if k not in variant}:
             return
         dest = member_dir(self.out, 0.0)
         copying = dest.with_name(dest.name + ".copying")
