@@ -7,6 +7,7 @@ comes, and goes straight back there in the next inner episodes. It is what a met
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 
 import numpy as np
@@ -24,7 +25,8 @@ class ScriptedSearcher(Agent):
     next radius and circle it, and so on inside out; the last circle is followed until a reward comes, then the
     searcher stays. Once a reward has been found, later inner episodes go straight to where it came.
     A circle of radius 0.3 (about 22 steps) covers PointNav's train disc (targets within 0.5, goal radius 0.2);
-    circles of 0.3 and then 0.6 (about 22 + 3 + 38 steps) cover the 0.7 disc of PointNav-OOS's test-4.
+    circles of 0.3 and then 0.6 cover the 0.7 disc of PointNav-OOS's test-4 within the 60 steps (the last targets
+    are met at step 58-59, the goal radius reaching across the part of the outer circle left unwalked).
 
     Args:
         radius: radius of the search circle (world units), default 0.3, or increasing radii searched in turn.
@@ -32,12 +34,12 @@ class ScriptedSearcher(Agent):
     """
 
     def __init__(self, radius: float | Sequence[float] = 0.3, step_size: float = 0.1) -> None:
-        radii = np.atleast_1d(np.asarray(radius, dtype=np.float64))
-        if radii.ndim != 1 or len(radii) == 0:
+        values = [radius] if isinstance(radius, numbers.Real) else radius
+        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence | np.ndarray) or len(values) == 0:
             raise ValueError(f"radius must be a number or a non-empty list of numbers, got {radius!r}")
-        self.radii = np.array([positive("radius", r) for r in radii])
+        self.radii = np.array([positive("radius", r) for r in values], dtype=np.float64)
         if np.any(np.diff(self.radii) <= 0):
-            raise ValueError(f"radius must increase from circle to circle, got {radii.tolist()}")
+            raise ValueError(f"radius must increase from circle to circle, got {self.radii.tolist()}")
         self.radius = float(self.radii[0]) if len(self.radii) == 1 else self.radii.tolist()
         self.step_size = positive("step_size", step_size)
         self.reset(1)

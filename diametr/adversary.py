@@ -21,6 +21,7 @@ unbounded below (the KL grows without limit as sigma shrinks), and on a toy retu
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -49,10 +50,11 @@ class AdversaryConfig:
     clip: float = 0.2
     init_lambda: float = 1.0
     lambda_lr: float = 1.0  # alpha of step 9, per unit of KL excess (nats)
-    #: rho of the augmented Lagrangian (method of multipliers): the PPO loss's KL term becomes
+    #: rho of an augmented-Lagrangian term: the PPO loss's KL term becomes
     #: ``(max(0, lambda + rho (KL - epsilon))^2 - lambda^2) / (2 rho)``, whose gradient is the multiplier
     #: ``max(0, lambda + rho (KL - epsilon))`` at the current KL, so an overshoot is pushed back within the
-    #: iteration rather than one step 9 later. 0 (the default) is the paper's plain ``lambda KL``. Measured on
+    #: iteration rather than one step 9 later. ``lambda`` itself still follows step 9 with ``lambda_lr`` (the
+    #: method of multipliers would step it by rho). 0 (the default) is the paper's plain ``lambda KL``. Measured on
     #: PointNav-OOS (default budget, seeds 0 and 1, the epsilon = 0.6 and 0.8 members): with 0 the KL of a member's
     #: last 100 iterations has std 0.17-0.39 around epsilon (range 0.07-1.83), with 10 std 0.02, within 0.05; but
     #: the members held at their bound are less robust, 33.4 / 23.5 on test-3 / test-4 for epsilon = 0.6 against
@@ -67,7 +69,7 @@ class AdversaryConfig:
     def __post_init__(self) -> None:
         for name in ("iterations", "trajectories", "epochs"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
                 raise ValueError(f"adversary {name} must be an integer >= 1, got {value!r}")
         for name, low, strict in (
             ("lr", 0.0, True),
@@ -77,7 +79,7 @@ class AdversaryConfig:
             ("penalty", 0.0, False),
         ):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
                 raise ValueError(f"adversary {name} must be a finite number, got {value!r}")
             if value < low or (strict and value == low):
                 raise ValueError(f"adversary {name} must be {'>' if strict else '>='} {low:g}, got {value!r}")
