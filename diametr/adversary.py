@@ -29,6 +29,8 @@ from typing import Any
 import numpy as np
 import torch
 
+from shiftbench.envs.base import positive, positive_int
+
 __all__ = ["AdversaryConfig", "GaussianAdversary", "RejectionSampler", "ReweightingAdversary", "kl_from_prior"]
 
 
@@ -68,21 +70,13 @@ class AdversaryConfig:
 
     def __post_init__(self) -> None:
         for name in ("iterations", "trajectories", "epochs"):
+            positive_int(f"adversary {name}", getattr(self, name))
+        for name in ("lr", "clip"):
+            positive(f"adversary {name}", getattr(self, name))
+        for name in ("init_lambda", "lambda_lr", "penalty"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-                raise ValueError(f"adversary {name} must be an integer >= 1, got {value!r}")
-        for name, low, strict in (
-            ("lr", 0.0, True),
-            ("clip", 0.0, True),
-            ("init_lambda", 0.0, False),
-            ("lambda_lr", 0.0, False),
-            ("penalty", 0.0, False),
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
-                raise ValueError(f"adversary {name} must be a finite number, got {value!r}")
-            if value < low or (strict and value == low):
-                raise ValueError(f"adversary {name} must be {'>' if strict else '>='} {low:g}, got {value!r}")
+            if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"adversary {name} must be a finite number >= 0, got {value!r}")
 
 
 class _PPOAdversary:

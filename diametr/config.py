@@ -18,6 +18,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from diametr.adversary import AdversaryConfig
+from shiftbench.envs.base import positive_int
 from shiftbench.suites import N_EMPIRICAL_TRAIN
 
 __all__ = ["BUDGETS", "IS_EPSILONS", "OOS_EPSILONS", "DiAMetRConfig", "check_epsilons", "diametr_config"]
@@ -150,9 +151,7 @@ def diametr_config(suite: str, budget: str, **overrides) -> DiAMetRConfig:
     config = replace(config, **overrides)
     check_epsilons(config.epsilons)
     for name in ("member_iterations", "snapshots", "snapshot_tasks"):
-        value = getattr(config, name)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        positive_int(name, getattr(config, name))
     if config.adversary_dims not in ADVERSARY_DIMS:
         raise ValueError(f"adversary_dims must be one of {', '.join(ADVERSARY_DIMS)}, got {config.adversary_dims!r}")
     return config

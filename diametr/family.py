@@ -622,9 +622,11 @@ class FamilyBuild:
             return
         if _finished_member(source, 0.0) is None or not (source / "run.json").is_file():
             return
-        variant = ("task_model", "rejection_sampling")
-        theirs = {k: v for k, v in _settings(json.loads((source / "run.json").read_text())).items() if k not in variant}
-        if theirs != {k: v for k, v in _settings(self.meta).items() if k not in variant}:
+
+        def shared(meta: dict[str, Any]) -> dict[str, Any]:  # what the epsilon = 0 member's training depends on
+            return {k: v for k, v in _settings(meta).items() if k not in ("task_model", "rejection_sampling")}
+
+        if shared(json.loads((source / "run.json").read_text())) != shared(self.meta):
             return
         dest = member_dir(self.out, 0.0)
         copying = dest.with_name(dest.name + ".copying")

@@ -20,6 +20,7 @@ import numpy as np
 
 import shiftbench
 from baselines.agent import Agent, Assigned, run_meta_episodes
+from shiftbench.envs.base import positive_int
 
 __all__ = [
     "SELECTORS",
@@ -42,12 +43,6 @@ ITERATIONS = 10
 META_EPISODES_PER_ITERATION = 25
 
 
-def _positive_int(name: str, value) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    return int(value)
-
-
 class Selector(ABC):
     """A bandit over ``n_arms`` family members: ``choose() -> arm``, ``update(arm, score)``, ``best() -> arm``.
 
@@ -60,7 +55,7 @@ class Selector(ABC):
     """
 
     def __init__(self, n_arms: int, seed: int | None = None) -> None:
-        self.n_arms = _positive_int("n_arms", n_arms)
+        self.n_arms = positive_int("n_arms", n_arms)
         self.rng = np.random.default_rng(seed)
         self.counts = np.zeros(self.n_arms, dtype=np.int64)
         self.sums = np.zeros(self.n_arms)
@@ -212,7 +207,7 @@ class CEMSelector(Selector):
         if eps.shape != (self.n_arms,) or not np.all(np.isfinite(eps)) or np.any(np.diff(eps) <= 0):
             raise ValueError(f"epsilons must be {self.n_arms} finite, strictly increasing numbers, got {epsilons!r}")
         self.epsilons = eps
-        self.batch = _positive_int("batch", batch)
+        self.batch = positive_int("batch", batch)
         if not 0 < elite_fraction <= 1:
             raise ValueError(f"elite_fraction must be in (0, 1], got {elite_fraction!r}")
         self.n_elite = max(1, round(elite_fraction * self.batch))
@@ -351,7 +346,7 @@ def run_selection(
         batch: meta-episodes per iteration.
         true_means: the arms' true mean scores, for the regret of eq. 15 (synthetic families).
     """
-    iterations, batch = _positive_int("iterations", iterations), _positive_int("batch", batch)
+    iterations, batch = positive_int("iterations", iterations), positive_int("batch", batch)
     all_arms, all_scores, curve = [], [], []
     for _ in range(iterations):
         arms = np.array([selector.choose() for _ in range(batch)], dtype=np.int64)
@@ -396,7 +391,7 @@ def meta_episode_pull(
     s = shiftbench.suite(suite)
     distribution = s.split(split)
     mode = "vector_entry_point" if s.family.physics_entry_point else "sync"
-    envs = gym.make_vec(s.env_id, num_envs=_positive_int("batch", batch), vectorization_mode=mode, split=split)
+    envs = gym.make_vec(s.env_id, num_envs=positive_int("batch", batch), vectorization_mode=mode, split=split)
     rng = np.random.default_rng(None if seed is None else [seed, zlib.crc32(f"{suite}/{split}".encode())])
     heldout = {tuple(t) for t in s.heldout_tasks(split)}
 

@@ -17,7 +17,16 @@ import numpy as np
 
 from shiftbench.distributions import Distribution, check_distribution
 
-__all__ = ["NavEnv", "NavPhysics", "TaskEnv", "headless_gl", "positive", "sanitize_action", "task_vector"]
+__all__ = [
+    "NavEnv",
+    "NavPhysics",
+    "TaskEnv",
+    "headless_gl",
+    "positive",
+    "positive_int",
+    "sanitize_action",
+    "task_vector",
+]
 
 
 def positive(name: str, value: Any, at_most: float = math.inf) -> float:
@@ -31,6 +40,13 @@ def positive(name: str, value: Any, at_most: float = math.inf) -> float:
         bound = "> 0" if at_most == math.inf else f"in (0, {at_most:g}]"
         raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
     return float(value)
+
+
+def positive_int(name: str, value: Any) -> int:
+    """``value`` as an int if it is an integer >= 1 (not a bool), else a ``ValueError`` naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+    return int(value)
 
 
 def headless_gl(render_mode: str | None) -> None:
