@@ -1,30 +1,34 @@
-"""Aggregation of a results store with rliable: mean and IQM over seeds, stratified-bootstrap intervals, P(improve).
+"""Aggregation of a results store: mean and IQM over seeds, run-bootstrap intervals, P(improve), ratio over RL2.
 
 For one (suite, split, method) the score matrix is ``(n_seeds, n_tasks)``: entry ``[i, j]`` is the eq. 14 score
 of seed ``i`` on held-out task ``j`` (records keep scores in the order of ``Suite.heldout_tasks(split)``, so
-column ``j`` is the same target for every seed and every method). rliable's stratified bootstrap resamples seeds
-within each task: the held-out tasks are fixed by the benchmark, the seeds are the sample. The intervals are
-therefore about seed-to-seed variation; with one seed they have zero width (reported, never hidden: ``n_seeds``).
+column ``j`` is the same target for every seed and every method). The unit of replication is the run: one
+training run (one seed) plays all of a split's held-out tasks, so a bad seed is bad on every task. Every interval
+is a percentile bootstrap that resamples whole rows (runs, with replacement; arch's bootstrap, which rliable
+builds on), the held-out tasks kept together inside each run; two methods' runs are resampled independently.
+rliable's stratified bootstrap, which resamples runs separately for each task, is right when each task is a
+separate training run (Atari games) and about ``sqrt(n_tasks)`` too narrow here. With one seed there is no
+interval (NaN bounds; ``n_seeds`` says how many seeds stand behind each row).
 
 - ``mean``: mean over seeds and tasks; ``iqm``: the 25%-trimmed mean of all ``n_seeds * n_tasks`` scores
   (rliable's ``aggregate_iqm``); ``success``: the mean success rate.
 - ``p_improve``: rliable's probability of improvement of the method over a baseline (default RL2) on the same
   split: the mean over tasks of ``P(X > Y) + P(X = Y) / 2`` over pairs of seeds.
+- ``ratio``: the method's mean score over the baseline's on the same split.
 
-Every bootstrap draws from its own ``numpy.random.RandomState`` seeded by ``seed`` and the group's name, so a
-result does not depend on which other records are in the store, and the same call gives the same numbers.
+Every bootstrap draws from its own generator seeded by ``seed`` and the group's name, so a result does not
+depend on which other records are in the store, and the same call gives the same numbers.
 """
 
 from __future__ import annotations
 
-import warnings
 import zlib
 from collections.abc import Iterable, Mapping
 from typing import Any
 
 import numpy as np
 import pandas as pd
-from rliable import library as rly
+from arch.bootstrap import IndependentSamplesBootstrap
 from rliable import metrics
 
 import shiftbench
@@ -37,6 +41,7 @@ __all__ = [
     "interval",
     "normalized_matrix",
     "probability_of_improvement",
+    "ratio_of_means",
     "records_frame",
     "score_matrix",
 ]
@@ -97,8 +102,8 @@ def _where(group: list[Mapping[str, Any]]) -> str:
     return f"({r['suite']}, {r['split']}, {r['method']})"
 
 
-def _random_state(seed: int, *names: str) -> np.random.RandomState:
-    return np.random.RandomState((seed * 1_000_003 + zlib.crc32("/".join(names).encode())) % 2**32)
+def _generator(seed: int, *names: str) -> np.random.Generator:
+    return np.random.default_rng([seed, zlib.crc32("/".join(names).encode())])
 
 
 def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
@@ -131,33 +136,40 @@ def _mean_iqm(scores: np.ndarray) -> np.ndarray:
     return np.array([metrics.aggregate_mean(scores), metrics.aggregate_iqm(scores)])
 
 
+def ratio_of_means(x: np.ndarray, y: np.ndarray) -> float:
+    """``mean(x) / mean(y)`` of ``(n_x, n_tasks)`` and ``(n_y, n_tasks)`` scores; NaN when ``mean(y) <= 0``."""
+    base = float(np.mean(y))
+    return float(np.mean(x)) / base if base > 0 else float("nan")
+
+
 def interval(
-    matrices: np.ndarray | list[np.ndarray],
+    samples: np.ndarray | list[np.ndarray],
     func,
     reps: int,
     seed: int,
     *names: str,
     confidence: float = 0.95,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """rliable's stratified-bootstrap percentile interval of ``func`` on ``matrices`` (one or several arrays).
+    """Percentile bootstrap interval of ``func`` over runs: each sample's rows resampled whole, with replacement.
+
+    Args:
+        samples: one ``(n_runs, ...)`` array, or several (e.g. a method's and its baseline's scores), each
+            resampled independently of the others; a row is one run (seed).
+        func: ``func(*samples) -> (m,)``.
+        reps, seed, names: bootstrap replications; the generator is seeded by ``seed`` and ``names``.
+        confidence: coverage of the interval.
 
     Returns:
-        point ``(m,)`` and interval ``(2, m)`` (low, high), for a ``func`` that returns ``(m,)``.
+        point ``(m,)`` and interval ``(2, m)`` (low, high). The interval is NaN when a sample has a single run:
+        one seed says nothing about seed-to-seed variation.
     """
-    state = _random_state(seed, *names)
-    # rliable 1.2's StratifiedBootstrap draws its indices from NumPy's global generator, whatever random_state
-    # says: seed the global generator for the call and put its state back after.
-    saved = np.random.get_state()  # noqa: NPY002 (the legacy global generator is what rliable uses)
-    np.random.set_state(state.get_state())  # noqa: NPY002
-    try:
-        with warnings.catch_warnings():  # arch deprecates random_state, which rliable still passes
-            warnings.filterwarnings("ignore", category=FutureWarning, module="arch")
-            point, bounds = rly.get_interval_estimates(
-                {"x": matrices}, func, reps=reps, confidence_interval_size=confidence, random_state=state
-            )
-    finally:
-        np.random.set_state(saved)  # noqa: NPY002
-    return np.asarray(point["x"]), np.asarray(bounds["x"]).reshape(2, -1)
+    samples = [samples] if isinstance(samples, np.ndarray) else list(samples)
+    point = np.atleast_1d(np.asarray(func(*samples), dtype=np.float64))
+    if min(len(x) for x in samples) < 2:
+        return point, np.full((2, point.size), np.nan)
+    bootstrap = IndependentSamplesBootstrap(*samples, seed=_generator(seed, *names))
+    bounds = bootstrap.conf_int(lambda *x: np.atleast_1d(func(*x)), reps=reps, method="percentile", size=confidence)
+    return point, np.asarray(bounds, dtype=np.float64).reshape(2, -1)
 
 
 def aggregate(
@@ -167,19 +179,19 @@ def aggregate(
     baseline: str = BASELINE,
     confidence: float = 0.95,
 ) -> pd.DataFrame:
-    """Mean, IQM and P(improve over ``baseline``) per (suite, split, method), with bootstrap intervals.
+    """Mean, IQM, P(improve over ``baseline``) and the ratio of means to it, per (suite, split, method).
 
     Args:
         records: validated records (e.g. :func:`leaderboard.records.read_store`).
         reps: bootstrap replications per interval.
         seed: seeds every bootstrap (see the module docstring).
-        baseline: the method ``p_improve`` compares with; NaN where the split has no record of it.
+        baseline: the method ``p_improve`` and ``ratio`` compare with; NaN where the split has no record of it.
         confidence: coverage of the intervals.
 
     Returns:
         One row per group: suite, split, split_index (position in the suite's shift order), method, n_seeds,
         seeds, mean, mean_low, mean_high, iqm, iqm_low, iqm_high, success, p_improve, p_improve_low,
-        p_improve_high.
+        p_improve_high, ratio, ratio_low, ratio_high (intervals NaN with a single seed).
     """
     if not isinstance(reps, int) or reps < 1:
         raise ValueError(f"reps must be a positive integer, got {reps!r}")
@@ -199,17 +211,17 @@ def aggregate(
             "seeds": ",".join(str(r["seed"]) for r in group),
             **_estimates(mean, iqm, bounds),
             "success": float(score_matrix(group, "successes").mean()),
-            "p_improve": np.nan,
-            "p_improve_low": np.nan,
-            "p_improve_high": np.nan,
+            **dict.fromkeys(
+                ["p_improve", "p_improve_low", "p_improve_high", "ratio", "ratio_low", "ratio_high"], np.nan
+            ),
         }
         base = groups.get((suite, split, baseline))
         if base is not None and method != baseline:
             y = score_matrix(base)
             if y.shape[1] == scores.shape[1]:
-                (p,), pb = interval(
+                point, b = interval(
                     [scores, y],
-                    lambda x, y: np.array([probability_of_improvement(x, y)]),
+                    lambda x, y: np.array([probability_of_improvement(x, y), ratio_of_means(x, y)]),
                     reps,
                     seed,
                     suite,
@@ -218,7 +230,8 @@ def aggregate(
                     baseline,
                     confidence=confidence,
                 )
-                row.update(p_improve=p, p_improve_low=pb[0, 0], p_improve_high=pb[1, 0])
+                row.update(p_improve=point[0], p_improve_low=b[0, 0], p_improve_high=b[1, 0])
+                row.update(ratio=point[1], ratio_low=b[0, 1], ratio_high=b[1, 1])
         rows.append(row)
     frame = pd.DataFrame(rows)
     if frame.empty:
@@ -267,7 +280,7 @@ def aggregate_overall(
     suite's scores are divided by the ``reference``'s mean on the same split, so 1 is the ceiling. A split's
     row set covers the suites that have a ``reference`` record on it, and only the methods scored on every one
     of them (so all rows of a split average over the same suites); the reference itself is left out (it is 1
-    by construction).
+    by construction). A seed's row holds its runs on every suite, so the bootstrap resamples them jointly.
 
     Returns:
         One row per (split, method): split, split_index, method, n_seeds, suites, mean, mean_low, mean_high, iqm,

@@ -52,7 +52,7 @@ def _style(method: str) -> dict[str, Any]:
 
 
 def score_vs_shift(frame: pd.DataFrame, suite: str, stem: str | os.PathLike) -> list[pathlib.Path]:
-    """IQM score vs shift level for one suite, a band per method (its 95% stratified-bootstrap interval).
+    """IQM score vs shift level for one suite, a band per method (its 95% bootstrap interval over seeds).
 
     Args:
         frame: :func:`leaderboard.aggregate.aggregate` rows (other suites' rows are ignored).

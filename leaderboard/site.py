@@ -137,7 +137,7 @@ def _improvement(frame: pd.DataFrame, table_id: str) -> str:
     if rows.empty:
         return ""
     text = rows.assign(
-        cell=[f"{r.p_improve:.2f} [{r.p_improve_low:.2f}, {r.p_improve_high:.2f}]" for r in rows.itertuples()]
+        cell=[tables.estimate_text(r.p_improve, r.p_improve_low, r.p_improve_high, 2) for r in rows.itertuples()]
     )
     splits = frame.sort_values("split_index")["split"].drop_duplicates().tolist()
     head = '<th class="method" data-type="text">method</th>' + "".join(
@@ -220,7 +220,7 @@ def _render(
         sections.append(
             f'<section id="suite-{_e(suite)}"><h2>{_e(suite)}</h2>'
             f'<p class="note">{_e(f.name)}: k = {f.k} inner episodes of H = {f.horizon} steps per meta-episode. '
-            "Cells: IQM of the eq. 14 score over seeds x held-out tasks [95% stratified-bootstrap interval]; "
+            f"Cells: IQM of the eq. 14 score over seeds x held-out tasks [{tables.INTERVAL_NOTE}]; "
             "bold: best per column among the methods (references in italics). Click a header to sort. "
             f'Tables: <a href="tables/{_e(suite)}.md">Markdown</a>, <a href="tables/{_e(suite)}.csv">CSV</a>.</p>'
             + _board(rows, f"table-{suite}", 1, {m: p for (s, m), p in prov.items() if s == suite})
@@ -258,7 +258,7 @@ def _render(
         f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{_e(title)}</title>'
         f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>"
         f'<p class="note">Built {_e(built)} by shiftbench {_e(shiftbench.__version__)} from {len(records)} '
-        f"records of {_e(source)}. Intervals: rliable stratified bootstrap over seeds, {reps} replications, "
+        f"records of {_e(source)}. Intervals: percentile bootstrap over seeds (whole runs resampled), {reps} replications, "
         f'seed {seed}. Every table as numbers: <a href="aggregates.csv">aggregates.csv</a>.</p>'
         + "".join(sections)
         + f"<script>{_JS}</script></body></html>\n"

@@ -12,10 +12,20 @@ import pandas as pd
 
 import shiftbench
 
-__all__ = ["REFERENCES", "cells", "suite_title", "table_csv", "table_markdown"]
+__all__ = ["INTERVAL_NOTE", "REFERENCES", "cells", "estimate_text", "suite_title", "table_csv", "table_markdown"]
 
 #: Reference agents (``shiftbench reference``): listed last, never marked best.
 REFERENCES = ("oracle", "scripted-searcher")
+
+#: What a cell's interval is (the tables' and the page's footnote).
+INTERVAL_NOTE = "95% bootstrap interval over seeds (whole runs resampled); none with a single seed"
+
+
+def estimate_text(value: float, low: float, high: float, digits: int = 1) -> str:
+    """``"42.2 [41.5, 42.9]"``, or ``"42.2 (1 seed)"`` when the interval is NaN (a single seed)."""
+    if pd.isna(low) or pd.isna(high):
+        return f"{value:.{digits}f} (1 seed)"
+    return f"{value:.{digits}f} [{low:.{digits}f}, {high:.{digits}f}]"
 
 
 def _order(methods) -> list[str]:
@@ -33,7 +43,7 @@ def cells(frame: pd.DataFrame, digits: int = 1) -> tuple[pd.DataFrame, pd.DataFr
         digits: decimals of every number.
 
     Returns:
-        ``text`` (methods x splits, ``"IQM [low, high]"``, ``""`` where a method has no record), ``best`` (same
+        ``text`` (methods x splits, :func:`estimate_text` of the IQM, ``""`` where a method has no record), ``best`` (same
         shape, bool), and the split order. Rows: competing methods by name, then the references.
     """
     splits = frame.sort_values("split_index")["split"].drop_duplicates().tolist()
@@ -41,7 +51,7 @@ def cells(frame: pd.DataFrame, digits: int = 1) -> tuple[pd.DataFrame, pd.DataFr
     text = pd.DataFrame("", index=methods, columns=splits)
     best = pd.DataFrame(False, index=methods, columns=splits)
     for r in frame.itertuples():
-        text.loc[r.method, r.split] = f"{r.iqm:.{digits}f} [{r.iqm_low:.{digits}f}, {r.iqm_high:.{digits}f}]"
+        text.loc[r.method, r.split] = estimate_text(r.iqm, r.iqm_low, r.iqm_high, digits)
     competing = frame[~frame["method"].isin(REFERENCES)]
     for split, group in competing.groupby("split"):
         top = group["iqm"].round(digits).max()
@@ -68,7 +78,7 @@ def table_markdown(frame: pd.DataFrame, title: str, digits: int = 1) -> str:
     for method in text.index:
         row = [f"**{v}**" if best.loc[method, s] else v for s, v in text.loc[method].items()]
         lines.append(f"| {_escape_md(method)} | {seeds[method]} | " + " | ".join(row) + " |")
-    lines += ["", "IQM over seeds x held-out tasks [95% stratified-bootstrap interval]; bold: best per column."]
+    lines += ["", f"IQM over seeds x held-out tasks [{INTERVAL_NOTE}]; seeds: runs per cell; bold: best per column."]
     return "\n".join(lines) + "\n"
 
 

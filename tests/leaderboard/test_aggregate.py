@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from rliable import library as rly
 from rliable import metrics
 
 from leaderboard.aggregate import aggregate, aggregate_overall, probability_of_improvement
@@ -21,15 +22,32 @@ def test_mean_iqm_and_their_intervals_by_hand(rec):
     out = row(aggregate(store, reps=4000), method="a")
     assert out["mean"] == pytest.approx(13.75) and out["iqm"] == 0.0
     assert out["n_seeds"] == 2 and out["seeds"] == "0,1" and out["success"] == pytest.approx(2 / 8)
-    # Seeds are resampled within each task: the resampled mean is 0 (both draws of tasks 2 and 3 are seed 0)
-    # with probability 1/16 > 2.5%, and 27.5 (both seed 1) with 1/16, so the 95% interval is [0, 27.5].
+    # Whole runs are resampled: the resampled mean is 0 (seed 0 twice) with probability 1/4, 13.75 with 1/2 and
+    # 27.5 (seed 1 twice) with 1/4, so the 95% interval is [0, 27.5].
     assert (out["mean_low"], out["mean_high"]) == (0.0, pytest.approx(27.5))
 
 
-def test_one_seed_has_a_zero_width_interval(rec):
+def test_one_seed_has_no_interval(rec):
     out = row(aggregate([rec("a", 3, [1, 2, 3, 4])], reps=50), method="a")
-    assert out["mean"] == out["mean_low"] == out["mean_high"] == 2.5
-    assert out["iqm"] == pytest.approx(2.5) and out["n_seeds"] == 1
+    assert out["mean"] == 2.5 and np.isnan(out["mean_low"]) and np.isnan(out["mean_high"])
+    assert out["iqm"] == pytest.approx(2.5) and np.isnan(out["iqm_low"]) and out["n_seeds"] == 1
+
+
+def test_a_seed_shifted_on_every_task_widens_the_interval_to_the_seed_spread(rec):
+    # Seeds 0 and 1 score 10 on each of 100 tasks, seed 2 scores 30 on each: per-seed means 10, 10, 30. A resample
+    # of 3 runs never holds seed 2 with probability (2/3)^3 > 2.5% (mean 10) and only seed 2 with 1/27 > 2.5%
+    # (mean 30), so the 95% interval is [10, 30]: the spread of the seeds.
+    rng = np.random.default_rng(0)
+    noise = rng.uniform(-0.01, 0.01, (3, 100))  # distinct scores per task, as real records have
+    store = [rec("a", s, base + noise[s]) for s, base in enumerate((10.0, 10.0, 30.0))]
+    out = row(aggregate(store, reps=4000), method="a")
+    assert out["mean_low"] == pytest.approx(10, abs=0.01) and out["mean_high"] == pytest.approx(30, abs=0.01)
+    assert out["iqm_low"] <= 10.01 and out["iqm_high"] >= 29.99
+    # Resampling the seeds separately for each task (rliable's stratified bootstrap) would average the bad seed
+    # away: its interval is a small part of the spread.
+    scores = np.stack([r["scores"] for r in store])
+    _, stratified = rly.get_interval_estimates({"a": scores}, lambda x: np.array([x.mean()]), reps=2000)
+    assert stratified["a"][1, 0] - stratified["a"][0, 0] < 5
 
 
 def test_probability_of_improvement_by_hand_and_against_rliable(rec):
@@ -39,17 +57,27 @@ def test_probability_of_improvement_by_hand_and_against_rliable(rec):
     x, y = rng.integers(0, 4, (3, 7)).astype(float), rng.integers(0, 4, (2, 7)).astype(float)  # many ties
     assert probability_of_improvement(x, y) == pytest.approx(metrics.probability_of_improvement(x, y))
 
-    store = [rec("rl2-sac", 0, [0, 1]), rec("rl2-sac", 1, [0, 1]), rec("b", 0, [1, 1])]
+    store = [rec("rl2-sac", 0, [0, 1]), rec("rl2-sac", 1, [0, 1]), rec("b", 0, [1, 1]), rec("b", 1, [1, 1])]
     frame = aggregate(store, reps=200)
     b = row(frame, method="b")
     assert b["p_improve"] == pytest.approx(0.75)  # task 0: always better; task 1: always tied
-    assert b["p_improve_low"] == b["p_improve_high"] == pytest.approx(0.75)  # the baseline's seeds agree
+    assert b["p_improve_low"] == b["p_improve_high"] == pytest.approx(0.75)  # every seed of each method agrees
     assert np.isnan(row(frame, method="rl2-sac")["p_improve"])  # no improvement over itself
+
+
+def test_ratio_over_the_baseline_resamples_both_methods_runs(rec):
+    # RL2's seeds mean 10 and 20, b's 30 and 30: ratio 30 / 15 = 2; resampled, RL2's mean is 10, 15 or 20
+    # (1/4, 1/2, 1/4), so the ratio's 95% interval is [30 / 20, 30 / 10] = [1.5, 3].
+    store = [rec("rl2-sac", 0, [10, 10]), rec("rl2-sac", 1, [20, 20]), rec("b", 0, [30, 30]), rec("b", 1, [30, 30])]
+    b = row(aggregate(store, reps=4000), method="b")
+    assert b["ratio"] == pytest.approx(2.0) and (b["ratio_low"], b["ratio_high"]) == (1.5, 3.0)
+    one = row(aggregate(store[:3], reps=50), method="b")  # one seed of b: the ratio, no interval
+    assert one["ratio"] == pytest.approx(2.0) and np.isnan(one["ratio_low"])
 
 
 def test_results_are_reproducible_and_independent_of_the_rest_of_the_store(rec):
     rng = np.random.default_rng(1)
-    store = [rec("a", s, rng.uniform(0, 60, 20)) for s in range(3)]
+    store = [rec("a", s, rng.uniform(0, 60, 20)) for s in range(8)]
     first, again = aggregate(store, reps=300, seed=7), aggregate(store, reps=300, seed=7)
     assert first.equals(again)
     bigger = aggregate([*store, rec("z", 0, rng.uniform(0, 60, 20))], reps=300, seed=7)
@@ -57,7 +85,7 @@ def test_results_are_reproducible_and_independent_of_the_rest_of_the_store(rec):
     np.random.seed(5)  # noqa: NPY002 (the global generator is what is checked)
     expected = np.random.rand()  # noqa: NPY002
     np.random.seed(5)  # noqa: NPY002 (the global generator is what is checked)
-    aggregate(store, reps=10)  # rliable draws from the global generator: its state is put back
+    aggregate(store, reps=10)  # every bootstrap has its own generator: the global one is untouched
     assert np.random.rand() == expected  # noqa: NPY002
     other = aggregate(store, reps=300, seed=8)
     assert row(other, method="a")["mean_low"] != row(first, method="a")["mean_low"]

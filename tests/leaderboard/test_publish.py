@@ -28,13 +28,13 @@ def test_tables_mark_the_best_competing_method_per_column(rec):
     frame = aggregate(store, reps=20)
     text, best, splits = cells(frame)
     assert list(text.index) == ["a", "b", "oracle"] and splits == ["train", "test-0"]
-    assert text.loc["b", "train"] == "20.0 [20.0, 20.0]"
+    assert text.loc["b", "train"] == "20.0 (1 seed)"  # no interval from one run
     assert best["train"].tolist() == [False, True, False] and best["test-0"].tolist() == [True, True, False]
     md = table_markdown(frame, "PointNav-OOS")
-    assert "| b | 1 | **20.0 [20.0, 20.0]** | **5.0 [5.0, 5.0]** |" in md
-    assert "| oracle | 1 | 60.0 [60.0, 60.0] |  |" in md  # no record of it on test-0: an empty cell
+    assert "| b | 1 | **20.0 (1 seed)** | **5.0 (1 seed)** |" in md
+    assert "| oracle | 1 | 60.0 (1 seed) |  |" in md  # no record of it on test-0: an empty cell
     lines = table_csv(frame).splitlines()
-    assert lines[0] == "method,seeds,train,test-0" and lines[2] == 'b,1,"20.0 [20.0, 20.0] *","5.0 [5.0, 5.0] *"'
+    assert lines[0] == "method,seeds,train,test-0" and lines[2] == "b,1,20.0 (1 seed) *,5.0 (1 seed) *"
 
 
 def test_markdown_escapes_method_names(rec):
@@ -154,7 +154,10 @@ def test_same_seed_same_site_numbers(store, tmp_path):
     b = build(store, tmp_path / "b", reps=100, seed=3).parent / "aggregates.csv"
     assert a.read_text() == b.read_text()
     frame = pd.read_csv(a)
-    assert len(frame) == 6 * 4 + 2 * 2 and np.isfinite(frame[["mean", "iqm", "iqm_low", "iqm_high"]]).all(None)
+    assert len(frame) == 6 * 4 + 2 * 2 and np.isfinite(frame[["mean", "iqm"]]).all(None)
+    several = frame["n_seeds"] > 1  # an interval exactly where there is more than one seed
+    assert several.any() and np.isfinite(frame.loc[several, ["iqm_low", "iqm_high"]]).all(None)
+    assert frame.loc[~several, ["iqm_low", "iqm_high"]].isna().all(None)
 
 
 def test_cli_visitation(tmp_path, capsys):
