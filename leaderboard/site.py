@@ -258,8 +258,8 @@ def _render(
         f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{_e(title)}</title>'
         f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>"
         f'<p class="note">Built {_e(built)} by shiftbench {_e(shiftbench.__version__)} from {len(records)} '
-        f"records of {_e(source)}. Intervals: percentile bootstrap over seeds (whole runs resampled), {reps} replications, "
-        f'seed {seed}. Every table as numbers: <a href="aggregates.csv">aggregates.csv</a>.</p>'
+        f"records of {_e(source)}. Intervals: percentile bootstrap over seeds (whole runs resampled), "
+        f'{reps} replications, seed {seed}. Every table as numbers: <a href="aggregates.csv">aggregates.csv</a>.</p>'
         + "".join(sections)
         + f"<script>{_JS}</script></body></html>\n"
     )

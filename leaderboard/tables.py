@@ -43,8 +43,8 @@ def cells(frame: pd.DataFrame, digits: int = 1) -> tuple[pd.DataFrame, pd.DataFr
         digits: decimals of every number.
 
     Returns:
-        ``text`` (methods x splits, :func:`estimate_text` of the IQM, ``""`` where a method has no record), ``best`` (same
-        shape, bool), and the split order. Rows: competing methods by name, then the references.
+        ``text`` (methods x splits, :func:`estimate_text` of the IQM, ``""`` where a method has no record),
+        ``best`` (same shape, bool), and the split order. Rows: competing methods by name, then the references.
     """
     splits = frame.sort_values("split_index")["split"].drop_duplicates().tolist()
     methods = _order(frame["method"])
