@@ -8,7 +8,7 @@ Stages, each reused when a run resumes (``train_family(..., resume=True)``):
 
 1. ``dataset.npz``: the meta-episodes of the epsilon = 0 (RL2) run's replay buffer (appendix L keeps
    1e6 / H trajectories; we keep ``dataset_episodes``): observations, actions, rewards, mask.
-2. ``task_model.pt``: the structured reward VAE of appendix A.1 (eq. 11; or the vanilla one of the Fig. 8
+2. ``task_model.json``: the structured reward VAE of appendix A.1 (eq. 11; or the vanilla one of the Fig. 8
    ablation) trained on the dataset's rewarded meta-episodes, prior ``p_train(z) = N(0, I)``.
 3. ``members/eps-<e>/``: one meta-policy per epsilon, each warm-started from the RL2 policy (networks,
    temperature, optimisers; a fresh replay buffer) and trained ``member_iterations`` more, so that every member
@@ -18,10 +18,14 @@ Stages, each reused when a run resumes (``train_family(..., resume=True)``):
    reward paid 0/1 on the real dynamics, or learned dynamics; ``imagined_fraction`` below 1 mixes in copies
    that play real train tasks), or in support copies that play train tasks drawn from ``q_phi``; step 8, PPO on
    ``q_phi`` against the member's return plus ``lambda KL``; step 9, the multiplier. The member kept is the best
-   of its last ``snapshots`` policies on fresh tasks of its own training distribution. Checkpointed every two
-   minutes of work (learner, adversary, traces, snapshots) and resumable; members train in ``workers`` processes.
+   of its last ``snapshots`` policies on fresh tasks of its own training distribution (``actor.json``).
+   Checkpointed every two minutes of work (``checkpoint.json``: learner, adversary, traces, snapshots) and
+   resumable; members train in ``workers`` processes.
 4. ``family.json``, written last: suite, epsilons, per member the KL reached, the lambda and KL traces,
    ``q_phi`` and the snapshot kept; the RL2 run it came from; the budget and the code version.
+
+Every ``.json`` above that holds tensors is a :mod:`baselines.checkpoint` manifest: the tensors are in a file
+beside it named by its SHA-256, checked on load and read without unpickling code.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ import torch
 
 import shiftbench
 from baselines.agent import Agent
+from baselines.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from baselines.rl2.networks import RecurrentActor
 from baselines.rl2.recurrent_sac import RecurrentSAC, RL2Agent, SACConfig
 from diametr.adversary import AdversaryConfig, GaussianAdversary, RejectionSampler, ReweightingAdversary
@@ -66,7 +71,9 @@ __all__ = [
 
 FAMILY = "family.json"
 DATASET = "dataset.npz"
-TASK_MODEL = "task_model.pt"
+TASK_MODEL = "task_model.json"
+MEMBER_CHECKPOINT = "checkpoint.json"
+ACTOR = "actor.json"
 TRAIN_TASKS = "train_tasks.npy"
 STAGES = "stages.json"
 TASK_MODELS = ("structured", "vanilla", "dynamics")
@@ -82,8 +89,22 @@ def member_dir(family_dir: str | os.PathLike, epsilon: float) -> pathlib.Path:
     return pathlib.Path(family_dir) / "members" / f"eps-{epsilon:g}"
 
 
-def _save_torch(path: pathlib.Path, obj: Any) -> None:
-    atomic_write(path, lambda f: torch.save(obj, f))
+def _load(path: pathlib.Path) -> dict[str, Any]:
+    """A checkpoint of the family's, its problems as a :class:`FamilyError` naming the file."""
+    try:
+        return load_checkpoint(path)
+    except CheckpointError as e:
+        raise FamilyError(str(e)) from None
+
+
+def _rl2_learner(rl2_run: str | os.PathLike) -> RecurrentSAC:
+    """The recurrent-SAC RL2 run the family starts from (checked finished by :class:`FamilyBuild`)."""
+    from baselines.rl2.train import RunError, load_learner, load_run
+
+    try:
+        return load_learner(rl2_run, load_run(rl2_run))[0]
+    except RunError as e:
+        raise FamilyError(str(e)) from None
 
 
 # --------------------------------------------------------------------------------------------- 1. dataset
@@ -93,14 +114,10 @@ def extract_dataset(rl2_run: str | os.PathLike, path: str | os.PathLike, max_epi
     Returns:
         ``obs (N, T+1, meta_obs_dim)``, ``actions (N, T, A)``, ``rewards (N, T)``, ``mask (N, T)``.
     """
-    from baselines.rl2.train import CHECKPOINTS
-
-    state = torch.load(pathlib.Path(rl2_run) / CHECKPOINTS["sac"], weights_only=False)
-    buffer = state["buffer"]
-    size, pos = buffer["size"], buffer["pos"]
-    order = np.arange(size) if size < len(buffer["obs"]) or pos == 0 else np.roll(np.arange(size), -pos)
-    keep = order[-max_episodes:]
-    data = {name: buffer[name][keep] for name in ("obs", "actions", "rewards", "mask")}
+    learner = _rl2_learner(rl2_run)
+    learner.envs.close()
+    newest = learner.buffer.newest(max_episodes)
+    data = {name: newest[name] for name in ("obs", "actions", "rewards", "mask")}
     atomic_write(pathlib.Path(path), lambda f: np.savez_compressed(f, **data))
     return data
 
@@ -295,7 +312,7 @@ def _keep_best_snapshot(
 
 
 def _load_task_model(family_dir: pathlib.Path) -> tuple[torch.nn.Module, dict[str, Any]]:
-    saved = torch.load(family_dir / TASK_MODEL, weights_only=False)
+    saved = _load(family_dir / TASK_MODEL)
     config = DiAMetRConfig(**{**saved["config"], "adversary": AdversaryConfig(**saved["config"]["adversary"])})
     model = make_task_model(saved["kind"], saved["suite"], config)
     model.load_state_dict(saved["state"])
@@ -316,10 +333,11 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
     torch.set_num_threads(sac.torch_threads)
     out = member_dir(family_dir, epsilon)
     out.mkdir(parents=True, exist_ok=True)
-    checkpoint = out / "checkpoint.pt"
+    checkpoint = out / MEMBER_CHECKPOINT
     seed = job["seed"] * 1000 + round(epsilon * 100)
     rejection = job["rejection_sampling"] and epsilon > 0  # appendix I's sampler and second multiplier
 
+    rl2 = None if checkpoint.exists() else _rl2_learner(job["rl2_run"])  # loaded first: it sets torch's RNG
     learner = RecurrentSAC(job["suite"], sac, seed=seed)
     adversary = model = train_tasks = None
     if epsilon == 0:
@@ -340,20 +358,15 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
     iteration = 0
     snapshots: list[tuple[int, dict]] = []  # (iteration, actor state) of the last config.snapshots iterations
     if checkpoint.exists():
-        state = torch.load(checkpoint, weights_only=False)
+        state = _load(checkpoint)
         learner.load_state_dict(state["learner"])
         if adversary is not None:
             adversary.load_state_dict(state["adversary"])
-        trace, iteration, snapshots = state["trace"], state["iteration"], state["snapshots"]
+        trace, iteration = state["trace"], int(state["iteration"])
+        snapshots = [(int(i), actor) for i, actor in state["snapshots"]]
     else:  # step 5: warm start from the RL2 policy (networks, temperature, optimisers; a fresh buffer)
-        from baselines.rl2.train import CHECKPOINTS
-
-        rl2 = torch.load(pathlib.Path(job["rl2_run"]) / CHECKPOINTS["sac"], weights_only=False)
-        for name in ("actor", "critic", "critic_target", "actor_opt", "critic_opt", "alpha_opt"):
-            getattr(learner, name).load_state_dict(rl2[name])
-        with torch.no_grad():
-            learner.log_alpha.copy_(rl2["log_alpha"])
-        learner.iteration = sac.warmup_iterations  # no random warm-up: the policy is already trained
+        learner.warm_start(rl2)
+        rl2.envs.close()
     probe = sampler = None
     if adversary is None:
         imagined = np.zeros(sac.num_envs, dtype=bool)  # the learner's own envs: the real train split
@@ -425,7 +438,7 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
                 "iteration": iteration,
                 "snapshots": snapshots,
             }
-            _save_torch(checkpoint, state)
+            save_checkpoint(checkpoint, state, iteration=iteration, total=config.member_iterations)
             last_save = time.perf_counter()
     logger.close()
     learner.envs.close()
@@ -436,7 +449,7 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
         return _selection_env(job, config, sampler, model, train_tasks, seed + 104_729)
 
     kept = _keep_best_snapshot(learner.actor, snapshots, make_env, seed + 104_729)
-    _save_torch(out / "actor.pt", {"actor": learner.actor.state_dict(), "epsilon": epsilon})
+    save_checkpoint(out / ACTOR, {"actor": learner.actor.state_dict(), "epsilon": epsilon}, epsilon=epsilon)
     summary = {
         "epsilon": epsilon,
         "iterations": iteration,
@@ -555,7 +568,7 @@ class FamilyBuild:
         reuse_from: str | os.PathLike | None = None,
         **overrides,
     ) -> None:
-        from baselines.rl2.train import load_learner, load_run
+        from baselines.rl2.train import RunError, load_run, run_status
 
         name = shiftbench.suite(suite).name
         self.in_support = shiftbench.suite(name).support == "IS"
@@ -564,7 +577,11 @@ class FamilyBuild:
         self.rl2 = load_run(rl2_run, name)
         if self.rl2["backbone"] != "sac":
             raise FamilyError(f"{rl2_run} is an RL2 run with the {self.rl2['backbone']} backbone; DiAMetR needs sac")
-        if not load_learner(rl2_run, self.rl2)[1]:
+        try:
+            finished = (run_status(rl2_run) or {}).get("finished", False)
+        except RunError as e:
+            raise FamilyError(str(e)) from None
+        if not finished:
             raise FamilyError(f"{rl2_run} is not finished: resume its training first")
         self.rejection_sampling = bool(rejection_sampling)
         self.config = diametr_config(name, budget, **overrides)
@@ -694,7 +711,7 @@ class FamilyBuild:
             "losses": losses,
             "active_dims": dims,
         }
-        _save_torch(out / TASK_MODEL, saved)
+        save_checkpoint(out / TASK_MODEL, saved, kind=self.task_model)
         self._stage_time("task_model_s", time.perf_counter() - start)
 
     def _stage_time(self, name: str, seconds: float) -> None:
@@ -722,7 +739,7 @@ class FamilyBuild:
                     "iterations": m["iterations"],
                     "q_phi": m["q_phi"],
                     "snapshots": m["snapshots"],
-                    "path": str(member_dir(pathlib.Path("."), m["epsilon"]) / "actor.pt"),
+                    "path": str(member_dir(pathlib.Path("."), m["epsilon"]) / ACTOR),
                 }
                 for m in members
             ],
@@ -783,13 +800,13 @@ def load_family(directory: str | os.PathLike, suite: str | None = None) -> Famil
     family = shiftbench.suite(meta["suite"]).family
     agents = []
     for epsilon in epsilons:
-        actor_path = member_dir(directory, epsilon) / "actor.pt"
+        actor_path = member_dir(directory, epsilon) / ACTOR
         if not actor_path.is_file():
             raise FamilyError(f"{directory} is incomplete: member epsilon = {epsilon:g} has no {actor_path.name}")
         actor = RecurrentActor(family.meta_obs_dim, family.action_dim, sac["hidden"], tuple(sac["layers"]), sac["cell"])
         try:
-            actor.load_state_dict(torch.load(actor_path, weights_only=False)["actor"])
-        except (RuntimeError, KeyError, EOFError) as e:
+            actor.load_state_dict(_load(actor_path)["actor"])
+        except (RuntimeError, KeyError) as e:
             raise FamilyError(f"{actor_path} is not a readable member ({e})") from None
         agents.append(RL2Agent(actor.eval(), deterministic=True))
     return Family(directory, meta, agents)

@@ -38,14 +38,14 @@ __all__ = ["reproduce"]
 
 
 def _rl2_stage(job: tuple[str, str, int, str]) -> float:
-    from baselines.rl2.train import CONFIG, load_learner, load_run, train_rl2
+    from baselines.rl2.train import CONFIG, load_run, run_status, train_rl2
 
     suite, run, seed, budget = job
     start = time.perf_counter()
     run_dir = pathlib.Path(run)
     if (run_dir / CONFIG).exists():
-        config = load_run(run_dir, suite)
-        if load_learner(run_dir, config)[1]:
+        load_run(run_dir, suite)
+        if (run_status(run_dir) or {}).get("finished"):
             return 0.0
         train_rl2(suite, run_dir, resume=True, progress=False)
     else:

@@ -8,10 +8,11 @@ hovering near the start; it is kept, and scored, as the on-policy comparison.
 
 from __future__ import annotations
 
-import os
 import pathlib
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -25,7 +26,7 @@ import shiftbench
 from baselines.agent import Agent
 from baselines.vec_env import SB3VecEnv
 
-__all__ = ["PPOConfig", "RL2PPOAgent", "make_ppo", "ppo_envs"]
+__all__ = ["PPOConfig", "RL2PPOAgent", "learn", "load_ppo_state", "make_ppo", "ppo_envs"]
 
 
 @dataclass(frozen=True)
@@ -108,24 +109,24 @@ class RL2PPOAgent(Agent):
         return actions
 
 
+def load_ppo_state(model: RecurrentPPO, state: dict[str, Any]) -> None:
+    """Restore a checkpoint's ``{"parameters": model.get_parameters(), "num_timesteps": int}`` into ``model``."""
+    model.set_parameters(state["parameters"], exact_match=True, device="cpu")
+    model.num_timesteps = int(state["num_timesteps"])
+
+
 class CheckpointEvery(BaseCallback):
-    """Save the model atomically every ``seconds`` of training (sb3 zip: weights, optimiser, counters)."""
+    """Call ``save(model)`` every ``seconds`` of training."""
 
-    def __init__(self, path: pathlib.Path, seconds: float) -> None:
+    def __init__(self, save: Callable[[RecurrentPPO], None], seconds: float) -> None:
         super().__init__()
-        self.path, self.seconds = path, seconds
-        self._last = time.perf_counter()
-
-    def save(self) -> None:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(f".{self.path.stem}.{os.getpid()}.tmp.zip")
-        self.model.save(tmp)
-        os.replace(tmp, self.path)
+        self.save, self.seconds = save, seconds
         self._last = time.perf_counter()
 
     def _on_step(self) -> bool:
         if time.perf_counter() - self._last >= self.seconds:
-            self.save()
+            self.save(self.model)
+            self._last = time.perf_counter()
         return True
 
 
@@ -133,16 +134,20 @@ def learn(
     model: RecurrentPPO,
     total_timesteps: int,
     log_dir: pathlib.Path,
-    checkpoint: pathlib.Path,
+    save: Callable[[RecurrentPPO], None],
     checkpoint_every_s: float,
     progress: bool,
 ) -> RecurrentPPO:
-    """Train ``model`` up to ``total_timesteps`` in all (continuing its counter), logging and checkpointing."""
+    """Train ``model`` up to ``total_timesteps`` in all (continuing its counter), logging, and checkpointing with
+    ``save(model)`` every ``checkpoint_every_s`` seconds and at the end."""
     model.set_logger(configure(str(log_dir), ["csv", "tensorboard"]))
-    callback = CheckpointEvery(checkpoint, checkpoint_every_s)
     remaining = total_timesteps - model.num_timesteps
     if remaining > 0:
-        model.learn(remaining, callback=callback, reset_num_timesteps=False, progress_bar=progress)
-    callback.model = model
-    callback.save()
+        model.learn(
+            remaining,
+            callback=CheckpointEvery(save, checkpoint_every_s),
+            reset_num_timesteps=False,
+            progress_bar=progress,
+        )
+    save(model)
     return model

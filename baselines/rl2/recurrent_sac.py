@@ -83,13 +83,19 @@ class SequenceReplayBuffer:
             rows = (self.pos - 1 - rng.integers(window, size=batch)) % self.capacity
         return {name: torch.from_numpy(self.data[name][rows]) for name in self.FIELDS}
 
+    def newest(self, n: int) -> dict[str, np.ndarray]:
+        """Copies of the newest ``min(n, size)`` meta-episodes, oldest first: one array per field."""
+        n = min(n, self.size)
+        rows = (self.pos - n + np.arange(n)) % self.capacity  # pos is one past the newest (pos = size until full)
+        return {name: self.data[name][rows].copy() for name in self.FIELDS}
+
     def state_dict(self) -> dict[str, Any]:
         return {"size": self.size, "pos": self.pos, **{n: self.data[n][: self.size].copy() for n in self.FIELDS}}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.size, self.pos = state["size"], state["pos"]
+        self.size, self.pos = int(state["size"]), int(state["pos"])
         for name in self.FIELDS:
-            self.data[name][: self.size] = state[name]
+            self.data[name][: self.size] = np.asarray(state[name])
 
 
 class RL2Agent(Agent):
@@ -266,14 +272,18 @@ class RecurrentSAC:
             batch_size=min(self.config.batch_size, meta_episodes),
         )
         tuned = RecurrentSAC(self.suite.name, config, seed=seed, split=split)
-        state = self.state_dict()
-        for name in ("actor", "critic", "critic_target", "actor_opt", "critic_opt", "alpha_opt"):
-            getattr(tuned, name).load_state_dict(state[name])
-        with torch.no_grad():
-            tuned.log_alpha.copy_(state["log_alpha"])
-        tuned.iteration = self.config.warmup_iterations  # no random warm-up at test time
+        tuned.warm_start(self)
         curve = [tuned.train_iteration()["rollout/score"] for _ in range(iterations)]
         return tuned, curve
+
+    def warm_start(self, source: RecurrentSAC) -> None:
+        """Continue from ``source``'s networks, temperature and optimiser states, with this learner's own (empty)
+        replay buffer, envs and RNGs; no random warm-up iterations, since the policy is already trained."""
+        for name in ("actor", "critic", "critic_target", "actor_opt", "critic_opt", "alpha_opt"):
+            getattr(self, name).load_state_dict(getattr(source, name).state_dict())
+        with torch.no_grad():
+            self.log_alpha.copy_(source.log_alpha)
+        self.iteration = self.config.warmup_iterations
 
     def agent(self) -> RL2Agent:
         """The deterministic scoring agent of the current actor."""

@@ -2,9 +2,11 @@
 
 RUN_DIR/
   config.json              what was asked (suite, backbone, seed, budget, hyperparameters, code version)
-  checkpoints/latest.pt    recurrent SAC: everything to continue exactly (networks, optimisers, replay
-                           buffer, RNG states, counters), written atomically every few minutes and at the end
-  checkpoints/latest.zip   RecurrentPPO: sb3's zip (weights, optimiser, counters), written atomically
+  checkpoints/latest.json  the checkpoint's manifest (:mod:`baselines.checkpoint`): its file and SHA-256, and the
+                           run's status (suite, backbone, progress, total, finished), read without loading it
+  checkpoints/latest.*.pt  the state, tensors only, written every few minutes and at the end; recurrent SAC:
+                           everything to continue exactly (networks, optimisers, replay buffer, RNG states,
+                           counters); RecurrentPPO: sb3's parameters (policy, optimiser) and its step counter
   logs/<session>/          progress.csv and TensorBoard events, one folder per (re)start
 """
 
@@ -19,14 +21,14 @@ from dataclasses import asdict
 from typing import Any
 
 import numpy as np
-import torch
 from stable_baselines3.common.logger import configure
 from tqdm.auto import tqdm
 
 import shiftbench
 from baselines.agent import Agent, run_heldout
+from baselines.checkpoint import CheckpointError, checkpoint_status, load_checkpoint, save_checkpoint
 from baselines.rl2.config import backbone_config
-from baselines.rl2.ppo import PPOConfig, RL2PPOAgent, learn, make_ppo, ppo_envs
+from baselines.rl2.ppo import PPOConfig, RL2PPOAgent, learn, load_ppo_state, make_ppo, ppo_envs
 from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
 from shiftbench.io import atomic_write
 
@@ -38,11 +40,12 @@ __all__ = [
     "load_learner",
     "load_run",
     "method_name",
+    "run_status",
     "train_rl2",
 ]
 
 CONFIG = "config.json"
-CHECKPOINTS = {"sac": "checkpoints/latest.pt", "ppo": "checkpoints/latest.zip"}
+CHECKPOINT = "checkpoints/latest"
 
 
 class RunError(ValueError):
@@ -78,40 +81,53 @@ def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> dict[str, 
     return config
 
 
+def run_status(run_dir: str | os.PathLike) -> dict[str, Any] | None:
+    """The status saved with the run's checkpoint (suite, backbone, progress, total, finished), or None when it
+    has none yet; reads the manifest only, not the state.
+
+    Raises:
+        RunError: the checkpoint's manifest is damaged.
+    """
+    try:
+        return checkpoint_status(pathlib.Path(run_dir) / CHECKPOINT)
+    except CheckpointError as e:
+        raise RunError(str(e)) from None
+
+
+def _status(config: dict[str, Any], progress: int, total: int) -> dict[str, Any]:
+    return {
+        "suite": config["suite"],
+        "backbone": config["backbone"],
+        "progress": progress,
+        "total": total,
+        "finished": progress >= total,
+    }
+
+
 def load_learner(run_dir: str | os.PathLike, config: dict[str, Any], split: str = "train"):
     """The run's learner restored from its checkpoint (a fresh one if it has none yet), and whether it finished.
 
     Returns:
         ``(learner, finished)``: a :class:`RecurrentSAC` or an sb3 ``RecurrentPPO``.
+
+    Raises:
+        RunError: the checkpoint is damaged, corrupt or holds more than tensors (nothing in it is run).
     """
-    path = pathlib.Path(run_dir) / CHECKPOINTS[config["backbone"]]
+    path = pathlib.Path(run_dir) / CHECKPOINT
     hp = _hyperparameters(config)
+    try:
+        state = load_checkpoint(path) if checkpoint_status(path) is not None else None
+    except CheckpointError as e:
+        raise RunError(str(e)) from None
     if config["backbone"] == "sac":
         learner = RecurrentSAC(config["suite"], hp, seed=config["seed"], split=split)
-        if path.exists():
-            try:
-                state = torch.load(path, weights_only=False)
-            except Exception as e:  # a truncated or corrupt file: never start afresh silently
-                raise RunError(
-                    f"checkpoint {path} is truncated or corrupt ({type(e).__name__}: {e}); "
-                    "delete the run directory to start afresh"
-                ) from e
+        if state is not None:
             learner.load_state_dict(state)
             learner.wall_time = state["wall_time"]
         return learner, learner.iteration >= hp.iterations
-    from sb3_contrib import RecurrentPPO
-
-    if not path.exists():
-        return make_ppo(config["suite"], hp, config["seed"], split), False
-    try:
-        learner = RecurrentPPO.load(
-            path, env=ppo_envs(config["suite"], hp.num_envs, split, config["seed"]), device="cpu"
-        )
-    except Exception as e:
-        raise RunError(
-            f"checkpoint {path} is truncated or corrupt ({type(e).__name__}: {e}); "
-            "delete the run directory to start afresh"
-        ) from e
+    learner = make_ppo(config["suite"], hp, config["seed"], split)
+    if state is not None:
+        load_ppo_state(learner, state)
     return learner, learner.num_timesteps >= hp.total_timesteps
 
 
@@ -144,7 +160,7 @@ class TrainedRL2(Agent):
         return fine_tune(self.learner, self.config, split, iterations, meta_episodes)
 
 
-def _train_sac(algo: RecurrentSAC, run_dir: pathlib.Path, log_dir: pathlib.Path, every_s: float, progress: bool):
+def _train_sac(algo: RecurrentSAC, config: dict[str, Any], run_dir: pathlib.Path, log_dir, every_s: float, progress):
     hp = algo.config
     logger = configure(str(log_dir), ["csv", "tensorboard"])
     start = time.perf_counter() - getattr(algo, "wall_time", 0.0)
@@ -177,7 +193,7 @@ def _train_sac(algo: RecurrentSAC, run_dir: pathlib.Path, log_dir: pathlib.Path,
         if time.perf_counter() - last_checkpoint >= every_s or algo.iteration == hp.iterations:
             state = algo.state_dict()
             state["wall_time"] = time.perf_counter() - start
-            atomic_write(run_dir / CHECKPOINTS["sac"], lambda f, state=state: torch.save(state, f))
+            save_checkpoint(run_dir / CHECKPOINT, state, **_status(config, algo.iteration, hp.iterations))
             last_checkpoint = time.perf_counter()
     bar.close()
     logger.close()
@@ -234,10 +250,15 @@ def train_rl2(
     sessions = run_dir / "logs"
     log_dir = sessions / str(len(list(sessions.iterdir())) if sessions.exists() else 0)
     if config["backbone"] == "sac":
-        _train_sac(learner, run_dir, log_dir, checkpoint_every_s, progress)
+        _train_sac(learner, config, run_dir, log_dir, checkpoint_every_s, progress)
     else:
-        hp = _hyperparameters(config)
-        learn(learner, hp.total_timesteps, log_dir, run_dir / CHECKPOINTS["ppo"], checkpoint_every_s, progress)
+        total = _hyperparameters(config).total_timesteps
+
+        def save(model) -> None:
+            state = {"parameters": model.get_parameters(), "num_timesteps": model.num_timesteps}
+            save_checkpoint(run_dir / CHECKPOINT, state, **_status(config, model.num_timesteps, total))
+
+        learn(learner, total, log_dir, save, checkpoint_every_s, progress)
     return learner
 
 

@@ -2,7 +2,6 @@
 
 import json
 import os
-import pathlib
 import signal
 import subprocess
 import sys
@@ -14,9 +13,10 @@ import pytest
 import torch
 
 import shiftbench
+from baselines.checkpoint import load_checkpoint, save_checkpoint
 from baselines.rl2.config import sac_config
 from baselines.rl2.recurrent_sac import RecurrentSAC, SequenceReplayBuffer
-from baselines.rl2.train import RunError, evaluate, load_learner, load_run, train_rl2
+from baselines.rl2.train import CHECKPOINT, RunError, evaluate, load_learner, load_run, run_status, train_rl2
 from leaderboard.cli import main
 
 SUITE = "PointNav-OOS"
@@ -53,6 +53,10 @@ def params(algo):
     return torch.cat([p.detach().flatten() for p in algo.actor.parameters()])
 
 
+def params_ppo(model):
+    return [p.detach() for p in model.policy.parameters()]
+
+
 def test_updates_sample_only_the_replay_window_of_newest_meta_episodes():
     buffer = SequenceReplayBuffer(capacity=10, horizon=3, obs_dim=2, action_dim=1)
     rng = np.random.default_rng(0)
@@ -69,6 +73,8 @@ def test_updates_sample_only_the_replay_window_of_newest_meta_episodes():
         newest = set(range(start + n - 3, start + n))
         drawn = set(buffer.sample(rng, 200, window=3)["rewards"][:, 0].int().tolist())
         assert drawn == newest
+        assert buffer.newest(3)["rewards"][:, 0].tolist() == sorted(newest)  # oldest first, across the wrap
+    assert buffer.newest(100)["rewards"][:, 0].tolist() == list(range(3, 13))  # at most what is kept
     assert set(buffer.sample(rng, 500)["rewards"][:, 0].int().tolist()) == set(range(3, 13))  # all kept
     with pytest.raises(ValueError, match="replay_window must be a positive number"):
         RecurrentSAC(SUITE, sac_config(SUITE, "smoke", replay_window=0))
@@ -88,8 +94,10 @@ def test_a_run_directory_has_config_checkpoint_and_logs(tmp_path):
     assert config["suite"] == SUITE and config["budget"] == "smoke" and config["seed"] == 0
     assert algo.iteration == config["sac"]["iterations"] == 3
     assert algo.env_steps == 3 * config["sac"]["num_envs"] * 120
-    checkpoint = torch.load(tmp_path / "run" / "checkpoints" / "latest.pt", weights_only=False)
+    checkpoint = load_checkpoint(tmp_path / "run" / CHECKPOINT)
     assert checkpoint["iteration"] == 3 and checkpoint["env_steps"] == algo.env_steps
+    status = run_status(tmp_path / "run")  # read from the manifest, without building a learner
+    assert status == {"suite": SUITE, "backbone": "sac", "progress": 3, "total": 3, "finished": True}
     progress = (tmp_path / "run" / "logs" / "0" / "progress.csv").read_text().splitlines()
     assert "eval/score" in progress[0] and len(progress) == 4
     assert list((tmp_path / "run" / "logs" / "0").glob("events.out.tfevents.*"))
@@ -108,7 +116,7 @@ train_rl2("PointNav-OOS", sys.argv[1], seed=1, budget="smoke", iterations=ITERAT
 def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
     run = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(run)])
-    checkpoint = run / "checkpoints" / "latest.pt"
+    checkpoint = run / "checkpoints" / "latest.json"
     deadline = time.time() + 600  # generous: a loaded machine is slow to write the first checkpoint
     while not checkpoint.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.01)
@@ -116,7 +124,7 @@ def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
     proc.wait()
     assert proc.returncode == -signal.SIGKILL, "the run finished before it could be killed"
     assert checkpoint.exists(), "no checkpoint was written within 600 s"
-    state = torch.load(checkpoint, weights_only=False)
+    state = load_checkpoint(checkpoint)
     killed_at = state["iteration"]
     assert 1 <= killed_at < ITERATIONS
     assert state["env_steps"] == killed_at * 4 * 120  # the checkpoint's counters agree
@@ -124,6 +132,7 @@ def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
     resumed = train_rl2(SUITE, run, resume=True, progress=False)
     assert resumed.iteration == ITERATIONS and resumed.env_steps == ITERATIONS * 4 * 120
     assert not [p for p in run.rglob("*") if p.name.endswith(".tmp")]  # no partial files
+    assert len(list((run / "checkpoints").glob("latest.*.pt"))) == 1  # earlier saves' state files removed
     assert len(list((run / "logs").iterdir())) == 2  # one log session per start
     # the killed-and-resumed run equals an uninterrupted one
     straight = train_rl2(
@@ -139,10 +148,10 @@ def test_a_mujoco_run_resumes_exactly_from_its_checkpoint(tmp_path):
     half = RecurrentSAC(suite, sac_config(suite, "smoke", **overrides), seed=5)
     for _ in range(2):
         half.train_iteration()
-    torch.save(half.state_dict(), tmp_path / "half.pt")  # before a new learner reseeds torch
+    save_checkpoint(tmp_path / "half", half.state_dict())  # before a new learner reseeds torch
     half.envs.close()
     resumed = RecurrentSAC(suite, sac_config(suite, "smoke", **overrides), seed=5)
-    resumed.load_state_dict(torch.load(tmp_path / "half.pt", weights_only=False))
+    resumed.load_state_dict(load_checkpoint(tmp_path / "half"))
     resumed.train_iteration()
     assert resumed.iteration == straight.iteration == 3 and resumed.env_steps == straight.env_steps
     assert torch.equal(params(resumed), params(straight))
@@ -162,9 +171,9 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path):
         train_rl2("WindNav-OOS", tmp_path / "run", resume=True, progress=False)
     with pytest.raises(RunError, match="already holds a run; pass --resume"):
         train_rl2(SUITE, tmp_path / "run", budget="smoke", progress=False)
-    checkpoint = tmp_path / "run" / "checkpoints" / "latest.pt"
+    (checkpoint,) = (tmp_path / "run" / "checkpoints").glob("latest.*.pt")
     checkpoint.write_bytes(checkpoint.read_bytes()[: os.path.getsize(checkpoint) // 2])
-    with pytest.raises(RunError, match="truncated or corrupt"):
+    with pytest.raises(RunError, match=r"latest\..*\.pt is corrupt .*delete the directory"):
         train_rl2(SUITE, tmp_path / "run", resume=True, progress=False)
 
 
@@ -177,7 +186,7 @@ def test_cli_trains_and_reports_errors(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["train", "rl2", "PointNav-XX"])
     assert "suite must be one of" in capsys.readouterr().err
-    assert pathlib.Path(out / "checkpoints" / "latest.pt").exists()
+    assert run_status(out)["finished"]
     # the backbone and the cell reach the run's config
     assert main(["train", "rl2", SUITE, "--budget", "smoke", "--cell", "none", "--out", str(tmp_path / "m")]) == 0
     config = json.loads((tmp_path / "m" / "config.json").read_text())
@@ -194,15 +203,24 @@ def test_the_recurrent_ppo_backbone_trains_resumes_and_scores(tmp_path):
 
     run = tmp_path / "ppo"
     model = train_rl2(SUITE, run, seed=0, budget="smoke", backbone="ppo", progress=False)
-    assert model.num_timesteps == 960 and (run / "checkpoints" / "latest.zip").exists()
+    assert model.num_timesteps == 960 and run_status(run) == {
+        "suite": SUITE,
+        "backbone": "ppo",
+        "progress": 960,
+        "total": 960,
+        "finished": True,
+    }
     assert json.loads((run / "config.json").read_text())["backbone"] == "ppo"
     resumed = train_rl2(SUITE, run, resume=True, progress=False)  # already at its budget: nothing more to do
     assert resumed.num_timesteps == 960
     (path,) = score_run(run, tmp_path / "results", splits="test-0", adapt_iterations=2, adapt_meta_episodes=4)
     record = read_record(path)
     assert record["method"] == "rl2-ppo" and len(record["adaptation"]["curve"]) == 2
-    (run / "checkpoints" / "latest.zip").write_bytes(b"PK\x03\x04 not a zip")
-    with pytest.raises(RunError, match="truncated or corrupt"):
+    loaded, finished = load_learner(run, load_run(run))  # the same weights come back
+    assert finished and all(torch.equal(a, b) for a, b in zip(params_ppo(loaded), params_ppo(model), strict=True))
+    (checkpoint,) = (run / "checkpoints").glob("latest.*.pt")
+    checkpoint.write_bytes(b"PK\x03\x04 not a checkpoint")
+    with pytest.raises(RunError, match="is corrupt"):
         train_rl2(SUITE, run, resume=True, progress=False)
 
 

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.rl2.train import train_rl2
+from baselines.checkpoint import load_checkpoint
+from baselines.rl2.train import CHECKPOINT, train_rl2
 from diametr.config import check_epsilons, diametr_config
 from diametr.family import FamilyAgent, FamilyError, load_family, member_dir, train_family
 from leaderboard.cli import main
@@ -38,7 +39,7 @@ def test_the_family_is_one_artifact_with_its_metadata(family_dir):
     assert zero["iterations"] == robust["iterations"] == budget
     assert zero["kl"] == 0.0 and zero["q_phi"] is None and zero["lambda"] is None
     assert robust["kl"] >= 0 and len(robust["q_phi"]["mu"]) == 16 and robust["lambda"] >= 0
-    active = torch.load(family_dir / "task_model.pt", weights_only=False)["active_dims"]
+    active = load_checkpoint(family_dir / "task_model.json")["active_dims"]
     assert active and set(active) <= set(range(16)) and robust["q_phi"]["dims"] == active  # q_phi moves only those
     others = [j for j in range(16) if j not in active]
     assert all(robust["q_phi"]["mu"][j] == 0.0 and robust["q_phi"]["sigma"][j] == 1.0 for j in others)
@@ -62,9 +63,9 @@ def test_members_with_epsilon_start_from_rl2_and_train_on_imagined_tasks(family_
 
 
 def test_every_member_starts_from_rl2_and_then_trains(rl2_run, family_dir):
-    rl2 = torch.load(rl2_run / "checkpoints" / "latest.pt", weights_only=False)["actor"]
+    rl2 = load_checkpoint(rl2_run / CHECKPOINT)["actor"]
     for epsilon in (0.0, 0.4):
-        member = torch.load(member_dir(family_dir, epsilon) / "actor.pt", weights_only=False)["actor"]
+        member = load_checkpoint(member_dir(family_dir, epsilon) / "actor.json")["actor"]
         assert member.keys() == rl2.keys()
         moved = max(float((member[k] - rl2[k]).abs().max()) for k in rl2)
         assert 0 < moved < 0.01  # RL2's weights, then a few Adam steps (lr 3e-4) of its own training
@@ -75,9 +76,9 @@ def test_resume_reuses_finished_stages_and_continues_a_member(rl2_run, family_di
     train_family("PointNav-OOS", rl2_run, family_dir, budget="smoke", resume=True, progress=False)
     assert (member_dir(family_dir, 0.4) / "member.json").stat().st_mtime_ns == stamp  # nothing retrained
 
-    # a member killed after its checkpoint: only checkpoint.pt is left; resume finishes it from there
-    for name in ("member.json", "actor.pt"):
-        (member_dir(family_dir, 0.4) / name).unlink()
+    # a member killed after its checkpoint: only checkpoint.json is left; resume finishes it from there
+    for path in [member_dir(family_dir, 0.4) / "member.json", *member_dir(family_dir, 0.4).glob("actor.*")]:
+        path.unlink()
     os.remove(family_dir / "family.json")
     with pytest.raises(FamilyError, match="holds no family .* resume it"):
         load_family(family_dir)
@@ -127,7 +128,7 @@ def test_refusals_name_what_is_wrong(rl2_run, family_dir, tmp_path):
     broken = tmp_path / "broken"
     broken.mkdir()
     (broken / "family.json").write_text((family_dir / "family.json").read_text())
-    with pytest.raises(FamilyError, match="is incomplete: member epsilon = 0 has no actor.pt"):
+    with pytest.raises(FamilyError, match="is incomplete: member epsilon = 0 has no actor.json"):
         load_family(broken)
     with pytest.raises(FamilyError, match="selector must be one of"):
         FamilyAgent(load_family(family_dir), "greedy")
@@ -207,7 +208,7 @@ def test_an_in_support_family_reweights_the_empirical_train_tasks(rl2_run, tmp_p
         train_family("PointNav-IS", rl2_run, tmp_path / "x", budget="smoke")
     out = tmp_path / "fam-is"
     train_family("PointNav-IS", rl2_is, out, budget="smoke", progress=False)
-    assert not (out / "task_model.pt").exists() and not (out / "dataset.npz").exists()
+    assert not (out / "task_model.json").exists() and not (out / "dataset.npz").exists()
     tasks = np.load(out / "train_tasks.npy")
     n = diametr_config("PointNav-IS", "smoke").n_train_tasks
     assert tasks == pytest.approx(shiftbench.suite("PointNav-IS").empirical_train_tasks(n))
@@ -225,7 +226,6 @@ def test_an_in_support_family_reweights_the_empirical_train_tasks(rl2_run, tmp_p
 def test_a_dynamics_family_imagines_winds_with_the_dynamics_vae(tmp_path):
     """WindNav-OOS (appendix A.2, eq. 12): the task model is the structured dynamics VAE; members train on copies
     that the VAE moves (``s' = p_dyn(s, a) + W z``) and the real reward pays."""
-    import torch
 
     from diametr.family import make_task_model
 
@@ -235,7 +235,7 @@ def test_a_dynamics_family_imagines_winds_with_the_dynamics_vae(tmp_path):
         train_family("WindNav-OOS", rl2, tmp_path / "s", budget="smoke", task_model="structured")
     out = tmp_path / "fam-wind"
     train_family("WindNav-OOS", rl2, out, budget="smoke", progress=False)
-    saved = torch.load(out / "task_model.pt", weights_only=False)
+    saved = load_checkpoint(out / "task_model.json")
     assert saved["kind"] == "dynamics" and np.isfinite(saved["losses"]).all()
     model = make_task_model("dynamics", "WindNav-OOS", diametr_config("WindNav-OOS", "smoke"))
     model.load_state_dict(saved["state"])  # a StructuredDynamicsVAE: W z is the imagined wind
@@ -291,10 +291,10 @@ def test_a_member_keeps_its_best_snapshot_on_its_own_training_distribution(famil
         )
         best = max(kept["scores"])
         assert kept["kept"] == max(i for i, s in zip(kept["iterations"], kept["scores"], strict=True) if s == best)
-        saved = torch.load(member_dir(family_dir, epsilon) / "checkpoint.pt", weights_only=False)["snapshots"]
-        actor = torch.load(member_dir(family_dir, epsilon) / "actor.pt", weights_only=False)["actor"]
+        saved = load_checkpoint(member_dir(family_dir, epsilon) / "checkpoint.json")["snapshots"]
+        actor = load_checkpoint(member_dir(family_dir, epsilon) / "actor.json")["actor"]
         (state,) = [s for i, s in saved if i == kept["kept"]]
-        assert all(torch.equal(actor[k], state[k]) for k in actor)  # actor.pt is that snapshot
+        assert all(torch.equal(actor[k], state[k]) for k in actor)  # the actor saved is that snapshot
     meta = json.loads((family_dir / "family.json").read_text())
     assert meta["members"][1]["snapshots"] == member["snapshots"]
 
@@ -304,10 +304,10 @@ def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl
 
     import shiftbench
     from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
-    from baselines.rl2.train import CHECKPOINTS, load_run
+    from baselines.rl2.train import load_run
     from diametr.family import _keep_best_snapshot, _scores
 
-    checkpoint = torch.load(rl2_run / CHECKPOINTS["sac"], weights_only=False)
+    checkpoint = load_checkpoint(rl2_run / CHECKPOINT)
     run = load_run(rl2_run, "PointNav-OOS")
     sac = SACConfig(**{**run["sac"], "layers": tuple(run["sac"]["layers"])})
     actor = RecurrentSAC("PointNav-OOS", sac, seed=0).actor
@@ -355,7 +355,8 @@ def test_a_variant_copies_the_epsilon_0_member_of_a_family_with_the_same_setting
     )
     zero = json.loads((member_dir(out, 0.0) / "member.json").read_text())
     assert zero["copied_from"] == str(family_dir.resolve())
-    assert (member_dir(out, 0.0) / "actor.pt").read_bytes() == (member_dir(family_dir, 0.0) / "actor.pt").read_bytes()
+    copied, source = (load_checkpoint(member_dir(d, 0.0) / "actor.json")["actor"] for d in (out, family_dir))
+    assert all(torch.equal(copied[k], source[k]) for k in source)
     assert "copied_from" not in json.loads((member_dir(out, 0.4) / "member.json").read_text())  # trained here
     assert len(load_family(out)) == 2
     # other settings (here another member budget): trained, not copied

@@ -36,11 +36,11 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     # a variant next to it reuses the RL2 run and adds its own rows: Adapt-RS, members one after another
     rl2 = out / "runs" / "rl2-sac-PointNav-OOS-seed0"
     family_dir = out / "runs" / "diametr-PointNav-OOS-seed0"
-    stamp = (rl2 / "checkpoints" / "latest.pt").stat().st_mtime_ns
+    stamp = (rl2 / "checkpoints" / "latest.json").stat().st_mtime_ns
     reproduce(
         "PointNav-OOS", out, budget="smoke", seeds=[0], workers=2, reps=50, progress=False, rejection_sampling=True
     )
-    assert (rl2 / "checkpoints" / "latest.pt").stat().st_mtime_ns == stamp  # not retrained
+    assert (rl2 / "checkpoints" / "latest.json").stat().st_mtime_ns == stamp  # not retrained
     methods = {r["method"] for r in read_store(out / "results")}
     assert {"diametr-adapt-rs", "diametr-mid-rs", "diametr-conservative-rs"} <= methods and "rl2-sac" in methods
     family = json.loads((out / "runs" / "diametr-rs-PointNav-OOS-seed0" / "family.json").read_text())
@@ -51,7 +51,7 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     assert "diametr-rs_member_seed0_eps0" not in rs_timings
     zero = out / "runs" / "diametr-rs-PointNav-OOS-seed0" / "members" / "eps-0"
     assert json.loads((zero / "member.json").read_text())["copied_from"] == str(family_dir.resolve())
-    assert (zero / "actor.pt").read_bytes() == (family_dir / "members" / "eps-0" / "actor.pt").read_bytes()
+    assert (zero / "actor.json").read_bytes() == (family_dir / "members" / "eps-0" / "actor.json").read_bytes()
 
 
 def test_reproduce_refuses_bad_seeds(capsys):
