@@ -5,7 +5,6 @@ import io
 import json
 import os
 import pathlib
-import pickle
 
 import numpy as np
 import pytest
@@ -28,7 +27,7 @@ def plant_payload(manifest: pathlib.Path, marker: pathlib.Path) -> None:
     """Replace a checkpoint's state by a pickle that runs code, with a manifest that matches it (as an attacker
     who can write the run directory would)."""
     buffer = io.BytesIO()
-    torch.save({"actor": Payload(str(marker))}, buffer, pickle_protocol=pickle.HIGHEST_PROTOCOL)
+    torch.save({"actor": Payload(str(marker))}, buffer)
     data = buffer.getvalue()
     body = json.loads(manifest.read_text())
     (manifest.parent / body["file"]).write_bytes(data)
@@ -122,3 +121,62 @@ def test_a_missing_or_truncated_state_file_names_the_file_and_what_to_do(tmp_pat
     manifest.write_text("[]")
     with pytest.raises(CheckpointError, match="manifest .* is damaged"):
         load_checkpoint(manifest)
+
+
+@pytest.fixture(scope="module")
+def run_and_family(tmp_path_factory):
+    """A finished smoke RL2 run and a DiAMetR family trained from it."""
+    from baselines.rl2.train import train_rl2
+    from diametr.family import train_family
+
+    root = tmp_path_factory.mktemp("trusted")
+    train_rl2("PointNav-OOS", root / "rl2", seed=0, budget="smoke", progress=False)
+    train_family("PointNav-OOS", root / "rl2", root / "family", budget="smoke", progress=False)
+    return root / "rl2", root / "family"
+
+
+def _copy(src: pathlib.Path, dst: pathlib.Path) -> pathlib.Path:
+    import shutil
+
+    shutil.copytree(src, dst)
+    return dst
+
+
+def test_a_crafted_run_checkpoint_is_refused_by_scoring_resuming_and_as_a_familys_rl2_run(
+    run_and_family, tmp_path, capsys
+):
+    from leaderboard.cli import main
+
+    run = _copy(run_and_family[0], tmp_path / "crafted")
+    marker = tmp_path / "pwned"
+    plant_payload(run / "checkpoints" / "latest.json", marker)
+    commands = {
+        "score": ["score", str(run), "--results", str(tmp_path / "results"), "--splits", "test-0"],
+        "resume": ["train", "rl2", "PointNav-OOS", "--out", str(run), "--resume"],
+        "--rl2": ["train", "diametr", "PointNav-OOS", "--rl2", str(run), "--out", str(tmp_path / "f")],
+    }
+    for name, argv in commands.items():
+        assert main(argv) == 2, name
+        err = capsys.readouterr().err
+        assert "holds more than tensors and plain containers" in err and "Traceback" not in err, name
+    assert not marker.exists() and not (tmp_path / "results").exists()
+
+
+def test_a_crafted_member_or_task_model_is_refused_by_adapt_and_by_resume(run_and_family, tmp_path, capsys):
+    from diametr.family import FamilyError, member_dir, train_family
+    from leaderboard.cli import main
+
+    marker = tmp_path / "pwned"
+    family = _copy(run_and_family[1], tmp_path / "member")
+    plant_payload(member_dir(family, 0.4) / "actor.json", marker)
+    assert main(["adapt", str(family), "--split", "test-0", "--results", str(tmp_path / "results")]) == 2
+    assert "holds more than tensors" in capsys.readouterr().err
+    family = _copy(run_and_family[1], tmp_path / "task-model")
+    plant_payload(family / "task_model.json", marker)
+    (family / "family.json").unlink()  # a resume that has members left to train reads the task model
+    for path in member_dir(family, 0.4).glob("*"):
+        if path.name != "logs":
+            path.unlink()
+    with pytest.raises(FamilyError, match="holds more than tensors"):
+        train_family("PointNav-OOS", run_and_family[0], family, budget="smoke", resume=True, progress=False)
+    assert not marker.exists()
