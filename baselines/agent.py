@@ -8,6 +8,7 @@ of appendix eq. 14.
 
 from __future__ import annotations
 
+import zlib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -15,7 +16,14 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["Agent", "Assigned", "MetaEpisodeResults", "run_heldout", "run_meta_episodes"]
+__all__ = ["Agent", "Assigned", "MetaEpisodeResults", "run_heldout", "run_meta_episodes", "split_seed"]
+
+
+def split_seed(seed: int, suite: str, split: str) -> list[int]:
+    """The entropy of a run's test-time work on one split, ``[seed, crc32("SUITE/SPLIT")]`` for NumPy's
+    ``default_rng`` / ``SeedSequence``: every split gets its own stream, fixed by (run seed, suite, split) alone,
+    whatever else is scored in the same call."""
+    return [seed, zlib.crc32(f"{suite}/{split}".encode())]
 
 
 class Agent(ABC):
@@ -39,7 +47,8 @@ class Agent(ABC):
         self, suite: str, split: str, iterations: int, meta_episodes: int, seed: int
     ) -> tuple[Agent, list[float]] | None:
         """Test-time adaptation: ``iterations`` x ``meta_episodes`` meta-episodes on fresh tasks of ``split``
-        (never its held-out tasks).
+        (never its held-out tasks). The result depends on (the agent, ``split``, ``seed``) only: draw randomness
+        from :func:`split_seed`, and leave this agent unchanged (adapt a copy).
 
         Returns:
             ``(adapted agent, adaptation curve)`` (the mean score of each iteration), or ``None`` for a method

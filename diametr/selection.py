@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import numbers
-import zlib
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -19,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 import shiftbench
-from baselines.agent import Agent, Assigned, run_meta_episodes
+from baselines.agent import Agent, Assigned, run_meta_episodes, split_seed
 from shiftbench.envs.base import positive_int
 
 __all__ = [
@@ -392,7 +391,7 @@ def meta_episode_pull(
     distribution = s.split(split)
     mode = "vector_entry_point" if s.family.physics_entry_point else "sync"
     envs = gym.make_vec(s.env_id, num_envs=positive_int("batch", batch), vectorization_mode=mode, split=split)
-    rng = np.random.default_rng(None if seed is None else [seed, zlib.crc32(f"{suite}/{split}".encode())])
+    rng = np.random.default_rng(None if seed is None else split_seed(seed, suite, split))
     heldout = {tuple(t) for t in s.heldout_tasks(split)}
 
     def pull(arms: np.ndarray) -> np.ndarray:

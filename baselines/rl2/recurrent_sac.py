@@ -9,6 +9,7 @@ temperature; sb3's ``polyak_update`` does the target update.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
@@ -280,7 +281,9 @@ class RecurrentSAC:
         """Continue from ``source``'s networks, temperature and optimiser states, with this learner's own (empty)
         replay buffer, envs and RNGs; no random warm-up iterations, since the policy is already trained."""
         for name in ("actor", "critic", "critic_target", "actor_opt", "critic_opt", "alpha_opt"):
-            getattr(self, name).load_state_dict(getattr(source, name).state_dict())
+            # an optimiser's load_state_dict keeps the tensors it is given: copy them, or training this
+            # learner would move the source's Adam moments too
+            getattr(self, name).load_state_dict(copy.deepcopy(getattr(source, name).state_dict()))
         with torch.no_grad():
             self.log_alpha.copy_(source.log_alpha)
         self.iteration = self.config.warmup_iterations

@@ -25,7 +25,7 @@ from stable_baselines3.common.logger import configure
 from tqdm.auto import tqdm
 
 import shiftbench
-from baselines.agent import Agent, run_heldout
+from baselines.agent import Agent, run_heldout, split_seed
 from baselines.checkpoint import CheckpointError, checkpoint_status, load_checkpoint, save_checkpoint
 from baselines.rl2.config import backbone_config
 from baselines.rl2.ppo import PPOConfig, RL2PPOAgent, learn, load_ppo_state, make_ppo, ppo_envs
@@ -157,7 +157,7 @@ class TrainedRL2(Agent):
         return self._agent.act(obs)
 
     def adapt(self, suite: str, split: str, iterations: int, meta_episodes: int, seed: int):
-        return fine_tune(self.learner, self.config, split, iterations, meta_episodes)
+        return fine_tune(self.learner, self.config, split, iterations, meta_episodes, seed)
 
 
 def _train_sac(algo: RecurrentSAC, config: dict[str, Any], run_dir: pathlib.Path, log_dir, every_s: float, progress):
@@ -262,32 +262,35 @@ def train_rl2(
     return learner
 
 
-def fine_tune(learner, config: dict[str, Any], split: str, iterations: int, meta_episodes: int):
-    """Test-time fine-tuning of RL2 with its own learner (appendix G), from the trained weights.
+def fine_tune(learner, config: dict[str, Any], split: str, iterations: int, meta_episodes: int, seed: int):
+    """Test-time fine-tuning of RL2 with its own learner (appendix G), from the trained weights, which it leaves
+    unchanged; its randomness comes from :func:`~baselines.agent.split_seed` of (``seed``, suite, split) only.
 
     Returns:
         ``(agent, curve)``: the fine-tuned scoring agent and the mean score of each iteration's meta-episodes.
     """
+    tuning_seed = int(np.random.SeedSequence(split_seed(seed, config["suite"], split)).generate_state(1)[0] >> 1)
     if isinstance(learner, RecurrentSAC):
-        tuned, curve = learner.fine_tune(split, iterations, meta_episodes, seed=config["seed"])
+        tuned, curve = learner.fine_tune(split, iterations, meta_episodes, seed=tuning_seed)
         return tuned.agent(), curve
-    return _fine_tune_ppo(learner, config, split, iterations, meta_episodes)
+    return _fine_tune_ppo(learner, config, split, iterations, meta_episodes, tuning_seed)
 
 
-def _fine_tune_ppo(model, config, split, iterations, meta_episodes):
+def _fine_tune_ppo(model, config, split, iterations, meta_episodes, seed):
     import io
 
     from sb3_contrib import RecurrentPPO
 
     buffer = io.BytesIO()
-    model.save(buffer)
+    model.save(buffer)  # in memory: a copy of this process's own model, nothing read from disk
     buffer.seek(0)
     tuned = RecurrentPPO.load(
         buffer,
-        env=ppo_envs(config["suite"], meta_episodes, split, config["seed"]),
+        env=ppo_envs(config["suite"], meta_episodes, split, seed),
         device="cpu",
         batch_size=meta_episodes * model.n_steps,
     )
+    tuned.set_random_seed(seed)
     k = shiftbench.suite(config["suite"]).family.k
     curve = []
     for _ in range(iterations):

@@ -71,3 +71,23 @@ def test_cli_score_and_reference(tmp_path, capsys):
     assert "holds no run" in capsys.readouterr().err
     assert main(["reference", "oracle", SUITE, "--splits", "test-9", "--results", str(tmp_path)]) == 2
     assert "split must be one of train, test-0" in capsys.readouterr().err
+
+
+def _comparable(record):
+    """A record without what differs between two writes of the same scores (when it was written)."""
+    return {k: v for k, v in record.items() if k != "created"}
+
+
+@pytest.mark.parametrize("backbone", ["sac", "ppo"])
+def test_a_record_depends_on_the_run_split_and_seed_not_on_the_other_splits_of_the_call(tmp_path, backbone):
+    run = tmp_path / "run"
+    train_rl2(SUITE, run, seed=3, budget="smoke", backbone=backbone, progress=False)
+    budget = {"adapt_iterations": 2, "adapt_meta_episodes": 4}
+    alone = score_run(run, tmp_path / "alone", splits=["test-0"], **budget)
+    together = score_run(run, tmp_path / "together", splits=["train", "test-2", "test-0"], **budget)
+    (one,) = (read_record(p) for p in alone)
+    other = read_record(together[2])
+    assert one["split"] == other["split"] == "test-0"
+    assert _comparable(one) == _comparable(other)  # scores, successes, inner returns, adaptation curve
+    # each split adapts on its own stream: test-2's curve is not test-0's
+    assert read_record(together[1])["adaptation"]["curve"] != one["adaptation"]["curve"]
