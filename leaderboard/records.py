@@ -12,6 +12,7 @@ Schema history: 1 (the RL2 issue); 2 adds ``selection``. Records of schema 1 are
 from __future__ import annotations
 
 import datetime as dt
+import functools
 import json
 import math
 import os
@@ -35,6 +36,7 @@ __all__ = [
     "read_store",
     "record_key",
     "record_name",
+    "score_bounds",
     "validate_files",
     "validate_record",
     "write_record",
@@ -59,6 +61,21 @@ def record_name(suite: str, split: str, method: str, seed: int) -> str:
     if not isinstance(method, str) or not 0 < len(method) <= _MAX_METHOD or not method.isprintable():
         raise RecordError(f"method must be 1 to {_MAX_METHOD} printable characters, got {method!r}")
     return f"{suite}__{split}__{urllib.parse.quote(method, safe='')}__seed{seed}.json"
+
+
+@functools.cache
+def score_bounds(suite: str) -> tuple[float, float]:
+    """The range of one meta-episode's eq. 14 score (and of one inner episode's return) on ``suite``:
+    ``[H * low, H * high]`` for a step reward in the env's ``reward_bounds`` ``[low, high]``."""
+    import gymnasium as gym
+
+    s = shiftbench.suite(suite)
+    env = gym.make(s.env_id, meta_episode=False)
+    try:
+        low, high = env.unwrapped.reward_bounds
+    finally:
+        env.close()
+    return s.family.horizon * float(low), s.family.horizon * float(high)
 
 
 def _packages() -> dict[str, str]:
@@ -220,6 +237,8 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
         suite = shiftbench.suite(record["suite"])
     except ValueError as e:
         raise fail("suite", str(e)) from None
+    if record["suite"] != suite.name:
+        raise fail("suite", f"must be the suite's name {suite.name!r}, got {record['suite']!r}")
     if record["split"] not in suite.split_names:
         raise fail(
             "split", f"must be a split of {suite.name} ({', '.join(suite.split_names)}), got {record['split']!r}"
@@ -241,9 +260,22 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
             "successes",
             f"and inner_returns must have one entry per score ({len(scores)}), got {len(successes)} and {len(inner)}",
         )
+    n_heldout = len(suite.heldout_tasks(record["split"]))
+    if len(scores) != n_heldout:
+        raise fail(
+            "scores", f"must hold one score per held-out task of {record['split']} ({n_heldout}), got {len(scores)}"
+        )
     k = suite.family.k
     if any(len(row) != k for row in inner):
         raise fail("inner_returns", f"rows must have k = {k} inner-episode returns ({suite.name})")
+    low, high = score_bounds(suite.name)
+    for field, values in (("scores", scores), ("inner_returns", [v for row in inner for v in row])):
+        outside = [v for v in values if not low <= v <= high]
+        if outside:
+            raise fail(
+                field,
+                f"must lie in [{low:g}, {high:g}] on {suite.name} (H x the step reward's bounds), got {outside[0]!r}",
+            )
 
     summary = record["summary"]
     expected = {"score_mean": float(np.mean(scores)), "success_rate": float(np.mean(successes))}
@@ -258,18 +290,20 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
         keys = {"iterations", "meta_episodes_per_iteration", "curve"}
         if not isinstance(adaptation, dict) or set(adaptation) != keys:
             raise fail("adaptation", f"must be {FIELDS['adaptation']}")
-        if not (_is(adaptation["iterations"], _INT) and _is(adaptation["meta_episodes_per_iteration"], _INT)):
-            raise fail("adaptation", "iterations and meta_episodes_per_iteration must be integers")
-        if not _numbers(adaptation["curve"]) or len(adaptation["curve"]) != adaptation["iterations"]:
-            raise fail("adaptation", "curve must hold one finite number per iteration")
+        counts = adaptation["iterations"], adaptation["meta_episodes_per_iteration"]
+        if not all(_is(n, _INT) and n >= 1 for n in counts):
+            raise fail("adaptation", f"iterations and meta_episodes_per_iteration must be integers >= 1, got {counts}")
+        curve = adaptation["curve"]
+        if not _numbers(curve) or len(curve) != adaptation["iterations"] or not all(low <= v <= high for v in curve):
+            raise fail("adaptation", f"curve must hold one number in [{low:g}, {high:g}] per iteration")
     if version == 1:
         return {**record, "schema_version": SCHEMA_VERSION, "selection": None}
     if record["selection"] is not None:
-        _validate_selection(record["selection"], fail)
+        _validate_selection(record["selection"], fail, (low, high))
     return record
 
 
-def _validate_selection(selection: Any, fail) -> None:
+def _validate_selection(selection: Any, fail, bounds: tuple[float, float]) -> None:
     keys = {"selector", "epsilons", "arms", "scores", "chosen"}
     if not isinstance(selection, dict) or set(selection) != keys:
         raise fail("selection", f"must be {FIELDS['selection']}")
@@ -281,8 +315,10 @@ def _validate_selection(selection: Any, fail) -> None:
     members = range(len(epsilons))
     if not isinstance(arms, list) or not all(_is(a, _INT) and a in members for a in arms):
         raise fail("selection", f"arms must be a list of member indices in 0..{len(epsilons) - 1}")
-    if not _numbers(selection["scores"]) or len(selection["scores"]) != len(arms):
-        raise fail("selection", f"scores must hold one finite number per arm pulled ({len(arms)})")
+    low, high = bounds
+    pulled = selection["scores"]
+    if not _numbers(pulled) or len(pulled) != len(arms) or not all(low <= v <= high for v in pulled):
+        raise fail("selection", f"scores must hold one number in [{low:g}, {high:g}] per arm pulled ({len(arms)})")
     if not _is(selection["chosen"], _INT) or selection["chosen"] not in members:
         raise fail("selection", f"chosen must be a member index in 0..{len(epsilons) - 1}")
 

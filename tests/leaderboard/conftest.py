@@ -7,7 +7,11 @@ from leaderboard.records import make_record
 
 
 def _record(method, seed, scores, split="train", suite="PointNav-OOS", curve=None, selection=None):
+    """Scores for a few tasks are repeated to fill the split's 100 held-out tasks (means, IQMs and P(improve)
+    stay those of the few: 100 is a multiple of their count)."""
     scores = np.asarray(scores, dtype=float)
+    assert 100 % len(scores) == 0, "give 1, 2, 4, 5, 10, 20, 25, 50 or 100 scores"
+    scores = np.tile(scores, 100 // len(scores))
     k = 2 if suite.startswith("PointNav") else 1
     return make_record(
         suite=suite,

@@ -17,14 +17,15 @@ def row(frame, **where):
 
 
 def test_mean_iqm_and_their_intervals_by_hand(rec):
-    # 2 seeds x 4 tasks. Pooled: six 0s, a 10 and a 100. Mean 110/8; IQM trims two from each end: 0.
-    store = [rec("a", 0, [0, 0, 0, 0]), rec("a", 1, [0, 0, 10, 100])]
+    # 2 seeds x 4 tasks (repeated to 100). Pooled: six 0s, a 10 and a 50. Mean 60/8; IQM trims two from each
+    # end: 0.
+    store = [rec("a", 0, [0, 0, 0, 0]), rec("a", 1, [0, 0, 10, 50])]
     out = row(aggregate(store, reps=4000), method="a")
-    assert out["mean"] == pytest.approx(13.75) and out["iqm"] == 0.0
+    assert out["mean"] == pytest.approx(7.5) and out["iqm"] == 0.0
     assert out["n_seeds"] == 2 and out["seeds"] == "0,1" and out["success"] == pytest.approx(2 / 8)
-    # Whole runs are resampled: the resampled mean is 0 (seed 0 twice) with probability 1/4, 13.75 with 1/2 and
-    # 27.5 (seed 1 twice) with 1/4, so the 95% interval is [0, 27.5].
-    assert (out["mean_low"], out["mean_high"]) == (0.0, pytest.approx(27.5))
+    # Whole runs are resampled: the resampled mean is 0 (seed 0 twice) with probability 1/4, 7.5 with 1/2 and
+    # 15 (seed 1 twice) with 1/4, so the 95% interval is [0, 15].
+    assert (out["mean_low"], out["mean_high"]) == (0.0, pytest.approx(15.0))
 
 
 def test_one_seed_has_no_interval(rec):
@@ -116,7 +117,8 @@ def test_overall_normalises_by_the_oracle_and_keeps_methods_scored_on_every_suit
 
 def test_bad_input_is_refused(rec):
     with pytest.raises(ValueError, match="different numbers of held-out tasks"):
-        aggregate([rec("a", 0, [1, 2]), rec("a", 1, [1, 2, 3])], reps=10)
+        short = {**rec("a", 1, [1, 2]), "scores": [1.0, 2.0, 3.0]}  # not a valid record: aggregate checks too
+        aggregate([rec("a", 0, [1, 2]), short], reps=10)
     with pytest.raises(ValueError, match="reps must be a positive integer"):
         aggregate([rec("a", 0, [1])], reps=0)
     with pytest.raises(ValueError, match="confidence must lie in"):

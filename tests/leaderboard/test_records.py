@@ -59,9 +59,9 @@ def test_a_family_record_keeps_what_the_selector_did(tmp_path):
         split="test-3",
         method="diametr-adapt",
         seed=0,
-        scores=[1.0, 2.0],
-        successes=[True, False],
-        inner_returns=[[1.0, 1.0], [2.0, 2.0]],
+        scores=[1.0, 2.0] * 50,
+        successes=[True, False] * 50,
+        inner_returns=[[1.0, 1.0], [2.0, 2.0]] * 50,
         budget="smoke",
         selection=selection(),
     )
@@ -107,13 +107,38 @@ def mutated(record, change):
         (lambda r: r.update(method=""), "field 'method' method must be 1 to 100 printable characters"),
         (lambda r: r.update(method="a\nb"), "field 'method' method must be 1 to 100 printable"),
         (lambda r: r.update(created="yesterday"), "field 'created' must be an ISO-8601 time string"),
-        (lambda r: r["adaptation"].update(curve=[1.0]), "field 'adaptation' curve must hold one finite number"),
+        (lambda r: r["adaptation"].update(curve=[1.0]), "field 'adaptation' curve must hold one number in"),
+        (
+            lambda r: r["adaptation"].update(curve=[1.0, 61.0]),
+            r"field 'adaptation' curve must hold one number in \[0, 60\]",
+        ),
+        (lambda r: r["adaptation"].update(iterations=-2), "field 'adaptation' iterations .* must be integers >= 1"),
+        (
+            lambda r: r.update(suite="ShiftBench/PointNav-OOS-v0"),
+            "field 'suite' must be the suite's name 'PointNav-OOS'",
+        ),
+        (lambda r: r["scores"].__setitem__(0, 1e300), r"field 'scores' must lie in \[0, 60\] on PointNav-OOS"),
+        (lambda r: r["scores"].__setitem__(0, -1.0), r"field 'scores' must lie in \[0, 60\]"),
+        (lambda r: r["inner_returns"][0].__setitem__(1, 61.0), r"field 'inner_returns' must lie in \[0, 60\]"),
+        (
+            lambda r: r.update(
+                scores=r["scores"][:1], successes=r["successes"][:1], inner_returns=r["inner_returns"][:1]
+            ),
+            r"field 'scores' must hold one score per held-out task of test-2 \(100\), got 1",
+        ),
+        (
+            lambda r: r.update(
+                scores=r["scores"] * 2000, successes=r["successes"] * 2000, inner_returns=r["inner_returns"] * 2000
+            ),
+            r"field 'scores' must hold one score per held-out task of test-2 \(100\), got 200000",
+        ),
         (lambda r: r.update(packages=[]), "field 'packages' must be an object of strings"),
         (lambda r: r.update(selection={"selector": "thompson"}), "field 'selection' must be an object with"),
         (lambda r: r.update(selection=selection(arms=[0, 3])), "field 'selection' arms must be a list of member"),
         (lambda r: r.update(selection=selection(epsilons=[])), "field 'selection' epsilons must be a non-empty"),
         (lambda r: r.update(selection=selection(epsilons=[0.0, -0.1, 0.2])), "epsilons must be .* >= 0"),
-        (lambda r: r.update(selection=selection(scores=[1.0])), "field 'selection' scores must hold one finite"),
+        (lambda r: r.update(selection=selection(scores=[1.0])), "field 'selection' scores must hold one number in"),
+        (lambda r: r.update(selection=selection(scores=[1.0, 2.0, 1e9])), r"scores must hold one number in \[0, 60\]"),
         (lambda r: r.update(selection=selection(chosen=3)), "field 'selection' chosen must be a member index"),
     ],
 )
