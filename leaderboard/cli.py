@@ -174,6 +174,7 @@ def _validate(args: argparse.Namespace) -> int:
 def _build(args: argparse.Namespace) -> int:
     from leaderboard.site import SiteError, build
 
+    refused: list[str] = []
     try:
         index = build(
             args.results_dir,
@@ -182,10 +183,15 @@ def _build(args: argparse.Namespace) -> int:
             seed=args.seed,
             baseline=args.baseline,
             extra_figures=[(path, pathlib.Path(path).stem) for path in args.figure],
+            refused=refused,
         )
     except (SiteError, ValueError) as e:
+        for line in refused:
+            print(f"shiftbench leaderboard build: left out {line}", file=sys.stderr)
         print(f"shiftbench leaderboard build: {e}", file=sys.stderr)
         return 2
+    for line in refused:
+        print(f"shiftbench leaderboard build: left out {line}", file=sys.stderr)
     print(index)
     return 0
 

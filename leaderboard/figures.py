@@ -47,6 +47,13 @@ def _save(fig: Figure, stem: str | os.PathLike) -> list[pathlib.Path]:
     return paths
 
 
+def literal(text: str) -> str:
+    """``text`` as matplotlib draws it literally: ``$`` escaped (no math text), a leading ``_`` kept (matplotlib
+    leaves labels that start with one out of legends)."""
+    text = text.replace("$", "\\$")
+    return "\u200b" + text if text.startswith("_") else text
+
+
 def _style(method: str) -> dict[str, Any]:
     return {"linestyle": "--", "alpha": 0.8} if method in REFERENCES else {"linestyle": "-"}
 
@@ -68,7 +75,9 @@ def score_vs_shift(frame: pd.DataFrame, suite: str, stem: str | os.PathLike) -> 
     for method, group in sorted(rows.groupby("method"), key=lambda kv: (kv[0] in REFERENCES, kv[0])):
         group = group.sort_values("split_index")
         x = group["split_index"].to_numpy()
-        (line,) = ax.plot(x, group["iqm"], marker="o", label=f"{method} (n={group['n_seeds'].max()})", **_style(method))
+        (line,) = ax.plot(
+            x, group["iqm"], marker="o", label=literal(f"{method} (n={group['n_seeds'].max()})"), **_style(method)
+        )
         ax.fill_between(x, group["iqm_low"], group["iqm_high"], color=line.get_color(), alpha=0.2, linewidth=0)
     ax.set_xticks(range(len(s.split_names)), s.split_names)
     ax.set_xlabel("shift level (split; train, then farther from the train tasks)")
@@ -111,7 +120,7 @@ def adaptation_curves(
             curves = np.array([r["adaptation"]["curve"] for r in group])
             mean, band = _curve_band(curves, reps, seed, suite, split, method)
             x = np.arange(1, curves.shape[1] + 1)
-            (line,) = ax.plot(x, mean, marker=".", label=f"{method} (n={len(group)})")
+            (line,) = ax.plot(x, mean, marker=".", label=literal(f"{method} (n={len(group)})"))
             ax.fill_between(x, band[0], band[1], color=line.get_color(), alpha=0.2, linewidth=0)
         per = group[0]["adaptation"]["meta_episodes_per_iteration"]
         ax.set_title(split)
@@ -144,7 +153,9 @@ def chosen_epsilon(records: Iterable[Mapping[str, Any]], suite: str, stem: str |
     methods = sorted(frame["method"].unique())
     for i, (method, group) in enumerate(frame.groupby("method")):
         offset = (i - (len(methods) - 1) / 2) * 0.08
-        (line,) = ax.plot(*zip(*sorted(group.groupby("x")["epsilon"].median().items()), strict=True), label=method)
+        (line,) = ax.plot(
+            *zip(*sorted(group.groupby("x")["epsilon"].median().items()), strict=True), label=literal(method)
+        )
         ax.scatter(group["x"] + offset, group["epsilon"], color=line.get_color(), s=18, alpha=0.7)
     ax.set_xticks(range(len(s.split_names)), s.split_names)
     ax.set_xlabel("shift level (split)")
@@ -201,7 +212,7 @@ def visitation(
         ax.imshow(np.log1p(counts.T), origin="lower", extent=(-half, half, -half, half), cmap="magma")
         ax.scatter(tasks[:, 0], tasks[:, 1], s=4, color="lime", marker="x", linewidths=0.6)
         _rings(ax, s, split)
-        ax.set_title(str(label), fontsize=9)
+        ax.set_title(literal(str(label)), fontsize=9)
         ax.set_xlabel("x (task units)")
         ax.set_ylabel("y (task units)")
     for ax in list(axes.flat)[len(agents) :]:

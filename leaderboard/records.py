@@ -327,9 +327,10 @@ def read_record(path: str | os.PathLike) -> dict[str, Any]:
     """A validated record read back (JSON only: nothing in it is ever executed or unpickled)."""
     path = pathlib.Path(path)
     try:
-        record = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise RecordError(f"{path.name}: not a readable JSON file ({e})") from None
+        record = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
+        reason = "nested too deeply" if isinstance(e, RecursionError) else e
+        raise RecordError(f"{path.name}: not a readable JSON file ({reason})") from None
     return validate_record(record, where=path.name)
 
 
@@ -338,12 +339,25 @@ def record_key(record: dict[str, Any]) -> tuple[str, str, str, int]:
     return record["suite"], record["split"], record["method"], record["seed"]
 
 
-def read_store(store: str | os.PathLike) -> list[dict[str, Any]]:
-    """Every record of a results directory (``*.json``), validated; the first invalid file stops it, named."""
+def read_store(store: str | os.PathLike, refused: list[str] | None = None) -> list[dict[str, Any]]:
+    """Every record of a results directory (``*.json``), validated.
+
+    Args:
+        refused: where to put one line per invalid file (which is then left out); without it the first invalid
+            file stops the read, named.
+    """
     store = pathlib.Path(store)
     if not store.is_dir():
-        raise RecordError(f"results directory {store} does not exist")
-    return [read_record(path) for path in sorted(store.glob("*.json"))]
+        raise RecordError(f"results directory {store} does not exist or is not a directory")
+    records = []
+    for path in sorted(store.glob("*.json")):
+        try:
+            records.append(read_record(path))
+        except RecordError as e:
+            if refused is None:
+                raise
+            refused.append(f"{store / path.name}: {str(e).removeprefix(path.name + ': ')}")
+    return records
 
 
 def validate_files(paths: list[str | os.PathLike], store: str | os.PathLike | None = None) -> list[str]:

@@ -182,6 +182,7 @@ def _render(
     title: str,
     source: str,
     extra_figures: Iterable[tuple[str | os.PathLike, str]],
+    refused: Sequence[str],
 ) -> dict[str, Any]:
     methods = {r["method"] for r in records}
     if baseline is None:
@@ -190,7 +191,7 @@ def _render(
         raise SiteError(f"baseline {baseline!r} has no records; the methods are: {', '.join(sorted(methods))}")
     frame = aggregate(records, reps=reps, seed=seed, baseline=baseline)
     overall = aggregate_overall(records, reps=reps, seed=seed)
-    frame.to_csv(root / "aggregates.csv", index=False, lineterminator="\n")
+    frame.map(tables.csv_cell).to_csv(root / "aggregates.csv", index=False, lineterminator="\n")
     prov = _provenance(records)
     sections = []
     if not overall.empty:
@@ -249,6 +250,7 @@ def _render(
         "built": built,
         "shiftbench": shiftbench.__version__,
         "records": len(records),
+        "refused": list(refused),
         "reps": reps,
         "seed": seed,
         "baseline": baseline,
@@ -260,12 +262,38 @@ def _render(
         f'<p class="note">Built {_e(built)} by shiftbench {_e(shiftbench.__version__)} from {len(records)} '
         f"records of {_e(source)}. Intervals: percentile bootstrap over seeds (whole runs resampled), "
         f'{reps} replications, seed {seed}. Every table as numbers: <a href="aggregates.csv">aggregates.csv</a>.</p>'
+        + (
+            f'<section id="refused"><h2>Record files left out ({len(refused)})</h2><ul class="note">'
+            + "".join(f"<li>{_e(line)}</li>" for line in refused)
+            + "</ul></section>"
+            if refused
+            else ""
+        )
         + "".join(sections)
         + f"<script>{_JS}</script></body></html>\n"
     )
     _write(root / "index.html", page)
     _write(root / MARKER, json.dumps(info, indent=1) + "\n")
     return info
+
+
+def _remove_stale_builds(out: pathlib.Path) -> None:
+    """Remove ``.OUT.build-PID-*`` and ``.OUT.old-PID`` directories whose build process no longer runs."""
+    for path in out.parent.glob(f".{out.name}.*"):
+        kind, _, rest = path.name[len(out.name) + 2 :].partition("-")
+        pid = rest.split("-")[0]
+        if kind in ("build", "old") and pid.isdigit() and path.is_dir() and not _running(int(pid)):
+            shutil.rmtree(path, ignore_errors=True)
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def publish(
@@ -277,6 +305,7 @@ def publish(
     title: str = "ShiftBench leaderboard",
     source: str = "a results store",
     extra_figures: Iterable[tuple[str | os.PathLike, str]] = (),
+    refused: Sequence[str] = (),
 ) -> pathlib.Path:
     """Write the site of ``records`` (validated records) to ``out_dir``, atomically; returns ``index.html``.
 
@@ -285,6 +314,9 @@ def publish(
             A baseline named but absent from the records is refused.
         extra_figures: ``(png_path, caption)`` pairs copied into the page (e.g. visitation maps); an SVG beside
             a PNG is copied too.
+        refused: lines naming record files that were left out (listed on the page).
+
+    Temporary directories of earlier builds of ``out_dir`` that were killed before they finished are removed.
 
     Raises:
         SiteError: no records, or ``out_dir`` exists and was not made by an earlier build.
@@ -295,9 +327,10 @@ def publish(
     if out.exists() and not (out / MARKER).is_file():
         raise SiteError(f"{out} exists and is not a site built by shiftbench (no {MARKER}): choose another --out")
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = pathlib.Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.build-"))
+    _remove_stale_builds(out)
+    tmp = pathlib.Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.build-{os.getpid()}-"))
     try:
-        _render(list(records), tmp, reps, seed, baseline, title, source, extra_figures)
+        _render(list(records), tmp, reps, seed, baseline, title, source, extra_figures, refused)
         tmp.chmod(0o755)
         if out.exists():
             old = out.with_name(f".{out.name}.old-{os.getpid()}")
@@ -320,16 +353,19 @@ def build(
     baseline: str | None = None,
     title: str = "ShiftBench leaderboard",
     extra_figures: Iterable[tuple[str | os.PathLike, str]] = (),
+    refused: list[str] | None = None,
 ) -> pathlib.Path:
-    """The site of every record in ``results_dir`` (one results directory or several; see :func:`publish`).
+    """The site of every valid record in ``results_dir`` (one results directory or several; see :func:`publish`).
 
-    An invalid record stops it, named; so does a (suite, split, method, seed) found in two of the directories.
+    An invalid record file is left out and named, one line each, in ``refused`` (and on the page), so one bad file
+    does not block the leaderboard; without ``refused`` it stops the build. A (suite, split, method, seed) found in
+    two of the directories stops it.
     """
     dirs = [results_dir] if isinstance(results_dir, (str, os.PathLike)) else list(results_dir)
-    records, where = [], {}
+    records, where, left_out = [], {}, []
     for directory in map(pathlib.Path, dirs):
         try:
-            found = read_store(directory)
+            found = read_store(directory, refused=None if refused is None else left_out)
         except RecordError as e:
             raise SiteError(f"cannot build from {directory}: {e}") from None
         for record in found:
@@ -340,7 +376,11 @@ def build(
                 )
             where[key] = directory
         records += found
+    if refused is not None:
+        refused += left_out
     if not records:
-        raise SiteError(f"{', '.join(map(str, dirs))} hold no records (*.json)")
+        raise SiteError(f"{', '.join(map(str, dirs))} hold no valid records (*.json)")
     source = ", ".join(pathlib.Path(d).name for d in dirs)
-    return publish(records, out_dir, reps, seed, baseline, title, source=source, extra_figures=extra_figures)
+    return publish(
+        records, out_dir, reps, seed, baseline, title, source=source, extra_figures=extra_figures, refused=left_out
+    )

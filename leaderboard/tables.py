@@ -12,7 +12,16 @@ import pandas as pd
 
 import shiftbench
 
-__all__ = ["INTERVAL_NOTE", "REFERENCES", "cells", "estimate_text", "suite_title", "table_csv", "table_markdown"]
+__all__ = [
+    "INTERVAL_NOTE",
+    "REFERENCES",
+    "cells",
+    "csv_cell",
+    "estimate_text",
+    "suite_title",
+    "table_csv",
+    "table_markdown",
+]
 
 #: Reference agents (``shiftbench reference``): listed last, never marked best.
 REFERENCES = ("oracle", "scripted-searcher")
@@ -65,8 +74,23 @@ def _seeds(frame: pd.DataFrame) -> dict[str, str]:
     return counts.to_dict()
 
 
+#: Characters that Markdown (GitHub's, with its math) would read as markup inside a table cell.
+_MARKDOWN = "\\`*_[]|$~"
+
+
 def _escape_md(text: str) -> str:
-    return text.replace("\\", "\\\\").replace("|", "\\|").replace("<", "&lt;").replace(">", "&gt;")
+    """``text`` as a Markdown table cell that renders literally: markup characters backslash-escaped, ``&``,
+    ``<`` and ``>`` as entities."""
+    text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    return "".join("\\" + c if c in _MARKDOWN else c for c in text)
+
+
+def csv_cell(value: object) -> object:
+    """A CSV cell that a spreadsheet shows as text instead of evaluating: a string that starts with ``=``, ``+``,
+    ``-``, ``@``, a tab or a carriage return gets a leading ``'``; other values pass unchanged."""
+    if isinstance(value, str) and value[:1] in ("=", "+", "-", "@", "\t", "\r"):
+        return "'" + value
+    return value
 
 
 def table_markdown(frame: pd.DataFrame, title: str, digits: int = 1) -> str:
@@ -87,6 +111,8 @@ def table_csv(frame: pd.DataFrame, digits: int = 1) -> str:
     text, best, _ = cells(frame, digits)
     out = text.where(~best, text + " *")
     out.insert(0, "seeds", [_seeds(frame)[m] for m in out.index])
+    out = out.map(csv_cell)
+    out.index = [csv_cell(m) for m in out.index]
     out.index.name = "method"
     return out.to_csv(lineterminator="\n")
 

@@ -1,6 +1,10 @@
 """Tables, figures and the static site built from a results store (the browser test is test_site_browser.py)."""
 
 import json
+import os
+import re
+import subprocess
+import sys
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -10,7 +14,7 @@ import pytest
 from leaderboard import figures
 from leaderboard.aggregate import aggregate
 from leaderboard.cli import main
-from leaderboard.records import read_store
+from leaderboard.records import read_store, write_record
 from leaderboard.site import MARKER, SiteError, build
 from leaderboard.tables import cells, table_csv, table_markdown
 
@@ -119,7 +123,7 @@ def test_the_site_refuses_what_it_must_not_touch_or_trust(store, tmp_path):
     (store / "tampered.json").unlink()
     with pytest.raises(SiteError, match="baseline 'ppo' has no records; the methods are"):
         build(store, tmp_path / "site", reps=10, baseline="ppo")
-    with pytest.raises(SiteError, match="hold no records"):
+    with pytest.raises(SiteError, match="hold no valid records"):
         build(tmp_path / "mine", tmp_path / "site2", reps=10)
 
 
@@ -170,3 +174,68 @@ def test_cli_visitation(tmp_path, capsys):
     assert "split must be one of" in capsys.readouterr().err
     assert main(["leaderboard", "visitation", "PointNav-OOS", "train", str(tmp_path), "--out", str(out)]) == 2
     assert "holds no run" in capsys.readouterr().err
+
+
+HOSTILE = '=HYPERLINK("http://x") $\\alpha$ *b* _u_ [l](u) |p| <i>&amp; `c` ~s~'
+
+
+def _markdown_literal(cell: str) -> str:
+    """What a Markdown cell written by ``tables`` renders as: backslash escapes and entities undone."""
+    import html
+    import re
+
+    return html.unescape(re.sub(r"\\(.)", r"\1", cell))
+
+
+def test_a_hostile_method_name_renders_literally_in_every_output(rec, tmp_path):
+    import csv
+    import html
+
+    store = tmp_path / "results"
+    for seed in (0, 1):
+        write_record(rec(HOSTILE, seed, [10.0 + seed, 20.0]), store)
+        write_record(rec("_hidden", seed, [5.0, 5.0]), store)
+    import matplotlib
+
+    with matplotlib.rc_context({"svg.fonttype": "none"}):  # SVG text as text, to read the legend back
+        site = build(store, tmp_path / "site", reps=20)  # math text in a label would stop matplotlib here
+    md = (tmp_path / "site" / "tables" / "PointNav-OOS.md").read_text()
+    (row,) = [line for line in md.splitlines() if "HYPERLINK" in line]
+    cells = re.split(r"(?<!\\)\|", row)
+    assert _markdown_literal(cells[1].strip()) == HOSTILE
+    with open(tmp_path / "site" / "tables" / "PointNav-OOS.csv", newline="") as f:
+        methods = [r["method"] for r in csv.DictReader(f)]
+    assert "'" + HOSTILE in methods  # a spreadsheet shows it as text
+    aggregates = (tmp_path / "site" / "aggregates.csv").read_text()
+    assert "'=HYPERLINK" in aggregates and ",=HYPERLINK" not in aggregates
+    legend = _svg_text(tmp_path / "site" / "figures" / "PointNav-OOS-score.svg")
+    assert f"{HOSTILE} (n=2)" in legend and "_hidden (n=2)" in legend  # a leading _ is not dropped
+    assert html.escape(HOSTILE) in site.read_text()
+
+
+def test_a_bad_record_is_named_at_build_instead_of_blocking_it(rec, tmp_path, capsys):
+    store = tmp_path / "results"
+    write_record(rec("good", 0, [10.0]), store)
+    (store / "broken.json").write_text("{not json")
+    (store / "deep.json").write_text("[" * 100_000 + "]" * 100_000)
+    (store / "latin1.json").write_bytes(b'{"method": "caf\xe9"}')
+    assert main(["leaderboard", "build", str(store), "--out", str(tmp_path / "site"), "--reps", "10"]) == 0
+    err = capsys.readouterr().err
+    for name in ("broken.json", "deep.json", "latin1.json"):
+        assert f"left out {store / name}: not a readable JSON file" in err
+    page = (tmp_path / "site" / "index.html").read_text()
+    assert "Record files left out (3)" in page and "good" in page and "Traceback" not in err
+    assert main(["leaderboard", "validate", str(store / "deep.json"), str(store / "latin1.json")]) == 1
+    err = capsys.readouterr().err
+    assert "deep.json: not a readable JSON file (nested too deeply)" in err and "latin1.json: not a readable" in err
+
+
+def test_a_killed_builds_temporary_directory_is_removed_by_the_next_build(store, tmp_path):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale = tmp_path / f".site.build-{int(dead.stdout)}-abc123"
+    stale.mkdir()
+    (stale / "index.html").write_text("half a page")
+    running = tmp_path / f".site.build-{os.getpid()}-def456"  # a build still running in this process: kept
+    running.mkdir()
+    build(store, tmp_path / "site", reps=10)
+    assert not stale.exists() and running.exists()
