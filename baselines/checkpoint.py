@@ -21,6 +21,9 @@ import io
 import json
 import os
 import pathlib
+import signal
+import sys
+import threading
 from collections.abc import Mapping
 from typing import Any
 
@@ -29,7 +32,14 @@ import torch
 
 from shiftbench.io import atomic_write
 
-__all__ = ["CheckpointError", "checkpoint_status", "load_checkpoint", "save_checkpoint"]
+__all__ = [
+    "CheckpointError",
+    "Interrupted",
+    "StopRequest",
+    "checkpoint_status",
+    "load_checkpoint",
+    "save_checkpoint",
+]
 
 FORMAT = 1
 _SEAL = "manifest_sha256"
@@ -154,3 +164,36 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     if not isinstance(state, dict):
         raise CheckpointError(f"checkpoint {file} holds a {type(state).__name__}, not a state dict")
     return state
+
+
+class Interrupted(RuntimeError):
+    """Training stopped at a checkpoint on request (Ctrl-C); the message says how to resume."""
+
+
+class StopRequest:
+    """Ctrl-C (SIGINT) as a request to stop at the next checkpoint instead of an exception wherever the code is.
+
+    Inside ``with StopRequest() as stop:`` the first SIGINT only sets ``stop.requested``; a training loop checks it
+    after each iteration, saves a checkpoint there (so a resumed run continues exactly) and raises
+    :class:`Interrupted`. A second SIGINT interrupts at once (``KeyboardInterrupt``). Outside the main thread the
+    handler cannot be installed and ``requested`` stays false.
+    """
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._previous = None
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+        print("stopping at the next checkpoint (Ctrl-C again to stop at once)", file=sys.stderr, flush=True)
+
+    def __enter__(self) -> StopRequest:
+        if threading.current_thread() is threading.main_thread():
+            self._previous = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)

@@ -47,14 +47,15 @@ import torch
 
 import shiftbench
 from baselines.agent import Agent
-from baselines.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from baselines.checkpoint import CheckpointError, Interrupted, StopRequest, load_checkpoint, save_checkpoint
 from baselines.rl2.networks import RecurrentActor
 from baselines.rl2.recurrent_sac import RecurrentSAC, RL2Agent, SACConfig
 from diametr.adversary import AdversaryConfig, GaussianAdversary, RejectionSampler, ReweightingAdversary
 from diametr.config import DiAMetRConfig, check_epsilons, diametr_config
 from diametr.imagined import make_imagined_envs, make_reweighted_envs
 from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE, active_dims
-from shiftbench.io import atomic_write
+from shiftbench.envs.base import positive_int
+from shiftbench.io import FileFormatError, atomic_write, read_json, writable_dir
 
 __all__ = [
     "FAMILY",
@@ -408,38 +409,45 @@ def train_member(job: dict[str, Any]) -> dict[str, Any]:
     started = time.perf_counter()
     logger = _member_logger(out, iteration)
     last_save = time.perf_counter()
-    while iteration < config.member_iterations:
-        logs = learner.train_iteration()  # step 7 on the real/imagined mix
-        if adversary is not None:
-            for _ in range(config.adversary.iterations):  # step 8
-                z, returns = _imagined_returns(probe, learner.actor)
-                logs.update(adversary.update(z, returns))
-            logs["adversary/lambda"] = adversary.update_lambda()  # step 9
-            trace["kl"].append(adversary.kl())
-            trace["lambda"].append(adversary.lam)
-            trace["imagined_return"].append(float(returns.mean()))
-        iteration += 1
-        if iteration > config.member_iterations - config.snapshots:
-            snapshots.append((iteration, {k: v.clone() for k, v in learner.actor.state_dict().items()}))
-        trace["train_return"].append(logs["rollout/score"])
-        if rejection:
-            trace["lambda_lower"].append(adversary.lam_lower)
-            trace["acceptance"].append(sampler.acceptance)
-            logs.update({"adversary/lambda_lower": adversary.lam_lower, "adversary/rs_acceptance": sampler.acceptance})
-        logs.update({"member/iteration": iteration, "member/imagined_copies": int(imagined.sum())})
-        for key, value in logs.items():
-            logger.record(key, value)
-        logger.dump(iteration)
-        if time.perf_counter() - last_save >= job["checkpoint_every_s"] or iteration == config.member_iterations:
-            state = {
-                "learner": learner.state_dict(),
-                "adversary": None if adversary is None else adversary.state_dict(),
-                "trace": trace,
-                "iteration": iteration,
-                "snapshots": snapshots,
-            }
-            save_checkpoint(checkpoint, state, iteration=iteration, total=config.member_iterations)
-            last_save = time.perf_counter()
+    with StopRequest() as stop:
+        while iteration < config.member_iterations:
+            logs = learner.train_iteration()  # step 7 on the real/imagined mix
+            if adversary is not None:
+                for _ in range(config.adversary.iterations):  # step 8
+                    z, returns = _imagined_returns(probe, learner.actor)
+                    logs.update(adversary.update(z, returns))
+                logs["adversary/lambda"] = adversary.update_lambda()  # step 9
+                trace["kl"].append(adversary.kl())
+                trace["lambda"].append(adversary.lam)
+                trace["imagined_return"].append(float(returns.mean()))
+            iteration += 1
+            if iteration > config.member_iterations - config.snapshots:
+                snapshots.append((iteration, {k: v.clone() for k, v in learner.actor.state_dict().items()}))
+            trace["train_return"].append(logs["rollout/score"])
+            if rejection:
+                trace["lambda_lower"].append(adversary.lam_lower)
+                trace["acceptance"].append(sampler.acceptance)
+                logs.update(
+                    {"adversary/lambda_lower": adversary.lam_lower, "adversary/rs_acceptance": sampler.acceptance}
+                )
+            logs.update({"member/iteration": iteration, "member/imagined_copies": int(imagined.sum())})
+            for key, value in logs.items():
+                logger.record(key, value)
+            logger.dump(iteration)
+            done = iteration == config.member_iterations
+            if stop.requested or done or time.perf_counter() - last_save >= job["checkpoint_every_s"]:
+                state = {
+                    "learner": learner.state_dict(),
+                    "adversary": None if adversary is None else adversary.state_dict(),
+                    "trace": trace,
+                    "iteration": iteration,
+                    "snapshots": snapshots,
+                }
+                save_checkpoint(checkpoint, state, iteration=iteration, total=config.member_iterations)
+                last_save = time.perf_counter()
+            if stop.requested and not done:
+                logger.close()
+                raise Interrupted(f"member epsilon = {epsilon:g} stopped at iteration {iteration}, checkpoint saved")
     logger.close()
     learner.envs.close()
     if probe is not None:
@@ -490,9 +498,17 @@ def _settings(meta: dict[str, Any]) -> dict[str, Any]:
     return meta
 
 
+def _read(path: pathlib.Path) -> dict[str, Any]:
+    """A JSON object of the family's, its problems as a :class:`FamilyError` naming the file."""
+    try:
+        return read_json(path)
+    except FileFormatError as e:
+        raise FamilyError(str(e)) from None
+
+
 def _finished_member(family_dir: pathlib.Path, epsilon: float) -> dict[str, Any] | None:
     path = member_dir(family_dir, epsilon) / "member.json"
-    return json.loads(path.read_text()) if path.is_file() else None
+    return _read(path) if path.is_file() else None
 
 
 def train_family(
@@ -542,9 +558,16 @@ def train_family(
     )
     jobs = build.prepare()
     start = time.perf_counter()
-    while jobs:  # Adapt-RS hands out one member at a time: each needs its predecessor's q_phi
-        _run_jobs(jobs, build.config.workers, progress)
-        jobs = build.ready_jobs()
+    try:
+        with StopRequest():  # Ctrl-C: the members stop at their next checkpoint, this process waits for them
+            while jobs:  # Adapt-RS hands out one member at a time: each needs its predecessor's q_phi
+                _run_jobs(jobs, build.config.workers, progress)
+                jobs = build.ready_jobs()
+    except Interrupted as e:
+        raise Interrupted(
+            f"the DiAMetR family in {build.out}: {e}; resume with: shiftbench train diametr {build.suite} "
+            f"--rl2 {build.rl2_run} --out {build.out} --resume"
+        ) from None
     build.wall["members_s"] = time.perf_counter() - start
     return build.finish()
 
@@ -608,15 +631,15 @@ class FamilyBuild:
                 raise FamilyError(
                     f"{out} already holds a family run; pass --resume to continue it or choose another --out"
                 )
-            saved = json.loads(meta_path.read_text())
-            if saved["suite"] != name:
-                raise FamilyError(f"{out} holds a family of {saved['suite']}, not of {name}")
+            saved = _read(meta_path)
+            if saved.get("suite") != name:
+                raise FamilyError(f"{out} holds a family of {saved.get('suite')!r}, not of {name}")
             if _settings(saved) != _settings(self.meta):
                 raise FamilyError(f"{out} was started with other settings ({meta_path}); resume it with the same ones")
         elif self.resume:
-            raise FamilyError(f"{out} holds no family run (no run.json); drop --resume to start one")
+            raise FamilyError(f"{out} holds no family run (no run.json) to resume; drop --resume to start one")
         else:
-            out.mkdir(parents=True, exist_ok=True)
+            writable_dir(out, "the family directory")
             atomic_write(meta_path, lambda f: f.write(json.dumps(self.meta, indent=1).encode()))
 
         if self.in_support:
@@ -643,13 +666,13 @@ class FamilyBuild:
         def shared(meta: dict[str, Any]) -> dict[str, Any]:  # what the epsilon = 0 member's training depends on
             return {k: v for k, v in _settings(meta).items() if k not in ("task_model", "rejection_sampling")}
 
-        if shared(json.loads((source / "run.json").read_text())) != shared(self.meta):
+        if shared(_read(source / "run.json")) != shared(self.meta):
             return
         dest = member_dir(self.out, 0.0)
         copying = dest.with_name(dest.name + ".copying")
         shutil.rmtree(copying, ignore_errors=True)
         shutil.copytree(member_dir(source, 0.0), copying)
-        summary = {**json.loads((copying / "member.json").read_text()), "copied_from": str(source.resolve())}
+        summary = {**_read(copying / "member.json"), "copied_from": str(source.resolve())}
         atomic_write(copying / "member.json", lambda f: f.write(json.dumps(summary, indent=1).encode()))
         shutil.rmtree(dest, ignore_errors=True)  # a start of our own on the same training, if any
         copying.rename(dest)
@@ -717,13 +740,13 @@ class FamilyBuild:
     def _stage_time(self, name: str, seconds: float) -> None:
         """Keep a stage's wall time in ``stages.json`` (whichever process ran it), for ``family.json``."""
         path = self.out / STAGES
-        times = json.loads(path.read_text()) if path.is_file() else {}
+        times = _read(path) if path.is_file() else {}
         times[name] = round(seconds, 2)
         atomic_write(path, lambda f: f.write(json.dumps(times, indent=1).encode()))
 
     def finish(self) -> pathlib.Path:
         """Write ``family.json`` once every member has finished."""
-        stages = json.loads((self.out / STAGES).read_text()) if (self.out / STAGES).is_file() else {}
+        stages = _read(self.out / STAGES) if (self.out / STAGES).is_file() else {}
         members = [_finished_member(self.out, e) for e in self.config.epsilons]
         missing = [e for e, m in zip(self.config.epsilons, members, strict=True) if m is None]
         if missing:
@@ -782,6 +805,36 @@ class Family:
         return len(self.agents)
 
 
+def _check_family_meta(meta: dict[str, Any]) -> tuple[float, ...]:
+    """The epsilons of a ``family.json``, after checking every field a loaded family reads."""
+    from baselines.rl2.train import check_seed
+
+    missing = [
+        f for f in ("suite", "epsilons", "seed", "budget", "task_model", "rl2_run", "rl2_config") if f not in meta
+    ]
+    if missing:
+        raise ValueError(f"field {missing[0]!r} is missing")
+    if shiftbench.suite(meta["suite"]).name != meta["suite"]:
+        raise ValueError(f"field 'suite' must be a suite's name, got {meta['suite']!r}")
+    check_seed(meta["seed"], "field 'seed'")
+    for field in ("budget", "task_model", "rl2_run"):
+        if not isinstance(meta[field], str):
+            raise ValueError(f"field {field!r} must be a string, got {meta[field]!r}")
+    sac = meta["rl2_config"]
+    if not isinstance(sac, dict) or not {"hidden", "layers", "cell"} <= set(sac):
+        raise ValueError("field 'rl2_config' must hold the RL2 run's hidden, layers and cell")
+    positive_int("rl2_config.hidden", sac["hidden"])
+    if not isinstance(sac["layers"], list) or not sac["layers"]:
+        raise ValueError(f"field 'rl2_config.layers' must be a list of layer widths, got {sac['layers']!r}")
+    for width in sac["layers"]:
+        positive_int("rl2_config.layers", width)
+    if sac["cell"] not in ("lstm", "gru", None):
+        raise ValueError(f"field 'rl2_config.cell' must be lstm, gru or null, got {sac['cell']!r}")
+    if not isinstance(meta["epsilons"], list):
+        raise ValueError(f"field 'epsilons' must be a list of numbers, got {meta['epsilons']!r}")
+    return check_epsilons(meta["epsilons"])
+
+
 def load_family(directory: str | os.PathLike, suite: str | None = None) -> Family:
     """Load a family directory; refuses one that is incomplete or belongs to another suite, naming what is wrong."""
     directory = pathlib.Path(directory)
@@ -789,10 +842,10 @@ def load_family(directory: str | os.PathLike, suite: str | None = None) -> Famil
     if not path.is_file():
         hint = " (its training did not finish: resume it)" if (directory / "run.json").is_file() else ""
         raise FamilyError(f"{directory} holds no family (no {FAMILY}){hint}")
+    meta = _read(path)
     try:
-        meta = json.loads(path.read_text())
-        epsilons = check_epsilons(meta["epsilons"])
-    except (json.JSONDecodeError, KeyError, ValueError) as e:
+        epsilons = _check_family_meta(meta)
+    except (KeyError, TypeError, ValueError) as e:
         raise FamilyError(f"{path} is not a valid family file: {e}") from None
     if suite is not None and meta["suite"] != shiftbench.suite(suite).name:
         raise FamilyError(f"{directory} is a family of {meta['suite']}, not of {shiftbench.suite(suite).name}")

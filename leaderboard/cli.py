@@ -10,7 +10,10 @@ import sys
 import threading
 from collections.abc import Sequence
 
-__all__ = ["main", "suites_table"]
+__all__ = ["INTERRUPTED", "main", "suites_table"]
+
+#: Exit status after Ctrl-C stopped a training at a checkpoint (128 + SIGINT, as shells report it).
+INTERRUPTED = 128 + signal.SIGINT
 
 
 def suites_table(markdown: bool = False) -> str:
@@ -52,6 +55,7 @@ def _list(args: argparse.Namespace) -> int:
 def _train(args: argparse.Namespace) -> int:
     if args.method == "diametr":
         return _train_diametr(args)
+    from baselines.checkpoint import Interrupted
     from baselines.rl2.train import RunError, train_rl2
 
     for flag in ("rl2", "task_model", "epsilons", "rejection_sampling"):
@@ -67,23 +71,39 @@ def _train(args: argparse.Namespace) -> int:
         train_rl2(
             args.suite, out, seed=args.seed, budget=args.budget, backbone=args.backbone, resume=args.resume, **overrides
         )
-    except RunError as e:
+    except ValueError as e:  # RunError, CheckpointError, a bad path
         print(f"shiftbench train: {e}", file=sys.stderr)
         return 2
+    except Interrupted as e:
+        print(f"shiftbench train: {e}", file=sys.stderr)
+        return INTERRUPTED
     print(f"trained RL2 ({args.backbone}) on {args.suite} -> {out}")
     return 0
+
+
+def _items(value: str, what: str) -> list[str]:
+    """The comma-separated items of an argument; an empty item (``"1,,2"``, ``""``) is refused, naming ``what``."""
+    items = [v.strip() for v in value.split(",")]
+    if not all(items):
+        raise argparse.ArgumentTypeError(f"{what} must be a comma-separated list with no empty item, got {value!r}")
+    return items
 
 
 def _epsilon_list(value: str) -> tuple[float, ...]:
     from diametr.config import check_epsilons
 
     try:
-        return check_epsilons(float(v) for v in value.split(",") if v.strip())
+        epsilons = [float(v) for v in _items(value, "epsilons")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"epsilons must be comma-separated numbers, got {value!r}") from None
+    try:
+        return check_epsilons(epsilons)
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _train_diametr(args: argparse.Namespace) -> int:
+    from baselines.checkpoint import Interrupted
     from diametr.family import train_family
 
     if args.cell is not None or args.backbone != "sac":
@@ -110,6 +130,9 @@ def _train_diametr(args: argparse.Namespace) -> int:
     except ValueError as e:  # FamilyError, RunError
         print(f"shiftbench train: {e}", file=sys.stderr)
         return 2
+    except Interrupted as e:
+        print(f"shiftbench train: {e}", file=sys.stderr)
+        return INTERRUPTED
     print(f"trained the DiAMetR family on {args.suite} -> {path.parent}")
     return 0
 
@@ -126,7 +149,7 @@ def _adapt(args: argparse.Namespace) -> int:
 
 
 def _split_list(value: str) -> str | list[str]:
-    return "all" if value == "all" else [v.strip() for v in value.split(",") if v.strip()]
+    return "all" if value == "all" else _items(value, "splits")
 
 
 def _write_records(command: str, write) -> int:
@@ -201,6 +224,9 @@ def _visitation(args: argparse.Namespace) -> int:
     from leaderboard.protocol import load_agent
 
     def draw():
+        from shiftbench.io import writable_dir
+
+        writable_dir(pathlib.Path(args.out).parent, "--out's directory")
         agents = dict(load_agent(spec, args.suite) for spec in args.agents)
         if len(agents) != len(args.agents):
             raise ValueError("two agents have the same label: name each run or reference once")
@@ -228,20 +254,29 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
-def _seed_list(value: str) -> list[int]:
+def _seed(value: str) -> int:
+    from baselines.rl2.train import MAX_SEED, check_seed
+
     try:
-        seeds = [int(v) for v in value.split(",") if v.strip()]
+        return check_seed(int(value))
     except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds must be comma-separated integers, got {value!r}") from None
-    if not seeds or len(set(seeds)) != len(seeds):
-        raise argparse.ArgumentTypeError(f"seeds must be distinct integers, got {value!r}")
+        raise argparse.ArgumentTypeError(f"seed must be an integer in [0, {MAX_SEED}], got {value!r}") from None
+
+
+def _seed_list(value: str) -> list[int]:
+    seeds = [_seed(v) for v in _items(value, "seeds")]
+    if len(set(seeds)) != len(seeds):
+        raise argparse.ArgumentTypeError(f"seeds must be distinct, got {value!r}")
     return seeds
 
 
 def _positive_int(value: str) -> int:
-    n = int(value)
+    try:
+        n = int(value)
+    except ValueError:
+        n = 0
     if n < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {value}")
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value!r}")
     return n
 
 
@@ -261,7 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="sac",
         help="RL2's learner: off-policy recurrent SAC (default) or sb3-contrib RecurrentPPO",
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_seed, default=0, help="the run's seed, an integer in [0, 2**31 - 1]")
     p.add_argument(
         "--budget",
         choices=["smoke", "default", "paper"],
@@ -360,7 +395,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("results_dir", nargs="+", help="results directories of records (one or several)")
     b.add_argument("--out", required=True, help="the site directory (replaced if an earlier build made it)")
     b.add_argument("--reps", type=_positive_int, default=2000, help="bootstrap replications per interval")
-    b.add_argument("--seed", type=int, default=0, help="seed of the bootstraps (same seed, same numbers)")
+    b.add_argument("--seed", type=_seed, default=0, help="seed of the bootstraps (same seed, same numbers)")
     b.add_argument("--baseline", help="the method P(improvement) compares with (default rl2-sac, if it has records)")
     b.add_argument(
         "--figure",

@@ -15,6 +15,7 @@ from collections.abc import Sequence
 import shiftbench
 from baselines.agent import Agent, run_heldout
 from leaderboard.records import RecordError, make_record, record_name, write_record
+from shiftbench.io import writable_dir
 
 __all__ = [
     "ADAPT_ITERATIONS",
@@ -78,6 +79,7 @@ def score_splits(
     results_dir = pathlib.Path(results_dir)
     names = [record_name(s.name, split, method, seed) for split in chosen]
     _check_free(results_dir, names, force)
+    writable_dir(results_dir, "the results directory")
     paths = []
     for split, name in zip(chosen, names, strict=True):
         adapted = agent.adapt(s.name, split, adapt_iterations, adapt_meta_episodes, seed) if adapt else None

@@ -32,7 +32,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import shiftbench
-from shiftbench.io import atomic_write
+from shiftbench.io import atomic_write, writable_dir
 
 __all__ = ["reproduce"]
 
@@ -132,12 +132,15 @@ def reproduce(
 
     s = shiftbench.suite(suite)
     resolve_variant(s.name, task_model, rejection_sampling)  # refuse a variant that does not apply before training
-    seeds = [int(v) for v in seeds]
+    from baselines.rl2.train import check_seed
+
+    seeds = [check_seed(v, "each seed") for v in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct integers, got {list(seeds)}")
     out = pathlib.Path(out)
     runs, results = out / "runs", out / "results"
-    results.mkdir(parents=True, exist_ok=True)
+    writable_dir(runs, "the reproduce directory's runs/")
+    writable_dir(results, "the reproduce directory's results/")
     tag = ("-vanilla" if task_model == "vanilla" else "") + ("-rs" if rejection_sampling else "")
     timing_path = out / f"reproduce{tag}.json"
     timings: dict[str, Any] = json.loads(timing_path.read_text()) if timing_path.exists() else {}

@@ -32,6 +32,7 @@ import shiftbench
 from leaderboard import figures, tables
 from leaderboard.aggregate import BASELINE, aggregate, aggregate_overall
 from leaderboard.records import RecordError, read_store, record_key
+from shiftbench.io import writable_dir
 
 __all__ = ["MARKER", "SiteError", "build", "publish"]
 
@@ -326,7 +327,10 @@ def publish(
     out = pathlib.Path(out_dir)
     if out.exists() and not (out / MARKER).is_file():
         raise SiteError(f"{out} exists and is not a site built by shiftbench (no {MARKER}): choose another --out")
-    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        writable_dir(out.parent, "the site's parent directory")
+    except ValueError as e:
+        raise SiteError(str(e)) from None
     _remove_stale_builds(out)
     tmp = pathlib.Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.build-{os.getpid()}-"))
     try:

@@ -1,14 +1,16 @@
-"""Atomic file writes: a reader sees the old file or the whole new one, never a part; nothing half-written stays."""
+"""Files: atomic writes (a reader sees the old file or the whole new one, never a part), JSON reads that name the
+file they refuse, and output directories checked before any work."""
 
 from __future__ import annotations
 
+import json
 import os
 import pathlib
 import tempfile
 from collections.abc import Callable
-from typing import BinaryIO
+from typing import Any, BinaryIO
 
-__all__ = ["atomic_write"]
+__all__ = ["FileFormatError", "atomic_write", "read_json", "writable_dir"]
 
 
 def _umask() -> int:
@@ -42,4 +44,52 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], object], o
             os.link(tmp, path)  # atomic, and fails if path exists
     finally:
         pathlib.Path(tmp).unlink(missing_ok=True)
+    return path
+
+
+class FileFormatError(ValueError):
+    """A file that cannot be read as what it should be; the message names the file and why."""
+
+
+def read_json(path: str | os.PathLike, kind: type = dict) -> Any:
+    """The JSON value in ``path`` (UTF-8), which must be a ``kind`` (``dict``: an object).
+
+    Raises:
+        FileFormatError: the file cannot be read, is not UTF-8 or JSON, is nested too deeply, or holds another
+            kind of value; the message names the file.
+    """
+    path = pathlib.Path(path)
+    try:
+        value = json.loads(path.read_bytes().decode("utf-8"))
+    except OSError as e:
+        raise FileFormatError(f"{path}: cannot be read ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise FileFormatError(f"{path}: not a readable JSON file (not UTF-8 text)") from None
+    except RecursionError:
+        raise FileFormatError(f"{path}: not a readable JSON file (nested too deeply)") from None
+    except json.JSONDecodeError as e:
+        raise FileFormatError(f"{path}: not a readable JSON file ({e})") from None
+    if not isinstance(value, kind):
+        expected = "an object" if kind is dict else f"a {kind.__name__}"
+        raise FileFormatError(f"{path}: must hold {expected}, got a {type(value).__name__}")
+    return value
+
+
+def writable_dir(path: str | os.PathLike, name: str) -> pathlib.Path:
+    """``path`` as a directory this process can write files into, created if missing (with its parents).
+
+    Checked before any work, so that a run never ends by failing to save what it did.
+
+    Raises:
+        ValueError: naming ``name``: ``path`` is a file, or the directory cannot be created or written into.
+    """
+    path = pathlib.Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{name} {path} is a file, not a directory")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=path):
+            pass
+    except OSError as e:
+        raise ValueError(f"{name} {path} cannot be written into ({e.strerror or e})") from None
     return path

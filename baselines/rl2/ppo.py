@@ -24,6 +24,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 
 import shiftbench
 from baselines.agent import Agent
+from baselines.checkpoint import Interrupted, StopRequest
 from baselines.vec_env import SB3VecEnv
 
 __all__ = ["PPOConfig", "RL2PPOAgent", "learn", "load_ppo_state", "make_ppo", "ppo_envs"]
@@ -116,18 +117,18 @@ def load_ppo_state(model: RecurrentPPO, state: dict[str, Any]) -> None:
 
 
 class CheckpointEvery(BaseCallback):
-    """Call ``save(model)`` every ``seconds`` of training."""
+    """Call ``save(model)`` every ``seconds`` of training; stop training (after a save) once ``stop`` is requested."""
 
-    def __init__(self, save: Callable[[RecurrentPPO], None], seconds: float) -> None:
+    def __init__(self, save: Callable[[RecurrentPPO], None], seconds: float, stop: StopRequest) -> None:
         super().__init__()
-        self.save, self.seconds = save, seconds
+        self.save, self.seconds, self.stop = save, seconds, stop
         self._last = time.perf_counter()
 
     def _on_step(self) -> bool:
         if time.perf_counter() - self._last >= self.seconds:
             self.save(self.model)
             self._last = time.perf_counter()
-        return True
+        return not self.stop.requested
 
 
 def learn(
@@ -142,12 +143,15 @@ def learn(
     ``save(model)`` every ``checkpoint_every_s`` seconds and at the end."""
     model.set_logger(configure(str(log_dir), ["csv", "tensorboard"]))
     remaining = total_timesteps - model.num_timesteps
-    if remaining > 0:
-        model.learn(
-            remaining,
-            callback=CheckpointEvery(save, checkpoint_every_s),
-            reset_num_timesteps=False,
-            progress_bar=progress,
-        )
-    save(model)
+    with StopRequest() as stop:
+        if remaining > 0:
+            model.learn(
+                remaining,
+                callback=CheckpointEvery(save, checkpoint_every_s, stop),
+                reset_num_timesteps=False,
+                progress_bar=progress,
+            )
+        save(model)
+    if stop.requested and model.num_timesteps < total_timesteps:
+        raise Interrupted(f"stopped at step {model.num_timesteps} of {total_timesteps}, checkpoint saved")
     return model

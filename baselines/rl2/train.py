@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import datetime as dt
 import json
+import numbers
 import os
 import pathlib
 import time
@@ -26,15 +27,24 @@ from tqdm.auto import tqdm
 
 import shiftbench
 from baselines.agent import Agent, run_heldout, split_seed
-from baselines.checkpoint import CheckpointError, checkpoint_status, load_checkpoint, save_checkpoint
-from baselines.rl2.config import backbone_config
+from baselines.checkpoint import (
+    CheckpointError,
+    Interrupted,
+    StopRequest,
+    checkpoint_status,
+    load_checkpoint,
+    save_checkpoint,
+)
+from baselines.rl2.config import BACKBONES, backbone_config
 from baselines.rl2.ppo import PPOConfig, RL2PPOAgent, learn, load_ppo_state, make_ppo, ppo_envs
 from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
-from shiftbench.io import atomic_write
+from shiftbench.io import FileFormatError, atomic_write, read_json, writable_dir
 
 __all__ = [
+    "MAX_SEED",
     "RunError",
     "agent_of",
+    "check_seed",
     "evaluate",
     "fine_tune",
     "load_learner",
@@ -70,14 +80,47 @@ def _hyperparameters(config: dict[str, Any]) -> SACConfig | PPOConfig:
     return (SACConfig if backbone == "sac" else PPOConfig)(**values)
 
 
+#: Largest seed a run accepts: every generator it seeds (NumPy, torch, the envs) takes it.
+MAX_SEED = 2**31 - 1
+
+
+def check_seed(seed: Any, name: str = "seed") -> int:
+    """``seed`` if it is an integer in ``[0, MAX_SEED]`` (not a bool), else a ``ValueError`` naming ``name``."""
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed <= MAX_SEED:
+        raise ValueError(f"{name} must be an integer in [0, {MAX_SEED}], got {seed!r}")
+    return int(seed)
+
+
 def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> dict[str, Any]:
-    """The config of an existing run; refuses a directory with no run, or with another suite's run."""
+    """The config of an existing run, checked; refuses a directory with no run, or with another suite's run.
+
+    Raises:
+        RunError: no ``config.json``, or one that is not JSON, lacks a field, names an unknown suite or backbone,
+            or holds hyperparameters this code does not know; the message names the file and the field.
+    """
     run_dir = pathlib.Path(run_dir)
-    if not (run_dir / CONFIG).is_file():
-        raise RunError(f"{run_dir} holds no run (no {CONFIG}); drop --resume to start one")
-    config = json.loads((run_dir / CONFIG).read_text())
-    if suite is not None and config["suite"] != shiftbench.suite(suite).name:
-        raise RunError(f"{run_dir} is a run of {config['suite']}, not of {shiftbench.suite(suite).name}")
+    path = run_dir / CONFIG
+    if not path.is_file():
+        raise RunError(f"{run_dir} holds no run (no {CONFIG})")
+    try:
+        config = read_json(path)
+    except FileFormatError as e:
+        raise RunError(str(e)) from None
+    for field in ("suite", "backbone", "seed", "budget"):
+        if field not in config:
+            raise RunError(f"{path}: field {field!r} is missing")
+    try:
+        name = shiftbench.suite(config["suite"]).name
+        if config["backbone"] not in BACKBONES:
+            raise ValueError(f"backbone must be one of {', '.join(BACKBONES)}, got {config['backbone']!r}")
+        check_seed(config["seed"])
+        if not isinstance(config.get(config["backbone"]), dict):
+            raise ValueError(f"field {config['backbone']!r} must hold the {config['backbone']} hyperparameters")
+        _hyperparameters(config)
+    except (TypeError, ValueError) as e:
+        raise RunError(f"{path}: {e}") from None
+    if suite is not None and name != shiftbench.suite(suite).name:
+        raise RunError(f"{run_dir} is a run of {name}, not of {shiftbench.suite(suite).name}")
     return config
 
 
@@ -172,29 +215,34 @@ def _train_sac(algo: RecurrentSAC, config: dict[str, Any], run_dir: pathlib.Path
         disable=not progress,
         unit="it",
     )
-    while algo.iteration < hp.iterations:
-        logs = algo.train_iteration()
-        if hp.eval_every and (algo.iteration % hp.eval_every == 0 or algo.iteration == hp.iterations):
-            logs.update(evaluate(algo.agent(), algo.suite.name))
-            bar.set_postfix(score=f"{logs['eval/score']:.1f}")
-        elapsed = time.perf_counter() - start
-        logs.update(
-            {
-                "time/iterations": algo.iteration,
-                "time/env_steps": algo.env_steps,
-                "time/wall_s": elapsed,
-                "time/fps": algo.env_steps / max(elapsed, 1e-9),
-            }
-        )
-        for key, value in logs.items():
-            logger.record(key, value)
-        logger.dump(algo.env_steps)
-        bar.update(1)
-        if time.perf_counter() - last_checkpoint >= every_s or algo.iteration == hp.iterations:
-            state = algo.state_dict()
-            state["wall_time"] = time.perf_counter() - start
-            save_checkpoint(run_dir / CHECKPOINT, state, **_status(config, algo.iteration, hp.iterations))
-            last_checkpoint = time.perf_counter()
+    with StopRequest() as stop:
+        while algo.iteration < hp.iterations:
+            logs = algo.train_iteration()
+            if hp.eval_every and (algo.iteration % hp.eval_every == 0 or algo.iteration == hp.iterations):
+                logs.update(evaluate(algo.agent(), algo.suite.name))
+                bar.set_postfix(score=f"{logs['eval/score']:.1f}")
+            elapsed = time.perf_counter() - start
+            logs.update(
+                {
+                    "time/iterations": algo.iteration,
+                    "time/env_steps": algo.env_steps,
+                    "time/wall_s": elapsed,
+                    "time/fps": algo.env_steps / max(elapsed, 1e-9),
+                }
+            )
+            for key, value in logs.items():
+                logger.record(key, value)
+            logger.dump(algo.env_steps)
+            bar.update(1)
+            if stop.requested or time.perf_counter() - last_checkpoint >= every_s or algo.iteration == hp.iterations:
+                state = algo.state_dict()
+                state["wall_time"] = time.perf_counter() - start
+                save_checkpoint(run_dir / CHECKPOINT, state, **_status(config, algo.iteration, hp.iterations))
+                last_checkpoint = time.perf_counter()
+            if stop.requested and algo.iteration < hp.iterations:
+                bar.close()
+                logger.close()
+                raise Interrupted(f"stopped at iteration {algo.iteration} of {hp.iterations}, checkpoint saved")
     bar.close()
     logger.close()
 
@@ -229,10 +277,13 @@ def train_rl2(
     run_dir = pathlib.Path(run_dir)
     name = shiftbench.suite(suite).name
     if resume:
+        if not (run_dir / CONFIG).is_file():
+            raise RunError(f"{run_dir} holds no run (no {CONFIG}) to resume; drop --resume to start one")
         config = load_run(run_dir, name)
     else:
         if (run_dir / CONFIG).exists():
             raise RunError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
+        check_seed(seed)
         hp = backbone_config(backbone, name, budget, **overrides)
         config = {
             "method": "rl2",
@@ -244,21 +295,26 @@ def train_rl2(
             "code_version": shiftbench.__version__,
             "created": dt.datetime.now(dt.timezone.utc).isoformat(),
         }
-        run_dir.mkdir(parents=True, exist_ok=True)
+        writable_dir(run_dir, "the run directory")
         atomic_write(run_dir / CONFIG, lambda f: f.write(json.dumps(config, indent=2).encode()))
     learner, _ = load_learner(run_dir, config)
     sessions = run_dir / "logs"
     log_dir = sessions / str(len(list(sessions.iterdir())) if sessions.exists() else 0)
-    if config["backbone"] == "sac":
-        _train_sac(learner, config, run_dir, log_dir, checkpoint_every_s, progress)
-    else:
-        total = _hyperparameters(config).total_timesteps
+    try:
+        if config["backbone"] == "sac":
+            _train_sac(learner, config, run_dir, log_dir, checkpoint_every_s, progress)
+        else:
+            total = _hyperparameters(config).total_timesteps
 
-        def save(model) -> None:
-            state = {"parameters": model.get_parameters(), "num_timesteps": model.num_timesteps}
-            save_checkpoint(run_dir / CHECKPOINT, state, **_status(config, model.num_timesteps, total))
+            def save(model) -> None:
+                state = {"parameters": model.get_parameters(), "num_timesteps": model.num_timesteps}
+                save_checkpoint(run_dir / CHECKPOINT, state, **_status(config, model.num_timesteps, total))
 
-        learn(learner, total, log_dir, save, checkpoint_every_s, progress)
+            learn(learner, total, log_dir, save, checkpoint_every_s, progress)
+    except Interrupted as e:
+        raise Interrupted(
+            f"RL2 on {name} {e}; resume with: shiftbench train rl2 {name} --out {run_dir} --resume"
+        ) from None
     return learner
 
 
