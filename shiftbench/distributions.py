@@ -15,24 +15,103 @@ from typing import Any
 import numpy as np
 
 __all__ = [
+    "MAX_TASK_NORM",
     "Distribution",
     "Exponential",
     "MagnitudeLaw",
     "TaskDistribution",
     "Uniform",
     "check_distribution",
+    "check_tasks",
+    "describe",
+    "draw_tasks",
+    "real_array",
 ]
 
 TWO_PI = 2.0 * math.pi
 # Angles recomputed with ``arctan2`` from sampled points may miss ``[0, theta_max]`` by a rounding error.
 _ANGLE_TOLERANCE = 1e-9
+#: Largest task norm an env accepts (world units: metres in the MuJoCo families). The Table 2 tasks are below 1.1;
+#: the bound keeps every observation and reward finite, e.g. DenseAntNav's ``-||xy - s_T||`` within its
+#: ``reward_bounds`` of ``-2e6`` (its observed ``xy`` are clipped to ``1e6``) and far inside float32.
+MAX_TASK_NORM = 1e5
+#: Longest ``repr`` an error message quotes.
+_REPR_LIMIT = 120
+
+
+def describe(value: Any) -> str:
+    """``repr(value)`` for an error message, cut to a readable length (the ``repr`` of an int of more than 4300
+    digits, or of an object with a broken ``__repr__``, raises: then its type, and an int's size in bits)."""
+    try:
+        text = repr(value)
+    except Exception:
+        text = f"an int of {value.bit_length()} bits" if isinstance(value, int) else f"a {type(value).__name__}"
+    return text if len(text) <= _REPR_LIMIT else f"{text[: _REPR_LIMIT - 3]}..."
+
+
+def real_array(value: Any, name: str, requirement: str) -> np.ndarray:
+    """``value`` as a float64 array if it holds real numbers only: ints or floats, any shape, NaN and inf included.
+
+    Bools, complex numbers, strings, ``None``, ragged nests and ints beyond float64 are refused: a ``ValueError``
+    that reads ``f"{name} must {requirement}: ..."`` (e.g. ``requirement="be a finite array of shape (2,)"``).
+    """
+    error = f"{name} must {requirement}: real numbers only (ints or floats; no bools, complex, strings or None)"
+    try:
+        x = np.asarray(value)
+    except (TypeError, ValueError, OverflowError) as e:
+        raise ValueError(f"{error}, got {describe(value)}") from e
+    if x.dtype == object:  # Python ints beyond int64, or mixed objects: each must be a real number
+        if not all(isinstance(v, numbers.Real) and not isinstance(v, bool) for v in x.flat):
+            raise ValueError(f"{error}, got {describe(value)}")
+        try:
+            return x.astype(np.float64)
+        except OverflowError as e:
+            error = f"{name} must {requirement}: ints within float64 (below 1.8e308)"
+            raise ValueError(f"{error}, got {describe(value)}") from e
+    if x.dtype.kind not in "iuf":
+        raise ValueError(f"{error}, got dtype {x.dtype}: {describe(value)}")
+    return x.astype(np.float64)
+
+
+def check_tasks(
+    value: Any, n: int | None, name: str, requirement: str | None = None, at_most: float = MAX_TASK_NORM
+) -> np.ndarray:
+    """``value`` as finite float64 tasks of shape ``(n, 2)`` (``(2,)`` when ``n`` is ``None``), each of norm at
+    most ``at_most``, else a ``ValueError`` that reads ``f"{name} must {requirement}, got ..."``."""
+    shape = (2,) if n is None else (n, 2)
+    if requirement is None:
+        requirement = f"be a finite array of shape {shape} with norms at most {at_most:g}"
+    x = real_array(value, name, requirement)
+    if x.shape != shape:
+        raise ValueError(f"{name} must {requirement}, got shape {x.shape}: {describe(value)}")
+    with np.errstate(over="ignore"):
+        inside = np.all(np.abs(x) <= at_most) and np.all(np.hypot(x[..., 0], x[..., 1]) <= at_most)
+    if not inside:  # NaN compares False: refused too
+        raise ValueError(f"{name} must {requirement}, got {describe(value)}")
+    return x
+
+
+def draw_tasks(
+    distribution: Distribution, rng: np.random.Generator, n: int, name: str = "task_distribution"
+) -> np.ndarray:
+    """``distribution.sample(rng, n)``, checked: finite float64 tasks ``(n, 2)`` of norm at most
+    :data:`MAX_TASK_NORM`, else a ``ValueError`` naming ``name`` and the distribution's type."""
+    return check_tasks(
+        distribution.sample(rng, n),
+        n,
+        f"{name} ({type(distribution).__name__})",
+        f"return finite tasks of shape (n, 2) with norms at most {MAX_TASK_NORM:g} from sample(rng, n); for n={n}",
+    )
 
 
 def _real(name: str, value: Any, allowed: str) -> float:
     """``value`` as a float, or a ``ValueError`` naming ``name`` and what is ``allowed``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise ValueError(f"{name} must be a real number ({allowed}), got {value!r}")
-    value = float(value)
+        raise ValueError(f"{name} must be a real number ({allowed}), got {describe(value)}")
+    try:
+        value = float(value)
+    except OverflowError as e:
+        raise ValueError(f"{name} must be finite ({allowed}), got {describe(value)}") from e
     if not math.isfinite(value):
         raise ValueError(f"{name} must be finite ({allowed}), got {value!r}")
     return value
@@ -226,17 +305,18 @@ class TaskDistribution(Distribution):
 
 
 def check_distribution(value: Any, name: str = "task_distribution") -> Distribution:
-    """``value`` if it behaves as a :class:`Distribution` (its ``sample`` gives finite ``(n, 2)`` tasks).
+    """``value`` if it behaves as a :class:`Distribution`: probed with ``n = 1`` and ``n = 2``, its ``sample`` gives
+    finite ``(n, 2)`` tasks of norm at most :data:`MAX_TASK_NORM`. A probe sees a few draws only: the envs check
+    every task they draw too (:func:`draw_tasks`).
 
     Raises:
-        ValueError: naming ``name`` when ``value`` is not a distribution.
+        ValueError: naming ``name`` when ``value`` is not a distribution or a probe fails.
     """
     if not isinstance(value, Distribution):
         raise ValueError(
             f"{name} must be a shiftbench.Distribution (for example TaskDistribution(Uniform(0, 0.5))), "
-            f"got {type(value).__name__}: {value!r}"
+            f"got {type(value).__name__}: {describe(value)}"
         )
-    probe = np.asarray(value.sample(np.random.default_rng(0), 2))
-    if probe.shape != (2, 2) or not np.all(np.isfinite(probe)):
-        raise ValueError(f"{name}.sample(rng, n) must return finite tasks of shape (n, 2), got shape {probe.shape}")
+    for n in (1, 2):
+        draw_tasks(value, np.random.default_rng(0), n, name)
     return value

@@ -6,22 +6,42 @@ One batched bookkeeping class, :class:`MetaEpisodeTracker`, implements the seman
 
 from __future__ import annotations
 
-import numbers
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from shiftbench.envs.base import sanitize_action
+from shiftbench.envs.base import positive_int, sanitize_action, task_vector
 
-__all__ = ["MetaEpisode", "MetaEpisodeTracker", "check_count", "meta_observation_space"]
+__all__ = [
+    "BOOKKEEPING_BUDGET",
+    "BYTES_PER_INNER_EPISODE",
+    "MAX_K",
+    "MetaEpisode",
+    "MetaEpisodeTracker",
+    "check_count",
+    "check_k",
+    "meta_observation_space",
+]
+
+#: Bytes of bookkeeping per copy and inner episode: its return (float64) and its success (bool).
+BYTES_PER_INNER_EPISODE = 9
+#: Most inner episodes per meta-episode (Table 1's are 1 and 2). Every step's ``info`` carries fresh copies of
+#: the ``k`` returns and successes: at this bound 576 KiB a step.
+MAX_K = 2**16
+#: Memory budget of a tracker's per-inner-episode bookkeeping over all its copies (bytes): 1 GiB, so
+#: ``n * k * BYTES_PER_INNER_EPISODE <= BOOKKEEPING_BUDGET``.
+BOOKKEEPING_BUDGET = 2**30
+
+#: ``value`` as an int if it is an integer >= 1 (optionally at most a bound), else a ``ValueError`` naming it:
+#: :func:`shiftbench.envs.base.positive_int`.
+check_count = positive_int
 
 
-def check_count(name: str, value: Any) -> int:
-    """``value`` as an int if it is an integer >= 1, else a ``ValueError`` naming ``name``."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-    return int(value)
+def check_k(value: Any) -> int:
+    """``k`` (inner episodes per meta-episode) as an int in ``[1, MAX_K]``, else a ``ValueError`` naming ``k``."""
+    why = f" (every step's info copies the k inner returns and successes, {BYTES_PER_INNER_EPISODE} bytes each)"
+    return positive_int("k", value, MAX_K, why)
 
 
 def meta_observation_space(
@@ -45,14 +65,20 @@ class MetaEpisodeTracker:
     else ``truncated``.
 
     Args:
-        n: number of meta-episodes tracked.
-        k: inner episodes per meta-episode.
+        n: number of meta-episodes tracked, at most ``BOOKKEEPING_BUDGET // (BYTES_PER_INNER_EPISODE * k)``.
+        k: inner episodes per meta-episode, in ``[1, MAX_K]``.
         horizon: ``H``, steps of one inner episode.
         action_dim: dimension of the action.
     """
 
     def __init__(self, n: int, k: int, horizon: int, action_dim: int) -> None:
-        self.n, self.k, self.horizon = n, check_count("k", k), check_count("horizon", horizon)
+        self.k, self.horizon = check_k(k), check_count("horizon", horizon)
+        most = BOOKKEEPING_BUDGET // (BYTES_PER_INNER_EPISODE * self.k)
+        why = (
+            f" for k={self.k} (num_envs * k * {BYTES_PER_INNER_EPISODE} bytes of per-inner-episode bookkeeping must fit"
+            f" {BOOKKEEPING_BUDGET / 2**30:g} GiB)"
+        )
+        self.n = check_count("num_envs", n, most, why)
         self.inner_episode = np.zeros(n, dtype=np.int64)
         self.inner_step = np.zeros(n, dtype=np.int64)
         self.inner_returns = np.zeros((n, self.k))
@@ -149,13 +175,13 @@ class MetaEpisode(gym.Wrapper):
 
     Args:
         env: a plain ShiftBench env (no time limit; reports ``info["task"]`` and ``info["is_success"]``).
-        k: inner episodes per meta-episode (>= 1).
+        k: inner episodes per meta-episode, in ``[1, MAX_K]``.
         horizon: ``H``, steps of one inner episode (>= 1).
     """
 
     def __init__(self, env: gym.Env, k: int, horizon: int) -> None:
         super().__init__(env)
-        self.k, self.horizon = check_count("k", k), check_count("horizon", horizon)
+        self.k, self.horizon = check_k(k), check_count("horizon", horizon)
         self.observation_space = meta_observation_space(
             env.observation_space, env.action_space, getattr(env.unwrapped, "reward_bounds", (-np.inf, np.inf))
         )
@@ -168,8 +194,8 @@ class MetaEpisode(gym.Wrapper):
         return self.env.spec
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        obs, info = self.env.reset(seed=seed, options=options)
-        self._task = np.array(info["task"], dtype=np.float64)
+        obs, info = self.env.reset(seed=seed, options=options)  # the inner env checks seed and options
+        self._task = task_vector(info["task"], 'info["task"] of the inner env')
         self._tracker.start()
         return self._tracker.observation(obs[None])[0], self._tracker.info(0, self._task)
 

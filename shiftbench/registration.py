@@ -1,22 +1,26 @@
 """Gymnasium registration of every suite with an env: ``ShiftBench/<Family>-<OOS|IS>-v0``.
 
 ``gym.make(id)`` gives the meta-episode env on the train split; ``split=``, ``k=``, ``task_distribution=``,
-``meta_episode=`` and the env's physical parameters are keyword arguments. Entry points are strings, so
-nothing heavy is imported until ``make``.
+``meta_episode=`` and the env's physical parameters are keyword arguments. The suite belongs to the ID: each ID's
+entry point is a :class:`RegisteredEntryPoint` of this module that refuses a ``suite_name`` naming another suite.
+Entry points are strings, so nothing heavy is imported until ``make``.
 """
 
 from __future__ import annotations
 
+import inspect
+from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 from gymnasium.envs.registration import load_env_creator
 
-from shiftbench.distributions import Distribution, check_distribution
-from shiftbench.meta_episode import MetaEpisode, check_count
+from shiftbench.distributions import Distribution, check_distribution, describe
+from shiftbench.envs.base import flag
+from shiftbench.meta_episode import MetaEpisode, check_k
 from shiftbench.suites import Suite, suite, suites
 
-__all__ = ["make_env", "make_vector_env", "register_all", "resolve_task_distribution"]
+__all__ = ["RegisteredEntryPoint", "make_env", "make_vector_env", "register_all", "resolve_task_distribution"]
 
 
 def resolve_task_distribution(s: Suite, split: str | None, task_distribution: Distribution | None) -> Distribution:
@@ -31,10 +35,23 @@ def resolve_task_distribution(s: Suite, split: str | None, task_distribution: Di
     return s.split("train" if split is None else split)
 
 
+def _physics(creator: Any, physics: dict[str, Any], s: Suite, keywords: str) -> dict[str, Any]:
+    """``physics`` if each of its keywords is a parameter of ``creator`` (the env or physics class), else a
+    ``ValueError`` naming the unknown ones (a ``ValueError``: Gymnasium rewrites an env creator's ``TypeError``)."""
+    accepted = [p for p in inspect.signature(creator).parameters if p not in ("task_distribution", "render_mode")]
+    unknown = [name for name in physics if name not in accepted]
+    if unknown:
+        raise ValueError(
+            f"unknown keyword {', '.join(map(repr, unknown))} for {s.env_id}: it takes {keywords} and the physics "
+            f"keywords {', '.join(accepted) if accepted else '(none)'}"
+        )
+    return physics
+
+
 def _resolve(suite_name: str, split: str | None, k: int | None, task_distribution: Distribution | None):
     s = suite(suite_name)
     dist = resolve_task_distribution(s, split, task_distribution)
-    return s, dist, s.family.k if k is None else check_count("k", k)
+    return s, dist, s.family.k if k is None else check_k(k)
 
 
 def make_env(
@@ -51,14 +68,20 @@ def make_env(
     Args:
         suite_name: the suite (``"PointNav-OOS"``).
         split: ``"train"`` (default), ``"test-0"``, ...; exclusive with ``task_distribution``.
-        k: inner episodes per meta-episode (default: Table 1's).
+        k: inner episodes per meta-episode (default: Table 1's), in ``[1, MAX_K]``.
         task_distribution: a :class:`shiftbench.Distribution` to draw tasks from instead of a split.
-        meta_episode: ``False`` gives the plain env with ``max_episode_steps = H``.
+        meta_episode: ``False`` (a bool) gives the plain env with ``max_episode_steps = H``.
         render_mode: ``None`` or ``"rgb_array"``.
         **physics: the env's physical parameters (see its docstring).
+
+    Raises:
+        ValueError: naming the argument that is out of its domain (``TypeError`` for an unknown keyword).
     """
+    meta_episode = flag("meta_episode", meta_episode)
     s, dist, k = _resolve(suite_name, split, k, task_distribution)
-    env = load_env_creator(s.family.entry_point)(task_distribution=dist, render_mode=render_mode, **physics)
+    creator = load_env_creator(s.family.entry_point)
+    physics = _physics(creator, physics, s, "split, k, task_distribution, meta_episode, render_mode")
+    env = creator(task_distribution=dist, render_mode=render_mode, **physics)
     if meta_episode:
         return MetaEpisode(env, k=k, horizon=s.family.horizon)
     return gym.wrappers.TimeLimit(env, s.family.horizon)
@@ -82,13 +105,53 @@ def make_vector_env(
     """
     from shiftbench.vector import NavVectorEnv
 
+    meta_episode = flag("meta_episode", meta_episode)
     s, dist, k = _resolve(suite_name, split, k, task_distribution)
     if render_mode is not None:
         raise ValueError(
-            f"render_mode must be None for the native vector env (use vectorization_mode='sync'), got {render_mode!r}"
+            "render_mode must be None for the native vector env (use vectorization_mode='sync'), "
+            f"got {describe(render_mode)}"
         )
-    physics_model = load_env_creator(s.family.physics_entry_point)(**physics)
+    creator = load_env_creator(s.family.physics_entry_point)
+    keywords = "num_envs, split, k, task_distribution, meta_episode, autoreset_mode"
+    physics_model = creator(**_physics(creator, physics, s, keywords))
     return NavVectorEnv(physics_model, num_envs, dist, k, s.family.horizon, meta_episode, autoreset_mode)
+
+
+@dataclass(frozen=True)
+class RegisteredEntryPoint:
+    """The entry point of one registered ID: :func:`make_env` (:func:`make_vector_env` when ``vector``) for the
+    ID's suite. Gymnasium lets ``make``'s keywords override the registered ones; this refuses a ``suite_name``
+    other than the ID's, which would build another suite's env under this ID's spec."""
+
+    suite_name: str
+    vector: bool = False
+
+    def __call__(self, **kwargs: Any) -> gym.Env | gym.vector.VectorEnv:
+        given = kwargs.pop("suite_name", self.suite_name)
+        if not (isinstance(given, str) and given == self.suite_name):
+            raise ValueError(
+                f"suite_name is fixed by the ID {suite(self.suite_name).env_id} (it is {self.suite_name!r}), got "
+                f"{describe(given)}: make that suite's own ID instead"
+            )
+        return (make_vector_env if self.vector else make_env)(self.suite_name, **kwargs)
+
+    @property
+    def attribute(self) -> str:
+        """This entry point's name in this module, as the ID's registered entry-point string ends."""
+        return f"{'make_vector' if self.vector else 'make'}_{self.suite_name.replace('-', '_')}"
+
+
+def _entry_points() -> dict[str, RegisteredEntryPoint]:
+    points = [RegisteredEntryPoint(s.name) for s in suites() if s.has_env]
+    points += [RegisteredEntryPoint(s.name, vector=True) for s in suites() if s.family.physics_entry_point]
+    return {p.attribute: p for p in points}
+
+
+#: ``make_PointNav_OOS``, ``make_vector_PointNav_OOS``, ...: the registered IDs' entry points, module attributes
+#: so that Gymnasium's ``"module:attribute"`` strings (and processes of ``AsyncVectorEnv``) find them.
+ENTRY_POINTS: dict[str, RegisteredEntryPoint] = _entry_points()
+globals().update(ENTRY_POINTS)
 
 
 def register_all() -> None:
@@ -96,9 +159,10 @@ def register_all() -> None:
     for s in suites():
         if not s.has_env or s.env_id in gym.registry:
             continue
+        vector = RegisteredEntryPoint(s.name, vector=True).attribute if s.family.physics_entry_point else None
         gym.register(
             id=s.env_id,
-            entry_point="shiftbench.registration:make_env",
-            vector_entry_point=("shiftbench.registration:make_vector_env" if s.family.physics_entry_point else None),
+            entry_point=f"{__name__}:{RegisteredEntryPoint(s.name).attribute}",
+            vector_entry_point=None if vector is None else f"{__name__}:{vector}",
             kwargs={"suite_name": s.name},
         )

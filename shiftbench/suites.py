@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shiftbench.distributions import Exponential, MagnitudeLaw, TaskDistribution, Uniform
+from shiftbench.distributions import Exponential, MagnitudeLaw, TaskDistribution, Uniform, describe
 
 __all__ = ["FAMILIES", "Family", "Suite", "suite", "suites"]
 
@@ -89,8 +89,8 @@ class Suite:
     def split(self, name: str) -> TaskDistribution:
         """The task distribution of split ``name`` (``"train"``, ``"test-0"``, ...)."""
         names = self.split_names
-        if name not in names:
-            raise ValueError(f"split must be one of {', '.join(names)} for {self.name}, got {name!r}")
+        if not (isinstance(name, str) and name in names):
+            raise ValueError(f"split must be one of {', '.join(names)} for {self.name}, got {describe(name)}")
         return self.train if name == "train" else self.tests[names.index(name) - 1]
 
     def _rng(self, purpose: str) -> np.random.Generator:
@@ -180,6 +180,6 @@ def suite(name: str) -> Suite:
     key = name
     if isinstance(key, str) and key.startswith("ShiftBench/") and key.endswith("-v0"):
         key = key[len("ShiftBench/") : -len("-v0")]
-    if key not in _SUITES:
-        raise ValueError(f"suite must be one of {', '.join(_SUITES)}, got {name!r}")
+    if not (isinstance(key, str) and key in _SUITES):
+        raise ValueError(f"suite must be one of {', '.join(_SUITES)}, got {describe(name)}")
     return _SUITES[key]

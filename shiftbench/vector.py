@@ -7,6 +7,7 @@ infos), in each of Gymnasium's autoreset modes, at a fraction of the cost.
 
 from __future__ import annotations
 
+import numbers
 from typing import Any
 
 import gymnasium as gym
@@ -15,11 +16,20 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from shiftbench.distributions import Distribution
-from shiftbench.envs.base import NavPhysics, sanitize_action, task_vector
-from shiftbench.meta_episode import MetaEpisodeTracker, check_count, meta_observation_space
+from shiftbench.distributions import Distribution, check_distribution, check_tasks, describe, draw_tasks
+from shiftbench.envs.base import NavPhysics, check_options, check_seed, flag, sanitize_action, task_vector
+from shiftbench.meta_episode import MetaEpisodeTracker, check_count, check_k, meta_observation_space
 
-__all__ = ["NavVectorEnv"]
+__all__ = ["BYTES_PER_COPY", "MAX_NUM_ENVS", "MEMORY_BUDGET", "NavVectorEnv"]
+
+#: Memory budget of one native vector env's per-copy state (bytes): 1 GiB.
+MEMORY_BUDGET = 2**30
+#: What one copy costs beyond its inner-episode bookkeeping (bytes, rounded up): its own numpy Generator (about
+#: 0.9 KB, measured) and its rows of the state, task, observation and tracker arrays.
+BYTES_PER_COPY = 2048
+#: Most copies in one native vector env: 524,288 (its per-inner-episode bookkeeping is bounded on its own, see
+#: :class:`shiftbench.meta_episode.MetaEpisodeTracker`).
+MAX_NUM_ENVS = MEMORY_BUDGET // BYTES_PER_COPY
 
 
 class NavVectorEnv(gym.vector.VectorEnv):
@@ -30,9 +40,10 @@ class NavVectorEnv(gym.vector.VectorEnv):
 
     Args:
         physics: the family's batched physics.
-        num_envs: number of copies.
-        task_distribution: the distribution tasks are drawn from at every (auto)reset.
-        k: inner episodes per meta-episode.
+        num_envs: number of copies, in ``[1, MAX_NUM_ENVS]`` (and ``num_envs * k`` within the tracker's budget).
+        task_distribution: the distribution tasks are drawn from at every (auto)reset; every draw is checked
+            (finite, shape ``(2,)``, norm at most ``MAX_TASK_NORM``).
+        k: inner episodes per meta-episode, in ``[1, MAX_K]``.
         horizon: ``H``, steps of one inner episode.
         meta_episode: ``False`` gives plain episodes of ``horizon`` steps (observation without the extras).
         autoreset_mode: a ``gymnasium.vector.AutoresetMode`` (or its string value), as for ``SyncVectorEnv``.
@@ -53,19 +64,24 @@ class NavVectorEnv(gym.vector.VectorEnv):
         meta_episode: bool = True,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
     ) -> None:
-        self.num_envs = check_count("num_envs", num_envs)
+        why = f" (a {MEMORY_BUDGET / 2**30:g} GiB memory budget at {BYTES_PER_COPY} bytes per copy)"
+        self.num_envs = check_count("num_envs", num_envs, MAX_NUM_ENVS, why)
         try:
             self.autoreset_mode = AutoresetMode(autoreset_mode)
-        except ValueError as e:
+        except (TypeError, ValueError) as e:
             allowed = ", ".join(m.value for m in AutoresetMode)
-            raise ValueError(f"autoreset_mode must be one of {allowed}, got {autoreset_mode!r}") from e
+            raise ValueError(f"autoreset_mode must be one of {allowed}, got {describe(autoreset_mode)}") from e
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
+        if not isinstance(physics, NavPhysics):
+            raise ValueError(f"physics must be a shiftbench.envs.base.NavPhysics, got {describe(physics)}")
         self.physics = physics
-        self.task_distribution = task_distribution
-        self.meta_episode = bool(meta_episode)
-        self.k = check_count("k", k) if self.meta_episode else 1
+        self.task_distribution = check_distribution(task_distribution)
+        self.meta_episode = flag("meta_episode", meta_episode)
+        self.k = check_k(k) if self.meta_episode else 1
         self.horizon = check_count("horizon", horizon)
         self.render_mode = None
+        n = self.num_envs
+        self._tracker = MetaEpisodeTracker(n, self.k, self.horizon, physics.action_dim)  # checks num_envs * k
 
         self.single_action_space = gym.spaces.Box(-1.0, 1.0, (physics.action_dim,), np.float32)
         inner_space = physics.observation_space()
@@ -77,11 +93,9 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
-        n = self.num_envs
         self._rngs: list[np.random.Generator | None] = [None] * n
         self._tasks = np.zeros((n, 2))
         self._state = physics.initial_state(n)
-        self._tracker = MetaEpisodeTracker(n, self.k, self.horizon, physics.action_dim)
         self._autoreset = np.zeros(n, dtype=bool)
         self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         self._reward = np.zeros(n)
@@ -91,22 +105,28 @@ class NavVectorEnv(gym.vector.VectorEnv):
 
     # ----------------------------------------------------------------------------------------------- resets
     def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
-        if seed is None:
-            return [None] * self.num_envs
-        if isinstance(seed, (int, np.integer)):
-            return [int(seed) + i for i in range(self.num_envs)]
-        seeds = list(seed)
-        if len(seeds) != self.num_envs:
-            raise ValueError(f"seed must be an int or a list of num_envs={self.num_envs} seeds, got {len(seeds)}")
-        return seeds
+        """One seed per copy: ``None``, ``seed + i`` for an int ``seed`` (as ``SyncVectorEnv``), or the list's."""
+        if seed is None or isinstance(seed, numbers.Integral):
+            first = check_seed(seed)
+            return [None if first is None else first + i for i in range(self.num_envs)]
+        if not isinstance(seed, (list, tuple, np.ndarray)) or len(seed) != self.num_envs:
+            raise ValueError(
+                f"seed must be an int or a list of num_envs={self.num_envs} seeds, got {describe(seed)}"
+                + (f" of length {len(seed)}" if isinstance(seed, (list, tuple, np.ndarray)) else "")
+            )
+        return [check_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
 
     def _given_tasks(self, options: dict[str, Any]) -> np.ndarray | None:
+        """``options["task"]`` as one task per copy ``(num_envs, 2)``: given per copy, or one ``(2,)`` for all."""
         task = options.get("task")
         if task is None:
             return None
-        x = np.asarray(task, dtype=np.float64)
-        if x.shape == (self.num_envs, 2) and np.all(np.isfinite(x)):
-            return x.copy()
+        try:
+            per_copy = np.shape(task) == (self.num_envs, 2)
+        except ValueError:  # a ragged nest: task_vector refuses it
+            per_copy = False
+        if per_copy:
+            return check_tasks(task, self.num_envs, 'options["task"]')
         return np.broadcast_to(task_vector(task, 'options["task"]'), (self.num_envs, 2)).copy()
 
     def _start(self, rows: np.ndarray, seeds: list[int | None], tasks: np.ndarray | None) -> None:
@@ -115,7 +135,7 @@ class NavVectorEnv(gym.vector.VectorEnv):
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
             if tasks is None:
-                self._tasks[i] = self.task_distribution.sample(self._rngs[i], 1)[0]
+                self._tasks[i] = draw_tasks(self.task_distribution, self._rngs[i], 1)[0]
         if tasks is not None:
             self._tasks[rows] = tasks[rows]
         self._state[rows] = self.physics.initial_state(len(rows))
@@ -123,7 +143,7 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self._success[rows] = False
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
-        options = dict(options or {})
+        options = check_options(options, ("task", "reset_mask"))
         seeds = self._seeds(seed)
         mask = options.pop("reset_mask", None)
         if mask is None:

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import TaskEnv, headless_gl, positive, sanitize_action
+from shiftbench.envs.base import MAX_LENGTH, TaskEnv, check_render_mode, headless_gl, positive, sanitize_action
 
 __all__ = ["AntNavEnv", "DenseAntNavEnv"]
 
@@ -68,7 +68,7 @@ class AntNavEnv(TaskEnv):
     ## Arguments
 
     ``gym.make("ShiftBench/AntNav-OOS-v0", split="train", k=2, goal_radius=0.2, reset_noise_scale=0.1,
-    render_mode=None)``: ``goal_radius`` in metres (> 0), ``reset_noise_scale`` in [0, 1];
+    render_mode=None)``: ``goal_radius`` in metres (in ``(0, 1e6]``), ``reset_noise_scale`` in [0, 1];
     ``render_mode="rgb_array"`` renders 256 x 256 frames (headless through OSMesa when no display is set, see
     :func:`shiftbench.envs.base.headless_gl`).
 
@@ -95,12 +95,10 @@ class AntNavEnv(TaskEnv):
         super().__init__(task_distribution)
         from gymnasium.envs.mujoco.ant_v5 import AntEnv
 
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.goal_radius = positive("goal_radius", goal_radius)
-        noise = positive("reset_noise_scale", reset_noise_scale, 1.0) if reset_noise_scale != 0 else 0.0
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
+        noise = positive("reset_noise_scale", reset_noise_scale, 1.0, zero=True)
         headless_gl(render_mode)
-        self.render_mode = render_mode
         self.ant = AntEnv(
             xml_file=str(MODEL),
             frame_skip=5,
@@ -135,7 +133,7 @@ class AntNavEnv(TaskEnv):
         return np.clip(np.nan_to_num(obs, nan=0.0), -OBS_BOUND, OBS_BOUND).astype(np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        self._reset_task(seed, options)
+        seed = self._reset_task(seed, options)
         self.ant.model.site_pos[self._target_site, :2] = self.task
         obs, _ = self.ant.reset(seed=seed)
         _, success = self._reward()

@@ -15,12 +15,25 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from shiftbench.distributions import Distribution, check_distribution
+from shiftbench.distributions import (
+    MAX_TASK_NORM,
+    Distribution,
+    check_distribution,
+    check_tasks,
+    describe,
+    draw_tasks,
+    real_array,
+)
 
 __all__ = [
+    "MAX_LENGTH",
     "NavEnv",
     "NavPhysics",
     "TaskEnv",
+    "check_options",
+    "check_render_mode",
+    "check_seed",
+    "flag",
     "headless_gl",
     "positive",
     "positive_int",
@@ -28,25 +41,77 @@ __all__ = [
     "task_vector",
 ]
 
-
-def positive(name: str, value: Any, at_most: float = math.inf) -> float:
-    """``value`` as a float if it is a number in ``(0, at_most]`` (finite), else a ``ValueError`` naming ``name``."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, numbers.Real)
-        or not math.isfinite(value)
-        or not 0 < value <= at_most
-    ):
-        bound = "> 0" if at_most == math.inf else f"in (0, {at_most:g}]"
-        raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
-    return float(value)
+#: Largest length a physics parameter may take (world units: metres in the MuJoCo families), e.g. a step size, a
+#: goal radius or the arena's half-width. The defaults are below 3; the bound keeps positions, distances and
+#: float32 observations finite (with tasks of norm at most ``MAX_TASK_NORM``).
+MAX_LENGTH = 1e6
 
 
-def positive_int(name: str, value: Any) -> int:
-    """``value`` as an int if it is an integer >= 1 (not a bool), else a ``ValueError`` naming ``name``."""
+def positive(name: str, value: Any, at_most: float = math.inf, *, zero: bool = False) -> float:
+    """``value`` as a float if it is a finite real number in ``(0, at_most]`` (``[0, at_most]`` with ``zero``), else
+    a ``ValueError`` naming ``name`` and the bound. Bools, strings and ints beyond float64 are refused."""
+    lower = ">= 0" if zero else "> 0"
+    bound = lower if at_most == math.inf else f"{lower} and at most {at_most:g}"
+    error = f"{name} must be a finite number {bound}, got {describe(value)}"
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ValueError(error)
+    try:
+        x = float(value)
+    except OverflowError as e:
+        raise ValueError(error) from e
+    if not (math.isfinite(x) and (x >= 0 if zero else x > 0) and x <= at_most):
+        raise ValueError(error)
+    return x
+
+
+def positive_int(name: str, value: Any, at_most: int | None = None, why: str = "") -> int:
+    """``value`` as an int if it is an integer >= 1 (not a bool) and at most ``at_most``, else a ``ValueError``
+    naming ``name``, the bound and ``why`` it holds."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
-        raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        bound = "" if at_most is None else f" and at most {at_most}{why}"
+        raise ValueError(f"{name} must be an integer >= 1{bound}, got {describe(value)}")
+    if at_most is not None and value > at_most:
+        raise ValueError(f"{name} must be an integer >= 1 and at most {at_most}{why}, got {describe(value)}")
     return int(value)
+
+
+def flag(name: str, value: Any) -> bool:
+    """``value`` if it is a bool (``True``/``False``, or a numpy bool), else a ``ValueError`` naming ``name``: a
+    string such as ``"False"`` or a number is not silently read as a truth value."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name} must be a bool (True or False), got {type(value).__name__} {describe(value)}")
+    return bool(value)
+
+
+def check_seed(value: Any, name: str = "seed") -> int | None:
+    """``value`` as an int if it is ``None`` or an integer >= 0 (not a bool; numpy integers too), as Gymnasium's
+    seeding takes, else a ``ValueError`` naming ``name``."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 0:
+        raise ValueError(f"{name} must be None or an integer >= 0, got {describe(value)}")
+    return int(value)
+
+
+def check_options(value: Any, keys: tuple[str, ...]) -> dict[str, Any]:
+    """``reset``'s ``options`` as a dict: ``None`` or a dict whose keys are among ``keys``, else a ``ValueError``."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ValueError(
+            f"options must be None or a dict (keys {', '.join(keys)}), got {type(value).__name__} {describe(value)}"
+        )
+    unknown = [key for key in value if key not in keys]
+    if unknown:
+        raise ValueError(f"options may only hold the keys {', '.join(keys)}, got {describe(unknown)}")
+    return dict(value)
+
+
+def check_render_mode(value: Any, modes: list[str]) -> str | None:
+    """``value`` if it is ``None`` or one of ``modes``, else a ``ValueError`` naming ``render_mode``."""
+    if value is not None and not (isinstance(value, str) and value in modes):
+        raise ValueError(f"render_mode must be one of {modes} or None, got {describe(value)}")
+    return value
 
 
 def headless_gl(render_mode: str | None) -> None:
@@ -56,33 +121,28 @@ def headless_gl(render_mode: str | None) -> None:
         os.environ["MUJOCO_GL"] = "osmesa"
 
 
-def task_vector(value: Any, name: str = "task") -> np.ndarray:
-    """``value`` as a finite float64 task vector of shape ``(2,)``, else a ``ValueError`` naming ``name``."""
-    try:
-        x = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"{name} must be a finite array of shape (2,), got {value!r}") from e
-    if x.shape != (2,) or not np.all(np.isfinite(x)):
-        raise ValueError(f"{name} must be a finite array of shape (2,), got {value!r}")
-    return x
+def task_vector(value: Any, name: str = "task", at_most: float = MAX_TASK_NORM) -> np.ndarray:
+    """``value`` as a finite float64 task vector of shape ``(2,)`` and norm at most ``at_most`` (world units), else a
+    ``ValueError`` naming ``name``."""
+    return check_tasks(value, None, name, at_most=at_most)
 
 
 def sanitize_action(action: Any, space: gym.spaces.Box, batch: int | None = None) -> np.ndarray:
-    """The action as float64, NaN replaced by 0 and clipped to ``space``: no input gives a non-finite state.
+    """The action as float64, NaN replaced by 0 and clipped to ``space`` (so inf reads as the bound): no input gives
+    a non-finite state.
 
     Args:
-        action: shape ``space.shape``, or ``(batch, *space.shape)`` when ``batch`` is given.
+        action: real numbers (ints or floats) of shape ``space.shape``, or ``(batch, *space.shape)`` when ``batch``
+            is given.
         space: the (single-env) action space.
         batch: number of envs for a batched action.
 
     Raises:
-        ValueError: when the action does not have the expected shape.
+        ValueError: naming ``action`` when it is not an array of real numbers (bools, complex numbers, strings,
+            ``None``) or does not have the expected shape.
     """
     shape = space.shape if batch is None else (batch, *space.shape)
-    try:
-        a = np.asarray(action, dtype=np.float64)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"action must be a numeric array of shape {shape}, got {action!r}") from e
+    a = real_array(action, "action", f"be an array of shape {shape}")
     if a.shape != shape:
         raise ValueError(f"action must have shape {shape}, got {a.shape}")
     return np.clip(np.nan_to_num(a, nan=0.0), space.low, space.high)
@@ -102,13 +162,17 @@ class TaskEnv(gym.Env):
         self.task_distribution = check_distribution(task_distribution)
         self.task = np.zeros(2)
 
-    def _reset_task(self, seed: int | None, options: dict[str, Any] | None) -> np.ndarray:
+    def _reset_task(self, seed: Any, options: Any) -> int | None:
+        """Seed ``self.np_random`` and set ``self.task``: ``options["task"]``, or a draw from the distribution;
+        either is checked (finite, shape ``(2,)``, norm at most ``MAX_TASK_NORM``). Returns the checked seed (a
+        Python int or ``None``), for the simulator's own reset."""
+        seed, options = check_seed(seed), check_options(options, ("task",))
         super().reset(seed=seed)
-        if options is not None and options.get("task") is not None:
+        if options.get("task") is not None:
             self.task = task_vector(options["task"], 'options["task"]')
         else:
-            self.task = np.asarray(self.task_distribution.sample(self.np_random, 1)[0], dtype=np.float64)
-        return self.task
+            self.task = draw_tasks(self.task_distribution, self.np_random, 1)[0]
+        return seed
 
 
 class NavPhysics(ABC):
@@ -123,7 +187,7 @@ class NavPhysics(ABC):
     reward_bounds = (0.0, 1.0)
     arena_half_width: float
     #: Largest arena half-width accepted (world units): keeps the observation bounds well inside float32.
-    MAX_ARENA_HALF_WIDTH = 1e6
+    MAX_ARENA_HALF_WIDTH = MAX_LENGTH
 
     def initial_state(self, n: int) -> np.ndarray:
         """Start positions ``(0, 0)``, shape ``(n, 2)``."""
@@ -176,9 +240,7 @@ class NavEnv(TaskEnv):
 
     def __init__(self, task_distribution: Distribution, render_mode: str | None = None, **physics: Any) -> None:
         super().__init__(task_distribution)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.render_mode = render_mode
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.physics = self.physics_cls(**physics)
         self.reward_bounds = self.physics.reward_bounds
         self.observation_space = self.physics.observation_space()

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import TaskEnv, headless_gl, positive
+from shiftbench.envs.base import MAX_LENGTH, TaskEnv, check_render_mode, headless_gl, positive
 
 __all__ = ["FRAME_SKIP", "FetchTaskEnv"]
 
@@ -33,11 +33,9 @@ class FetchTaskEnv(TaskEnv):
         class Fetch(MujocoFetchEnv):  # Fetch checks render_fps against 1 / dt: 50 at frame skip 10
             metadata = {**MujocoFetchEnv.metadata, "render_fps": round(1 / (FRAME_SKIP * 0.002))}
 
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.goal_radius = positive("goal_radius", goal_radius)
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
         headless_gl(render_mode)
-        self.render_mode = render_mode
         self.fetch = Fetch(
             model_path=MODEL_XML_PATH,
             has_object=True,
@@ -86,7 +84,7 @@ class FetchTaskEnv(TaskEnv):
 
     def _reset_fetch(self, seed: int | None, options: dict[str, Any] | None) -> None:
         """Draw the task, reset the robot to Fetch's start pose and put the cube at :meth:`object_start`."""
-        self._reset_task(seed, options)
+        seed = self._reset_task(seed, options)
         self.fetch.reset(seed=seed)  # Fetch draws a cube position of its own; ours replaces it
         self._place_cube(self.object_start())
         self._mujoco.mj_forward(self.model, self.data)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import NavEnv, NavPhysics, positive
+from shiftbench.envs.base import MAX_LENGTH, NavEnv, NavPhysics, positive
 
 __all__ = ["PointNavEnv", "PointNavPhysics"]
 
@@ -17,11 +17,13 @@ class PointNavPhysics(NavPhysics):
         step_size: distance moved per unit action per step (world units), default 0.1.
         goal_radius: success radius around the target (world units), default 0.2.
         arena_half_width: positions are clipped to ``|x|, |y| <=`` this (world units), default 2.0.
+
+    Each is a finite number in ``(0, MAX_LENGTH = 1e6]``.
     """
 
     def __init__(self, step_size: float = 0.1, goal_radius: float = 0.2, arena_half_width: float = 2.0) -> None:
-        self.step_size = positive("step_size", step_size)
-        self.goal_radius = positive("goal_radius", goal_radius)
+        self.step_size = positive("step_size", step_size, MAX_LENGTH)
+        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
         self.arena_half_width = positive("arena_half_width", arena_half_width, self.MAX_ARENA_HALF_WIDTH)
 
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:

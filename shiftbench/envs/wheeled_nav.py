@@ -10,7 +10,7 @@ import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import TaskEnv, headless_gl, positive, sanitize_action
+from shiftbench.envs.base import MAX_LENGTH, TaskEnv, check_render_mode, headless_gl, positive, sanitize_action
 
 __all__ = ["WheeledNavEnv"]
 
@@ -89,11 +89,9 @@ class WheeledNavEnv(TaskEnv):
         super().__init__(task_distribution)
         import mujoco
 
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
-        self.goal_radius = positive("goal_radius", goal_radius)
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
         headless_gl(render_mode)
-        self.render_mode = render_mode
         self._mujoco = mujoco
         self.model = mujoco.MjModel.from_xml_path(str(MODEL))
         self.data = mujoco.MjData(self.model)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import NavEnv, NavPhysics, positive, task_vector
+from shiftbench.envs.base import MAX_LENGTH, NavEnv, NavPhysics, positive, task_vector
 
 __all__ = ["WindNavEnv", "WindNavPhysics"]
 
@@ -22,6 +22,8 @@ class WindNavPhysics(NavPhysics):
         goal_radius: success radius around the target (world units), default 0.1.
         target: the fixed target (world units), default ``(1/sqrt 2, 1/sqrt 2)``.
         arena_half_width: positions are clipped to ``|x|, |y| <=`` this (world units), default 2.0.
+
+    The lengths are finite numbers in ``(0, MAX_LENGTH = 1e6]``; the target lies inside the arena with its radius.
     """
 
     def __init__(
@@ -31,9 +33,9 @@ class WindNavPhysics(NavPhysics):
         target: tuple[float, float] = DEFAULT_TARGET,
         arena_half_width: float = 2.0,
     ) -> None:
-        self.step_size = positive("step_size", step_size)
-        self.goal_radius = positive("goal_radius", goal_radius)
-        self.target = task_vector(target, "target")
+        self.step_size = positive("step_size", step_size, MAX_LENGTH)
+        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
+        self.target = task_vector(target, "target", at_most=MAX_LENGTH)
         self.arena_half_width = positive("arena_half_width", arena_half_width, self.MAX_ARENA_HALF_WIDTH)
         if np.any(np.abs(self.target) + self.goal_radius > self.arena_half_width):
             raise ValueError(

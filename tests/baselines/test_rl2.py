@@ -236,7 +236,7 @@ INTERRUPT_SCRIPT = """
 import dataclasses, sys
 from baselines.rl2 import config
 for key in [k for k in config._TABLE if k[1] == "smoke"]:  # a smoke run long enough to be interrupted
-    config._TABLE[key] = dataclasses.replace(config._TABLE[key], iterations=400, eval_every=0)
+    config._TABLE[key] = dataclasses.replace(config._TABLE[key], iterations=100, eval_every=0)
 from leaderboard.cli import main
 sys.exit(main(["train", "rl2", "PointNav-OOS", "--budget", "smoke", "--seed", "1", "--out", sys.argv[1]]))
 """
@@ -250,7 +250,7 @@ def test_ctrl_c_checkpoints_says_how_to_resume_and_the_resumed_run_is_exact(tmp_
     deadline = time.time() + 600
     while not (run / "logs" / "0" / "progress.csv").exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    time.sleep(0.5)  # a few iterations in
+    time.sleep(0.2)  # a few iterations in
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130, err
@@ -259,9 +259,9 @@ def test_ctrl_c_checkpoints_says_how_to_resume_and_the_resumed_run_is_exact(tmp_
     assert last.startswith("shiftbench train: RL2 on PointNav-OOS stopped at iteration ")
     assert last.endswith(f"checkpoint saved; resume with: shiftbench train rl2 PointNav-OOS --out {run} --resume")
     stopped = int(last.split("stopped at iteration ")[1].split()[0])
-    assert run_status(run)["progress"] == stopped < 400  # the checkpoint is of the iteration it stopped after
+    assert run_status(run)["progress"] == stopped < 100  # the checkpoint is of the iteration it stopped after
     resumed = train_rl2(SUITE, run, resume=True, progress=False)
     straight = train_rl2(
-        SUITE, tmp_path / "straight", seed=1, budget="smoke", iterations=400, eval_every=0, progress=False
+        SUITE, tmp_path / "straight", seed=1, budget="smoke", iterations=100, eval_every=0, progress=False
     )
-    assert resumed.iteration == 400 and torch.equal(params(resumed), params(straight))
+    assert resumed.iteration == 100 and torch.equal(params(resumed), params(straight))

@@ -218,7 +218,7 @@ def test_bad_keywords_raise_value_errors_naming_them(s, kwargs, message):
     ("kwargs", "message"),
     [
         ({"step_size": -0.1}, "step_size must be a finite number > 0"),
-        ({"arena_half_width": 0}, r"arena_half_width must be a finite number in \(0, 1e\+06\]"),
+        ({"arena_half_width": 0}, r"arena_half_width must be a finite number > 0 and at most 1e\+06"),
     ],
 )
 @pytest.mark.parametrize("s", NAV, ids=ids)
