@@ -75,7 +75,7 @@ def make_env(
         **physics: the env's physical parameters (see its docstring).
 
     Raises:
-        ValueError: naming the argument that is out of its domain (``TypeError`` for an unknown keyword).
+        ValueError: naming the argument that is out of its domain, or an unknown keyword.
     """
     meta_episode = flag("meta_episode", meta_episode)
     s, dist, k = _resolve(suite_name, split, k, task_distribution)

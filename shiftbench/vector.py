@@ -110,9 +110,9 @@ class NavVectorEnv(gym.vector.VectorEnv):
             first = check_seed(seed)
             return [None if first is None else first + i for i in range(self.num_envs)]
         if not isinstance(seed, (list, tuple, np.ndarray)) or len(seed) != self.num_envs:
+            got = f"{len(seed)} seeds" if isinstance(seed, (list, tuple, np.ndarray)) else type(seed).__name__
             raise ValueError(
-                f"seed must be an int or a list of num_envs={self.num_envs} seeds, got {describe(seed)}"
-                + (f" of length {len(seed)}" if isinstance(seed, (list, tuple, np.ndarray)) else "")
+                f"seed must be an int or a list of num_envs={self.num_envs} seeds, got {got}: {describe(seed)}"
             )
         return [check_seed(s, f"seed[{i}]") for i, s in enumerate(seed)]
 

@@ -154,6 +154,12 @@ class TaskEnv(gym.Env):
     ``reset()`` draws the task from ``task_distribution`` with ``self.np_random``; ``reset(options={"task": x})``
     fixes it; ``info["task"]`` always reports it. ``reward_bounds`` is the range of one step's reward (the
     meta-episode's ``prev_reward`` entry lies in it).
+
+    Every argument goes through this module's checks, which raise a ``ValueError`` naming it: physics parameters
+    are finite numbers within their bounds (:func:`positive`, lengths at most :data:`MAX_LENGTH`), ``seed`` is
+    ``None`` or an int >= 0, ``options`` a dict with the key ``"task"`` only, every task (given or drawn) finite,
+    of shape ``(2,)`` and of norm at most ``MAX_TASK_NORM``, and actions real numbers of the action's shape
+    (:func:`sanitize_action`). So every accepted input gives a finite observation, reward and ``info["task"]``.
     """
 
     reward_bounds: tuple[float, float] = (-np.inf, np.inf)
