@@ -258,6 +258,8 @@ def _seed(value: str) -> int:
     from baselines.rl2.train import MAX_SEED, check_seed
 
     try:
+        if not value.isascii() or not value.isdigit():  # int() also reads " 3", "3_0" and other scripts' digits
+            raise ValueError(value)
         return check_seed(int(value))
     except ValueError:
         raise argparse.ArgumentTypeError(f"seed must be an integer in [0, {MAX_SEED}], got {value!r}") from None
@@ -438,9 +440,15 @@ def stop_workers_on_sigterm() -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run one ``shiftbench`` command; a refusal or a file that cannot be read or written is one line on stderr
+    and exit status 2 (argparse's for a bad argument), never a traceback."""
     args = build_parser().parse_args(argv)
     stop_workers_on_sigterm()
-    return args.func(args)
+    try:
+        return args.func(args)
+    except OSError as e:  # a path the checks before the work could not foresee (a disk that filled up, ...)
+        print(f"shiftbench {args.command}: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -104,6 +104,15 @@ def score_splits(
     return paths
 
 
+def _finished_learner(run_dir: str | os.PathLike, config: dict):
+    """The learner of a finished run (its status is read first: an unfinished run builds nothing)."""
+    from baselines.rl2.train import load_learner, run_status
+
+    if not (run_status(run_dir) or {}).get("finished"):
+        raise RecordError(f"{run_dir} is not finished: resume its training (shiftbench train --resume) first")
+    return load_learner(run_dir, config)[0]
+
+
 def score_run(
     run_dir: str | os.PathLike,
     results_dir: str | os.PathLike,
@@ -114,12 +123,10 @@ def score_run(
     adapt_meta_episodes: int = ADAPT_META_EPISODES,
 ) -> list[pathlib.Path]:
     """Score a finished RL2 run on ``splits`` by :func:`score_splits`; RL2 adapts by fine-tuning its learner."""
-    from baselines.rl2.train import TrainedRL2, load_learner, load_run, method_name
+    from baselines.rl2.train import TrainedRL2, load_run, method_name
 
     config = load_run(run_dir)
-    learner, finished = load_learner(run_dir, config)
-    if not finished:
-        raise RecordError(f"{run_dir} is not finished: resume its training (shiftbench train --resume) first")
+    learner = _finished_learner(run_dir, config)
     return score_splits(
         TrainedRL2(learner, config),
         config["suite"],
@@ -187,14 +194,12 @@ def load_agent(spec: str, suite: str) -> tuple[str, Agent]:
     """``(label, agent)`` for a reference name or a finished run directory of ``suite``."""
     if spec in ("scripted-searcher", "oracle"):
         return spec, reference_agent(spec, suite)
-    from baselines.rl2.train import TrainedRL2, load_learner, load_run, method_name
+    from baselines.rl2.train import TrainedRL2, load_run, method_name
 
     config = load_run(spec)
     if config["suite"] != shiftbench.suite(suite).name:
         raise RecordError(f"{spec} is a run of {config['suite']}, not of {suite}")
-    learner, finished = load_learner(spec, config)
-    if not finished:
-        raise RecordError(f"{spec} is not finished: resume its training (shiftbench train --resume) first")
+    learner = _finished_learner(spec, config)
     return f"{method_name(config)} seed {config['seed']}", TrainedRL2(learner, config)
 
 

@@ -91,3 +91,193 @@ def test_sigterm_stops_the_worker_processes_too(tmp_path):
     while any(_alive(pid) for pid in workers) and time.time() < deadline:
         time.sleep(0.05)
     assert not any(_alive(pid) for pid in workers)
+
+
+# ------------------------------------------------------------------------------------------- bad input, fuzzed
+import contextlib  # noqa: E402
+import io  # noqa: E402
+import json  # noqa: E402
+import tempfile  # noqa: E402
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+CASES: dict[str, int] = {}
+
+
+def refused(argv: list[str]) -> tuple[int, str]:
+    """Run the command; its exit status (argparse's SystemExit too) and stderr. Any other exception fails."""
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            code = main(argv)
+        except SystemExit as e:
+            code = e.code
+    return code, err.getvalue()
+
+
+def one_line(err: str) -> bool:
+    """One message (argparse adds its usage line before it), no traceback."""
+    lines = [line for line in err.splitlines() if line.strip() and not line.startswith(("usage:", "   "))]
+    return len(lines) == 1 and "Traceback" not in err
+
+
+BAD_SEEDS = st.one_of(
+    st.integers(max_value=-1).map(str),
+    st.integers(min_value=2**31).map(str),
+    st.floats(allow_nan=True).map(repr),
+    st.text(max_size=6).filter(lambda t: not (t.isascii() and t.isdigit() and int(t) < 2**31)),
+    st.sampled_from(["1e25", "", " ", " 3", "3_0", "0x10", "1.0", "nan", "--", "٣"]),
+)
+
+
+@FUZZ
+@given(seed=BAD_SEEDS)
+def test_a_bad_seed_is_refused_before_anything_is_written(seed):
+    CASES["seed"] = CASES.get("seed", 0) + 1
+    with tempfile.TemporaryDirectory() as tmp:
+        out = pathlib.Path(tmp) / "run"
+        code, err = refused(["train", "rl2", "PointNav-OOS", "--budget", "smoke", f"--seed={seed}", "--out", str(out)])
+        assert code == 2 and one_line(err) and "seed must be an integer in [0, 2147483647]" in err
+        assert not out.exists()
+
+
+LISTS = st.lists(st.sampled_from(["0", "1", "", " ", "x", "-1", "1.5", "1e25", "train", "test-9", "nan"]), max_size=4)
+
+
+@FUZZ
+@given(items=LISTS)
+def test_seed_lists_split_lists_and_epsilons_with_a_bad_item_are_refused(items):
+    CASES["lists"] = CASES.get("lists", 0) + 1
+    value = ",".join(items)
+    with tempfile.TemporaryDirectory() as tmp:
+        out = [pathlib.Path(tmp) / name for name in ("reproduce", "results", "family")]
+        seeds_ok = items and all(i.isdigit() for i in items) and len(set(items)) == len(items)
+        if not seeds_ok:
+            code, err = refused(
+                ["reproduce", "PointNav-OOS", "--budget", "smoke", f"--seeds={value}", "--out", str(out[0])]
+            )
+            assert code == 2 and one_line(err) and not out[0].exists()
+        if not items or not set(items) <= {"train"}:
+            code, err = refused(["reference", "oracle", "PointNav-OOS", f"--splits={value}", "--results", str(out[1])])
+            assert code == 2 and one_line(err) and not out[1].exists()
+        if not items or any(i in ("train", "test-9", "x", "", " ", "-1", "nan") for i in items):
+            code, err = refused(["train", "diametr", "PointNav-OOS", f"--epsilons={value}", "--out", str(out[2])])
+            assert code == 2 and one_line(err) and "generator" not in err and not out[2].exists()
+
+
+JSON = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats() | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=3) | st.dictionaries(st.text(max_size=8), inner, max_size=3),
+    max_leaves=8,
+)
+
+
+def _nested(good: dict) -> list[tuple[str, ...]]:
+    """The paths of ``good``'s fields, those inside its objects too."""
+    paths = []
+    for key, value in good.items():
+        paths.append((key,))
+        if isinstance(value, dict):
+            paths += [(key, *inner) for inner in _nested(value)]
+    return paths
+
+
+def _replaced(good: dict, path: tuple[str, ...], value) -> dict:
+    out = json.loads(json.dumps(good))
+    node = out
+    for key in path[:-1]:
+        node = node[key]
+    node[path[-1]] = value
+    return out
+
+
+def _files(draw_json, good: dict) -> st.SearchStrategy:
+    """Contents of a crafted file: random bytes, any JSON, or the good file with one field (at any depth) changed
+    to any JSON value, or dropped."""
+    paths = _nested(good)
+    changed = st.tuples(st.sampled_from(paths), JSON).map(lambda pv: json.dumps(_replaced(good, *pv)))
+    dropped = st.sampled_from(sorted(good)).map(lambda k: json.dumps({f: v for f, v in good.items() if f != k}))
+    return st.one_of(st.binary(max_size=40), draw_json.map(json.dumps), changed, dropped).map(
+        lambda x: x if isinstance(x, bytes) else x.encode()
+    )
+
+
+GOOD_CONFIG = {
+    "method": "rl2",
+    "backbone": "sac",
+    "suite": "PointNav-OOS",
+    "seed": 0,
+    "budget": "smoke",
+    "sac": {"num_envs": 4, "iterations": 3, "layers": [16], "cell": "lstm", "lr": 0.001},
+    "code_version": "0.1.0",
+    "created": "2026-12-15T00:00:00+00:00",
+}
+
+
+@FUZZ
+@given(content=_files(JSON, GOOD_CONFIG))
+def test_a_crafted_run_config_is_refused_in_one_line(content):
+    CASES["config"] = CASES.get("config", 0) + 1
+    with tempfile.TemporaryDirectory() as tmp:
+        run = pathlib.Path(tmp) / "run"
+        run.mkdir()
+        (run / "config.json").write_bytes(content)
+        code, err = refused(["score", str(run), "--splits", "test-0", "--results", str(pathlib.Path(tmp) / "r")])
+        assert code == 2 and one_line(err)
+        assert not (pathlib.Path(tmp) / "r").exists()
+
+
+GOOD_FAMILY = {
+    "suite": "PointNav-OOS",
+    "epsilons": [0.0, 0.4],
+    "seed": 0,
+    "budget": "smoke",
+    "task_model": "structured",
+    "rl2_run": "/nowhere",
+    "rl2_config": {"hidden": 16, "layers": [16], "cell": "lstm"},
+}
+
+
+@FUZZ
+@given(content=_files(JSON, GOOD_FAMILY))
+def test_a_crafted_family_file_is_refused_in_one_line(content):
+    CASES["family"] = CASES.get("family", 0) + 1
+    with tempfile.TemporaryDirectory() as tmp:
+        family = pathlib.Path(tmp) / "family"
+        family.mkdir()
+        (family / "family.json").write_bytes(content)
+        code, err = refused(["adapt", str(family), "--split", "test-0", "--results", str(pathlib.Path(tmp) / "r")])
+        assert code == 2 and one_line(err)
+
+
+@FUZZ
+@given(content=st.one_of(st.binary(max_size=60), JSON.map(lambda v: json.dumps(v).encode())))
+def test_a_crafted_record_file_is_named_by_validate_and_left_out_by_build(content):
+    CASES["record"] = CASES.get("record", 0) + 1
+    with tempfile.TemporaryDirectory() as tmp:
+        store = pathlib.Path(tmp) / "results"
+        store.mkdir()
+        (store / "crafted.json").write_bytes(content)
+        code, err = refused(["leaderboard", "validate", str(store / "crafted.json")])
+        assert code == 1 and one_line(err) and err.startswith("crafted.json: ")
+        code, err = refused(["leaderboard", "build", str(store), "--out", str(pathlib.Path(tmp) / "site")])
+        assert code == 2 and "left out" in err and "hold no valid records" in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize("flag", ["--out", "--results"])
+def test_an_output_path_that_is_a_file_is_refused_before_any_work(tmp_path, flag):
+    file = tmp_path / "a-file"
+    file.write_text("mine")
+    argv = {
+        "--out": ["train", "rl2", "PointNav-OOS", "--budget", "smoke", "--out", str(file / "run")],
+        "--results": ["reference", "oracle", "PointNav-OOS", "--splits", "train", "--results", str(file)],
+    }[flag]
+    code, err = refused(argv)
+    assert code == 2 and one_line(err) and file.read_text() == "mine"
+    from leaderboard.protocol import score_reference
+
+    score_reference("oracle", "PointNav-OOS", tmp_path / "store", splits=["train"])
+    code, err = refused(["leaderboard", "build", str(tmp_path / "store"), "--out", str(file)])
+    assert code == 2 and one_line(err) and "is not a site built by shiftbench" in err and file.read_text() == "mine"
