@@ -807,7 +807,7 @@ class Family:
 
 def _check_family_meta(meta: dict[str, Any]) -> tuple[float, ...]:
     """The epsilons of a ``family.json``, after checking every field a loaded family reads."""
-    from baselines.rl2.train import check_seed
+    from baselines.rl2.train import check_run_seed
 
     missing = [
         f for f in ("suite", "epsilons", "seed", "budget", "task_model", "rl2_run", "rl2_config") if f not in meta
@@ -816,7 +816,7 @@ def _check_family_meta(meta: dict[str, Any]) -> tuple[float, ...]:
         raise ValueError(f"field {missing[0]!r} is missing")
     if shiftbench.suite(meta["suite"]).name != meta["suite"]:
         raise ValueError(f"field 'suite' must be a suite's name, got {meta['suite']!r}")
-    check_seed(meta["seed"], "field 'seed'")
+    check_run_seed(meta["seed"], "field 'seed'")
     for field in ("budget", "task_model", "rl2_run"):
         if not isinstance(meta[field], str):
             raise ValueError(f"field {field!r} must be a string, got {meta[field]!r}")

@@ -255,12 +255,12 @@ def _reproduce(args: argparse.Namespace) -> int:
 
 
 def _seed(value: str) -> int:
-    from baselines.rl2.train import MAX_SEED, check_seed
+    from baselines.rl2.train import MAX_SEED, check_run_seed
 
     try:
         if not value.isascii() or not value.isdigit():  # int() also reads " 3", "3_0" and other scripts' digits
             raise ValueError(value)
-        return check_seed(int(value))
+        return check_run_seed(int(value))
     except ValueError:
         raise argparse.ArgumentTypeError(f"seed must be an integer in [0, {MAX_SEED}], got {value!r}") from None
 

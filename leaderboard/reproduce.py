@@ -132,9 +132,9 @@ def reproduce(
 
     s = shiftbench.suite(suite)
     resolve_variant(s.name, task_model, rejection_sampling)  # refuse a variant that does not apply before training
-    from baselines.rl2.train import check_seed
+    from baselines.rl2.train import check_run_seed
 
-    seeds = [check_seed(v, "each seed") for v in seeds]
+    seeds = [check_run_seed(v, "each seed") for v in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct integers, got {list(seeds)}")
     out = pathlib.Path(out)

@@ -44,7 +44,7 @@ __all__ = [
     "MAX_SEED",
     "RunError",
     "agent_of",
-    "check_seed",
+    "check_run_seed",
     "evaluate",
     "fine_tune",
     "load_learner",
@@ -84,8 +84,9 @@ def _hyperparameters(config: dict[str, Any]) -> SACConfig | PPOConfig:
 MAX_SEED = 2**31 - 1
 
 
-def check_seed(seed: Any, name: str = "seed") -> int:
-    """``seed`` if it is an integer in ``[0, MAX_SEED]`` (not a bool), else a ``ValueError`` naming ``name``."""
+def check_run_seed(seed: Any, name: str = "seed") -> int:
+    """A run's seed: ``seed`` if it is an integer in ``[0, MAX_SEED]`` (not a bool), else a ``ValueError`` naming
+    ``name`` (an env's reset seed is checked by :func:`shiftbench.envs.base.check_seed`)."""
     if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= seed <= MAX_SEED:
         raise ValueError(f"{name} must be an integer in [0, {MAX_SEED}], got {seed!r}")
     return int(seed)
@@ -113,7 +114,7 @@ def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> dict[str, 
         name = shiftbench.suite(config["suite"]).name
         if config["backbone"] not in BACKBONES:
             raise ValueError(f"backbone must be one of {', '.join(BACKBONES)}, got {config['backbone']!r}")
-        check_seed(config["seed"])
+        check_run_seed(config["seed"])
         if not isinstance(config.get(config["backbone"]), dict):
             raise ValueError(f"field {config['backbone']!r} must hold the {config['backbone']} hyperparameters")
         _hyperparameters(config)
@@ -283,7 +284,7 @@ def train_rl2(
     else:
         if (run_dir / CONFIG).exists():
             raise RunError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
-        check_seed(seed)
+        check_run_seed(seed)
         hp = backbone_config(backbone, name, budget, **overrides)
         config = {
             "method": "rl2",
