@@ -37,6 +37,7 @@ __all__ = [
     "Interrupted",
     "StopRequest",
     "checkpoint_status",
+    "ignore_sigint",
     "load_checkpoint",
     "save_checkpoint",
 ]
@@ -197,3 +198,9 @@ class StopRequest:
     def __exit__(self, *exc) -> None:
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)
+
+
+def ignore_sigint() -> None:
+    """A worker-process initializer: Ctrl-C reaches every process of the terminal's group, so a pool's workers
+    ignore it except inside a training's :class:`StopRequest` (which stops at its next checkpoint)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

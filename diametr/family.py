@@ -47,7 +47,14 @@ import torch
 
 import shiftbench
 from baselines.agent import Agent
-from baselines.checkpoint import CheckpointError, Interrupted, StopRequest, load_checkpoint, save_checkpoint
+from baselines.checkpoint import (
+    CheckpointError,
+    Interrupted,
+    StopRequest,
+    ignore_sigint,
+    load_checkpoint,
+    save_checkpoint,
+)
 from baselines.rl2.networks import RecurrentActor
 from baselines.rl2.recurrent_sac import RecurrentSAC, RL2Agent, SACConfig
 from diametr.adversary import AdversaryConfig, GaussianAdversary, RejectionSampler, ReweightingAdversary
@@ -786,7 +793,7 @@ def _run_jobs(jobs: list[dict[str, Any]], workers: int, progress: bool) -> None:
             train_member(job)
             bar.update(1)
     else:
-        with mp.get_context("spawn").Pool(min(workers, len(jobs))) as pool:
+        with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=ignore_sigint) as pool:
             for _ in pool.imap_unordered(train_member, jobs):
                 bar.update(1)
     bar.close()

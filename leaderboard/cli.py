@@ -236,6 +236,7 @@ def _visitation(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
+    from baselines.checkpoint import Interrupted
     from leaderboard.reproduce import reproduce
 
     try:
@@ -251,6 +252,9 @@ def _reproduce(args: argparse.Namespace) -> int:
     except ValueError as e:
         print(f"shiftbench reproduce: {e}", file=sys.stderr)
         return 2
+    except Interrupted as e:
+        print(f"shiftbench reproduce: {e}", file=sys.stderr)
+        return INTERRUPTED
     return 0
 
 

@@ -124,6 +124,7 @@ def reproduce(
 
     from tqdm.auto import tqdm
 
+    from baselines.checkpoint import Interrupted, StopRequest, ignore_sigint
     from diametr.family import FAMILY, FamilyBuild, load_family, resolve_variant
     from leaderboard import figures
     from leaderboard.protocol import score_reference
@@ -159,11 +160,14 @@ def reproduce(
     family_args: dict[int, dict[str, Any]] = {}
     left: dict[int, int] = {}
     bar = tqdm(total=2 * len(seeds), desc=f"reproduce {s.name}", unit="job", disable=not progress)
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    context = mp.get_context("spawn")
+    stop = StopRequest()  # Ctrl-C: no new job starts, trainings stop at their next checkpoint, the rest finish
+    with stop, ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=ignore_sigint) as pool:
         futures: dict[Any, tuple[str, int, str]] = {}
 
         def submit(kind: str, seed: int, label: str, func, arg) -> None:
-            futures[pool.submit(func, arg)] = (kind, seed, label)
+            if not stop.requested:
+                futures[pool.submit(func, arg)] = (kind, seed, label)
 
         def family_ready(seed: int) -> None:
             submit(
@@ -190,6 +194,8 @@ def reproduce(
             done, _ = wait(futures, return_when=FIRST_COMPLETED)
             for future in done:
                 kind, seed, label = futures.pop(future)
+                if stop.requested and isinstance(future.exception(), Interrupted):
+                    continue  # a training stopped at its checkpoint; the rerun resumes it
                 record(label, future.result())  # a failed job raises here, naming its error
                 bar.update(1)
                 if kind == "rl2":
@@ -217,6 +223,11 @@ def reproduce(
                     left[seed] -= 1
                     submit_members(seed, builds[seed].ready_jobs())  # Adapt-RS: the next member, now ready
     bar.close()
+    if stop.requested:
+        raise Interrupted(
+            f"reproduce {s.name} stopped: finished stages, records and checkpoints are kept in {out}; "
+            "run the same command again to resume"
+        )
 
     start = time.perf_counter()
     references = ["oracle"] + (["scripted-searcher"] if s.family.name == "PointNav" else [])

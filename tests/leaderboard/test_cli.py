@@ -1,14 +1,21 @@
 """The ``shiftbench`` command and the README's set-up commands."""
 
+import contextlib
+import io
+import json
+import os
 import pathlib
 import re
 import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import shiftbench
 from leaderboard.cli import main
@@ -94,16 +101,7 @@ def test_sigterm_stops_the_worker_processes_too(tmp_path):
 
 
 # ------------------------------------------------------------------------------------------- bad input, fuzzed
-import contextlib  # noqa: E402
-import io  # noqa: E402
-import json  # noqa: E402
-import tempfile  # noqa: E402
-
-from hypothesis import HealthCheck, given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
 FUZZ = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-CASES: dict[str, int] = {}
 
 
 def refused(argv: list[str]) -> tuple[int, str]:
@@ -135,7 +133,6 @@ BAD_SEEDS = st.one_of(
 @FUZZ
 @given(seed=BAD_SEEDS)
 def test_a_bad_seed_is_refused_before_anything_is_written(seed):
-    CASES["seed"] = CASES.get("seed", 0) + 1
     with tempfile.TemporaryDirectory() as tmp:
         out = pathlib.Path(tmp) / "run"
         code, err = refused(["train", "rl2", "PointNav-OOS", "--budget", "smoke", f"--seed={seed}", "--out", str(out)])
@@ -149,7 +146,6 @@ LISTS = st.lists(st.sampled_from(["0", "1", "", " ", "x", "-1", "1.5", "1e25", "
 @FUZZ
 @given(items=LISTS)
 def test_seed_lists_split_lists_and_epsilons_with_a_bad_item_are_refused(items):
-    CASES["lists"] = CASES.get("lists", 0) + 1
     value = ",".join(items)
     with tempfile.TemporaryDirectory() as tmp:
         out = [pathlib.Path(tmp) / name for name in ("reproduce", "results", "family")]
@@ -219,7 +215,6 @@ GOOD_CONFIG = {
 @FUZZ
 @given(content=_files(JSON, GOOD_CONFIG))
 def test_a_crafted_run_config_is_refused_in_one_line(content):
-    CASES["config"] = CASES.get("config", 0) + 1
     with tempfile.TemporaryDirectory() as tmp:
         run = pathlib.Path(tmp) / "run"
         run.mkdir()
@@ -243,7 +238,6 @@ GOOD_FAMILY = {
 @FUZZ
 @given(content=_files(JSON, GOOD_FAMILY))
 def test_a_crafted_family_file_is_refused_in_one_line(content):
-    CASES["family"] = CASES.get("family", 0) + 1
     with tempfile.TemporaryDirectory() as tmp:
         family = pathlib.Path(tmp) / "family"
         family.mkdir()
@@ -255,7 +249,6 @@ def test_a_crafted_family_file_is_refused_in_one_line(content):
 @FUZZ
 @given(content=st.one_of(st.binary(max_size=60), JSON.map(lambda v: json.dumps(v).encode())))
 def test_a_crafted_record_file_is_named_by_validate_and_left_out_by_build(content):
-    CASES["record"] = CASES.get("record", 0) + 1
     with tempfile.TemporaryDirectory() as tmp:
         store = pathlib.Path(tmp) / "results"
         store.mkdir()
@@ -281,3 +274,42 @@ def test_an_output_path_that_is_a_file_is_refused_before_any_work(tmp_path, flag
     score_reference("oracle", "PointNav-OOS", tmp_path / "store", splits=["train"])
     code, err = refused(["leaderboard", "build", str(tmp_path / "store"), "--out", str(file)])
     assert code == 2 and one_line(err) and "is not a site built by shiftbench" in err and file.read_text() == "mine"
+
+
+LONG_SMOKE_REPRODUCE = """
+import dataclasses, sys
+from baselines.rl2 import config
+for key in [k for k in config._TABLE if k[1] == "smoke"]:  # smoke RL2 runs long enough to be interrupted
+    config._TABLE[key] = dataclasses.replace(config._TABLE[key], iterations=300, eval_every=0)
+from leaderboard.cli import main
+sys.exit(main(["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0,1", "--out", sys.argv[1]]))
+"""
+
+
+def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process(tmp_path):
+    out = tmp_path / "reproduce"
+    proc = subprocess.Popen(
+        [sys.executable, "-c", LONG_SMOKE_REPRODUCE, str(out)],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own process group, as a terminal gives a command
+    )
+    logs = [out / "runs" / f"rl2-sac-PointNav-OOS-seed{seed}" / "logs" / "0" / "progress.csv" for seed in (0, 1)]
+    deadline = time.time() + 600
+    while not all(log.exists() for log in logs) and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole group: the command and its workers
+    _, err = proc.communicate(timeout=600)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert err.strip().splitlines()[-1] == (
+        f"shiftbench reproduce: reproduce PointNav-OOS stopped: finished stages, records and checkpoints are kept "
+        f"in {out}; run the same command again to resume"
+    )
+    from baselines.rl2.train import run_status
+
+    for seed in (0, 1):  # each training stopped at a checkpoint of its own
+        status = run_status(out / "runs" / f"rl2-sac-PointNav-OOS-seed{seed}")
+        assert status is not None and 0 < status["progress"] < 300
+    with pytest.raises(ProcessLookupError):
+        os.killpg(proc.pid, 0)  # nothing of the group is left running
