@@ -6,16 +6,13 @@ appendix's budget (section L: 1500 iterations x 25 meta-episodes, 200 updates pe
 
 from __future__ import annotations
 
-import dataclasses
-import math
-import numbers
 from dataclasses import replace
 
 import shiftbench
 from baselines.rl2.ppo import PPOConfig
 from baselines.rl2.recurrent_sac import SACConfig
 
-__all__ = ["BACKBONES", "BUDGETS", "backbone_config", "check_hyperparameters", "ppo_config", "sac_config"]
+__all__ = ["BACKBONES", "BUDGETS", "backbone_config", "ppo_config", "sac_config"]
 
 BUDGETS = ("smoke", "default", "paper")
 BACKBONES = ("sac", "ppo")
@@ -45,47 +42,13 @@ _TABLE: dict[tuple[str, str], SACConfig] = {
 }
 
 
-#: Integer hyperparameters that may be 0 (every other integer counts something and must be >= 1).
-_MAY_BE_ZERO = ("eval_every", "warmup_iterations")
-_CELLS = ("lstm", "gru", None)
-
-
-def _is_int(value) -> bool:
-    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
-
-
-def check_hyperparameters(config: SACConfig | PPOConfig) -> SACConfig | PPOConfig:
-    """``config`` if every field has its type and range (counts >= 1, finite numbers >= 0, layer widths >= 1, a
-    known cell), else a ``ValueError`` naming the field: a hand-edited ``config.json`` fails here, not mid-run."""
-    for field in dataclasses.fields(config):
-        name, value, kind = field.name, getattr(config, field.name), str(field.type)
-        if kind == "int":
-            ok = _is_int(value) and value >= (0 if name in _MAY_BE_ZERO else 1)
-            allowed = "an integer >= " + ("0" if name in _MAY_BE_ZERO else "1")
-        elif kind == "int | None":
-            ok, allowed = value is None or (_is_int(value) and value >= 1), "an integer >= 1 or None"
-        elif kind == "float":
-            ok = isinstance(value, numbers.Real) and not isinstance(value, bool) and math.isfinite(value) and value >= 0
-            allowed = "a finite number >= 0"
-        elif kind == "tuple[int, ...]":
-            ok = isinstance(value, tuple) and bool(value) and all(_is_int(v) and v >= 1 for v in value)
-            allowed = "a non-empty list of integers >= 1"
-        elif name == "cell":
-            ok, allowed = value in _CELLS, "lstm, gru or None"
-        else:
-            raise TypeError(f"{type(config).__name__}.{name}: no check for a field of type {kind}")
-        if not ok:
-            raise ValueError(f"{name} must be {allowed}, got {value!r}")
-    return config
-
-
 def sac_config(suite: str, budget: str, **overrides) -> SACConfig:
     """The recurrent-SAC hyperparameters of ``suite`` at ``budget``, with ``overrides`` applied."""
     if budget not in BUDGETS:
         raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
     family = shiftbench.suite(suite).family.name
     config = _TABLE.get((family, budget), _TABLE[("*", budget)])
-    return check_hyperparameters(replace(config, **overrides))
+    return replace(config, **overrides)
 
 
 _PPO_TABLE: dict[tuple[str, str], PPOConfig] = {
@@ -103,7 +66,7 @@ def ppo_config(suite: str, budget: str, **overrides) -> PPOConfig:
     if budget not in BUDGETS:
         raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
     family = shiftbench.suite(suite).family.name
-    return check_hyperparameters(replace(_PPO_TABLE.get((family, budget), _PPO_TABLE[("*", budget)]), **overrides))
+    return replace(_PPO_TABLE.get((family, budget), _PPO_TABLE[("*", budget)]), **overrides)
 
 
 def backbone_config(backbone: str, suite: str, budget: str, **overrides) -> SACConfig | PPOConfig:

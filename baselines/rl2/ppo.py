@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 import shiftbench
 from baselines.agent import Agent
 from baselines.checkpoint import Interrupted, StopRequest
+from baselines.fields import check_fields
 from baselines.vec_env import SB3VecEnv
 
 __all__ = ["PPOConfig", "RL2PPOAgent", "learn", "load_ppo_state", "make_ppo", "ppo_envs"]
@@ -50,6 +51,9 @@ class PPOConfig:
     lstm_hidden_size: int = 64
     net_arch: tuple[int, ...] = (64,)
     torch_threads: int = 1
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 def ppo_envs(suite: str, num_envs: int, split: str = "train", seed: int | None = None) -> VecMonitor:

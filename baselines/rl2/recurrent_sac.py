@@ -20,6 +20,7 @@ from stable_baselines3.common.utils import polyak_update
 
 import shiftbench
 from baselines.agent import Agent
+from baselines.fields import check_fields
 from baselines.rl2.networks import RecurrentActor, RecurrentCritic
 
 __all__ = ["RL2Agent", "RecurrentSAC", "SACConfig", "SequenceReplayBuffer"]
@@ -45,6 +46,9 @@ class SACConfig:
     eval_every: int = 10  # iterations between evaluations on the train split's held-out tasks (0: never)
     torch_threads: int = 1  # small recurrent nets: one thread is as fast; run seeds in parallel instead
     cell: str | None = "lstm"  # "lstm", "gru", or None: the memoryless control (sees only the current observation)
+
+    def __post_init__(self) -> None:
+        check_fields(self)
 
 
 class SequenceReplayBuffer:
@@ -137,10 +141,6 @@ class RecurrentSAC:
 
     def __init__(self, suite: str, config: SACConfig, seed: int = 0, split: str = "train") -> None:
         self.suite = shiftbench.suite(suite)
-        if config.replay_window is not None and config.replay_window < 1:
-            raise ValueError(
-                f"replay_window must be a positive number of meta-episodes or None, got {config.replay_window}"
-            )
         self.config = config
         self.seed = seed
         torch.set_num_threads(config.torch_threads)

@@ -35,7 +35,7 @@ from baselines.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from baselines.rl2.config import BACKBONES, backbone_config, check_hyperparameters
+from baselines.rl2.config import BACKBONES, backbone_config
 from baselines.rl2.ppo import PPOConfig, RL2PPOAgent, learn, load_ppo_state, make_ppo, ppo_envs
 from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
 from shiftbench.io import FileFormatError, atomic_write, read_json, writable_dir
@@ -77,7 +77,7 @@ def _hyperparameters(config: dict[str, Any]) -> SACConfig | PPOConfig:
     for key in ("layers", "net_arch"):
         if key in values:
             values[key] = tuple(values[key])
-    return check_hyperparameters((SACConfig if backbone == "sac" else PPOConfig)(**values))
+    return (SACConfig if backbone == "sac" else PPOConfig)(**values)
 
 
 #: Largest seed a run accepts: every generator it seeds (NumPy, torch, the envs) takes it.

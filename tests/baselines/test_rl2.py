@@ -76,7 +76,7 @@ def test_updates_sample_only_the_replay_window_of_newest_meta_episodes():
         assert buffer.newest(3)["rewards"][:, 0].tolist() == sorted(newest)  # oldest first, across the wrap
     assert buffer.newest(100)["rewards"][:, 0].tolist() == list(range(3, 13))  # at most what is kept
     assert set(buffer.sample(rng, 500)["rewards"][:, 0].int().tolist()) == set(range(3, 13))  # all kept
-    with pytest.raises(ValueError, match="replay_window must be a positive number"):
+    with pytest.raises(ValueError, match="replay_window must be an integer >= 1 or None, got 0"):
         RecurrentSAC(SUITE, sac_config(SUITE, "smoke", replay_window=0))
 
 

@@ -57,7 +57,7 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
 def test_reproduce_refuses_bad_seeds(capsys):
     with pytest.raises(SystemExit):
         main(["reproduce", "PointNav-OOS", "--seeds", "0,0"])
-    assert "seeds must be distinct integers" in capsys.readouterr().err
+    assert "seeds must be distinct, got '0,0'" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["reproduce", "PointNav-XL"])
 
