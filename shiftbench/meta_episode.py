@@ -138,7 +138,8 @@ class MetaEpisodeTracker:
 
     def info(self, row: int, task: np.ndarray) -> dict[str, Any]:
         """The ``info`` of one meta-episode: task, inner-episode index, per-inner-episode returns/successes,
-        ``success`` (target reached in the last inner episode) and ``score`` (eq. 14, so far)."""
+        ``success`` (target reached in the last inner episode; also as ``is_success``, the key sb3's loggers read) and
+        ``score`` (eq. 14, so far)."""
         returns = self.inner_returns[row].copy()
         successes = self.inner_successes[row].copy()
         return {
@@ -147,6 +148,7 @@ class MetaEpisodeTracker:
             "inner_returns": returns,
             "inner_successes": successes,
             "success": bool(successes[-1]),
+            "is_success": bool(successes[-1]),  # Gymnasium's and sb3's key for the same (success-rate logging)
             "score": float(returns.sum() / self.k),
         }
 
@@ -158,6 +160,7 @@ class MetaEpisodeTracker:
             "inner_returns": self.inner_returns.copy(),
             "inner_successes": self.inner_successes.copy(),
             "success": self.inner_successes[:, -1].copy(),
+            "is_success": self.inner_successes[:, -1].copy(),
             "score": self.inner_returns.sum(axis=1) / self.k,
         }
         for key in list(out):

@@ -80,3 +80,14 @@ def test_recurrent_ppo_runs_on_the_adapter_and_vec_monitor_counts_meta_episodes(
     assert all(e["l"] == 25 for e in episodes)
     actions, _ = model.predict(venv.reset(), deterministic=True)
     assert actions.shape == (8, 2)
+
+
+def test_sb3_logs_the_meta_episodes_success_rate():
+    """sb3's off-policy loop reads ``info["is_success"]`` at an episode's end into ``ep_success_buffer``."""
+    from stable_baselines3 import SAC
+
+    env = gym.make("ShiftBench/PointNav-OOS-v0")
+    model = SAC("MlpPolicy", env, learning_starts=10_000, policy_kwargs={"net_arch": [8]}, seed=0)
+    model.learn(2 * 120)  # two meta-episodes, random actions
+    assert len(model.ep_success_buffer) == 2 and set(model.ep_success_buffer) <= {0.0, 1.0, False, True}
+    env.close()

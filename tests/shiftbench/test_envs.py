@@ -140,7 +140,7 @@ def test_meta_episode_semantics(s):
             np.testing.assert_array_equal(info["task"], task)
             np.testing.assert_allclose(info["inner_returns"], returns)
             np.testing.assert_array_equal(info["inner_successes"], reached)
-    assert info["success"] and reached[-1]
+    assert info["success"] and info["is_success"] and reached[-1]  # is_success: what sb3's loggers read
     assert info["score"] == pytest.approx(returns.sum() / f.k)  # appendix eq. 14
     assert returns[-1] > 0.5 * f.horizon  # the oracle stays on the goal
     # the next meta-episode starts afresh, with a new task drawn
