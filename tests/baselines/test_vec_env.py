@@ -89,5 +89,5 @@ def test_sb3_logs_the_meta_episodes_success_rate():
     env = gym.make("ShiftBench/PointNav-OOS-v0")
     model = SAC("MlpPolicy", env, learning_starts=10_000, policy_kwargs={"net_arch": [8]}, seed=0)
     model.learn(2 * 120)  # two meta-episodes, random actions
-    assert len(model.ep_success_buffer) == 2 and set(model.ep_success_buffer) <= {0.0, 1.0, False, True}
+    assert len(model.ep_success_buffer) == 2 and set(model.ep_success_buffer) <= {0.0, 1.0}
     env.close()
