@@ -5,8 +5,9 @@ order of ``Suite.heldout_tasks(split)``), the adaptation curve when the method a
 test-time selector did when the method is a family (DiAMetR(Adapt)), and provenance (code and package versions,
 time, run). Summaries are recomputed from the raw scores whenever a record is read.
 
-Schema history: 1 (the RL2 issue); 2 adds ``selection``. Records of schema 1 are read and upgraded
-(``selection: null``); new records are always written in the current schema.
+Schema history: 1; 2 adds ``selection``; 3 adds ``code_commit`` and ``code_dirty`` (the git commit of the code
+that made the record and whether its tracked files had changes). Records of schemas 1 and 2 are read and upgraded
+(``selection``, ``code_commit``, ``code_dirty``: null); new records are always written in the current schema.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import json
 import math
 import os
 import pathlib
+import subprocess
 import urllib.parse
 from importlib import metadata
 from typing import Any
@@ -28,9 +30,11 @@ from shiftbench.io import atomic_write
 
 __all__ = [
     "FIELDS",
+    "PACKAGES",
     "READABLE_VERSIONS",
     "SCHEMA_VERSION",
     "RecordError",
+    "code_commit",
     "make_record",
     "read_record",
     "read_store",
@@ -42,9 +46,20 @@ __all__ = [
     "write_record",
 ]
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 #: Every schema version this reader knows.
-READABLE_VERSIONS = (1, 2)
+READABLE_VERSIONS = (1, 2, 3)
+#: The packages whose versions a record keeps (provenance).
+PACKAGES = (
+    "shiftbench",
+    "numpy",
+    "torch",
+    "gymnasium",
+    "gymnasium-robotics",
+    "mujoco",
+    "stable-baselines3",
+    "sb3-contrib",
+)
 _MAX_METHOD = 100
 
 
@@ -80,12 +95,31 @@ def score_bounds(suite: str) -> tuple[float, float]:
 
 def _packages() -> dict[str, str]:
     out = {}
-    for name in ("shiftbench", "numpy", "torch", "gymnasium", "stable-baselines3"):
+    for name in PACKAGES:
         try:
             out[name] = metadata.version(name)
         except metadata.PackageNotFoundError:
             out[name] = "not installed"
     return out
+
+
+def code_commit() -> tuple[str | None, bool | None]:
+    """``(commit, dirty)`` of the git checkout this code runs from: the ``HEAD`` commit and whether tracked files
+    differ from it; ``(None, None)`` for an installed copy that is not a git checkout (or without git)."""
+    root = pathlib.Path(shiftbench.__file__).resolve().parents[1]
+    if not (root / ".git").exists():
+        return None, None
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+        status = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return None, None
+    return head.stdout.strip(), bool(status.stdout.strip())
 
 
 def make_record(
@@ -111,6 +145,7 @@ def make_record(
     """
     s = shiftbench.suite(suite)
     s.split(split)  # refuses a split the suite does not have
+    commit, dirty = code_commit()
     scores = np.asarray(scores, dtype=np.float64)
     record = {
         "schema_version": SCHEMA_VERSION,
@@ -133,6 +168,8 @@ def make_record(
         "selection": selection,
         "run": run,
         "code_version": shiftbench.__version__,
+        "code_commit": commit,
+        "code_dirty": dirty,
         "packages": _packages(),
         "created": dt.datetime.now(dt.timezone.utc).isoformat(),
         "extra": extra or {},
@@ -155,8 +192,9 @@ def write_record(record: dict[str, Any], results_dir: str | os.PathLike, force: 
 
 
 _STR, _INT, _NUM, _BOOL = "a string", "an integer", "a number", "a boolean"
+_HEX = "0123456789abcdef"
 
-#: Schema 2: field -> what it must be. ``None`` allowed where the description says "or null".
+#: Schema 3: field -> what it must be. ``None`` allowed where the description says "or null".
 FIELDS: dict[str, str] = {
     "schema_version": _INT,
     "suite": _STR,
@@ -172,12 +210,19 @@ FIELDS: dict[str, str] = {
     "selection": "an object with selector, epsilons, arms, scores and chosen, or null",
     "run": "a string or null",
     "code_version": _STR,
+    "code_commit": "a 40-digit hexadecimal git commit, or null",
+    "code_dirty": "a boolean or null",
     "packages": "an object of strings",
     "created": "an ISO-8601 time string",
     "extra": "an object",
 }
 #: The fields of each readable schema version.
-_FIELDS_OF = {1: [f for f in FIELDS if f != "selection"], 2: list(FIELDS)}
+_ADDED_IN_3 = ("code_commit", "code_dirty")
+_FIELDS_OF = {
+    1: [f for f in FIELDS if f != "selection" and f not in _ADDED_IN_3],
+    2: [f for f in FIELDS if f not in _ADDED_IN_3],
+    3: list(FIELDS),
+}
 
 
 def _is(value: Any, kind: str) -> bool:
@@ -229,6 +274,12 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
     for field in ("packages", "extra"):
         if not isinstance(record[field], dict):
             raise fail(field, f"must be {FIELDS[field]}")
+    if version >= 3:
+        commit = record["code_commit"]
+        if commit is not None and not (_is(commit, _STR) and len(commit) == 40 and set(commit) <= set(_HEX)):
+            raise fail("code_commit", f"must be {FIELDS['code_commit']}, got {commit!r}")
+        if record["code_dirty"] is not None and not _is(record["code_dirty"], _BOOL):
+            raise fail("code_dirty", f"must be {FIELDS['code_dirty']}, got {record['code_dirty']!r}")
     try:
         dt.datetime.fromisoformat(record["created"])
     except ValueError:
@@ -296,8 +347,11 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
         curve = adaptation["curve"]
         if not _numbers(curve) or len(curve) != adaptation["iterations"] or not all(low <= v <= high for v in curve):
             raise fail("adaptation", f"curve must hold one number in [{low:g}, {high:g}] per iteration")
-    if version == 1:
-        return {**record, "schema_version": SCHEMA_VERSION, "selection": None}
+    upgraded = {"selection": None} if version == 1 else {}
+    if version < 3:
+        upgraded.update(dict.fromkeys(_ADDED_IN_3))
+    if upgraded:
+        record = {**record, "schema_version": SCHEMA_VERSION, **upgraded}
     if record["selection"] is not None:
         _validate_selection(record["selection"], fail, (low, high))
     return record

@@ -2,12 +2,23 @@
 
 import copy
 import json
+import pathlib
 
 import numpy as np
 import pytest
 
 from leaderboard.cli import main
-from leaderboard.records import RecordError, make_record, read_record, validate_files, validate_record, write_record
+from leaderboard.records import (
+    PACKAGES,
+    RecordError,
+    make_record,
+    read_record,
+    validate_files,
+    validate_record,
+    write_record,
+)
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture
@@ -68,15 +79,28 @@ def test_a_family_record_keeps_what_the_selector_did(tmp_path):
     assert read_record(write_record(rec, tmp_path))["selection"]["chosen"] == 1
 
 
-def test_a_schema_1_record_is_read_and_upgraded(record, tmp_path):
-    old = {k: v for k, v in record.items() if k != "selection"} | {"schema_version": 1}
+@pytest.mark.parametrize("version", [1, 2])
+def test_an_older_schema_record_is_read_and_upgraded(record, tmp_path, version):
+    dropped = {"code_commit", "code_dirty"} | ({"selection"} if version == 1 else set())
+    old = {k: v for k, v in record.items() if k not in dropped} | {"schema_version": version}
     path = tmp_path / "old.json"
     path.write_text(json.dumps(old))
     upgraded = read_record(path)
-    assert upgraded["schema_version"] == 2 and upgraded["selection"] is None
-    assert upgraded["scores"] == record["scores"]
-    with pytest.raises(RecordError, match="field 'selection' is not a field of schema 1"):
-        validate_record(old | {"selection": None})
+    assert upgraded["schema_version"] == 3 and upgraded["code_commit"] is None and upgraded["code_dirty"] is None
+    assert upgraded["selection"] == record["selection"] and upgraded["scores"] == record["scores"]
+    with pytest.raises(RecordError, match=f"field 'code_commit' is not a field of schema {version}"):
+        validate_record(old | {"code_commit": None})
+    if version == 1:
+        with pytest.raises(RecordError, match="field 'selection' is not a field of schema 1"):
+            validate_record(old | {"selection": None})
+
+
+def test_a_record_names_the_git_commit_and_every_package_it_was_made_with(record):
+    import subprocess
+
+    head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
+    assert record["code_commit"] == head and isinstance(record["code_dirty"], bool)  # tests run from a checkout
+    assert set(record["packages"]) == set(PACKAGES) and {"mujoco", "sb3-contrib"} <= set(record["packages"])
 
 
 def mutated(record, change):
@@ -89,9 +113,11 @@ def mutated(record, change):
     ("change", "message"),
     [
         (lambda r: r.pop("scores"), "field 'scores' is missing"),
-        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 2"),
-        (lambda r: r.update(schema_version=3), "field 'schema_version' must be one of 1, 2 .* got 3"),
-        (lambda r: r.update(schema_version="2"), "field 'schema_version' must be one of 1, 2 .* got '2'"),
+        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 3"),
+        (lambda r: r.update(schema_version=4), "field 'schema_version' must be one of 1, 2, 3 .* got 4"),
+        (lambda r: r.update(schema_version="2"), "field 'schema_version' must be one of 1, 2, 3 .* got '2'"),
+        (lambda r: r.update(code_commit="abc"), "field 'code_commit' must be a 40-digit hexadecimal git commit"),
+        (lambda r: r.update(code_dirty="no"), "field 'code_dirty' must be a boolean or null"),
         (lambda r: r.pop("selection"), "field 'selection' is missing"),
         (lambda r: r.update(seed="1"), "field 'seed' must be an integer, got '1'"),
         (lambda r: r.update(suite=3), "field 'suite' must be a string"),
