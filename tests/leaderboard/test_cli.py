@@ -212,18 +212,6 @@ GOOD_CONFIG = {
 }
 
 
-@FUZZ
-@given(content=_files(JSON, GOOD_CONFIG))
-def test_a_crafted_run_config_is_refused_in_one_line(content):
-    with tempfile.TemporaryDirectory() as tmp:
-        run = pathlib.Path(tmp) / "run"
-        run.mkdir()
-        (run / "config.json").write_bytes(content)
-        code, err = refused(["score", str(run), "--splits", "test-0", "--results", str(pathlib.Path(tmp) / "r")])
-        assert code == 2 and one_line(err)
-        assert not (pathlib.Path(tmp) / "r").exists()
-
-
 GOOD_FAMILY = {
     "suite": "PointNav-OOS",
     "epsilons": [0.0, 0.4],
@@ -235,15 +223,26 @@ GOOD_FAMILY = {
 }
 
 
+#: What a crafted file is, the good file it is made from, and the command that reads it.
+CRAFTED = {
+    "run config.json": ("run", "config.json", GOOD_CONFIG, ["score", "{dir}", "--splits", "test-0"]),
+    "family.json": ("family", "family.json", GOOD_FAMILY, ["adapt", "{dir}", "--split", "test-0"]),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(CRAFTED))
 @FUZZ
-@given(content=_files(JSON, GOOD_FAMILY))
-def test_a_crafted_family_file_is_refused_in_one_line(content):
+@given(data=st.data())
+def test_a_crafted_run_config_or_family_file_is_refused_in_one_line(kind, data):
+    folder, name, good, command = CRAFTED[kind]
+    content = data.draw(_files(JSON, good), label=name)
     with tempfile.TemporaryDirectory() as tmp:
-        family = pathlib.Path(tmp) / "family"
-        family.mkdir()
-        (family / "family.json").write_bytes(content)
-        code, err = refused(["adapt", str(family), "--split", "test-0", "--results", str(pathlib.Path(tmp) / "r")])
-        assert code == 2 and one_line(err)
+        directory, results = pathlib.Path(tmp) / folder, pathlib.Path(tmp) / "results"
+        directory.mkdir()
+        (directory / name).write_bytes(content)
+        argv = [arg.format(dir=directory) for arg in command] + ["--results", str(results)]
+        code, err = refused(argv)
+        assert code == 2 and one_line(err) and not results.exists()
 
 
 @FUZZ
