@@ -112,8 +112,9 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         """The latents, ``(num_envs, latent_dim)``."""
         return self.latents
 
-    def _start(self, rows: np.ndarray, seeds: list[int | None], tasks: np.ndarray | None) -> None:
-        super()._start(rows, seeds, tasks)
+    def on_start(self, rows: np.ndarray) -> None:
+        """Draw the latents of the imagined copies among ``rows`` (their real tasks were drawn first, so the real
+        copies' draws do not depend on which copies imagine) and set their ``tasks``: ``W z`` or the decoded target."""
         rows = np.asarray(rows)[self.imagined[rows]]
         if len(rows):
             z = np.asarray(self.sampler(len(rows), self._latent_rng), dtype=np.float32)
@@ -123,16 +124,18 @@ class ImaginedNavVectorEnv(NavVectorEnv):
             if self.moves:  # the imagined additive term W z (a wind, on WindNav), computed once per meta-episode
                 with torch.no_grad():
                     self._shift[rows] = self.model.W(torch.from_numpy(z)).double().numpy()
-                self._tasks[rows] = self._shift[rows]
+                self.tasks[rows] = self._shift[rows]
                 return
             goal = getattr(self.model, "latent_goal", None)
             if goal is not None:  # the imagined target, for infos and plots (and decoded once per meta-episode)
                 with torch.no_grad():
                     self._goals[rows] = goal(torch.from_numpy(z)).numpy()
-                self._tasks[rows] = self._goals[rows, :2]
+                self.tasks[rows] = self._goals[rows, :2]
 
-    def _transition(self, rows, state, action):
-        next_state, reward, success = super()._transition(rows, state, action)
+    def transition(self, rows, state, action):
+        """The real physics for real copies; for imagined ones the model's reward (0/1 with ``binary_reward``) on
+        the real dynamics, or the dynamics model's step ``p_dyn(s, a) + W z`` (eq. 12) with the real reward."""
+        next_state, reward, success = super().transition(rows, state, action)
         mine = self.imagined[rows]
         if not mine.any():
             return next_state, reward, success
@@ -141,7 +144,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
                 sa = torch.as_tensor(np.concatenate([state[mine], action[mine]], axis=1), dtype=torch.float32)
                 moved = self.model.dynamics(sa).double().numpy() + self._shift[rows[mine]]
             next_state[mine] = self.physics.clip(moved)
-            reward[mine], success[mine] = self.physics.reward(next_state[mine], self._tasks[rows[mine]])
+            reward[mine], success[mine] = self.physics.reward(next_state[mine], self.tasks[rows[mine]])
             return next_state, reward, success
         obs = torch.as_tensor(self.physics.observation(next_state[mine]), dtype=torch.float32)
         with torch.no_grad():
@@ -179,8 +182,8 @@ class ReweightedNavVectorEnv(NavVectorEnv):
         self.draws = np.zeros(self.num_envs, dtype=np.int64)
         self._draw_rng = np.random.default_rng(seed)
 
-    def _start(self, rows: np.ndarray, seeds: list[int | None], tasks: np.ndarray | None) -> None:
-        super()._start(rows, seeds, tasks)
+    def on_start(self, rows: np.ndarray) -> None:
+        """Draw a train task from ``sampler`` for each copy in ``rows`` (after the real draw, which it replaces)."""
         rows = np.asarray(rows)
         index = np.asarray(self.sampler(len(rows), self._draw_rng))
         if index.shape != (len(rows),) or not np.issubdtype(index.dtype, np.integer):
@@ -190,7 +193,7 @@ class ReweightedNavVectorEnv(NavVectorEnv):
         if len(index) and (index.min() < 0 or index.max() >= len(self.train_tasks)):
             raise ValueError(f"sampler returned task indices outside [0, {len(self.train_tasks)})")
         self.draws[rows] = index
-        self._tasks[rows] = self.train_tasks[index]
+        self.tasks[rows] = self.train_tasks[index]
 
 
 def _native(suite: str, split: str) -> NavVectorEnv:

@@ -50,6 +50,12 @@ class NavVectorEnv(gym.vector.VectorEnv):
 
     ``reset(options={"task": x})`` accepts one task ``(2,)`` for every copy (as ``SyncVectorEnv``) or one per
     copy ``(num_envs, 2)``; with ``options["reset_mask"]``, rows of the mask.
+
+    Attributes:
+        tasks: the task parameters of each copy's current (meta-)episode, ``(num_envs, 2)``.
+
+    Subclasses change what copies play through two hooks, :meth:`on_start` and :meth:`transition` (DiAMetR's
+    imagined and reweighted tasks, :mod:`diametr.imagined`).
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -94,7 +100,7 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
         self._rngs: list[np.random.Generator | None] = [None] * n
-        self._tasks = np.zeros((n, 2))
+        self.tasks = np.zeros((n, 2))
         self._state = physics.initial_state(n)
         self._autoreset = np.zeros(n, dtype=bool)
         self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
@@ -135,12 +141,17 @@ class NavVectorEnv(gym.vector.VectorEnv):
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
             if tasks is None:
-                self._tasks[i] = draw_tasks(self.task_distribution, self._rngs[i], 1)[0]
+                self.tasks[i] = draw_tasks(self.task_distribution, self._rngs[i], 1)[0]
         if tasks is not None:
-            self._tasks[rows] = tasks[rows]
+            self.tasks[rows] = tasks[rows]
         self._state[rows] = self.physics.initial_state(len(rows))
         self._tracker.start(rows)
         self._success[rows] = False
+        self.on_start(rows)
+
+    def on_start(self, rows: np.ndarray) -> None:
+        """Hook for subclasses, called once copies ``rows`` (indices) have started a new (meta-)episode, their task
+        drawn (or given) and their physics reset: a subclass may replace ``self.tasks[rows]`` here."""
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         options = check_options(options, ("task", "reset_mask"))
@@ -168,7 +179,7 @@ class NavVectorEnv(gym.vector.VectorEnv):
         restart = self._autoreset if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=bool)
         stepping = np.flatnonzero(~restart)
 
-        state, reward, success = self._transition(stepping, self._state[stepping], action[stepping])
+        state, reward, success = self.transition(stepping, self._state[stepping], action[stepping])
         self._state[stepping] = state
         next_inner, terminated, truncated = self._tracker.record(
             action[stepping],
@@ -207,12 +218,13 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self._autoreset = done
         return self._obs.copy(), self._reward.copy(), self._terminated.copy(), self._truncated.copy(), infos
 
-    def _transition(
+    def transition(
         self, rows: np.ndarray, state: np.ndarray, action: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``(next_state, reward, success)`` of copies ``rows`` taking ``action`` in ``state``: the family's
-        physics (a hook for subclasses, e.g. DiAMetR's imagined tasks, which reward or move by a learned model)."""
-        return self.physics.step(state, action, self._tasks[rows])
+        """``(next_state, reward, success)`` of copies ``rows`` taking ``action`` in ``state`` (``(len(rows), d)``,
+        ``(len(rows), action_dim)``): the family's physics. A hook for subclasses, e.g. DiAMetR's imagined tasks,
+        which reward or move by a learned model."""
+        return self.physics.step(state, action, self.tasks[rows])
 
     # ------------------------------------------------------------------------------------------- observing
     def _observe(self) -> np.ndarray:
@@ -221,10 +233,10 @@ class NavVectorEnv(gym.vector.VectorEnv):
 
     def _infos(self) -> dict[str, Any]:
         if self.meta_episode:
-            return self._tracker.infos(self._tasks)
+            return self._tracker.infos(self.tasks)
         ones = np.ones(self.num_envs, dtype=bool)
         return {
-            "task": self._tasks.copy(),
+            "task": self.tasks.copy(),
             "_task": ones,
             "is_success": self._success.copy(),
             "_is_success": ones.copy(),

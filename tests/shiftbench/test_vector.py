@@ -102,6 +102,33 @@ def test_one_task_per_copy_can_be_given():
     np.testing.assert_array_equal(info["task"], tasks)
 
 
+def test_a_subclass_changes_what_copies_play_through_the_public_hooks():
+    """``on_start`` may replace the tasks of the copies that just started; ``transition`` is each step's physics."""
+    from shiftbench.vector import NavVectorEnv
+
+    class Shifted(NavVectorEnv):
+        def on_start(self, rows):
+            self.started.append(list(rows))
+            self.tasks[rows] = [0.25, 0.0]
+
+        def transition(self, rows, state, action):
+            next_state, reward, success = super().transition(rows, state, action)
+            return next_state, reward + 1.0, success
+
+    s = shiftbench.suite("PointNav-OOS")
+    base = gym.make_vec(s.env_id, num_envs=3, vectorization_mode="vector_entry_point").unwrapped
+    envs = Shifted(base.physics, 3, base.task_distribution, base.k, base.horizon)
+    envs.started = []
+    _, info = envs.reset(seed=0)
+    assert envs.started == [[0, 1, 2]] and np.array_equal(info["task"], np.tile([0.25, 0.0], (3, 1)))
+    plain = gym.make_vec(s.env_id, num_envs=3, vectorization_mode="vector_entry_point")
+    plain.reset(seed=0, options={"task": np.tile([0.25, 0.0], (3, 1))})
+    action = np.full((3, 2), 0.5, dtype=np.float32)
+    obs, reward, *_ = envs.step(action)
+    plain_obs, plain_reward, *_ = plain.step(action)
+    assert np.array_equal(reward, plain_reward + 1.0) and np.array_equal(obs[:, :2], plain_obs[:, :2])
+
+
 @pytest.mark.parametrize(
     ("kwargs", "message"),
     [
