@@ -23,15 +23,17 @@ import numpy as np
 import torch
 
 from diametr.adversary import AdversaryConfig, GaussianAdversary
-from diametr.family import _imagined_returns, _load_task_model, load_family
+from diametr.family import load_family
 from diametr.imagined import make_imagined_envs
+from diametr.member import imagined_returns
+from diametr.task_fit import load_task_model
 
 
 def kl_trace(family_dir: pathlib.Path, member: float, epsilon: float, iterations: int, **adversary) -> list[float]:
     """The KL after each of ``iterations`` meta-RL iterations of the adversary against member ``member``."""
     family = load_family(family_dir)
     actor = family.agents[family.epsilons.index(member)].actor
-    model, saved = _load_task_model(family_dir)
+    model, saved = load_task_model(family_dir)
     config = AdversaryConfig(**{**family.meta["config"]["adversary"], **adversary})
     q = GaussianAdversary(model.latent_dim, epsilon, config, dims=saved["active_dims"])
     probe = make_imagined_envs(family.suite, config.trajectories, model, q.sample, 1.0, seed=1, binary_reward=True)
@@ -40,7 +42,7 @@ def kl_trace(family_dir: pathlib.Path, member: float, epsilon: float, iterations
     try:
         for _ in range(iterations):
             for _ in range(config.iterations):
-                z, returns = _imagined_returns(probe, actor)
+                z, returns = imagined_returns(probe, actor)
                 q.update(z, returns)
             q.update_lambda()
             kls.append(q.kl())

@@ -25,8 +25,9 @@ import torch
 
 import shiftbench
 from baselines.agent import run_heldout
-from diametr.family import TASK_MODEL, _load_task_model, load_family
+from diametr.family import TASK_MODEL, load_family
 from diametr.selection import ThompsonSampling, run_selection
+from diametr.task_fit import load_task_model
 
 RING = (0.5, 0.7)  # the radii of PointNav-OOS's test-1..4 targets (ENVIRONMENTS.md)
 
@@ -57,7 +58,7 @@ def settled_epsilons(epsilons: list[float], scores: list[np.ndarray], repeats: i
 def member_rows(directory: pathlib.Path) -> tuple[list[str], list[tuple[float, list[np.ndarray], str]]]:
     family = load_family(directory)
     splits = list(shiftbench.suite(family.suite).split_names)
-    model = _load_task_model(directory)[0] if (directory / TASK_MODEL).is_file() else None
+    model = load_task_model(directory)[0] if (directory / TASK_MODEL).is_file() else None
     prior = {"mu": [0.0] * getattr(model, "latent_dim", 0), "sigma": [1.0] * getattr(model, "latent_dim", 0)}
     rows = []
     for epsilon, agent, member in zip(family.epsilons, family.agents, family.meta["members"], strict=True):

@@ -11,11 +11,12 @@ Two parameterisations of ``q_phi``, one update:
 
 Both are updated by PPO (REINFORCE with a trust region) to lower the meta-policy's return on the tasks they
 sample, plus ``lambda`` times the KL; ``lambda`` is the Lagrange multiplier of ``KL <= epsilon`` and follows
-``lambda <- max(0, lambda + alpha (KL - epsilon))`` (step 9). The Adapt-RS variant (appendix I) adds the lower
-bound ``KL >= lower_epsilon`` (the previous member's epsilon) with a second multiplier ``lambda_2``. It enters
-the loss as ``lambda_2 max(0, lower_epsilon - KL)``, not the plain Lagrangian term ``-lambda_2 KL``: that term is
-unbounded below (the KL grows without limit as sigma shrinks), and on a toy return it made the KL spike past
-1000 nats and ``lambda`` run away (measured); the hinge pushes only while the lower bound is violated.
+``lambda <- max(0, lambda + alpha (KL - epsilon))`` (step 9). The Adapt-RS variant (appendix I,
+:mod:`diametr.rejection`) adds the lower bound ``KL >= lower_epsilon`` (the previous member's epsilon) with a second
+multiplier ``lambda_2``, here because it is a term of the same PPO loss. It enters the loss as
+``lambda_2 max(0, lower_epsilon - KL)``, not the plain Lagrangian term ``-lambda_2 KL``: that term is unbounded
+below (the KL grows without limit as sigma shrinks, and the multipliers run away); the hinge pushes only while the
+lower bound is violated.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ import torch
 
 from shiftbench.envs.base import positive, positive_int
 
-__all__ = ["AdversaryConfig", "GaussianAdversary", "RejectionSampler", "ReweightingAdversary", "kl_from_prior"]
+__all__ = ["AdversaryConfig", "GaussianAdversary", "ReweightingAdversary", "kl_from_prior"]
 
 
 def kl_from_prior(mu: torch.Tensor, log_sigma: torch.Tensor) -> torch.Tensor:
@@ -308,51 +309,3 @@ class ReweightingAdversary(_PPOAdversary):
     def summary(self) -> dict[str, list[float]]:
         """``q_phi`` for the family's metadata: the weight of each train task."""
         return {"weights": self.probs().tolist()}
-
-
-class RejectionSampler:
-    """Adapt-RS's step 7 (appendix I): ``z ~ q_phi`` kept only where ``log q^{i-1}(z) <= beta``, with ``q^{i-1}`` the
-    previous member's adversary, so member ``i`` trains on tasks its predecessor did not cover.
-
-    Draws rounds of ``n`` from ``adversary`` until ``n`` are kept or ``max_rounds`` have been drawn; then the
-    draws with the lowest ``log q^{i-1}`` fill the rest (the nearest to the condition), and :attr:`acceptance`
-    (the share of draws that met it, over this sampler's life) says how often that happened.
-
-    Args:
-        adversary: this member's ``q_phi``.
-        previous: ``{"mu": [...], "sigma": [...]}`` of ``q^{i-1}`` (the prior ``N(0, I)`` for the member after RL2).
-        beta: the log-density threshold (the paper's -45).
-    """
-
-    def __init__(self, adversary: GaussianAdversary, previous: dict, beta: float, max_rounds: int = 20) -> None:
-        mu, sigma = np.asarray(previous["mu"], dtype=np.float64), np.asarray(previous["sigma"], dtype=np.float64)
-        if mu.shape != (adversary.latent_dim,) or sigma.shape != mu.shape or not (sigma > 0).all():
-            raise ValueError(f"previous must hold mu and sigma > 0 of shape ({adversary.latent_dim},)")
-        if not np.isfinite(beta):
-            raise ValueError(f"beta must be finite, got {beta!r}")
-        self.adversary, self.beta, self.max_rounds = adversary, float(beta), int(max_rounds)
-        self._mu, self._sigma = mu, sigma
-        self.drawn = self.accepted = 0
-
-    def previous_log_prob(self, z: np.ndarray) -> np.ndarray:
-        """``log q^{i-1}(z)`` of ``(n, L)`` latents, ``(n,)``."""
-        u = (z - self._mu) / self._sigma
-        return -0.5 * (u**2).sum(1) - np.log(self._sigma).sum() - 0.5 * len(self._mu) * np.log(2 * np.pi)
-
-    @property
-    def acceptance(self) -> float:
-        return self.accepted / self.drawn if self.drawn else float("nan")
-
-    def __call__(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        kept, pool = [], []
-        for _ in range(self.max_rounds):
-            z = self.adversary.sample(n, rng)
-            ok = self.previous_log_prob(z) <= self.beta
-            self.drawn, self.accepted = self.drawn + n, self.accepted + int(ok.sum())
-            kept.append(z[ok])
-            pool.append(z[~ok])
-            if sum(len(k) for k in kept) >= n:
-                return np.concatenate(kept)[:n]
-        kept, rest = np.concatenate(kept), np.concatenate(pool)
-        fill = rest[np.argsort(self.previous_log_prob(rest))[: n - len(kept)]]
-        return np.concatenate([kept, fill]).astype(np.float32)

@@ -30,6 +30,7 @@ __all__ = [
     "Selector",
     "ThompsonSampling",
     "UniformChoice",
+    "fixed_arm",
     "make_selector",
     "meta_episode_pull",
     "run_selection",
@@ -249,7 +250,17 @@ class UniformChoice(Selector):
 
 
 class _Fixed(Selector):
+    """A rule that always plays one member: the one :meth:`arm_of` names in a family of ``n_arms``."""
+
     arm: int
+
+    def __init__(self, n_arms: int, seed: int | None = None) -> None:
+        super().__init__(n_arms, seed)
+        self.arm = self.arm_of(self.n_arms)
+
+    @staticmethod
+    def arm_of(n_arms: int) -> int:
+        raise NotImplementedError
 
     def choose(self) -> int:
         return self.arm
@@ -261,17 +272,17 @@ class _Fixed(Selector):
 class Mid(_Fixed):
     """DiAMetR (Mid): always the middle member of the family (``eps = 0.4`` of Table 3's OOS family)."""
 
-    def __init__(self, n_arms: int, seed: int | None = None) -> None:
-        super().__init__(n_arms, seed)
-        self.arm = self.n_arms // 2
+    @staticmethod
+    def arm_of(n_arms: int) -> int:
+        return n_arms // 2
 
 
 class Conservative(_Fixed):
     """DiAMetR (Conservative): always the most robust member (the largest epsilon)."""
 
-    def __init__(self, n_arms: int, seed: int | None = None) -> None:
-        super().__init__(n_arms, seed)
-        self.arm = self.n_arms - 1
+    @staticmethod
+    def arm_of(n_arms: int) -> int:
+        return n_arms - 1
 
 
 #: Selector classes by their CLI name.
@@ -282,6 +293,15 @@ SELECTORS: dict[str, type[Selector]] = {
     "conservative": Conservative,
     "uniform": UniformChoice,
 }
+
+
+def fixed_arm(name: str, n_arms: int) -> int | None:
+    """The member the fixed rule ``name`` always plays in a family of ``n_arms`` (``mid``: ``n_arms // 2``,
+    ``conservative``: ``n_arms - 1``), or ``None`` for a selector that adapts."""
+    if name not in SELECTORS:
+        raise ValueError(f"selector must be one of {', '.join(SELECTORS)}, got {name!r}")
+    rule = SELECTORS[name]
+    return rule.arm_of(positive_int("n_arms", n_arms)) if issubclass(rule, _Fixed) else None
 
 
 def make_selector(name: str, n_arms: int, seed: int | None = None, **kwargs) -> Selector:

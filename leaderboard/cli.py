@@ -104,7 +104,8 @@ def _epsilon_list(value: str) -> tuple[float, ...]:
 
 def _train_diametr(args: argparse.Namespace) -> int:
     from baselines.checkpoint import Interrupted
-    from diametr.family import train_family
+    from diametr.build import train_family
+    from diametr.family import variant_tag
 
     if args.cell is not None or args.backbone != "sac":
         print(
@@ -112,7 +113,7 @@ def _train_diametr(args: argparse.Namespace) -> int:
         )
         return 2
     rl2 = args.rl2 or f"runs/rl2-sac-{args.suite}-seed{args.seed}"
-    tag = ("-vanilla" if args.task_model == "vanilla" else "") + ("-rs" if args.rejection_sampling else "")
+    tag = variant_tag(args.task_model, args.rejection_sampling)
     out = args.out or f"runs/diametr{tag}-{args.suite}-seed{args.seed}"
     overrides = {} if args.epsilons is None else {"epsilons": args.epsilons}
     try:

@@ -29,10 +29,13 @@ import os
 import pathlib
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import shiftbench
 from shiftbench.io import atomic_write, writable_dir
+
+if TYPE_CHECKING:
+    from diametr.member import MemberJob
 
 __all__ = ["reproduce"]
 
@@ -84,15 +87,15 @@ def _score_stage(job: tuple[str, str, str, int, str]) -> float:
 def _family_stage(kwargs: dict[str, Any]) -> float:
     """A family's first stages (dataset, task model or train tasks), in a worker: the
     vanilla VAE's GRU takes minutes, and the scheduler must not wait on it."""
-    from diametr.family import FamilyBuild
+    from diametr.build import FamilyBuild
 
     start = time.perf_counter()
     FamilyBuild(**kwargs).prepare()
     return time.perf_counter() - start
 
 
-def _member_stage(job: dict[str, Any]) -> float:
-    from diametr.family import train_member
+def _member_stage(job: MemberJob) -> float:
+    from diametr.member import train_member
 
     start = time.perf_counter()
     train_member(job)
@@ -125,7 +128,9 @@ def reproduce(
     from tqdm.auto import tqdm
 
     from baselines.checkpoint import Interrupted, StopRequest, ignore_sigint
-    from diametr.family import FAMILY, FamilyBuild, load_family, resolve_variant
+    from diametr.build import FamilyBuild
+    from diametr.family import FAMILY, load_family, variant_tag
+    from diametr.task_fit import resolve_variant
     from leaderboard import figures
     from leaderboard.protocol import score_reference
     from leaderboard.records import read_store
@@ -142,7 +147,7 @@ def reproduce(
     runs, results = out / "runs", out / "results"
     writable_dir(runs, "the reproduce directory's runs/")
     writable_dir(results, "the reproduce directory's results/")
-    tag = ("-vanilla" if task_model == "vanilla" else "") + ("-rs" if rejection_sampling else "")
+    tag = variant_tag(task_model, rejection_sampling)
     timing_path = out / f"reproduce{tag}.json"
     timings: dict[str, Any] = json.loads(timing_path.read_text()) if timing_path.exists() else {}
     began = time.perf_counter()
@@ -178,12 +183,12 @@ def reproduce(
                 (s.name, str(rl2_runs[seed]), str(families[seed]), seed, str(results)),
             )
 
-        def submit_members(seed: int, jobs: list[dict[str, Any]]) -> None:
+        def submit_members(seed: int, jobs: list[MemberJob]) -> None:
             """Submit ``jobs`` of seed's family; once none is left in flight, finish the family and score it."""
             left[seed] += len(jobs)
             bar.total += len(jobs)
             for job in jobs:
-                submit("member", seed, f"diametr{tag}_member_seed{seed}_eps{job['epsilon']:g}", _member_stage, job)
+                submit("member", seed, f"diametr{tag}_member_seed{seed}_eps{job.epsilon:g}", _member_stage, job)
             if left[seed] == 0:
                 builds[seed].finish()
                 family_ready(seed)

@@ -127,7 +127,7 @@ def test_a_missing_or_truncated_state_file_names_the_file_and_what_to_do(tmp_pat
 def run_and_family(tmp_path_factory):
     """A finished smoke RL2 run and a DiAMetR family trained from it."""
     from baselines.rl2.train import train_rl2
-    from diametr.family import train_family
+    from diametr.build import train_family
 
     root = tmp_path_factory.mktemp("trusted")
     train_rl2("PointNav-OOS", root / "rl2", seed=0, budget="smoke", progress=False)
@@ -163,7 +163,8 @@ def test_a_crafted_run_checkpoint_is_refused_by_scoring_resuming_and_as_a_family
 
 
 def test_a_crafted_member_or_task_model_is_refused_by_adapt_and_by_resume(run_and_family, tmp_path, capsys):
-    from diametr.family import FamilyError, member_dir, train_family
+    from diametr.build import train_family
+    from diametr.family import FamilyError, member_dir
     from leaderboard.cli import main
 
     marker = tmp_path / "pwned"

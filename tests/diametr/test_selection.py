@@ -10,6 +10,7 @@ from diametr.selection import (
     Conservative,
     Mid,
     ThompsonSampling,
+    fixed_arm,
     make_selector,
     run_selection,
     select_member,
@@ -112,6 +113,8 @@ def test_fixed_choices_and_registry():
     assert Mid(9).choose() == Mid(9).best() == 4  # eps = 0.4 of {0, 0.1, ..., 0.8}
     assert Conservative(9).choose() == 8
     assert set(SELECTORS) == {"thompson", "cem", "mid", "conservative", "uniform"}
+    assert fixed_arm("mid", 9) == 4 and fixed_arm("conservative", 9) == 8 and fixed_arm("mid", 2) == 1
+    assert fixed_arm("thompson", 9) is None and fixed_arm("cem", 9) is None and fixed_arm("uniform", 9) is None
 
 
 @pytest.mark.parametrize(

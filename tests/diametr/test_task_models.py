@@ -6,7 +6,13 @@ import pytest
 import torch
 
 import shiftbench
-from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE, mean_rewarded_state
+from diametr.task_models import (
+    StructuredDynamicsVAE,
+    StructuredRewardVAE,
+    VanillaRewardVAE,
+    active_dims,
+    mean_rewarded_state,
+)
 
 
 def fit(vae, loss_of, steps, lr=3e-3):
@@ -105,3 +111,12 @@ def test_vanilla_vae_losses_fall():
     vae = VanillaRewardVAE(hidden=(32, 32))
     first = float(vae.loss(states, rewards)["reward"].detach())
     assert fit(vae, lambda m: m.loss(states, rewards), 150)["reward"] < 0.5 * first
+
+
+def test_active_dims_are_those_whose_posterior_mean_varies_over_the_data():
+    means = torch.zeros(500, 8)
+    means[:, 2] = torch.linspace(-2, 2, 500)
+    means[:, 5] = torch.linspace(1, -1, 500)
+    means[:, 7] = 0.05 * torch.randn(500, generator=torch.Generator().manual_seed(0))  # variance 0.0025
+    assert active_dims(means) == [2, 5]
+    assert active_dims(torch.zeros(10, 4)) == [0]  # none varies: the most active one still

@@ -1,0 +1,363 @@
+"""Building a DiAMetR family (Algorithm 3) into one directory, stage by stage, resumable.
+
+Out of support (PointNav-OOS, appendix A.1) the adversary is a Gaussian over a learned task model's latent; in
+support (PointNav-IS, WindNav-IS; appendix B, eq. 13) it reweights a fixed set of empirical train tasks and no
+task model is learned (stages 1-2 are then ``train_tasks.npy``). The stages, each reused when a run resumes
+(``train_family(..., resume=True)``; the layout is :mod:`diametr.family`'s):
+
+1. ``dataset.npz``: the meta-episodes of the epsilon = 0 (RL2) run's replay buffer (appendix L keeps 1e6 / H
+   trajectories; we keep ``dataset_episodes``): observations, actions, rewards, mask (:mod:`diametr.task_fit`).
+2. ``task_model.json``: the structured reward VAE of appendix A.1 (eq. 11; or the vanilla one of the Fig. 8
+   ablation, or eq. 12's dynamics VAE) trained on the dataset, prior ``p_train(z) = N(0, I)``.
+3. ``members/eps-<e>/``: one meta-policy per epsilon (:func:`diametr.member.train_member`), each warm-started
+   from the RL2 policy and trained ``member_iterations`` more, so that every member has the same budget; members
+   train in ``workers`` processes. Adapt-RS hands them out one after another (:mod:`diametr.rejection`).
+4. ``family.json``, written last: suite, epsilons, per member the KL reached, the lambda and KL traces,
+   ``q_phi`` and the snapshot kept; the RL2 run it came from; the budget and the code version.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime as dt
+import json
+import multiprocessing as mp
+import os
+import pathlib
+import shutil
+import time
+from typing import Any
+
+import numpy as np
+
+import shiftbench
+from baselines.checkpoint import Interrupted, StopRequest, ignore_sigint, save_checkpoint
+from baselines.rl2.recurrent_sac import SACConfig
+from diametr import rejection
+from diametr.config import diametr_config
+from diametr.family import (
+    ACTOR,
+    DATASET,
+    FAMILY,
+    MEMBER,
+    RUN,
+    STAGES,
+    TASK_MODEL,
+    TRAIN_TASKS,
+    FamilyError,
+    member_dir,
+    read_family_file,
+)
+from diametr.member import MemberJob, train_member
+from diametr.task_fit import extract_dataset, resolve_variant, task_model_state, train_task_model
+from shiftbench.io import atomic_write, writable_dir
+
+__all__ = ["ADDED_SETTINGS", "FamilyBuild", "train_family"]
+
+#: Settings added to ``run.json`` after families had been made without them, each with the value that gives what the
+#: code did before the setting existed: a family an earlier version started resumes (and is reused) as if it had it.
+ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("config", "adversary", "penalty"): 0.0}
+
+
+def _settings(meta: dict[str, Any]) -> dict[str, Any]:
+    """``meta`` (a ``run.json``) as plain JSON, with each of :data:`ADDED_SETTINGS` it lacks at its earlier value."""
+    meta = json.loads(json.dumps(meta))
+    for path, value in ADDED_SETTINGS.items():
+        node = meta
+        for key in path[:-1]:
+            node = node.get(key) if isinstance(node, dict) else None
+        if isinstance(node, dict):
+            node.setdefault(path[-1], value)
+    return meta
+
+
+def _finished_member(family_dir: pathlib.Path, epsilon: float) -> dict[str, Any] | None:
+    """Member ``epsilon``'s ``member.json`` once it has finished, else ``None``."""
+    path = member_dir(family_dir, epsilon) / MEMBER
+    return read_family_file(path) if path.is_file() else None
+
+
+def _write_json(path: pathlib.Path, value: dict[str, Any]) -> None:
+    atomic_write(path, lambda f: f.write(json.dumps(value, indent=1).encode()))
+
+
+def train_family(
+    suite: str,
+    rl2_run: str | os.PathLike,
+    out: str | os.PathLike,
+    budget: str = "default",
+    seed: int | None = None,
+    task_model: str | None = None,
+    resume: bool = False,
+    checkpoint_every_s: float = 120.0,
+    progress: bool = True,
+    rejection_sampling: bool = False,
+    reuse_from: str | os.PathLike | None = None,
+    **overrides,
+) -> pathlib.Path:
+    """Train the DiAMetR family of ``suite`` from a finished RL2 (recurrent-SAC) run into ``out``.
+
+    Args:
+        rl2_run: the epsilon = 0 run (``shiftbench train rl2 SUITE``).
+        seed: the family's seed (default: the RL2 run's).
+        task_model: out of support, ``"structured"`` (appendix A.1, the default) or ``"vanilla"`` (the Fig. 8
+            ablation); in support none is learned (``None`` or ``"reweighting"``).
+        resume: continue the family in ``out``, reusing every finished stage and member.
+        checkpoint_every_s: seconds of a member's work between two of its checkpoints.
+        rejection_sampling: the Adapt-RS variant (appendix I, out of support only): members of different
+            support, trained one after another, each on latents its predecessor's ``q_phi`` gives log density
+            ``<= rs_beta`` and with ``KL`` between the previous epsilon and its own.
+        reuse_from: a family of the same RL2 run and settings but another task model (or Adapt-RS): its
+            finished epsilon = 0 member is copied rather than trained again (:meth:`FamilyBuild.prepare`).
+        **overrides: fields of :class:`DiAMetRConfig` (e.g. ``epsilons``).
+
+    Returns:
+        The path of ``family.json``.
+    """
+    build = FamilyBuild(
+        suite,
+        rl2_run,
+        out,
+        budget,
+        seed,
+        task_model,
+        resume,
+        checkpoint_every_s,
+        rejection_sampling,
+        reuse_from,
+        **overrides,
+    )
+    jobs = build.prepare()
+    start = time.perf_counter()
+    try:
+        with StopRequest():  # Ctrl-C: the members stop at their next checkpoint, this process waits for them
+            while jobs:  # Adapt-RS hands out one member at a time: each needs its predecessor's q_phi
+                _run_jobs(jobs, build.config.workers, progress)
+                jobs = build.ready_jobs()
+    except Interrupted as e:
+        raise Interrupted(
+            f"the DiAMetR family in {build.out}: {e}; resume with: shiftbench train diametr {build.suite} "
+            f"--rl2 {build.rl2_run} --out {build.out} --resume"
+        ) from None
+    build.wall["members_s"] = time.perf_counter() - start
+    return build.finish()
+
+
+def _run_jobs(jobs: list[MemberJob], workers: int, progress: bool) -> None:
+    """Train ``jobs``, in ``workers`` spawned processes (which leave Ctrl-C to the trainings) when more than one."""
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=len(jobs), desc="DiAMetR members", unit="member", disable=not progress or not jobs)
+    if workers <= 1 or len(jobs) <= 1:
+        for job in jobs:
+            train_member(job)
+            bar.update(1)
+    else:
+        with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=ignore_sigint) as pool:
+            for _ in pool.imap_unordered(train_member, jobs):
+                bar.update(1)
+    bar.close()
+
+
+class FamilyBuild:
+    """The stages of :func:`train_family` for a caller that runs the member jobs itself (``shiftbench reproduce``
+    schedules every seed's members in one pool): :meth:`prepare` (checks, dataset, task model; returns the member
+    jobs still to run, each for :func:`diametr.member.train_member`), then :meth:`finish`."""
+
+    def __init__(
+        self,
+        suite: str,
+        rl2_run: str | os.PathLike,
+        out: str | os.PathLike,
+        budget: str = "default",
+        seed: int | None = None,
+        task_model: str | None = None,
+        resume: bool = False,
+        checkpoint_every_s: float = 120.0,
+        rejection_sampling: bool = False,
+        reuse_from: str | os.PathLike | None = None,
+        **overrides,
+    ) -> None:
+        name = shiftbench.suite(suite).name
+        self.in_support = shiftbench.suite(name).support == "IS"
+        task_model = resolve_variant(name, task_model, rejection_sampling)
+        self.suite, self.rl2_run, self.out = name, pathlib.Path(rl2_run), pathlib.Path(out)
+        self.rl2 = _finished_rl2_run(rl2_run, name)
+        self.rejection_sampling = bool(rejection_sampling)
+        self.config = diametr_config(name, budget, **overrides)
+        self.task_model, self.resume, self.checkpoint_every_s = task_model, resume, checkpoint_every_s
+        self._issued: set[float] = set()
+        self.reuse_from = None if reuse_from is None else pathlib.Path(reuse_from)
+        self.seed = self.rl2["seed"] if seed is None else seed
+        self.meta = {
+            "suite": name,
+            "rl2_run": str(self.rl2_run.resolve()),
+            "budget": budget,
+            "seed": self.seed,
+            "task_model": task_model,
+            "rejection_sampling": self.rejection_sampling,
+            "config": dataclasses.asdict(self.config),
+        }
+        self.wall: dict[str, float] = {}
+
+    def prepare(self) -> list[MemberJob]:
+        """Check or write ``run.json``, run stages 1-2 where missing, copy a reusable epsilon = 0 member; returns
+        the member jobs ready to run (:meth:`ready_jobs`)."""
+        self._check_run_json()
+        if self.in_support:
+            if not (self.out / TRAIN_TASKS).is_file():  # appendix B: the empirical train tasks q_phi reweights
+                tasks = shiftbench.suite(self.suite).empirical_train_tasks(self.config.n_train_tasks)
+                atomic_write(self.out / TRAIN_TASKS, lambda f: np.save(f, np.asarray(tasks, dtype=np.float64)))
+        else:
+            self._task_model()
+        if self.reuse_from is not None:
+            self._reuse_zero_member(self.reuse_from)
+        return self.ready_jobs()
+
+    def _check_run_json(self) -> None:
+        """A new family writes its settings to ``run.json``; a resumed one must have been started with the same."""
+        out, meta_path = self.out, self.out / RUN
+        if meta_path.exists():
+            if not self.resume:
+                raise FamilyError(
+                    f"{out} already holds a family run; pass --resume to continue it or choose another --out"
+                )
+            saved = read_family_file(meta_path)
+            if saved.get("suite") != self.suite:
+                raise FamilyError(f"{out} holds a family of {saved.get('suite')!r}, not of {self.suite}")
+            if _settings(saved) != _settings(self.meta):
+                raise FamilyError(f"{out} was started with other settings ({meta_path}); resume it with the same ones")
+        elif self.resume:
+            raise FamilyError(f"{out} holds no family run (no run.json) to resume; drop --resume to start one")
+        else:
+            writable_dir(out, "the family directory")
+            _write_json(meta_path, self.meta)
+
+    def _reuse_zero_member(self, source: pathlib.Path) -> None:
+        """Copy ``source``'s finished epsilon = 0 member instead of training it again, where ``source`` is a family
+        of the same RL2 run, seed, budget and config (another task model, or Adapt-RS): that member never sees a
+        task model or an adversary, so its training is the same. Its ``member.json`` says where it came from."""
+        if 0.0 not in self.config.epsilons or _finished_member(self.out, 0.0) is not None:
+            return
+        if _finished_member(source, 0.0) is None or not (source / RUN).is_file():
+            return
+
+        def shared(meta: dict[str, Any]) -> dict[str, Any]:  # what the epsilon = 0 member's training depends on
+            return {k: v for k, v in _settings(meta).items() if k not in ("task_model", "rejection_sampling")}
+
+        if shared(read_family_file(source / RUN)) != shared(self.meta):
+            return
+        dest = member_dir(self.out, 0.0)
+        copying = dest.with_name(dest.name + ".copying")
+        shutil.rmtree(copying, ignore_errors=True)
+        shutil.copytree(member_dir(source, 0.0), copying)
+        _write_json(copying / MEMBER, {**read_family_file(copying / MEMBER), "copied_from": str(source.resolve())})
+        shutil.rmtree(dest, ignore_errors=True)  # a start of our own on the same training, if any
+        copying.rename(dest)
+
+    def ready_jobs(self) -> list[MemberJob]:
+        """The member jobs (for :func:`diametr.member.train_member`) not finished, not handed out before, and
+        ready: every one at once, or under Adapt-RS each once its predecessor has finished
+        (:func:`diametr.rejection.previous_q_phi`)."""
+        sac = SACConfig(**{**self.rl2["sac"], "layers": tuple(self.rl2["sac"]["layers"]), "eval_every": 0})
+        epsilons, jobs = self.config.epsilons, []
+        for i, e in enumerate(epsilons):
+            if e in self._issued or _finished_member(self.out, e) is not None:
+                continue
+            previous: dict[str, Any] = {}
+            if self.rejection_sampling and i:
+                previous_q = rejection.previous_q_phi(epsilons[i - 1], self.config.latent_dim, self._finished_q_phi)
+                if previous_q is None:
+                    break  # the predecessor is still training
+                previous = {"previous_epsilon": epsilons[i - 1], "previous_q": previous_q}
+            jobs.append(self._job(e, sac, **previous))
+            self._issued.add(e)
+        return jobs
+
+    def _finished_q_phi(self, epsilon: float) -> dict[str, Any] | None:
+        """The final ``q_phi`` of member ``epsilon``, or ``None`` while it has not finished."""
+        member = _finished_member(self.out, epsilon)
+        return None if member is None else member["q_phi"]
+
+    def _job(self, epsilon: float, sac: SACConfig, **previous) -> MemberJob:
+        return MemberJob(
+            family_dir=str(self.out),
+            epsilon=epsilon,
+            suite=self.suite,
+            seed=self.seed,
+            rl2_run=str(self.rl2_run),
+            config=self.config,
+            sac=sac,
+            in_support=self.in_support,
+            checkpoint_every_s=self.checkpoint_every_s,
+            rejection_sampling=self.rejection_sampling,
+            **previous,
+        )
+
+    def _task_model(self) -> None:
+        """Stages 1-2 out of support: the RL2 dataset and the task model fitted to it."""
+        out, config = self.out, self.config
+        if (out / TASK_MODEL).is_file():
+            return
+        start = time.perf_counter()
+        if (out / DATASET).is_file():
+            with np.load(out / DATASET) as f:
+                data = {k: f[k] for k in f.files}
+        else:
+            data = extract_dataset(self.rl2_run, out / DATASET, config.dataset_episodes)
+            self._stage_time("dataset_s", time.perf_counter() - start)
+        start = time.perf_counter()
+        model, losses, dims = train_task_model(data, self.suite, config, self.task_model, self.seed)
+        saved = task_model_state(model, self.task_model, self.suite, config, losses, dims)
+        save_checkpoint(out / TASK_MODEL, saved, kind=self.task_model)
+        self._stage_time("task_model_s", time.perf_counter() - start)
+
+    def _stage_time(self, name: str, seconds: float) -> None:
+        """Keep a stage's wall time in ``stages.json`` (whichever process ran it), for ``family.json``."""
+        path = self.out / STAGES
+        times = read_family_file(path) if path.is_file() else {}
+        times[name] = round(seconds, 2)
+        _write_json(path, times)
+
+    def finish(self) -> pathlib.Path:
+        """Write ``family.json`` once every member has finished."""
+        stages = read_family_file(self.out / STAGES) if (self.out / STAGES).is_file() else {}
+        members = [_finished_member(self.out, e) for e in self.config.epsilons]
+        missing = [e for e, m in zip(self.config.epsilons, members, strict=True) if m is None]
+        if missing:
+            raise FamilyError(f"{self.out}: members {missing} have not finished")
+        family = {
+            **self.meta,
+            "epsilons": list(self.config.epsilons),
+            "members": [_member_entry(m) for m in members],
+            "rl2_config": self.rl2["sac"],
+            "warm_start": "every member starts from the RL2 policy's networks and trains member_iterations more",
+            "code_version": shiftbench.__version__,
+            "created": dt.datetime.now(dt.timezone.utc).isoformat(),
+            "wall_s": {**stages, **self.wall},  # stages 1-2 (whichever process ran them) and the members
+        }
+        path = self.out / FAMILY
+        _write_json(path, family)
+        return path
+
+
+def _member_entry(member: dict[str, Any]) -> dict[str, Any]:
+    """A member's entry in ``family.json``, from its ``member.json``."""
+    keys = ("epsilon", "kl", "lambda", "iterations", "q_phi", "snapshots")
+    return {**{k: member[k] for k in keys}, "path": str(member_dir(pathlib.Path("."), member["epsilon"]) / ACTOR)}
+
+
+def _finished_rl2_run(rl2_run: str | os.PathLike, suite: str) -> dict[str, Any]:
+    """The ``config.json`` of the RL2 run a family of ``suite`` starts from, checked: recurrent SAC, finished."""
+    from baselines.rl2.train import RunError, load_run, run_status
+
+    run = load_run(rl2_run, suite)
+    if run["backbone"] != "sac":
+        raise FamilyError(f"{rl2_run} is an RL2 run with the {run['backbone']} backbone; DiAMetR needs sac")
+    try:
+        finished = (run_status(rl2_run) or {}).get("finished", False)
+    except RunError as e:
+        raise FamilyError(str(e)) from None
+    if not finished:
+        raise FamilyError(f"{rl2_run} is not finished: resume its training first")
+    return run

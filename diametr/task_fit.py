@@ -1,0 +1,198 @@
+"""Stages 1-2 of a family out of support (Algorithm 3, steps 2-3): the RL2 run's meta-episodes, and the task model
+fitted to them (appendix A: eq. 11's structured reward VAE, its vanilla ablation of Fig. 8, eq. 12's dynamics VAE).
+
+Which task model a family learns is its variant (:func:`resolve_variant`): in support none is learned, the
+adversary reweights the empirical train tasks (appendix B).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import pathlib
+from typing import Any
+
+import numpy as np
+import torch
+
+import shiftbench
+from diametr import rejection
+from diametr.adversary import AdversaryConfig
+from diametr.config import DiAMetRConfig
+from diametr.family import TASK_MODEL, FamilyError, load_family_checkpoint, load_rl2_learner
+from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE, active_dims
+from shiftbench.io import atomic_write
+
+__all__ = [
+    "REWEIGHTING",
+    "TASK_MODELS",
+    "extract_dataset",
+    "load_task_model",
+    "make_task_model",
+    "resolve_variant",
+    "task_model_state",
+    "task_models_of",
+    "train_task_model",
+]
+
+TASK_MODELS = ("structured", "vanilla", "dynamics")
+#: The task model of in-support families: none, the adversary reweights train tasks (appendix B).
+REWEIGHTING = "reweighting"
+TaskModel = StructuredRewardVAE | VanillaRewardVAE | StructuredDynamicsVAE
+#: Trajectories :func:`train_task_model` reads the active latent dims over.
+ACTIVE_DIMS_TRAJECTORIES = 4096
+#: Steps between two losses kept by :func:`train_task_model`.
+LOSS_EVERY = 50
+
+
+def extract_dataset(rl2_run: str | os.PathLike, path: str | os.PathLike, max_episodes: int) -> dict[str, np.ndarray]:
+    """Stage 1: the RL2 run's replay buffer (the newest ``max_episodes`` meta-episodes) saved to ``path`` (npz).
+
+    Returns:
+        ``obs (N, T+1, meta_obs_dim)``, ``actions (N, T, A)``, ``rewards (N, T)``, ``mask (N, T)``.
+    """
+    learner = load_rl2_learner(rl2_run)
+    learner.envs.close()
+    newest = learner.buffer.newest(max_episodes)
+    data = {name: newest[name] for name in ("obs", "actions", "rewards", "mask")}
+    atomic_write(pathlib.Path(path), lambda f: np.savez_compressed(f, **data))
+    return data
+
+
+def _state_dim(suite: str) -> int:
+    return shiftbench.suite(suite).family.obs_dim
+
+
+def task_models_of(suite: str) -> tuple[str, ...]:
+    """The task models an out-of-support family of ``suite`` can learn, the default first: the structured
+    reward VAE (A.1) or its vanilla ablation where tasks differ in reward, the dynamics VAE (A.2) where they
+    differ in dynamics."""
+    return ("dynamics",) if shiftbench.suite(suite).family.shifts == "dynamics" else ("structured", "vanilla")
+
+
+def resolve_variant(suite: str, task_model: str | None, rejection_sampling: bool = False) -> str:
+    """The task model a family of ``suite`` learns (``None``: the suite's default), checked with the Adapt-RS
+    switch; a :class:`FamilyError` names what does not apply (cheap: ``shiftbench reproduce`` calls it first)."""
+    s = shiftbench.suite(suite)
+    if s.family.physics_entry_point is None:
+        raise FamilyError(
+            f"DiAMetR families are built for the suites with a native vector env (PointNav, WindNav; OOS and IS); "
+            f"{s.name} has none to train members on yet"
+        )
+    if rejection_sampling and not rejection.applies_to(s.name):
+        raise FamilyError(
+            f"Adapt-RS (rejection sampling, appendix I) is built for {rejection.APPLIES_TO}; not {s.name}"
+        )
+    if s.support == "IS":
+        if task_model not in (None, REWEIGHTING):
+            raise FamilyError(
+                f"{s.name} is an in-support suite: its adversary reweights train tasks and learns no task model "
+                f"(appendix B), so task model {task_model!r} does not apply"
+            )
+        return REWEIGHTING
+    if task_model is None:
+        return task_models_of(s.name)[0]
+    if task_model not in task_models_of(s.name):
+        raise FamilyError(
+            f"task model for {s.name} must be one of {', '.join(task_models_of(s.name))}, got {task_model!r}"
+        )
+    return task_model
+
+
+def make_task_model(kind: str, suite: str, config: DiAMetRConfig) -> TaskModel:
+    """A fresh task model of ``kind`` (one of :data:`TASK_MODELS`) for ``suite``, sized by ``config``."""
+    if kind == "dynamics":
+        family = shiftbench.suite(suite).family
+        return StructuredDynamicsVAE(
+            family.obs_dim, family.action_dim, config.latent_dim, config.vae_hidden, config.dynamics_noise_std
+        )
+    if kind == "structured":
+        return StructuredRewardVAE(
+            _state_dim(suite), config.latent_dim, config.vae_hidden, init_log_sigma=config.init_log_sigma
+        )
+    if kind == "vanilla":
+        return VanillaRewardVAE(_state_dim(suite), config.latent_dim, config.vae_hidden)
+    raise FamilyError(f"task model must be one of {', '.join(TASK_MODELS)}, got {kind!r}")
+
+
+def _model_inputs(data: dict[str, np.ndarray], suite: str, kind: str) -> tuple[torch.Tensor, ...]:
+    """What the task model's loss takes, one row per usable meta-episode (see :func:`train_task_model`)."""
+    d = _state_dim(suite)
+    if kind == "dynamics":
+        if shiftbench.suite(suite).family.k != 1:
+            raise FamilyError(f"the dynamics VAE needs one inner episode per meta-episode; {suite} has more")
+        full = data["mask"].all(1)  # whole trajectories only
+        states = torch.from_numpy(np.ascontiguousarray(data["obs"][full, :, :d]))
+        actions = torch.from_numpy(data["actions"][full])
+        return states, torch.cat([actions, torch.zeros_like(actions[:, :1])], dim=1)
+    states = torch.from_numpy(np.ascontiguousarray(data["obs"][:, 1:, :d]))
+    rewards = torch.from_numpy(data["rewards"] * data["mask"])
+    if kind == "structured":  # eq. 11 needs a rewarded state; meta-episodes without a reward carry no h_bar
+        keep = rewards.sum(1) > 0
+        states, rewards = states[keep], rewards[keep]
+    return states, rewards
+
+
+def train_task_model(
+    data: dict[str, np.ndarray], suite: str, config: DiAMetRConfig, kind: str = "structured", seed: int = 0
+) -> tuple[torch.nn.Module, list[float], list[int]]:
+    """Stage 2: fit the task model to the dataset's meta-episodes (eq. 11 for ``structured``, eq. 12 for
+    ``dynamics``) with Adam, ``config.vae_steps`` minibatches of ``config.vae_batch``.
+
+    A reward model sees the observations after each step (``obs[:, 1:, :obs_dim]``, where the reward was earned)
+    and the rewards; the dynamics model sees every state ``obs[:, :, :obs_dim]`` ``(N, T+1, d)`` and the action
+    taken in it (the last state's is a zero pad that no transition uses). Its suites have one inner episode per
+    meta-episode, so no transition crosses an inner reset.
+
+    Returns:
+        The trained model (eval mode), its loss every :data:`LOSS_EVERY` steps (and the last), and its active
+        latent dims (:func:`diametr.task_models.active_dims`, over up to :data:`ACTIVE_DIMS_TRAJECTORIES` of the
+        dataset's trajectories).
+    """
+    torch.manual_seed(seed)
+    inputs = _model_inputs(data, suite, kind)
+    n = len(inputs[0])
+    if n == 0:
+        raise FamilyError(
+            f"the RL2 dataset holds no meta-episode the {kind} task model can learn from (none rewarded, or none "
+            "whole): it cannot be fitted"
+        )
+    model = make_task_model(kind, suite, config)
+    opt = torch.optim.Adam(model.parameters(), lr=config.vae_lr)
+    gen = torch.Generator().manual_seed(seed)
+    losses = []
+    for step in range(config.vae_steps):
+        idx = torch.randint(n, (min(config.vae_batch, n),), generator=gen)
+        loss = model.loss(*(x[idx] for x in inputs))["loss"]
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        if step % LOSS_EVERY == 0 or step == config.vae_steps - 1:
+            losses.append(float(loss.detach()))
+    model.eval()
+    with torch.no_grad():
+        dims = active_dims(model.posterior_mean(*(x[:ACTIVE_DIMS_TRAJECTORIES] for x in inputs)))
+    return model, losses, dims
+
+
+def task_model_state(
+    model: torch.nn.Module, kind: str, suite: str, config: DiAMetRConfig, losses: list[float], dims: list[int]
+) -> dict[str, Any]:
+    """What ``task_model.json`` holds: the model's kind, suite, config and weights, its losses and active dims."""
+    return {
+        "kind": kind,
+        "suite": suite,
+        "config": dataclasses.asdict(config),
+        "state": model.state_dict(),
+        "losses": losses,
+        "active_dims": dims,
+    }
+
+
+def load_task_model(family_dir: pathlib.Path) -> tuple[torch.nn.Module, dict[str, Any]]:
+    """A family's fitted task model (eval mode) and what ``task_model.json`` holds beside it (``active_dims`` ...)."""
+    saved = load_family_checkpoint(pathlib.Path(family_dir) / TASK_MODEL)
+    config = DiAMetRConfig(**{**saved["config"], "adversary": AdversaryConfig(**saved["config"]["adversary"])})
+    model = make_task_model(saved["kind"], saved["suite"], config)
+    model.load_state_dict(saved["state"])
+    return model.eval(), saved

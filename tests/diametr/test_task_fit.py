@@ -1,0 +1,55 @@
+"""Stages 1-2 out of support: the RL2 dataset, the task model fitted to it, and which task model a family learns."""
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.checkpoint import load_checkpoint
+from diametr.config import diametr_config
+from diametr.family import FamilyError
+from diametr.task_fit import (
+    REWEIGHTING,
+    extract_dataset,
+    load_task_model,
+    resolve_variant,
+    task_models_of,
+    train_task_model,
+)
+from diametr.task_models import StructuredRewardVAE
+
+
+def test_each_suite_resolves_to_its_task_model_and_refuses_the_others():
+    assert resolve_variant("PointNav-OOS", None) == task_models_of("PointNav-OOS")[0] == "structured"
+    assert resolve_variant("PointNav-OOS", "vanilla", rejection_sampling=True) == "vanilla"
+    assert resolve_variant("WindNav-OOS", None) == "dynamics"  # tasks differ in dynamics: appendix A.2
+    assert resolve_variant("PointNav-IS", None) == resolve_variant("PointNav-IS", REWEIGHTING) == REWEIGHTING
+    with pytest.raises(FamilyError, match="task model for PointNav-OOS must be one of structured, vanilla"):
+        resolve_variant("PointNav-OOS", "dynamics")
+    with pytest.raises(FamilyError, match="Adapt-RS .* reward-shift OOS suites; not WindNav-OOS"):
+        resolve_variant("WindNav-OOS", None, rejection_sampling=True)
+    with pytest.raises(FamilyError, match="ObjectLoc-OOS has none to train members on yet"):
+        resolve_variant("ObjectLoc-OOS", None)
+
+
+def test_the_task_model_is_fitted_to_the_rl2_runs_newest_meta_episodes(rl2_run, tmp_path):
+    config = diametr_config("PointNav-OOS", "smoke")
+    data = extract_dataset(rl2_run, tmp_path / "dataset.npz", max_episodes=8)  # the smoke buffer holds more
+    assert data["obs"].shape == (8, 121, 6) and data["actions"].shape == (8, 120, 2)
+    assert data["rewards"].shape == data["mask"].shape == (8, 120)
+    with np.load(tmp_path / "dataset.npz") as saved:
+        assert all(np.array_equal(saved[k], data[k]) for k in data)
+    model, losses, dims = train_task_model(data, "PointNav-OOS", config, "structured", seed=0)
+    assert isinstance(model, StructuredRewardVAE) and not model.training
+    assert len(losses) == len(range(0, config.vae_steps, 50)) + 1 and np.isfinite(losses).all()  # every 50, the last
+    assert dims and set(dims) <= set(range(config.latent_dim))
+    again = train_task_model(data, "PointNav-OOS", config, "structured", seed=0)
+    assert again[1] == losses and all(
+        torch.equal(a, b) for a, b in zip(model.state_dict().values(), again[0].state_dict().values(), strict=True)
+    )
+
+
+def test_a_familys_task_model_loads_as_it_was_saved(family_dir):
+    model, saved = load_task_model(family_dir)
+    stored = load_checkpoint(family_dir / "task_model.json")
+    assert saved["kind"] == "structured" and saved["active_dims"] == stored["active_dims"]
+    assert all(torch.equal(model.state_dict()[k], stored["state"][k]) for k in stored["state"])
