@@ -57,13 +57,10 @@ class AdversaryConfig:
     #: ``(max(0, lambda + rho (KL - epsilon))^2 - lambda^2) / (2 rho)``, whose gradient is the multiplier
     #: ``max(0, lambda + rho (KL - epsilon))`` at the current KL, so an overshoot is pushed back within the
     #: iteration rather than one step 9 later. ``lambda`` itself still follows step 9 with ``lambda_lr`` (the
-    #: method of multipliers would step it by rho). 0 (the default) is the paper's plain ``lambda KL``. Measured on
-    #: PointNav-OOS (default budget, seeds 0 and 1, the epsilon = 0.6 and 0.8 members): with 0 the KL of a member's
-    #: last 100 iterations has std 0.17-0.39 around epsilon (range 0.07-1.83), with 10 std 0.02, within 0.05; but
-    #: the members held at their bound are less robust, 33.4 / 23.5 on test-3 / test-4 for epsilon = 0.6 against
-    #: 40.8 / 34.1 (mean of the 2 seeds; ``benchmarks/family_members.py``): the plain multiplier's overshoots are
-    #: part of what the family's epsilons buy, so 0 stays the default. Against a fixed member,
-    #: ``benchmarks/adversary_kl.py --penalty`` shows the same damping.
+    #: method of multipliers would step it by rho). 0 (the default) is the paper's plain ``lambda KL``: a penalty
+    #: holds the KL at its bound, but members held there are less robust, the plain multiplier's overshoots being
+    #: part of what the family's epsilons buy (see docs/results/pointnav-oos-2026-12-13-snapshots/README.md;
+    #: ``benchmarks/adversary_kl.py --penalty`` measures the damping).
     penalty: float = 0.0
     min_log_sigma: float = -3.0
     #: out of support: one sigma shared by the moved latent dims (``N(mu, sigma^2 I)``) instead of one per dim

@@ -2,13 +2,11 @@
 
 ``paper`` is appendix L (Tables 3 and 4): nine epsilons per shift type, 1500 meta-RL iterations per member.
 ``default`` is what a 2-core laptop runs: five OOS epsilons spanning Table 3's range (0, 0.2, 0.4, 0.6, 0.8; Mid
-is 0.4 as in the paper), 180 iterations per member (epsilon = 0 too) warm-started from the RL2 policy. Measured on
-PointNav-OOS, 3 seeds, one clean ``shiftbench reproduce`` each: DiAMetR (Adapt) / RL2 on test-3 1.49x with 150
-iterations (34.3 min), 1.69x with 180 (37.4 min), 1.86x with 180 and the best of the last 10 snapshots kept
-(41.1 min on a machine 19% slower); the reproduce's 45 minutes are what bound it. The RL2
-hyperparameters of a member are its RL2 run's. Every budget trains the members with epsilon > 0 on imagined tasks
-only, paid 0/1, with an isotropic ``q_phi`` on the task model's active latent dims (the fields' notes say what was
-measured).
+is 0.4 as in the paper), 180 iterations per member (epsilon = 0 too) warm-started from the RL2 policy: as many as
+one ``shiftbench reproduce`` of PointNav-OOS fits in its 45 minutes (see
+docs/results/pointnav-oos-2026-12-13-snapshots/README.md). The RL2 hyperparameters of a member are its RL2 run's.
+Every budget trains the members with epsilon > 0 on imagined tasks only, paid 0/1, with an isotropic ``q_phi`` on
+the task model's active latent dims (the fields' notes say why).
 """
 
 from __future__ import annotations
@@ -65,11 +63,8 @@ class DiAMetRConfig:
         snapshots: a member keeps the best of its policies after the last ``snapshots`` iterations (1: the last),
             each scored, deterministic, on the same ``snapshot_tasks`` fresh meta-episodes of the member's own
             training distribution (the real train split for epsilon = 0, ``q_phi`` otherwise), as sb3's
-            ``EvalCallback`` keeps a best model; not in the paper. Measured on PointNav-OOS: a member's last
-            update can land in a trough recurrent SAC climbs out of (seed 0's epsilon = 0 member, 180 iterations:
-            policy entropy -1.9 to -4.15 in the last iteration, score 26.1 on train against 55.4 and 56.6 for the
-            other seeds' epsilon = 0 members; collection scores 53.8, 26.3, 13.2, 30.2, 45.4 over iterations
-            180-184 when trained on).
+            ``EvalCallback`` keeps a best model; not in the paper: a member's last update can land in a trough
+            that recurrent SAC climbs out of (see docs/results/pointnav-oos-2026-12-13-snapshots/README.md).
         snapshot_tasks: meta-episodes each snapshot plays.
         workers: member trainings run side by side in this many processes.
     """
