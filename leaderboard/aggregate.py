@@ -15,6 +15,9 @@ interval (NaN bounds; ``n_seeds`` says how many seeds stand behind each row).
 - ``p_improve``: rliable's probability of improvement of the method over a baseline (default RL2) on the same
   split: the mean over tasks of ``P(X > Y) + P(X = Y) / 2`` over pairs of seeds.
 - ``ratio``: the method's mean score over the baseline's on the same split.
+- :func:`aggregate_normalized`: a method's one-number summary per suite and overall, the IQM of its scores
+  divided by the oracle's mean on each split and pooled over the splits; :func:`aggregate_improvement`: P(improve)
+  over the baseline pooled the same way (scale-free, so not normalised).
 
 Every bootstrap draws from its own generator seeded by ``seed`` and the group's name, so a result does not
 depend on which other records are in the store, and the same call gives the same numbers.
@@ -35,11 +38,17 @@ import shiftbench
 
 __all__ = [
     "BASELINE",
+    "OVERALL",
     "aggregate",
+    "aggregate_improvement",
+    "aggregate_normalized",
     "aggregate_overall",
     "grouped",
     "interval",
     "normalized_matrix",
+    "normalized_runs",
+    "performance_profile",
+    "pooled_matrix",
     "probability_of_improvement",
     "ratio_of_means",
     "records_frame",
@@ -134,6 +143,12 @@ def _estimates(mean: float, iqm: float, bounds: np.ndarray) -> dict[str, float]:
 
 def _mean_iqm(scores: np.ndarray) -> np.ndarray:
     return np.array([metrics.aggregate_mean(scores), metrics.aggregate_iqm(scores)])
+
+
+def performance_profile(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """rliable's performance profile: the fraction of ``(n_runs, n_tasks)`` scores above each of ``taus`` ``(m,)``."""
+    flat = np.sort(np.asarray(scores, dtype=np.float64).ravel())
+    return 1.0 - np.searchsorted(flat, taus, side="right") / flat.size
 
 
 def ratio_of_means(x: np.ndarray, y: np.ndarray) -> float:
@@ -239,6 +254,45 @@ def aggregate(
     return frame.sort_values(["suite", "split_index", "method"], ignore_index=True)
 
 
+def pooled_matrix(
+    groups: Mapping[tuple[str, str, str], list[Mapping[str, Any]]],
+    method: str,
+    cells: Iterable[tuple[str, str]],
+    reference: str | None = None,
+) -> np.ndarray | None:
+    """One method's scores on several (suite, split) cells side by side, a row per seed they all have.
+
+    Args:
+        groups: :func:`grouped` records.
+        cells: ``(suite, split)`` pairs, in the order their tasks are concatenated.
+        reference: when given, each cell's scores are divided by the ``reference``'s mean on that cell (1 = its
+            level), so cells on different scales pool.
+
+    Returns:
+        The ``(n_common_seeds, total_tasks)`` matrix, or ``None`` when the method misses a cell or no seed is
+        common to all of them.
+
+    Raises:
+        ValueError: the reference's mean on a cell is not positive.
+    """
+    cells = list(cells)
+    if not cells or any((s, sp, method) not in groups for s, sp in cells):
+        return None
+    common = set.intersection(*({r["seed"] for r in groups[(s, sp, method)]} for s, sp in cells))
+    if not common:
+        return None
+    blocks = []
+    for s, sp in cells:
+        scale = 1.0
+        if reference is not None:
+            scale = float(score_matrix(groups[(s, sp, reference)]).mean())
+            if scale <= 0:
+                raise ValueError(f"({s}, {sp}, {reference}) scores {scale} on average: cannot normalise by it")
+        chosen = [r for r in groups[(s, sp, method)] if r["seed"] in common]
+        blocks.append(score_matrix(chosen) / scale)
+    return np.concatenate(blocks, axis=1)
+
+
 def normalized_matrix(
     groups: Mapping[tuple[str, str, str], list[Mapping[str, Any]]],
     method: str,
@@ -252,19 +306,133 @@ def normalized_matrix(
         The ``(n_common_seeds, total_tasks)`` matrix (the seeds the method has in every one of ``suites``, the
         suites' tasks side by side), or ``None`` when the method misses a suite or no seed is common to all.
     """
-    if not suites or any((s, split, method) not in groups for s in suites):
-        return None
-    common = set.intersection(*({r["seed"] for r in groups[(s, split, method)]} for s in suites))
-    if not common:
-        return None
-    blocks = []
-    for s in suites:
-        scale = float(score_matrix(groups[(s, split, reference)]).mean())
-        if scale <= 0:
-            raise ValueError(f"({s}, {split}, {reference}) scores {scale} on average: cannot normalise by it")
-        chosen = [r for r in groups[(s, split, method)] if r["seed"] in common]
-        blocks.append(score_matrix(chosen) / scale)
-    return np.concatenate(blocks, axis=1)
+    return pooled_matrix(groups, method, [(s, split) for s in suites], reference)
+
+
+#: The scope of :func:`normalized_runs` that pools every suite.
+OVERALL = "overall"
+
+
+def _scopes(groups: Mapping[tuple[str, str, str], Any], anchor: str) -> dict[str, list[tuple[str, str]]]:
+    """The (suite, split) cells that hold records of ``anchor``, per suite (splits in shift order) and, under
+    :data:`OVERALL`, all of them; empty when ``anchor`` has no record."""
+    cells = sorted(
+        {(s, sp) for (s, sp, m) in groups if m == anchor},
+        key=lambda c: (c[0], shiftbench.suite(c[0]).split_names.index(c[1])),
+    )
+    scopes = {suite: [c for c in cells if c[0] == suite] for suite in sorted({c[0] for c in cells})}
+    if cells:
+        scopes[OVERALL] = cells
+    return scopes
+
+
+def normalized_runs(
+    records: Iterable[Mapping[str, Any]], reference: str = "oracle"
+) -> dict[tuple[str, str], np.ndarray]:
+    """Oracle-normalised score matrices per (scope, method): a scope is a suite or :data:`OVERALL`.
+
+    A suite's cells are its splits that hold a ``reference`` record; the overall scope's cells are every suite's
+    such splits. A method enters a scope only when it has a record on every one of the scope's cells (so every
+    method of a scope pools the same tasks); the ``reference`` itself is left out (1 by construction).
+
+    Returns:
+        ``(scope, method) -> (n_common_seeds, total_tasks)`` (:func:`pooled_matrix` with the reference), suites
+        in name order, then the overall scope.
+    """
+    groups = grouped(records)
+    scopes = _scopes(groups, reference)
+    methods = sorted({m for (_, _, m) in groups if m != reference})
+    out = {}
+    for scope, scope_cells in scopes.items():
+        for method in methods:
+            matrix = pooled_matrix(groups, method, scope_cells, reference)
+            if matrix is not None:
+                out[(scope, method)] = matrix
+    return out
+
+
+def aggregate_normalized(
+    records: Iterable[Mapping[str, Any]],
+    reps: int = 2000,
+    seed: int = 0,
+    reference: str = "oracle",
+    confidence: float = 0.95,
+) -> pd.DataFrame:
+    """Mean and IQM of oracle-normalised scores pooled over the splits, per suite and overall, per method.
+
+    This is the one-number summary of a method (the tables' ``overall`` column and rank, the interval-estimate
+    figure): the matrices of :func:`normalized_runs`, a row per seed, intervals by :func:`interval` (whole
+    runs resampled).
+
+    Returns:
+        One row per (scope, method): scope (a suite or ``"overall"``), method, n_seeds, n_tasks, mean, mean_low,
+        mean_high, iqm, iqm_low, iqm_high. Empty when no record of the ``reference`` exists.
+    """
+    columns = ["scope", "method", "n_seeds", "n_tasks", "mean", "mean_low", "mean_high", "iqm", "iqm_low", "iqm_high"]
+    rows = []
+    for (scope, method), matrix in normalized_runs(records, reference).items():
+        (mean, iqm), b = interval(matrix, _mean_iqm, reps, seed, "normalized", scope, method, confidence=confidence)
+        rows.append(
+            {"scope": scope, "method": method, "n_seeds": matrix.shape[0], "n_tasks": matrix.shape[1]}
+            | _estimates(mean, iqm, b)
+        )
+    return pd.DataFrame(rows, columns=columns)
+
+
+def aggregate_improvement(
+    records: Iterable[Mapping[str, Any]],
+    reps: int = 2000,
+    seed: int = 0,
+    baseline: str = BASELINE,
+    confidence: float = 0.95,
+) -> pd.DataFrame:
+    """P(method > ``baseline``) pooled over the splits, per suite and overall (rliable's probability of improvement).
+
+    A scope's cells are the (suite, split) pairs of the baseline's records (a suite's, or every suite's for the
+    overall scope); a method enters a scope when it has a record on every one of them. Each method's scores pool
+    over those cells with a row per seed (:func:`pooled_matrix`); the interval resamples both methods' runs
+    independently.
+
+    Returns:
+        One row per (scope, method): scope (a suite or ``"overall"``), method, n_seeds, n_baseline_seeds,
+        n_tasks, p_improve, p_improve_low, p_improve_high. Empty when the baseline has no record.
+    """
+    columns = ["scope", "method", "n_seeds", "n_baseline_seeds", "n_tasks", "p_improve", "p_improve_low"]
+    columns.append("p_improve_high")
+    groups = grouped(records)
+    scopes = _scopes(groups, baseline)
+    methods = sorted({m for (_, _, m) in groups if m != baseline})
+    rows = []
+    for scope, scope_cells in scopes.items():
+        y = pooled_matrix(groups, baseline, scope_cells)
+        for method in methods:
+            x = pooled_matrix(groups, method, scope_cells)
+            if x is None or y is None:
+                continue
+            point, b = interval(
+                [x, y],
+                probability_of_improvement,
+                reps,
+                seed,
+                "improvement",
+                scope,
+                method,
+                baseline,
+                confidence=confidence,
+            )
+            rows.append(
+                {
+                    "scope": scope,
+                    "method": method,
+                    "n_seeds": x.shape[0],
+                    "n_baseline_seeds": y.shape[0],
+                    "n_tasks": x.shape[1],
+                    "p_improve": point[0],
+                    "p_improve_low": b[0, 0],
+                    "p_improve_high": b[1, 0],
+                }
+            )
+    return pd.DataFrame(rows, columns=columns)
 
 
 def aggregate_overall(

@@ -3,15 +3,20 @@
 ``build(RESULTS_DIR, SITE_DIR)`` (``shiftbench leaderboard build``) reads and validates every record, aggregates
 them (:mod:`leaderboard.aggregate`), and writes::
 
-    SITE_DIR/index.html          sortable tables per suite (and across suites), figures, a provenance line per row
+    SITE_DIR/index.html          rliable's summary plots, sortable tables per suite (and across suites), figures,
+                                 a provenance line per row
     SITE_DIR/tables/*.md, *.csv  the same tables as Markdown and CSV (leaderboard.tables)
     SITE_DIR/aggregates.csv      every aggregate as numbers (one row per suite, split, method)
+    SITE_DIR/normalized.csv      oracle-normalised IQM and mean per suite and overall (one row per scope, method)
+    SITE_DIR/improvement.csv     P(improvement over the baseline) per suite and overall, pooled over the splits
     SITE_DIR/figures/*.png, *.svg
     SITE_DIR/.shiftbench-site    what built it (JSON)
 
 The page has no external resource (inline CSS and script, figures beside it) and escapes every string that
-comes from a record. The site is built in a temporary directory and moved into place at the end, so a
-failed build leaves nothing half-written; an existing ``SITE_DIR`` is replaced only if an earlier build made it.
+comes from a record. It fits windows from 390 px wide up (tables scroll sideways inside their own box), and each
+method's swatch has its colour in the figures (:mod:`leaderboard.styles`). The site is built in a temporary
+directory and moved into place at the end, so a failed build leaves nothing half-written; an existing
+``SITE_DIR`` is replaced only if an earlier build made it.
 """
 
 from __future__ import annotations
@@ -29,8 +34,15 @@ from typing import Any
 import pandas as pd
 
 import shiftbench
-from leaderboard import figures, tables
-from leaderboard.aggregate import BASELINE, aggregate, aggregate_overall
+from leaderboard import figures, styles, tables
+from leaderboard.aggregate import (
+    BASELINE,
+    OVERALL,
+    aggregate,
+    aggregate_improvement,
+    aggregate_normalized,
+    aggregate_overall,
+)
 from leaderboard.records import RecordError, read_store, record_key
 from shiftbench.io import writable_dir
 
@@ -39,28 +51,41 @@ __all__ = ["MARKER", "SiteError", "build", "publish"]
 MARKER = ".shiftbench-site"
 
 
+#: Characters of a method name beyond which its table cell wraps (shorter names stay on one line).
+LONG_NAME = 30
+
+
 class SiteError(ValueError):
     """A site that cannot be built as asked; the message says why."""
 
 
 _CSS = """
-body { font-family: system-ui, sans-serif; margin: 2rem auto; max-width: 1200px; padding: 0 1rem; color: #222; }
-table { border-collapse: collapse; margin: 0.5rem 0 1.5rem; font-size: 0.9rem; }
+*, *::before, *::after { box-sizing: border-box; }
+body { font-family: system-ui, sans-serif; margin: 2rem auto; max-width: 1800px; padding: 0 1rem; color: #222;
+  line-height: 1.4; }
+h1 { font-size: 1.6rem; }
+p, li, figcaption, h1, h2, h3 { overflow-wrap: anywhere; }
+.scroll { overflow-x: auto; max-width: 100%; margin: 0.5rem 0 1.5rem; }
+table { border-collapse: collapse; font-size: 0.9rem; }
 th, td { border: 1px solid #ccc; padding: 0.3rem 0.5rem; text-align: right; white-space: nowrap; }
 th { background: #f3f3f3; cursor: pointer; user-select: none; }
 th[aria-sort="ascending"]::after { content: " \\25B2"; }
 th[aria-sort="descending"]::after { content: " \\25BC"; }
-td.method, th.method, td.prov { text-align: left; }
+td.method, th.method, td.prov, th.prov { text-align: left; }
+td.method.long { white-space: normal; overflow-wrap: anywhere; min-width: 16rem; }
 td.best { font-weight: bold; background: #eef7ee; }
 tr.reference td { font-style: italic; color: #555; }
-td.prov { font-size: 0.75rem; color: #666; white-space: normal; min-width: 14rem; }
-.scroll { overflow-x: auto; }
+td.prov { font-size: 0.75rem; color: #666; white-space: normal; overflow-wrap: anywhere; min-width: 14rem;
+  max-width: 24rem; }
+.swatch { display: inline-block; width: 0.8em; height: 0.8em; margin-right: 0.35em; border-radius: 2px;
+  vertical-align: baseline; }
 figure { margin: 1rem 0; }
-figure img { max-width: 100%; border: 1px solid #ddd; }
+figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
 .note { color: #555; font-size: 0.85rem; }
 """
 
 # Click a header to sort its table by that column (numbers by data-value, empty cells last); click again to flip.
+# The references (rows of class "reference") stay last, in their order, whatever the sort.
 _JS = """
 document.querySelectorAll("table.board").forEach(function (table) {
   table.querySelectorAll("th").forEach(function (th, col) {
@@ -71,14 +96,16 @@ document.querySelectorAll("table.board").forEach(function (table) {
       var numeric = th.dataset.type === "num";
       var body = table.tBodies[0];
       var rows = Array.prototype.slice.call(body.rows);
-      rows.sort(function (a, b) {
+      var references = rows.filter(function (r) { return r.classList.contains("reference"); });
+      var competing = rows.filter(function (r) { return !r.classList.contains("reference"); });
+      competing.sort(function (a, b) {
         var x = a.cells[col].dataset.value, y = b.cells[col].dataset.value;
-        if (x === "" || x === undefined) { return 1; }
-        if (y === "" || y === undefined) { return -1; }
+        var xEmpty = x === "" || x === undefined, yEmpty = y === "" || y === undefined;
+        if (xEmpty || yEmpty) { return xEmpty - yEmpty; }
         var c = numeric ? parseFloat(x) - parseFloat(y) : x.localeCompare(y);
         return descending ? -c : c;
       });
-      rows.forEach(function (r) { body.appendChild(r); });
+      competing.concat(references).forEach(function (r) { body.appendChild(r); });
     });
   });
 });
@@ -106,34 +133,61 @@ def _provenance(records: list[Mapping[str, Any]]) -> dict[tuple[str, str], str]:
     return out
 
 
-def _board(frame: pd.DataFrame, table_id: str, digits: int, provenance: Mapping[str, str]) -> str:
-    """One sortable HTML table of IQM cells, methods x shift levels, with a provenance column."""
-    text, best, splits = tables.cells(frame, digits)
-    iqm = frame.pivot(index="method", columns="split", values="iqm")
-    seeds = frame.groupby("method")["n_seeds"].max()
-    head = '<th class="method" data-type="text">method</th><th data-type="num">seeds</th>'
-    head += "".join(f'<th data-type="num">{_e(s)}</th>' for s in splits)
-    head += '<th class="prov" data-type="text">provenance</th>'
-    rows = []
-    for method in text.index:
-        cls = ' class="reference"' if method in tables.REFERENCES else ""
-        cells = [f'<td class="method" data-value="{_e(method)}">{_e(method)}</td>']
-        cells.append(f'<td data-value="{seeds[method]}">{seeds[method]}</td>')
-        for split in splits:
-            value = iqm.loc[method, split] if split in iqm.columns else float("nan")
-            data = "" if pd.isna(value) else f"{value:.6g}"
-            mark = ' class="best"' if best.loc[method, split] else ""
-            cells.append(f'<td{mark} data-value="{data}">{_e(text.loc[method, split])}</td>')
-        prov = provenance.get(method, "")
-        cells.append(f'<td class="prov" data-value="{_e(prov)}">{_e(prov)}</td>')
-        rows.append(f"<tr{cls}>" + "".join(cells) + "</tr>")
+def _method_cell(method: str, palette: Mapping[str, styles.Style]) -> str:
+    """A method's cell: a swatch of its figure colour, then its name."""
+    swatch = f'<span class="swatch" style="background:{palette[method].color}" aria-hidden="true"></span>'
+    cls = "method long" if len(method) > LONG_NAME else "method"
+    return f'<td class="{cls}" data-value="{_e(method)}">{swatch}{_e(method)}</td>'
+
+
+def _table(table_id: str, head: str, rows: list[str]) -> str:
     return (
-        f'<table class="board" id="{_e(table_id)}"><thead><tr>{head}</tr></thead><tbody>{"".join(rows)}</tbody></table>'
+        f'<div class="scroll"><table class="board" id="{_e(table_id)}"><thead><tr>{head}</tr></thead>'
+        f"<tbody>{''.join(rows)}</tbody></table></div>"
     )
 
 
-def _improvement(frame: pd.DataFrame, table_id: str) -> str:
-    """A sortable table of P(method > baseline) per shift level, ``p [low, high]``."""
+def _row(method: str, cells: list[str]) -> str:
+    cls = ' class="reference"' if method in tables.REFERENCES else ""
+    return f"<tr{cls}>" + "".join(cells) + "</tr>"
+
+
+def _board(
+    frame: pd.DataFrame,
+    table_id: str,
+    digits: int,
+    provenance: Mapping[str, str],
+    summary: pd.DataFrame,
+    palette: Mapping[str, styles.Style],
+) -> str:
+    """One sortable HTML table (:func:`leaderboard.tables.cells`): rank, method, seeds, IQM per shift level, the
+    overall normalised IQM when ``summary`` has rows, provenance."""
+    t = tables.cells(frame, digits, summary)
+    values = frame.pivot(index="method", columns="split", values="iqm")
+    if tables.OVERALL_COLUMN in t.columns:
+        values[tables.OVERALL_COLUMN] = summary.set_index("method")["iqm"]
+    head = '<th data-type="num">rank</th><th class="method" data-type="text">method</th><th data-type="num">seeds</th>'
+    head += "".join(f'<th data-type="num">{_e(c)}</th>' for c in t.columns)
+    head += '<th class="prov" data-type="text">provenance</th>'
+    rows = []
+    for method in t.text.index:
+        rank = t.rank.get(method, "")
+        cells = [f'<td data-value="{rank}">{rank}</td>', _method_cell(method, palette)]
+        seeds = t.seeds[method]
+        cells.append(f'<td data-value="{_e(seeds.split("/")[-1])}">{_e(seeds)}</td>')
+        for column in t.columns:
+            value = values.loc[method, column] if method in values.index and column in values.columns else None
+            data = "" if value is None or pd.isna(value) else f"{value:.6g}"
+            mark = ' class="best"' if t.best.loc[method, column] else ""
+            cells.append(f'<td{mark} data-value="{data}">{_e(t.text.loc[method, column])}</td>')
+        prov = provenance.get(method, "")
+        cells.append(f'<td class="prov" data-value="{_e(prov)}">{_e(prov)}</td>')
+        rows.append(_row(method, cells))
+    return _table(table_id, head, rows)
+
+
+def _improvement(frame: pd.DataFrame, table_id: str, palette: Mapping[str, styles.Style]) -> str:
+    """A sortable table of P(method > baseline) per shift level, ``p [low, high]``; references last."""
     rows = frame.dropna(subset=["p_improve"])
     if rows.empty:
         return ""
@@ -145,18 +199,17 @@ def _improvement(frame: pd.DataFrame, table_id: str) -> str:
         f'<th data-type="num">{_e(s)}</th>' for s in splits
     )
     body = []
-    for method, group in text.groupby("method"):
-        by = group.set_index("split")
-        cells = [f'<td class="method" data-value="{_e(method)}">{_e(method)}</td>']
+    groups = dict(list(text.groupby("method")))
+    for method in styles.order(groups):
+        by = groups[method].set_index("split")
+        cells = [_method_cell(method, palette)]
         for split in splits:
             if split in by.index:
                 cells.append(f'<td data-value="{by.loc[split, "p_improve"]:.6g}">{_e(by.loc[split, "cell"])}</td>')
             else:
                 cells.append('<td data-value=""></td>')
-        body.append("<tr>" + "".join(cells) + "</tr>")
-    return (
-        f'<table class="board" id="{_e(table_id)}"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
-    )
+        body.append(_row(method, cells))
+    return _table(table_id, head, body)
 
 
 def _figure(path: pathlib.Path, root: pathlib.Path, caption: str) -> str:
@@ -167,6 +220,11 @@ def _figure(path: pathlib.Path, root: pathlib.Path, caption: str) -> str:
         f'<figure><a href="{_e(rel)}"><img src="{_e(rel)}" alt="{_e(caption)}"></a>'
         f"<figcaption>{_e(caption)}{link}</figcaption></figure>"
     )
+
+
+def _saved(fig: Any, root: pathlib.Path, stem: str, caption: str) -> tuple[pathlib.Path, str]:
+    """Save ``fig`` as ``root/figures/<stem>.png`` (and SVG); ``(png, caption)`` for :func:`_figure`."""
+    return figures.save(fig, root / "figures" / stem)[0], caption
 
 
 def _write(path: pathlib.Path, text: str) -> None:
@@ -192,42 +250,83 @@ def _render(
         raise SiteError(f"baseline {baseline!r} has no records; the methods are: {', '.join(sorted(methods))}")
     frame = aggregate(records, reps=reps, seed=seed, baseline=baseline)
     overall = aggregate_overall(records, reps=reps, seed=seed)
+    summary = aggregate_normalized(records, reps=reps, seed=seed)
+    gains = aggregate_improvement(records, reps=reps, seed=seed, baseline=baseline)
     frame.map(tables.csv_cell).to_csv(root / "aggregates.csv", index=False, lineterminator="\n")
+    summary.map(tables.csv_cell).to_csv(root / "normalized.csv", index=False, lineterminator="\n")
+    gains.map(tables.csv_cell).to_csv(root / "improvement.csv", index=False, lineterminator="\n")
+    palette = styles.palette(methods)
     prov = _provenance(records)
+    scope = {name: rows for name, rows in summary.groupby("scope")}
+    empty = summary.iloc[:0]
     sections = []
-    if not overall.empty:
-        _write(root / "tables" / "overall.md", tables.table_markdown(overall, "Overall (oracle-normalised)", 2))
-        _write(root / "tables" / "overall.csv", tables.table_csv(overall, 2))
-        suites_of = overall.groupby("method")["suites"].first().to_dict()
+    summary_figures = []
+    if not summary.empty:
+        caption = "oracle-normalised IQM per suite and overall, 95% run-bootstrap intervals (rliable)"
+        summary_figures.append(_saved(figures.interval_estimates(summary, palette), root, "normalized-iqm", caption))
+        fig = figures.performance_profiles(records, reps, seed, palette)
+        caption = "performance profiles: fraction of runs x held-out tasks above an oracle-normalised score (rliable)"
+        summary_figures.append(_saved(fig, root, "performance-profiles", caption))
+    if not gains.empty:
+        caption = f"probability of improvement over {baseline}, pooled over the splits (rliable)"
+        summary_figures.append(_saved(figures.improvement(gains, baseline, palette), root, "improvement", caption))
+    if summary_figures:
         sections.append(
-            '<section id="overall"><h2>Overall</h2><p class="note">Scores divided by the oracle\'s mean on the '
-            "same suite and split (1 = the ceiling), suites side by side; only methods scored on every suite "
-            "with an oracle record.</p>"
-            + _board(overall, "table-overall", 2, {m: f"suites {s}" for m, s in suites_of.items()})
+            '<section id="summary"><h2>Summary</h2><p class="note">rliable\'s plots on these records; every '
+            "interval is a 95% percentile bootstrap that resamples whole runs (seeds). Normalised: a score divided "
+            "by the oracle's mean on the same suite and split, pooled over the splits with an oracle record; a "
+            "method enters a panel when it has every one of them. Numbers: "
+            '<a href="normalized.csv">normalized.csv</a>, <a href="improvement.csv">improvement.csv</a>.</p>'
+            + "".join(_figure(p, root, c) for p, c in summary_figures)
+            + "</section>"
+        )
+    if not overall.empty:
+        across = scope.get(OVERALL, empty)
+        title_o, pooled = "Overall (oracle-normalised)", "every suite's splits"
+        _write(root / "tables" / "overall.md", tables.table_markdown(overall, title_o, 2, across, pooled))
+        _write(root / "tables" / "overall.csv", tables.table_csv(overall, 2, across))
+        suites_of = {
+            m: "suites " + s.replace(",", ", ") for m, s in overall.groupby("method")["suites"].first().items()
+        }
+        sections.append(
+            '<section id="overall"><h2>Overall</h2><p class="note">Per shift level: scores divided by the '
+            "oracle's mean on the same suite and split (1 = the ceiling), suites side by side; only methods scored "
+            f"on every suite with an oracle record. {_e(tables.notes(pooled if not across.empty else None))} "
+            'Click a header to sort. Tables: <a href="tables/overall.md">Markdown</a>, '
+            '<a href="tables/overall.csv">CSV</a>.</p>'
+            + _board(overall, "table-overall", 2, suites_of, across, palette)
             + "</section>"
         )
     for suite, rows in frame.groupby("suite"):
         title_s = tables.suite_title(suite)
-        _write(root / "tables" / f"{suite}.md", tables.table_markdown(rows, title_s))
-        _write(root / "tables" / f"{suite}.csv", tables.table_csv(rows))
-        figs = [(figures.score_vs_shift(rows, suite, root / "figures" / f"{suite}-score")[0], "IQM score vs shift")]
-        suite_records = [r for r in records if r["suite"] == suite]
-        if any(r["adaptation"] is not None for r in suite_records):
-            stem = root / "figures" / f"{suite}-adaptation"
-            figs.append((figures.adaptation_curves(suite_records, suite, stem, reps=reps, seed=seed)[0], "adaptation"))
-        if any(r["selection"] is not None for r in suite_records):
-            stem = root / "figures" / f"{suite}-epsilon"
-            figs.append((figures.chosen_epsilon(suite_records, suite, stem)[0], "epsilon chosen per shift level"))
+        mine = scope.get(suite, empty)
+        _write(root / "tables" / f"{suite}.md", tables.table_markdown(rows, title_s, 1, mine, "the suite's splits"))
+        _write(root / "tables" / f"{suite}.csv", tables.table_csv(rows, 1, mine))
+        headline, variants = styles.split_methods(rows["method"])
+        shift = "under task-distribution shift"
+        fig = figures.score_vs_shift(rows, suite, headline, f"{suite}: the main comparison {shift}", palette)
+        figs = [_saved(fig, root, f"{suite}-score", "IQM score vs shift")]
+        if variants:
+            fig = figures.score_vs_shift(rows, suite, variants, f"{suite}: variants and ablations {shift}", palette)
+            figs.append(_saved(fig, root, f"{suite}-variants", "IQM score vs shift, variants and ablations"))
+        mine_records = [r for r in records if r["suite"] == suite]
+        if any(r["adaptation"] is not None for r in mine_records):
+            fig = figures.adaptation_curves(mine_records, suite, reps, seed, palette)
+            figs.append(_saved(fig, root, f"{suite}-adaptation", "adaptation"))
+        if any(r["selection"] is not None for r in mine_records):
+            fig = figures.chosen_epsilon(mine_records, suite, palette)
+            figs.append(_saved(fig, root, f"{suite}-epsilon", "epsilon chosen per shift level"))
         f = shiftbench.suite(suite).family
+        note = tables.notes("the suite's splits" if not mine.empty else None)
         sections.append(
             f'<section id="suite-{_e(suite)}"><h2>{_e(suite)}</h2>'
-            f'<p class="note">{_e(f.name)}: k = {f.k} inner episodes of H = {f.horizon} steps per meta-episode. '
-            f"Cells: IQM of the eq. 14 score over seeds x held-out tasks [{tables.INTERVAL_NOTE}]; "
-            "bold: best per column among the methods (references in italics). Click a header to sort. "
+            f'<p class="note">{_e(f.name)}: k = {f.k} inner episodes of H = {f.horizon} steps per meta-episode; '
+            f"scores: eq. 14 per meta-episode. {_e(note)} References in italics. Click a header to sort. "
             f'Tables: <a href="tables/{_e(suite)}.md">Markdown</a>, <a href="tables/{_e(suite)}.csv">CSV</a>.</p>'
-            + _board(rows, f"table-{suite}", 1, {m: p for (s, m), p in prov.items() if s == suite})
+            + _board(rows, f"table-{suite}", 1, {m: p for (s, m), p in prov.items() if s == suite}, mine, palette)
             + (
-                f"<h3>Probability of improvement over {_e(baseline)}</h3>" + _improvement(rows, f"improve-{suite}")
+                f"<h3>Probability of improvement over {_e(baseline)}</h3>"
+                + _improvement(rows, f"improve-{suite}", palette)
                 if rows["p_improve"].notna().any()
                 else ""
             )
@@ -258,7 +357,8 @@ def _render(
         "source": source,
     }
     page = (
-        f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8"><title>{_e(title)}</title>'
+        f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
+        f'<meta name="viewport" content="width=device-width, initial-scale=1"><title>{_e(title)}</title>'
         f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>"
         f'<p class="note">Built {_e(built)} by shiftbench {_e(shiftbench.__version__)} from {len(records)} '
         f"records of {_e(source)}. Intervals: percentile bootstrap over seeds (whole runs resampled), "

@@ -5,7 +5,13 @@ import pytest
 from rliable import library as rly
 from rliable import metrics
 
-from leaderboard.aggregate import aggregate, aggregate_overall, probability_of_improvement
+from leaderboard.aggregate import (
+    aggregate,
+    aggregate_improvement,
+    aggregate_normalized,
+    aggregate_overall,
+    probability_of_improvement,
+)
 
 
 def row(frame, **where):
@@ -123,3 +129,43 @@ def test_bad_input_is_refused(rec):
         aggregate([rec("a", 0, [1])], reps=0)
     with pytest.raises(ValueError, match="confidence must lie in"):
         aggregate([rec("a", 0, [1])], confidence=95)
+
+
+def test_normalized_summary_pools_every_split_with_an_oracle_by_hand(rec):
+    store = [
+        rec("oracle", 0, [10, 10]),
+        rec("oracle", 0, [20, 20], split="test-0"),
+        rec("oracle", 0, [20, 20], suite="WindNav-OOS"),
+        rec("a", 0, [5, 10]),  # 0.5, 1.0
+        rec("a", 0, [20, 0], split="test-0"),  # 1.0, 0.0
+        rec("a", 0, [20, 20], suite="WindNav-OOS"),  # 1.0, 1.0
+        rec("b", 0, [10, 10]),  # no test-0 record: in no scope that holds test-0
+        rec("b", 0, [10, 10], suite="WindNav-OOS"),  # 0.5, 0.5
+    ]
+    summary = aggregate_normalized(store, reps=50)
+    assert sorted(zip(summary["scope"], summary["method"], strict=True)) == [
+        ("PointNav-OOS", "a"),
+        ("WindNav-OOS", "a"),
+        ("WindNav-OOS", "b"),
+        ("overall", "a"),
+    ]
+    a = row(summary, scope="PointNav-OOS", method="a")
+    assert a["n_tasks"] == 200 and a["mean"] == pytest.approx(0.625)  # (0.5 + 1 + 1 + 0) / 4
+    assert a["iqm"] == pytest.approx(0.75) and np.isnan(a["iqm_low"])  # trim a quarter each end; one seed
+    # overall: 300 tasks, 50 at 0, 50 at 0.5, 200 at 1; mean 225 / 300; the IQM drops 75 from each end, keeping
+    # 25 at 0.5 and 125 at 1: 137.5 / 150
+    a = row(summary, scope="overall", method="a")
+    assert a["mean"] == pytest.approx(0.75) and a["iqm"] == pytest.approx(137.5 / 150)
+    assert row(summary, scope="WindNav-OOS", method="b")["iqm"] == pytest.approx(0.5)
+
+
+def test_improvement_pools_the_splits_of_the_baseline_by_hand(rec):
+    # train: task 0 b wins (1), task 1 a tie (1/2); test-0: task 0 b wins, task 1 a tie: 3/4, every seed alike
+    store = [rec("rl2-sac", s, [0, 1]) for s in (0, 1)] + [rec("rl2-sac", s, [0, 0], split="test-0") for s in (0, 1)]
+    store += [rec("b", s, [1, 1]) for s in (0, 1)] + [rec("b", s, [1, 0], split="test-0") for s in (0, 1)]
+    store.append(rec("c", 0, [1, 1]))  # no test-0 record: left out
+    gains = aggregate_improvement(store, reps=200)
+    assert sorted(zip(gains["scope"], gains["method"], strict=True)) == [("PointNav-OOS", "b"), ("overall", "b")]
+    b = row(gains, scope="overall", method="b")
+    assert b["p_improve"] == pytest.approx(0.75) and b["n_tasks"] == 200 and b["n_baseline_seeds"] == 2
+    assert b["p_improve_low"] == b["p_improve_high"] == pytest.approx(0.75)
