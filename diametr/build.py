@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 import shiftbench
-from baselines.checkpoint import Interrupted, StopRequest, ignore_sigint, save_checkpoint
+from baselines.checkpoint import Interrupted, StopRequest, defer_sigint, save_checkpoint
 from baselines.rl2.recurrent_sac import SACConfig
 from diametr import rejection
 from diametr.config import diametr_config
@@ -153,7 +153,7 @@ def _run_jobs(jobs: list[MemberJob], workers: int, progress: bool) -> None:
             train_member(job)
             bar.update(1)
     else:
-        with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=ignore_sigint) as pool:
+        with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=defer_sigint) as pool:
             for _ in pool.imap_unordered(train_member, jobs):
                 bar.update(1)
     bar.close()

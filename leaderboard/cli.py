@@ -454,6 +454,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except OSError as e:  # a path the checks before the work could not foresee (a disk that filled up, ...)
         print(f"shiftbench {args.command}: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # a Ctrl-C outside a training (which stops at its checkpoint) or a second one
+        print(
+            f"shiftbench {args.command}: interrupted; what was finished is kept, run it again to go on", file=sys.stderr
+        )
+        return INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -127,7 +127,7 @@ def reproduce(
 
     from tqdm.auto import tqdm
 
-    from baselines.checkpoint import Interrupted, StopRequest, ignore_sigint
+    from baselines.checkpoint import Interrupted, StopRequest, defer_sigint
     from diametr.build import FamilyBuild
     from diametr.family import FAMILY, load_family, variant_tag
     from diametr.task_fit import resolve_variant
@@ -167,7 +167,7 @@ def reproduce(
     bar = tqdm(total=2 * len(seeds), desc=f"reproduce {s.name}", unit="job", disable=not progress)
     context = mp.get_context("spawn")
     stop = StopRequest()  # Ctrl-C: no new job starts, trainings stop at their next checkpoint, the rest finish
-    with stop, ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=ignore_sigint) as pool:
+    with stop, ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=defer_sigint) as pool:
         futures: dict[Any, tuple[str, int, str]] = {}
 
         def submit(kind: str, seed: int, label: str, func, arg) -> None:
