@@ -310,5 +310,21 @@ def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process
     for seed in (0, 1):  # each training stopped at a checkpoint of its own
         status = run_status(out / "runs" / f"rl2-sac-PointNav-OOS-seed{seed}")
         assert status is not None and 0 < status["progress"] < 300
-    with pytest.raises(ProcessLookupError):
-        os.killpg(proc.pid, 0)  # nothing of the group is left running
+    deadline = time.time() + 30
+    while _running_in_group(proc.pid) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not _running_in_group(proc.pid)  # nothing of the group is left running
+
+
+def _running_in_group(pgid: int) -> list[int]:
+    """The processes of group ``pgid`` that still run (a zombie waiting for its parent to reap it does not)."""
+    running = []
+    for stat in pathlib.Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue  # it ended while we looked
+        state, group = fields[0], int(fields[2])
+        if group == pgid and state != "Z":
+            running.append(int(stat.parent.name))
+    return running
