@@ -25,7 +25,7 @@ __all__ = ["BYTES_PER_COPY", "MAX_NUM_ENVS", "MEMORY_BUDGET", "NavVectorEnv"]
 #: Memory budget of one native vector env's per-copy state (bytes): 1 GiB.
 MEMORY_BUDGET = 2**30
 #: What one copy costs beyond its inner-episode bookkeeping (bytes, rounded up): its own numpy Generator (about
-#: 0.9 KB, measured) and its rows of the state, task, observation and tracker arrays.
+#: 0.9 KB) and its rows of the state, task, observation and tracker arrays.
 BYTES_PER_COPY = 2048
 #: Most copies in one native vector env: 524,288 (its per-inner-episode bookkeeping is bounded on its own, see
 #: :class:`shiftbench.meta_episode.MetaEpisodeTracker`).
