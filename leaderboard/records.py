@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 import shiftbench
-from shiftbench.io import atomic_write
+from shiftbench.io import FileFormatError, atomic_write, read_json
 
 __all__ = [
     "FIELDS",
@@ -381,10 +381,9 @@ def read_record(path: str | os.PathLike) -> dict[str, Any]:
     """A validated record read back (JSON only: nothing in it is ever executed or unpickled)."""
     path = pathlib.Path(path)
     try:
-        record = json.loads(path.read_bytes().decode("utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError) as e:
-        reason = "nested too deeply" if isinstance(e, RecursionError) else e
-        raise RecordError(f"{path.name}: not a readable JSON file ({reason})") from None
+        record = read_json(path, kind=object)  # any JSON value: validate_record names what is wrong with it
+    except FileFormatError as e:
+        raise RecordError(f"{path.name}: {e.reason}") from None
     return validate_record(record, where=path.name)
 
 

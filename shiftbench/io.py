@@ -48,7 +48,11 @@ def atomic_write(path: str | os.PathLike, write: Callable[[BinaryIO], object], o
 
 
 class FileFormatError(ValueError):
-    """A file that cannot be read as what it should be; the message names the file and why."""
+    """A file that cannot be read as what it should be; the message names the file (``path``) and why (``reason``)."""
+
+    def __init__(self, path: pathlib.Path, reason: str) -> None:
+        super().__init__(f"{path}: {reason}")
+        self.path, self.reason = path, reason
 
 
 def read_json(path: str | os.PathLike, kind: type = dict) -> Any:
@@ -62,16 +66,16 @@ def read_json(path: str | os.PathLike, kind: type = dict) -> Any:
     try:
         value = json.loads(path.read_bytes().decode("utf-8"))
     except OSError as e:
-        raise FileFormatError(f"{path}: cannot be read ({e.strerror or e})") from None
+        raise FileFormatError(path, f"cannot be read ({e.strerror or e})") from None
     except UnicodeDecodeError:
-        raise FileFormatError(f"{path}: not a readable JSON file (not UTF-8 text)") from None
+        raise FileFormatError(path, "not a readable JSON file (not UTF-8 text)") from None
     except RecursionError:
-        raise FileFormatError(f"{path}: not a readable JSON file (nested too deeply)") from None
+        raise FileFormatError(path, "not a readable JSON file (nested too deeply)") from None
     except json.JSONDecodeError as e:
-        raise FileFormatError(f"{path}: not a readable JSON file ({e})") from None
+        raise FileFormatError(path, f"not a readable JSON file ({e})") from None
     if not isinstance(value, kind):
         expected = "an object" if kind is dict else f"a {kind.__name__}"
-        raise FileFormatError(f"{path}: must hold {expected}, got a {type(value).__name__}")
+        raise FileFormatError(path, f"must hold {expected}, got a {type(value).__name__}")
     return value
 
 
