@@ -12,6 +12,18 @@ from collections.abc import Sequence
 
 __all__ = ["INTERRUPTED", "main", "suites_table"]
 
+#: The optional dependencies (top-level modules) and the extra that installs each (pyproject.toml).
+EXTRAS = {
+    "torch": "train",
+    "stable_baselines3": "train",
+    "sb3_contrib": "train",
+    "tensorboard": "train",
+    "tqdm": "train",
+    "pandas": "leaderboard",
+    "rliable": "leaderboard",
+    "matplotlib": "leaderboard",
+    "arch": "leaderboard",
+}
 #: Exit status after Ctrl-C stopped a training at a checkpoint (128 + SIGINT, as shells report it).
 INTERRUPTED = 128 + signal.SIGINT
 
@@ -451,6 +463,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     stop_workers_on_sigterm()
     try:
         return args.func(args)
+    except ModuleNotFoundError as e:
+        extra = EXTRAS.get((e.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(
+            f"shiftbench {args.command}: needs {e.name}, which `pip install shiftbench` alone does not install; "
+            f"install the {extra} extra: pip install 'shiftbench[{extra}]' (or [all])",
+            file=sys.stderr,
+        )
+        return 2
     except OSError as e:  # a path the checks before the work could not foresee (a disk that filled up, ...)
         print(f"shiftbench {args.command}: {e}", file=sys.stderr)
         return 2

@@ -22,6 +22,7 @@ __all__ = [
     "ADAPT_META_EPISODES",
     "load_agent",
     "reference_agent",
+    "run_path",
     "score_family",
     "score_reference",
     "score_run",
@@ -104,6 +105,14 @@ def score_splits(
     return paths
 
 
+def run_path(run_dir: str | os.PathLike, results_dir: str | os.PathLike) -> str:
+    """A record's ``run``: the run directory relative to the results directory's parent (``runs/rl2-...`` when
+    both sit in one folder, as ``shiftbench reproduce`` lays them out), so a record names no path of the machine
+    that made it."""
+    base = pathlib.Path(results_dir).resolve().parent
+    return pathlib.Path(os.path.relpath(pathlib.Path(run_dir).resolve(), base)).as_posix()
+
+
 def _finished_learner(run_dir: str | os.PathLike, config: dict):
     """The learner of a finished run (its status is read first: an unfinished run builds nothing)."""
     from baselines.rl2.train import load_learner, run_status
@@ -137,7 +146,7 @@ def score_run(
         splits=splits,
         adapt=adapt,
         force=force,
-        run=str(pathlib.Path(run_dir).resolve()),
+        run=run_path(run_dir, results_dir),
         adapt_iterations=adapt_iterations,
         adapt_meta_episodes=adapt_meta_episodes,
         extra={"hyperparameters": config[config["backbone"]], "code_version": config["code_version"]},
@@ -169,7 +178,7 @@ def score_family(
         splits=splits,
         adapt=True,
         force=force,
-        run=str(pathlib.Path(family_dir).resolve()),
+        run=run_path(family_dir, results_dir),
         adapt_iterations=adapt_iterations,
         adapt_meta_episodes=adapt_meta_episodes,
         extra={"epsilons": family.epsilons, "task_model": family.meta["task_model"], "rl2_run": family.meta["rl2_run"]},

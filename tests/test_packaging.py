@@ -45,3 +45,21 @@ def test_the_base_requirements_are_the_environments_and_the_extras_the_rest():
     extras = project["optional-dependencies"]
     assert {"train", "leaderboard", "all", "test"} <= set(extras)
     assert any(r.startswith("torch") for r in extras["train"]) and extras["all"] == ["shiftbench[train,leaderboard]"]
+
+
+WITHOUT_TRAIN = """
+import importlib.abc, sys
+class Blocked(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == "torch":
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+sys.meta_path.insert(0, Blocked())
+from leaderboard.cli import main
+sys.exit(main(["train", "rl2", "PointNav-OOS", "--budget", "smoke", "--out", sys.argv[1]]))
+"""
+
+
+def test_the_command_names_the_extra_to_install_when_torch_is_missing(tmp_path):
+    out = subprocess.run([sys.executable, "-c", WITHOUT_TRAIN, str(tmp_path / "run")], capture_output=True, text=True)
+    assert out.returncode == 2 and "Traceback" not in out.stderr
+    assert "install the train extra: pip install 'shiftbench[train]'" in out.stderr

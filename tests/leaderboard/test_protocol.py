@@ -54,8 +54,9 @@ def test_a_trained_run_is_scored_with_and_without_adaptation(tmp_path):
         assert record["adaptation"]["iterations"] == 2 and len(record["adaptation"]["curve"]) == 2
         np.testing.assert_allclose(record["summary"]["score_mean"], np.mean(record["scores"]))
         assert record["extra"]["hyperparameters"]["iterations"] == 3  # the run's exact hyperparameters
-    plain = score_run(run, tmp_path / "plain", splits="test-3", adapt=False)
-    assert read_record(plain[0])["adaptation"] is None
+        assert record["run"] == "run"  # relative to the results' parent: no path of this machine
+    plain = score_run(run, tmp_path / "elsewhere" / "plain", splits="test-3", adapt=False)
+    assert read_record(plain[0])["adaptation"] is None and read_record(plain[0])["run"] == "../run"
 
 
 def test_an_unfinished_run_is_not_scored(tmp_path):
