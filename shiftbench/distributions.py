@@ -22,6 +22,7 @@ __all__ = [
     "TaskDistribution",
     "Uniform",
     "check_distribution",
+    "check_draws",
     "check_tasks",
     "describe",
     "draw_tasks",
@@ -91,13 +92,36 @@ def check_tasks(
     return x
 
 
+def _valid_tasks(value: Any, shape: tuple[int, ...], at_most: float) -> bool:
+    """Whether ``value`` is already a float64 array of ``shape`` whose tasks are finite with norms <= ``at_most``."""
+    if not (isinstance(value, np.ndarray) and value.dtype == np.float64 and value.shape == shape):
+        return False
+    with np.errstate(over="ignore"):
+        return bool(np.all(np.abs(value) <= at_most) and np.all(np.hypot(value[..., 0], value[..., 1]) <= at_most))
+
+
 def draw_tasks(
     distribution: Distribution, rng: np.random.Generator, n: int, name: str = "task_distribution"
 ) -> np.ndarray:
     """``distribution.sample(rng, n)``, checked: finite float64 tasks ``(n, 2)`` of norm at most
     :data:`MAX_TASK_NORM`, else a ``ValueError`` naming ``name`` and the distribution's type."""
+    return _checked_draw(distribution, distribution.sample(rng, n), n, name)
+
+
+def check_draws(distribution: Distribution, draws: list[Any], name: str = "task_distribution") -> np.ndarray:
+    """Draws of one task each (``distribution.sample(rng_i, 1)``, one per copy) checked together, as
+    :func:`draw_tasks` checks one draw: the ``(len(draws), 2)`` tasks. One numpy check for the batch, not one per
+    copy: a vector env's autoresets draw a task per copy that restarts."""
+    if all(isinstance(d, np.ndarray) and d.dtype == np.float64 and d.shape == (1, 2) for d in draws):
+        batch = np.concatenate(draws) if draws else np.zeros((0, 2))
+        if _valid_tasks(batch, batch.shape, MAX_TASK_NORM):
+            return batch
+    return np.concatenate([_checked_draw(distribution, d, 1, name) for d in draws])
+
+
+def _checked_draw(distribution: Distribution, tasks: Any, n: int, name: str) -> np.ndarray:
     return check_tasks(
-        distribution.sample(rng, n),
+        tasks,
         n,
         f"{name} ({type(distribution).__name__})",
         f"return finite tasks of shape (n, 2) with norms at most {MAX_TASK_NORM:g} from sample(rng, n); for n={n}",

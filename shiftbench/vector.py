@@ -16,7 +16,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
-from shiftbench.distributions import Distribution, check_distribution, check_tasks, describe, draw_tasks
+from shiftbench.distributions import Distribution, check_distribution, check_draws, check_tasks, describe
 from shiftbench.envs.base import NavPhysics, check_options, check_seed, flag, sanitize_action, task_vector
 from shiftbench.meta_episode import MetaEpisodeTracker, check_count, check_k, meta_observation_space
 
@@ -137,13 +137,13 @@ class NavVectorEnv(gym.vector.VectorEnv):
 
     def _start(self, rows: np.ndarray, seeds: list[int | None], tasks: np.ndarray | None) -> None:
         """Start new (meta-)episodes for ``rows``: (re)seed, draw or set the task, reset physics and counters."""
+        draws = []
         for i in rows:
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
             if tasks is None:
-                self.tasks[i] = draw_tasks(self.task_distribution, self._rngs[i], 1)[0]
-        if tasks is not None:
-            self.tasks[rows] = tasks[rows]
+                draws.append(self.task_distribution.sample(self._rngs[i], 1))  # each copy's own generator
+        self.tasks[rows] = check_draws(self.task_distribution, draws) if tasks is None else tasks[rows]
         self._state[rows] = self.physics.initial_state(len(rows))
         self._tracker.start(rows)
         self._success[rows] = False
