@@ -12,6 +12,7 @@ RUN_DIR/
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as dt
 import json
 import numbers
@@ -73,11 +74,15 @@ def evaluate(agent: Agent, suite: str, split: str = "train") -> dict[str, float]
 
 def _hyperparameters(config: dict[str, Any]) -> SACConfig | PPOConfig:
     backbone = config["backbone"]
+    cls = SACConfig if backbone == "sac" else PPOConfig
     values = dict(config[backbone])
+    unknown = sorted(set(values) - {f.name for f in dataclasses.fields(cls)})
+    if unknown:  # named by repr: a key may hold any character
+        raise ValueError(f"{backbone} hyperparameters {unknown!r} are not fields of {cls.__name__}")
     for key in ("layers", "net_arch"):
-        if key in values:
+        if isinstance(values.get(key), list):
             values[key] = tuple(values[key])
-    return (SACConfig if backbone == "sac" else PPOConfig)(**values)
+    return cls(**values)
 
 
 #: Largest seed a run accepts: every generator it seeds (NumPy, torch, the envs) takes it.
