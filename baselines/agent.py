@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["Agent", "Assigned", "MetaEpisodeResults", "run_heldout", "run_meta_episodes", "split_seed"]
+__all__ = ["Agent", "Assigned", "MetaEpisodeResults", "rollout", "run_heldout", "run_meta_episodes", "split_seed"]
 
 
 def split_seed(seed: int, suite: str, split: str) -> list[int]:
@@ -93,22 +93,83 @@ class Assigned(Agent):
 
 @dataclass
 class MetaEpisodeResults:
-    """Per-meta-episode outcomes, one row per task.
+    """Per-meta-episode outcomes of :func:`rollout`, one row per copy.
 
     Attributes:
-        tasks: ``(n, 2)``.
         scores: ``(1/k) sum_i sum_t r_t`` (appendix eq. 14), ``(n,)``.
         successes: target reached in the last inner episode, ``(n,)`` bool.
         inner_returns: return of each inner episode, ``(n, k)``.
-        observations: with ``trace``, the meta-observation each copy acted on at every step, ``(k * H, n,
-            meta_obs_dim)`` (a copy's rows after its meta-episode ended are not kept: all copies run ``k * H``).
+        tasks: the task of each copy where they were given (:func:`run_meta_episodes`), ``(n, 2)``; else None.
+        observations: with ``trace``, the meta-observation each copy acted on at every step, ``(T, n,
+            meta_obs_dim)`` (a copy's rows after its meta-episode ended are not kept: all copies run ``T``).
+        transitions: with ``record``, each copy's meta-episode as a replay buffer stores it: ``obs (n, T+1, D)``,
+            ``actions (n, T, A)``, ``rewards (n, T)``, ``terminals (n, T)`` (the step terminated: no bootstrap) and
+            ``mask (n, T)`` (the step belongs to the copy's meta-episode), ``T`` the longest meta-episode's steps.
     """
 
-    tasks: np.ndarray
     scores: np.ndarray
     successes: np.ndarray
     inner_returns: np.ndarray
+    tasks: np.ndarray | None = None
     observations: np.ndarray | None = None
+    transitions: dict[str, np.ndarray] | None = None
+
+
+def rollout(
+    agent: Agent, envs: gym.vector.VectorEnv, obs: np.ndarray, trace: bool = False, record: bool = False
+) -> MetaEpisodeResults:
+    """Play one meta-episode on every copy of ``envs``, just reset to ``obs``, with ``agent`` (reset here).
+
+    The one loop that scoring, test-time selection, DiAMetR's probes and snapshots, and recurrent SAC's collection
+    run: it steps until every copy's meta-episode has ended (``terminated | truncated``, autoreset ``NextStep``) and
+    reads each copy's eq. 14 score, success and inner returns from the step's info.
+
+    Args:
+        agent: the agent; reset for ``envs.num_envs`` meta-episodes.
+        envs: a meta-episode vector env (native, sync or async), autoreset ``NextStep``.
+        obs: the observations of ``envs.reset``, ``(n, meta_obs_dim)``.
+        trace: keep every observation (``MetaEpisodeResults.observations``), e.g. for visitation maps.
+        record: keep the transitions (``MetaEpisodeResults.transitions``), e.g. for a replay buffer.
+    """
+    n, first = envs.num_envs, obs
+    agent.reset(n)
+    done = np.zeros(n, dtype=bool)
+    scores, successes, inner_returns = np.zeros(n), np.zeros(n, dtype=bool), None
+    seen, steps = [], []
+    while not done.all():
+        live = ~done
+        if trace:
+            seen.append(np.array(obs, dtype=np.float32))
+        action = agent.act(obs)
+        obs, reward, terminated, truncated, info = envs.step(action)
+        if record:
+            steps.append((live, action, reward, terminated, obs))
+        finished = (terminated | truncated) & live
+        if finished.any():
+            if inner_returns is None:
+                inner_returns = np.zeros((n, info["inner_returns"].shape[1]))
+            scores[finished] = info["score"][finished]
+            successes[finished] = info["success"][finished]
+            inner_returns[finished] = info["inner_returns"][finished]
+            done |= finished
+    observations = np.stack(seen) if trace else None
+    transitions = _transitions(first, steps) if record else None
+    return MetaEpisodeResults(scores, successes, inner_returns, observations=observations, transitions=transitions)
+
+
+def _transitions(first: np.ndarray, steps: list[tuple]) -> dict[str, np.ndarray]:
+    """:attr:`MetaEpisodeResults.transitions` from the first observations and each step's ``(live, action,
+    reward, terminated, next obs)``; a copy's rows after its meta-episode ended stay zero (masked)."""
+    n, horizon = len(first), len(steps)
+    obs = np.zeros((n, horizon + 1, first.shape[-1]), dtype=np.float32)
+    actions = np.zeros((n, horizon, steps[0][1].shape[-1]), dtype=np.float32)
+    rewards, terminals, mask = (np.zeros((n, horizon), dtype=np.float32) for _ in range(3))
+    obs[:, 0] = first
+    for t, (live, action, reward, terminated, next_obs) in enumerate(steps):
+        actions[live, t], rewards[live, t], mask[live, t] = action[live], reward[live], 1.0
+        terminals[live, t] = terminated[live]
+        obs[live, t + 1] = next_obs[live]
+    return {"obs": obs, "actions": actions, "rewards": rewards, "terminals": terminals, "mask": mask}
 
 
 def _reset_with_tasks(envs: gym.vector.VectorEnv, tasks: np.ndarray, seed: int | None):
@@ -129,7 +190,7 @@ def _reset_with_tasks(envs: gym.vector.VectorEnv, tasks: np.ndarray, seed: int |
 def run_meta_episodes(
     agent: Agent, envs: gym.vector.VectorEnv, tasks: np.ndarray, seed: int | None = None, trace: bool = False
 ) -> MetaEpisodeResults:
-    """Run one meta-episode per task, ``envs.num_envs == len(tasks)`` copies in parallel.
+    """Run one meta-episode per task, ``envs.num_envs == len(tasks)`` copies in parallel (:func:`rollout`).
 
     Args:
         agent: the agent; it is reset for ``len(tasks)`` meta-episodes.
@@ -141,27 +202,12 @@ def run_meta_episodes(
     tasks = np.asarray(tasks, dtype=np.float64)
     if tasks.shape != (envs.num_envs, 2):
         raise ValueError(f"tasks must have shape (num_envs, 2) = ({envs.num_envs}, 2), got {tasks.shape}")
-    n = envs.num_envs
     obs, _ = _reset_with_tasks(envs, tasks, seed)
     if getattr(agent, "told_task", False):  # only the Oracle reference is told the tasks
         agent.tell(tasks)
-    agent.reset(n)
-    done = np.zeros(n, dtype=bool)
-    scores, successes, inner_returns = np.zeros(n), np.zeros(n, dtype=bool), None
-    seen = []
-    while not done.all():
-        if trace:
-            seen.append(np.array(obs, dtype=np.float32))
-        obs, _, terminated, truncated, info = envs.step(agent.act(obs))
-        finished = (terminated | truncated) & ~done
-        if finished.any():
-            if inner_returns is None:
-                inner_returns = np.zeros((n, info["inner_returns"].shape[1]))
-            scores[finished] = info["score"][finished]
-            successes[finished] = info["success"][finished]
-            inner_returns[finished] = info["inner_returns"][finished]
-            done |= finished
-    return MetaEpisodeResults(tasks, scores, successes, inner_returns, np.stack(seen) if trace else None)
+    result = rollout(agent, envs, obs, trace=trace)
+    result.tasks = tasks
+    return result
 
 
 def run_heldout(agent: Agent, suite: str, split: str, trace: bool = False) -> MetaEpisodeResults:

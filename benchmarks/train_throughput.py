@@ -23,8 +23,7 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 import shiftbench
 from baselines.rl2.config import ppo_config, sac_config
-from baselines.rl2.ppo import make_ppo
-from baselines.rl2.recurrent_sac import RecurrentSAC
+from baselines.rl2.learner import make_learner
 
 
 def plain_sb3(suite: str, steps: int) -> float:
@@ -37,15 +36,15 @@ def plain_sb3(suite: str, steps: int) -> float:
 
 
 def ours_ppo(suite: str, rollouts: int) -> float:
-    config = ppo_config(suite, "default")
-    model = make_ppo(suite, config, seed=0)
+    learner = make_learner("ppo", suite, ppo_config(suite, "default"), seed=0)
     start = time.perf_counter()
-    model.learn(rollouts * config.num_envs * config.n_steps)
-    return model.num_timesteps / (time.perf_counter() - start)
+    for _ in range(rollouts):
+        learner.train_iteration()
+    return learner.env_steps / (time.perf_counter() - start)
 
 
 def ours_sac(suite: str, iterations: int) -> float:
-    algo = RecurrentSAC(suite, sac_config(suite, "default", warmup_iterations=0), seed=0)
+    algo = make_learner("sac", suite, sac_config(suite, "default", warmup_iterations=0), seed=0)
     algo.train_iteration()  # fill the buffer once so every timed iteration updates as in training
     steps, start = algo.env_steps, time.perf_counter()
     for _ in range(iterations):

@@ -32,7 +32,9 @@ import numpy as np
 
 import shiftbench
 from baselines.checkpoint import Interrupted, StopRequest, defer_sigint, save_checkpoint
+from baselines.rl2.ppo import PPOConfig
 from baselines.rl2.recurrent_sac import SACConfig
+from baselines.rl2.train import hyperparameters
 from diametr import rejection
 from diametr.config import diametr_config
 from diametr.family import (
@@ -259,7 +261,7 @@ class FamilyBuild:
         """The member jobs (for :func:`diametr.member.train_member`) not finished, not handed out before, and
         ready: every one at once, or under Adapt-RS each once its predecessor has finished
         (:func:`diametr.rejection.previous_q_phi`)."""
-        sac = SACConfig(**{**self.rl2["sac"], "layers": tuple(self.rl2["sac"]["layers"]), "eval_every": 0})
+        rl2 = hyperparameters(self.rl2)
         epsilons, jobs = self.config.epsilons, []
         for i, e in enumerate(epsilons):
             if e in self._issued or _finished_member(self.out, e) is not None:
@@ -270,7 +272,7 @@ class FamilyBuild:
                 if previous_q is None:
                     break  # the predecessor is still training
                 previous = {"previous_epsilon": epsilons[i - 1], "previous_q": previous_q}
-            jobs.append(self._job(e, sac, **previous))
+            jobs.append(self._job(e, rl2, **previous))
             self._issued.add(e)
         return jobs
 
@@ -279,7 +281,7 @@ class FamilyBuild:
         member = _finished_member(self.out, epsilon)
         return None if member is None else member["q_phi"]
 
-    def _job(self, epsilon: float, sac: SACConfig, **previous) -> MemberJob:
+    def _job(self, epsilon: float, rl2: SACConfig | PPOConfig, **previous) -> MemberJob:
         return MemberJob(
             family_dir=str(self.out),
             epsilon=epsilon,
@@ -287,7 +289,8 @@ class FamilyBuild:
             seed=self.seed,
             rl2_run=str(self.rl2_run),
             config=self.config,
-            sac=sac,
+            backbone=self.rl2["backbone"],
+            rl2=rl2,
             in_support=self.in_support,
             checkpoint_every_s=self.checkpoint_every_s,
             rejection_sampling=self.rejection_sampling,
@@ -330,7 +333,8 @@ class FamilyBuild:
             **self.meta,
             "epsilons": list(self.config.epsilons),
             "members": [_member_entry(m) for m in members],
-            "rl2_config": self.rl2["sac"],
+            "backbone": self.rl2["backbone"],
+            "rl2_config": self.rl2[self.rl2["backbone"]],
             "warm_start": "every member starts from the RL2 policy's networks and trains member_iterations more",
             "code_version": shiftbench.__version__,
             "created": dt.datetime.now(dt.timezone.utc).isoformat(),
@@ -348,12 +352,10 @@ def _member_entry(member: dict[str, Any]) -> dict[str, Any]:
 
 
 def _finished_rl2_run(rl2_run: str | os.PathLike, suite: str) -> dict[str, Any]:
-    """The ``config.json`` of the RL2 run a family of ``suite`` starts from, checked: recurrent SAC, finished."""
+    """The ``config.json`` of the RL2 run a family of ``suite`` starts from (either backbone), checked finished."""
     from baselines.rl2.train import RunError, load_run, run_status
 
     run = load_run(rl2_run, suite)
-    if run["backbone"] != "sac":
-        raise FamilyError(f"{rl2_run} is an RL2 run with the {run['backbone']} backbone; DiAMetR needs sac")
     try:
         finished = (run_status(rl2_run) or {}).get("finished", False)
     except RunError as e:

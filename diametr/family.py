@@ -25,12 +25,10 @@ import numpy as np
 import shiftbench
 from baselines.agent import Agent
 from baselines.checkpoint import CheckpointError, load_checkpoint
-from baselines.rl2.networks import RecurrentActor
-from baselines.rl2.recurrent_sac import RecurrentSAC, RL2Agent
+from baselines.rl2.learner import BACKBONES, Learner, policy_agent
 from diametr import rejection
 from diametr.config import check_epsilons
 from diametr.selection import SELECTORS, fixed_arm, select_member
-from shiftbench.envs.base import positive_int
 from shiftbench.io import FileFormatError, read_json
 
 __all__ = [
@@ -89,8 +87,8 @@ def load_family_checkpoint(path: pathlib.Path) -> dict[str, Any]:
         raise FamilyError(str(e)) from None
 
 
-def load_rl2_learner(rl2_run: str | os.PathLike) -> RecurrentSAC:
-    """The recurrent-SAC RL2 run a family starts from (checked finished by :class:`diametr.build.FamilyBuild`)."""
+def load_rl2_learner(rl2_run: str | os.PathLike) -> Learner:
+    """The learner of the RL2 run a family starts from (checked finished by :class:`diametr.build.FamilyBuild`)."""
     from baselines.rl2.train import RunError, load_learner, load_run
 
     try:
@@ -101,7 +99,7 @@ def load_rl2_learner(rl2_run: str | os.PathLike) -> RecurrentSAC:
 
 # ------------------------------------------------------------------------------------------------ loading
 class Family:
-    """A trained family: its metadata and one deterministic :class:`RL2Agent` per member, in epsilon order."""
+    """A trained family: its metadata and one deterministic scoring agent per member, in epsilon order."""
 
     def __init__(self, directory: pathlib.Path, meta: dict[str, Any], agents: list[Agent]) -> None:
         self.directory, self.meta, self.agents = directory, meta, agents
@@ -127,19 +125,26 @@ def _check_family_meta(meta: dict[str, Any]) -> tuple[float, ...]:
     for field in ("budget", "task_model", "rl2_run"):
         if not isinstance(meta[field], str):
             raise ValueError(f"field {field!r} must be a string, got {meta[field]!r}")
-    sac = meta["rl2_config"]
-    if not isinstance(sac, dict) or not {"hidden", "layers", "cell"} <= set(sac):
-        raise ValueError("field 'rl2_config' must hold the RL2 run's hidden, layers and cell")
-    positive_int("rl2_config.hidden", sac["hidden"])
-    if not isinstance(sac["layers"], list) or not sac["layers"]:
-        raise ValueError(f"field 'rl2_config.layers' must be a list of layer widths, got {sac['layers']!r}")
-    for width in sac["layers"]:
-        positive_int("rl2_config.layers", width)
-    if sac["cell"] not in ("lstm", "gru", None):
-        raise ValueError(f"field 'rl2_config.cell' must be lstm, gru or null, got {sac['cell']!r}")
+    _member_config(meta)
     if not isinstance(meta["epsilons"], list):
         raise ValueError(f"field 'epsilons' must be a list of numbers, got {meta['epsilons']!r}")
     return check_epsilons(meta["epsilons"])
+
+
+def _member_config(meta: dict[str, Any]):
+    """``(backbone, hyperparameters)`` of a family's members: its RL2 run's (``backbone`` absent: recurrent SAC,
+    the only one before families trained on RecurrentPPO), checked field by field."""
+    from baselines.rl2.train import hyperparameters
+
+    backbone = meta.get("backbone", "sac")
+    if backbone not in BACKBONES:
+        raise ValueError(f"field 'backbone' must be one of {', '.join(BACKBONES)}, got {backbone!r}")
+    if not isinstance(meta["rl2_config"], dict):
+        raise ValueError(f"field 'rl2_config' must hold the RL2 run's {backbone} hyperparameters")
+    try:
+        return backbone, hyperparameters({"backbone": backbone, backbone: meta["rl2_config"]})
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"field 'rl2_config': {e}") from None
 
 
 def load_family(directory: str | os.PathLike, suite: str | None = None) -> Family:
@@ -156,19 +161,16 @@ def load_family(directory: str | os.PathLike, suite: str | None = None) -> Famil
         raise FamilyError(f"{path} is not a valid family file: {e}") from None
     if suite is not None and meta["suite"] != shiftbench.suite(suite).name:
         raise FamilyError(f"{directory} is a family of {meta['suite']}, not of {shiftbench.suite(suite).name}")
-    sac = meta["rl2_config"]
-    family = shiftbench.suite(meta["suite"]).family
+    backbone, config = _member_config(meta)
     agents = []
     for epsilon in epsilons:
         actor_path = member_dir(directory, epsilon) / ACTOR
         if not actor_path.is_file():
             raise FamilyError(f"{directory} is incomplete: member epsilon = {epsilon:g} has no {actor_path.name}")
-        actor = RecurrentActor(family.meta_obs_dim, family.action_dim, sac["hidden"], tuple(sac["layers"]), sac["cell"])
         try:
-            actor.load_state_dict(load_family_checkpoint(actor_path)["actor"])
+            agents.append(policy_agent(backbone, meta["suite"], config, load_family_checkpoint(actor_path)["actor"]))
         except (RuntimeError, KeyError) as e:
             raise FamilyError(f"{actor_path} is not a readable member ({e})") from None
-        agents.append(RL2Agent(actor.eval(), deterministic=True))
     return Family(directory, meta, agents)
 
 

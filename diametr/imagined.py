@@ -208,9 +208,15 @@ def _native(suite: str, split: str) -> NavVectorEnv:
 
 
 def make_reweighted_envs(
-    suite: str, num_envs: int, train_tasks: np.ndarray, sampler: Sampler, seed: int = 0
+    suite: str,
+    num_envs: int,
+    train_tasks: np.ndarray,
+    sampler: Sampler,
+    seed: int = 0,
+    autoreset_mode: str = "NextStep",
 ) -> ReweightedNavVectorEnv:
-    """``num_envs`` copies of ``suite``'s meta-episode env playing ``train_tasks`` drawn by ``sampler``."""
+    """``num_envs`` copies of ``suite``'s meta-episode env playing ``train_tasks`` drawn by ``sampler`` (in
+    Gymnasium's ``autoreset_mode``: a member's learner names the one it needs)."""
     base = _native(suite, "train")
     return ReweightedNavVectorEnv(
         base.physics,
@@ -221,6 +227,7 @@ def make_reweighted_envs(
         train_tasks=train_tasks,
         sampler=sampler,
         seed=seed,
+        autoreset_mode=autoreset_mode,
     )
 
 
@@ -233,9 +240,11 @@ def make_imagined_envs(
     split: str = "train",
     seed: int = 0,
     binary_reward: bool = False,
+    autoreset_mode: str = "NextStep",
 ) -> ImaginedNavVectorEnv:
     """``num_envs`` copies of ``suite``'s meta-episode env, the first ``round(imagined_fraction * num_envs)``
-    playing imagined tasks, the rest real tasks of ``split`` (``binary_reward``: see :class:`ImaginedNavVectorEnv`).
+    playing imagined tasks, the rest real tasks of ``split`` (``binary_reward``: see :class:`ImaginedNavVectorEnv`),
+    in Gymnasium's ``autoreset_mode``.
 
     Raises:
         ValueError: the suite has no native navigation physics, or ``imagined_fraction`` is outside [0, 1].
@@ -255,5 +264,6 @@ def make_imagined_envs(
         imagined=imagined,
         binary_reward=binary_reward,
         seed=seed,
+        autoreset_mode=autoreset_mode,
     )
     return env

@@ -21,9 +21,11 @@ import numpy as np
 import torch
 
 import shiftbench
+from baselines.agent import Agent, rollout
 from baselines.checkpoint import Interrupted, StopRequest, save_checkpoint
-from baselines.rl2.networks import RecurrentActor
-from baselines.rl2.recurrent_sac import RecurrentSAC, RL2Agent, SACConfig
+from baselines.rl2.learner import Learner, make_envs, make_learner
+from baselines.rl2.ppo import PPOConfig
+from baselines.rl2.recurrent_sac import SACConfig
 from diametr.adversary import GaussianAdversary, ReweightingAdversary
 from diametr.config import DiAMetRConfig
 from diametr.family import (
@@ -59,7 +61,8 @@ class MemberJob:
         seed: the family's seed (the member's own is :attr:`member_seed`).
         rl2_run: the finished RL2 run every member warm-starts from.
         config: the family's hyperparameters.
-        sac: the RL2 run's recurrent-SAC hyperparameters, without evaluation during training.
+        backbone: the RL2 run's backbone (:data:`baselines.rl2.learner.BACKBONES`), the member's learner.
+        rl2: the RL2 run's hyperparameters of that backbone, without evaluation during training.
         in_support: the adversary reweights the empirical train tasks (appendix B) instead of moving a Gaussian
             over the task model's latent.
         checkpoint_every_s: seconds of work between two checkpoints.
@@ -74,7 +77,8 @@ class MemberJob:
     seed: int
     rl2_run: str
     config: DiAMetRConfig
-    sac: SACConfig
+    backbone: str
+    rl2: SACConfig | PPOConfig
     in_support: bool
     checkpoint_every_s: float
     rejection_sampling: bool = False
@@ -96,13 +100,13 @@ class MemberJob:
 class _Training:
     """One member's training state, what the loop of :func:`train_member` reads and updates."""
 
-    learner: RecurrentSAC
+    learner: Learner
     adversary: GaussianAdversary | ReweightingAdversary | None  # q_phi and lambda; None: q_phi = p_train
     model: torch.nn.Module | None  # out of support: the task model the imagined tasks come from
     train_tasks: np.ndarray | None  # in support: the empirical train tasks q_phi reweights, (n, 2)
     trace: dict[str, list[float]]  # one value per iteration of each traced quantity
     iteration: int = 0
-    snapshots: list[tuple[int, dict]] = field(default_factory=list)  # (iteration, actor state), the last ones
+    snapshots: list[tuple[int, dict]] = field(default_factory=list)  # (iteration, policy state), the last ones
     sampler: Callable[[int, np.random.Generator], np.ndarray] | None = None  # what step 7's q_phi copies draw
     probe: gym.vector.VectorEnv | None = None  # step 8's meta-episodes, every copy drawing from q_phi
     imagined: np.ndarray | None = None  # (num_envs,) bool: the learner's copies that play q_phi's tasks
@@ -117,7 +121,7 @@ def train_member(job: MemberJob) -> dict[str, Any]:
     distribution (:func:`_selection_env`): recurrent SAC can end in a trough it would climb out of.
     """
     config = job.config
-    torch.set_num_threads(job.sac.torch_threads)
+    torch.set_num_threads(job.rl2.torch_threads)
     out = member_dir(job.family_dir, job.epsilon)
     out.mkdir(parents=True, exist_ok=True)
     run = _set_up(job, out / MEMBER_CHECKPOINT)
@@ -132,7 +136,7 @@ def train_member(job: MemberJob) -> dict[str, Any]:
             if adversary is not None:
                 # step 8: the adversary's PPO on q_phi, against the member's return plus lambda KL
                 for _ in range(config.adversary.iterations):
-                    draws, returns = imagined_returns(run.probe, learner.actor)
+                    draws, returns = imagined_returns(run.probe, learner.agent())
                     logs.update(adversary.update(draws, returns))
                 # step 9: lambda <- max(0, lambda + alpha (KL - epsilon)) (Adapt-RS: and lambda_2)
                 logs["adversary/lambda"] = adversary.update_lambda()
@@ -155,17 +159,22 @@ def train_member(job: MemberJob) -> dict[str, Any]:
 # ------------------------------------------------------------------------------------------------- set-up
 def _set_up(job: MemberJob, checkpoint: pathlib.Path) -> _Training:
     """The learner and adversary, resumed from ``checkpoint`` or (step 5) warm-started from the RL2 policy, and
-    their envs."""
+    their envs.
+
+    The learner is built on the train split before the adversary and its task model, then given the member's
+    envs (:meth:`~baselines.rl2.learner.Learner.set_envs`): that order fixes the torch RNG stream a member trains
+    with, the same for every code version since the family format began.
+    """
     rl2 = None if checkpoint.exists() else load_rl2_learner(job.rl2_run)  # loaded first: it sets torch's RNG
-    learner = RecurrentSAC(job.suite, job.sac, seed=job.member_seed)
+    learner = make_learner(job.backbone, job.suite, job.rl2, job.member_seed)
     adversary, model, train_tasks = _adversary(job)
     run = _Training(learner, adversary, model, train_tasks, _new_trace(adversary, job.adapt_rs))
     if rl2 is None:
         _resume(run, checkpoint)
     else:  # step 5: warm start from the RL2 policy (networks, temperature, optimisers; a fresh buffer)
         learner.warm_start(rl2)
-        rl2.envs.close()
-    _member_envs(job, run)
+        rl2.close()
+    learner.set_envs(_member_envs(job, run))
     return run
 
 
@@ -211,43 +220,50 @@ def _resume(run: _Training, checkpoint: pathlib.Path) -> None:
     run.snapshots = [(int(i), actor) for i, actor in state["snapshots"]]
 
 
-def _member_envs(job: MemberJob, run: _Training) -> None:
-    """Step 7's copies (the learner's envs) and step 8's probe, seeded by the iteration they start at.
+def _member_envs(job: MemberJob, run: _Training) -> gym.vector.VectorEnv:
+    """Step 7's copies (the learner's envs, returned) and step 8's probe, seeded by the iteration they start at.
 
-    epsilon = 0 keeps the learner's own envs (the real train split) and has no probe. In support every copy plays
-    train tasks drawn from ``q_phi`` (eq. 13). Out of support ``config.imagined_fraction`` of the copies play
-    imagined tasks ``z ~ q_phi`` (Adapt-RS: through its :class:`RejectionSampler`), the probe's all of them.
+    epsilon = 0 plays the real train split and has no probe. In support every copy plays train tasks drawn from
+    ``q_phi`` (eq. 13). Out of support ``config.imagined_fraction`` of the copies play imagined tasks
+    ``z ~ q_phi`` (Adapt-RS: through its :class:`RejectionSampler`), the probe's all of them.
     """
-    config, sac, adversary = job.config, job.sac, run.adversary
-    seed = job.member_seed + run.iteration
+    config, n, adversary = job.config, job.rl2.num_envs, run.adversary
+    seed, mode = job.member_seed + run.iteration, run.learner.autoreset_mode
     if adversary is None:
-        run.imagined = np.zeros(sac.num_envs, dtype=bool)
-        return
-    run.learner.envs.close()
+        run.imagined = np.zeros(n, dtype=bool)
+        return make_envs(job.suite, n, "train", mode)
     probe_seed, n_probe = seed + PROBE_SEED_OFFSET, config.adversary.trajectories
     if job.in_support:
         run.sampler = adversary.sample
-        run.learner.envs = make_reweighted_envs(job.suite, sac.num_envs, run.train_tasks, run.sampler, seed=seed)
+        envs = make_reweighted_envs(job.suite, n, run.train_tasks, run.sampler, seed=seed, autoreset_mode=mode)
         run.probe = make_reweighted_envs(job.suite, n_probe, run.train_tasks, adversary.sample, seed=probe_seed)
-        run.imagined = np.ones(sac.num_envs, dtype=bool)
+        run.imagined = np.ones(n, dtype=bool)
     else:  # appendix I, step 7: only tasks the previous member's q^{i-1} gives log density <= beta
         run.sampler = RejectionSampler(adversary, job.previous_q, config.rs_beta) if job.adapt_rs else adversary.sample
         binary = config.binary_imagined_reward
-        run.learner.envs = make_imagined_envs(
-            job.suite, sac.num_envs, run.model, run.sampler, config.imagined_fraction, seed=seed, binary_reward=binary
+        envs = make_imagined_envs(
+            job.suite,
+            n,
+            run.model,
+            run.sampler,
+            config.imagined_fraction,
+            seed=seed,
+            binary_reward=binary,
+            autoreset_mode=mode,
         )
         run.probe = make_imagined_envs(
             job.suite, n_probe, run.model, adversary.sample, 1.0, seed=probe_seed, binary_reward=binary
         )
-        run.imagined = run.learner.envs.imagined
+        run.imagined = envs.imagined
     run.probe.reset(seed=seed)
+    return envs
 
 
 # -------------------------------------------------------------------------------- per-iteration bookkeeping
-def imagined_returns(env, actor: RecurrentActor) -> tuple[np.ndarray, np.ndarray]:
-    """One meta-episode per copy of ``env`` (every copy drawing from ``q_phi``) with the deterministic policy:
+def imagined_returns(env, agent: Agent) -> tuple[np.ndarray, np.ndarray]:
+    """One meta-episode per copy of ``env`` (every copy drawing from ``q_phi``) with the deterministic ``agent``:
     the draws (latents ``(num_envs, L)`` or task indices ``(num_envs,)``) and the scores ``(num_envs,)``."""
-    scores = _scores(env, actor)
+    scores = _scores(env, agent)
     return env.draws.copy(), scores
 
 
@@ -260,7 +276,7 @@ def _trace_adversary(trace: dict[str, list[float]], adversary, returns: np.ndarr
 def _keep_snapshot(run: _Training, config: DiAMetRConfig) -> None:
     """Keep the policy after each of the last ``config.snapshots`` iterations, for :func:`_keep_best_snapshot`."""
     if run.iteration > config.member_iterations - config.snapshots:
-        run.snapshots.append((run.iteration, {k: v.clone() for k, v in run.learner.actor.state_dict().items()}))
+        run.snapshots.append((run.iteration, run.learner.policy_state()))
 
 
 def _log_iteration(logger, run: _Training, job: MemberJob, logs: dict[str, Any]) -> None:
@@ -311,12 +327,13 @@ class _Saver:
 # --------------------------------------------------------------------------------------- the member kept
 def _finish(job: MemberJob, run: _Training, out: pathlib.Path, started: float) -> dict[str, Any]:
     """Close the envs, keep the best snapshot (``actor.json``) and write the member's summary (``member.json``)."""
-    run.learner.envs.close()
+    run.learner.close()
     if run.probe is not None:
         run.probe.close()
     seed = job.member_seed + SELECTION_SEED_OFFSET
-    kept = _keep_best_snapshot(run.learner.actor, run.snapshots, lambda: _selection_env(job, run, seed), seed)
-    save_checkpoint(out / ACTOR, {"actor": run.learner.actor.state_dict(), "epsilon": job.epsilon}, epsilon=job.epsilon)
+    kept = _keep_best_snapshot(run.learner, run.snapshots, lambda: _selection_env(job, run, seed), seed)
+    policy = {"actor": run.learner.policy_state(), "epsilon": job.epsilon}
+    save_checkpoint(out / ACTOR, policy, epsilon=job.epsilon, backbone=job.backbone)
     adversary = run.adversary
     summary = {
         "epsilon": job.epsilon,
@@ -332,18 +349,10 @@ def _finish(job: MemberJob, run: _Training, out: pathlib.Path, started: float) -
     return summary
 
 
-def _scores(env, actor: RecurrentActor, seed: int | None = None) -> np.ndarray:
-    """One meta-episode per copy of ``env`` with the deterministic policy: the scores (eq. 14), ``(num_envs,)``."""
-    agent = RL2Agent(actor, deterministic=True)
+def _scores(env, agent: Agent, seed: int | None = None) -> np.ndarray:
+    """One meta-episode per copy of ``env`` with ``agent``: the scores (eq. 14), ``(num_envs,)``."""
     obs, _ = env.reset(seed=seed)
-    agent.reset(env.num_envs)
-    scores, done = np.zeros(env.num_envs), np.zeros(env.num_envs, dtype=bool)
-    while not done.all():
-        obs, _, terminated, truncated, info = env.step(agent.act(obs))
-        finished = (terminated | truncated) & ~done
-        scores[finished] = info["score"][finished]
-        done |= finished
-    return scores
+    return rollout(agent, env, obs).scores
 
 
 def _selection_env(job: MemberJob, run: _Training, seed: int):
@@ -369,33 +378,31 @@ def _selection_env(job: MemberJob, run: _Training, seed: int):
     )
 
 
-def _keep_best_snapshot(
-    actor: RecurrentActor, snapshots: list[tuple[int, dict]], make_env, seed: int
-) -> dict[str, Any]:
-    """Load into ``actor`` the snapshot of largest mean score on one fixed set of meta-episodes.
+def _keep_best_snapshot(learner: Learner, snapshots: list[tuple[int, dict]], make_env, seed: int) -> dict[str, Any]:
+    """Load into ``learner`` the policy snapshot of largest mean score on one fixed set of meta-episodes.
 
     Every snapshot plays the same tasks (a fresh env from ``make_env()``, reset with ``seed``), so the scores are
     paired; ties go to the later iteration. With one snapshot nothing is played.
 
     Args:
-        snapshots: ``(iteration, actor state_dict)`` of the last iterations, oldest first.
+        snapshots: ``(iteration, policy state)`` of the last iterations, oldest first.
 
     Returns:
         ``{"iterations", "scores" (mean per snapshot; empty when nothing was played), "kept", "tasks"}``.
     """
     if len(snapshots) == 1:
-        actor.load_state_dict(snapshots[0][1])
+        learner.load_policy_state(snapshots[0][1])
         return {"iterations": [snapshots[0][0]], "scores": [], "kept": snapshots[0][0], "tasks": 0}
     means, tasks = [], 0
     for _, state in snapshots:
-        actor.load_state_dict(state)
+        learner.load_policy_state(state)
         env = make_env()
         try:
-            scores = _scores(env, actor, seed=seed)
+            scores = _scores(env, learner.agent(), seed=seed)
         finally:
             env.close()
         means.append(float(scores.mean()))
         tasks = len(scores)
     best = len(means) - 1 - int(np.argmax(means[::-1]))  # the latest of the best
-    actor.load_state_dict(snapshots[best][1])
+    learner.load_policy_state(snapshots[best][1])
     return {"iterations": [i for i, _ in snapshots], "scores": means, "kept": snapshots[best][0], "tasks": tasks}

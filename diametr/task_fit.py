@@ -46,15 +46,15 @@ LOSS_EVERY = 50
 
 
 def extract_dataset(rl2_run: str | os.PathLike, path: str | os.PathLike, max_episodes: int) -> dict[str, np.ndarray]:
-    """Stage 1: the RL2 run's replay buffer (the newest ``max_episodes`` meta-episodes) saved to ``path`` (npz).
+    """Stage 1: ``max_episodes`` meta-episodes of the RL2 run saved to ``path`` (npz): the newest of recurrent
+    SAC's replay buffer, or RecurrentPPO's policy played afresh (:meth:`~baselines.rl2.learner.Learner.dataset`).
 
     Returns:
         ``obs (N, T+1, meta_obs_dim)``, ``actions (N, T, A)``, ``rewards (N, T)``, ``mask (N, T)``.
     """
     learner = load_rl2_learner(rl2_run)
-    learner.envs.close()
-    newest = learner.buffer.newest(max_episodes)
-    data = {name: newest[name] for name in ("obs", "actions", "rewards", "mask")}
+    data = learner.dataset(max_episodes)
+    learner.close()
     atomic_write(pathlib.Path(path), lambda f: np.savez_compressed(f, **data))
     return data
 

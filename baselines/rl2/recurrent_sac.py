@@ -19,8 +19,9 @@ import torch
 from stable_baselines3.common.utils import polyak_update
 
 import shiftbench
-from baselines.agent import Agent
+from baselines.agent import Agent, rollout
 from baselines.fields import check_fields
+from baselines.rl2.learner import Learner, make_envs
 from baselines.rl2.networks import RecurrentActor, RecurrentCritic
 
 __all__ = ["RL2Agent", "RecurrentSAC", "SACConfig", "SequenceReplayBuffer"]
@@ -129,39 +130,44 @@ class RL2Agent(Agent):
         return torch.tanh(mean + log_std.exp() * noise).numpy()
 
 
-class RecurrentSAC:
-    """Off-policy RL2 on one suite's train split.
+class _UniformAgent(Agent):
+    """Uniform random actions in ``[-1, 1]`` from ``rng``: recurrent SAC's warm-up iterations."""
+
+    def __init__(self, rng: np.random.Generator, action_dim: int) -> None:
+        self.rng, self.action_dim = rng, action_dim
+
+    def reset(self, n: int) -> None:
+        pass
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.rng.uniform(-1, 1, (len(obs), self.action_dim)).astype(np.float32)
+
+
+class RecurrentSAC(Learner):
+    """Off-policy RL2 on the copies of ``envs`` (a :class:`~baselines.rl2.learner.Learner`).
 
     Args:
         suite: the suite (``"PointNav-OOS"``).
+        envs: ``config.num_envs`` copies of its meta-episode env, autoreset ``NextStep``
+            (:func:`~baselines.rl2.learner.make_envs`: the train split; a test split when fine-tuning).
         config: hyperparameters.
         seed: seeds torch, the replay sampling and the envs.
-        split: the split whose tasks are collected on (``"train"``; a test split when fine-tuning at test time).
     """
 
-    def __init__(self, suite: str, config: SACConfig, seed: int = 0, split: str = "train") -> None:
-        self.suite = shiftbench.suite(suite)
-        self.config = config
-        self.seed = seed
+    backbone = "sac"
+
+    def __init__(self, suite: str, envs: gym.vector.VectorEnv, config: SACConfig, seed: int = 0) -> None:
+        super().__init__(suite, envs, config, seed)
         torch.set_num_threads(config.torch_threads)
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
         self.torch_rng = torch.Generator().manual_seed(seed)
         family = self.suite.family
-        native = family.physics_entry_point is not None
-        self.split = split
-        self.envs = gym.make_vec(
-            self.suite.env_id,
-            num_envs=config.num_envs,
-            split=split,
-            vectorization_mode="vector_entry_point" if native else "async",
-        )
         self.horizon = family.k * family.horizon  # steps of one meta-episode
         obs_dim, action_dim = family.meta_obs_dim, family.action_dim
-        nets = (obs_dim, action_dim, config.hidden, config.layers, config.cell)
-        self.actor = RecurrentActor(*nets)
-        self.critic = RecurrentCritic(*nets)
-        self.critic_target = RecurrentCritic(*nets)
+        self.actor = RecurrentActor(*self._net_args(self.suite, config))
+        self.critic = RecurrentCritic(*self._net_args(self.suite, config))
+        self.critic_target = RecurrentCritic(*self._net_args(self.suite, config))
         self.critic_target.load_state_dict(self.critic.state_dict())
         self.critic_target.requires_grad_(False)
         self.log_alpha = torch.full((1,), float(np.log(config.init_alpha)), requires_grad=True)
@@ -173,40 +179,38 @@ class RecurrentSAC:
         self.iteration = 0
         self.env_steps = 0
 
+    @staticmethod
+    def _net_args(suite, config: SACConfig) -> tuple:
+        family = suite.family
+        return family.meta_obs_dim, family.action_dim, config.hidden, tuple(config.layers), config.cell
+
+    @property
+    def progress(self) -> int:
+        return self.iteration
+
+    @property
+    def total(self) -> int:
+        return self.config.iterations
+
     # ----------------------------------------------------------------------------------------------- collect
     def collect(self) -> dict[str, float]:
         """One meta-episode per copy with the current actor (uniform actions during warm-up); fills the buffer."""
-        n, horizon = self.config.num_envs, self.horizon
-        obs_dim, action_dim = self.buffer.data["obs"].shape[-1], self.buffer.data["actions"].shape[-1]
-        obs_seq = np.zeros((n, horizon + 1, obs_dim), dtype=np.float32)
-        act_seq = np.zeros((n, horizon, action_dim), dtype=np.float32)
-        rew_seq = np.zeros((n, horizon), dtype=np.float32)
-        term_seq = np.zeros((n, horizon), dtype=np.float32)
-        mask = np.zeros((n, horizon), dtype=np.float32)
         # every iteration reseeds the copies from the learner's own generator: a checkpoint of ``self.rng``
         # then fixes the next tasks and start states exactly, also for subprocess (MuJoCo) copies
         obs, _ = self.envs.reset(seed=int(self.rng.integers(2**31)))
-        agent = RL2Agent(self.actor, deterministic=False, generator=self.torch_rng)
-        agent.reset(n)
-        warmup = self.iteration < self.config.warmup_iterations
-        done = np.zeros(n, dtype=bool)
-        scores = np.zeros(n)
-        obs_seq[:, 0] = obs
-        for t in range(horizon):
-            action = self.rng.uniform(-1, 1, (n, action_dim)).astype(np.float32) if warmup else agent.act(obs)
-            obs, reward, terminated, truncated, info = self.envs.step(action)
-            live = ~done
-            act_seq[live, t], rew_seq[live, t], mask[live, t] = action[live], reward[live], 1.0
-            term_seq[live, t] = terminated[live]
-            obs_seq[live, t + 1] = obs[live]
-            finished = (terminated | truncated) & live
-            scores[finished] = info["score"][finished]
-            done |= finished
-            if done.all():
-                break
-        self.buffer.add(obs=obs_seq, actions=act_seq, rewards=rew_seq, terminals=term_seq, mask=mask)
-        self.env_steps += int(mask.sum())
-        return {"rollout/score": float(scores.mean())}
+        if self.iteration < self.config.warmup_iterations:
+            agent: Agent = _UniformAgent(self.rng, self.buffer.data["actions"].shape[-1])
+        else:
+            agent = RL2Agent(self.actor, deterministic=False, generator=self.torch_rng)
+        result = rollout(agent, self.envs, obs, record=True)
+        episodes = result.transitions
+        steps = episodes["mask"].shape[1]
+        if steps < self.horizon:  # every copy's meta-episode ended early: pad to the buffer's length
+            pad = self.horizon - steps
+            episodes = {k: np.pad(v, [(0, 0), (0, pad)] + [(0, 0)] * (v.ndim - 2)) for k, v in episodes.items()}
+        self.buffer.add(**episodes)
+        self.env_steps += int(episodes["mask"].sum())
+        return {"rollout/score": float(result.scores.mean())}
 
     # -------------------------------------------------------------------------------------------------- update
     def update(self) -> dict[str, float]:
@@ -272,7 +276,7 @@ class RecurrentSAC:
             buffer_episodes=iterations * meta_episodes,
             batch_size=min(self.config.batch_size, meta_episodes),
         )
-        tuned = RecurrentSAC(self.suite.name, config, seed=seed, split=split)
+        tuned = RecurrentSAC(self.suite.name, make_envs(self.suite.name, meta_episodes, split), config, seed=seed)
         tuned.warm_start(self)
         curve = [tuned.train_iteration()["rollout/score"] for _ in range(iterations)]
         return tuned, curve
@@ -280,6 +284,8 @@ class RecurrentSAC:
     def warm_start(self, source: RecurrentSAC) -> None:
         """Continue from ``source``'s networks, temperature and optimiser states, with this learner's own (empty)
         replay buffer, envs and RNGs; no random warm-up iterations, since the policy is already trained."""
+        if not isinstance(source, RecurrentSAC):
+            raise TypeError(f"a recurrent-SAC learner warm-starts from another, got {type(source).__name__}")
         for name in ("actor", "critic", "critic_target", "actor_opt", "critic_opt", "alpha_opt"):
             # an optimiser's load_state_dict keeps the tensors it is given: copy them, or training this
             # learner would move the source's Adam moments too
@@ -288,9 +294,26 @@ class RecurrentSAC:
             self.log_alpha.copy_(source.log_alpha)
         self.iteration = self.config.warmup_iterations
 
-    def agent(self) -> RL2Agent:
-        """The deterministic scoring agent of the current actor."""
-        return RL2Agent(self.actor, deterministic=True)
+    def agent(self, deterministic: bool = True) -> RL2Agent:
+        """The current actor as an agent (deterministic: the scoring agent)."""
+        return RL2Agent(self.actor, deterministic=deterministic, generator=None if deterministic else self.torch_rng)
+
+    def policy_state(self) -> dict[str, torch.Tensor]:
+        return {k: v.clone() for k, v in self.actor.state_dict().items()}
+
+    def load_policy_state(self, state: dict[str, torch.Tensor]) -> None:
+        self.actor.load_state_dict(state)
+
+    @classmethod
+    def policy_agent(cls, suite: str, config: SACConfig, state: dict[str, torch.Tensor]) -> RL2Agent:
+        actor = RecurrentActor(*cls._net_args(shiftbench.suite(suite), config))
+        actor.load_state_dict(state)
+        return RL2Agent(actor.eval(), deterministic=True)
+
+    def dataset(self, n: int) -> dict[str, np.ndarray]:
+        """The newest ``n`` meta-episodes of the replay buffer (appendix L: DiAMetR's trajectories come from it)."""
+        newest = self.buffer.newest(n)
+        return {name: newest[name] for name in ("obs", "actions", "rewards", "mask")}
 
     # ------------------------------------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict[str, Any]:

@@ -36,18 +36,19 @@ from baselines.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from baselines.rl2.config import BACKBONES, backbone_config
-from baselines.rl2.ppo import PPOConfig, RL2PPOAgent, learn, load_ppo_state, make_ppo, ppo_envs
-from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
+from baselines.rl2.config import backbone_config
+from baselines.rl2.learner import BACKBONES, Learner, make_learner
+from baselines.rl2.ppo import PPOConfig
+from baselines.rl2.recurrent_sac import SACConfig
 from shiftbench.io import FileFormatError, atomic_write, read_json, writable_dir
 
 __all__ = [
     "MAX_SEED",
     "RunError",
-    "agent_of",
     "check_run_seed",
     "evaluate",
     "fine_tune",
+    "hyperparameters",
     "load_learner",
     "load_run",
     "method_name",
@@ -72,7 +73,8 @@ def evaluate(agent: Agent, suite: str, split: str = "train") -> dict[str, float]
     return logs
 
 
-def _hyperparameters(config: dict[str, Any]) -> SACConfig | PPOConfig:
+def hyperparameters(config: dict[str, Any]) -> SACConfig | PPOConfig:
+    """The backbone's hyperparameters of a run's ``config.json`` (a ValueError names an unknown field)."""
     backbone = config["backbone"]
     cls = SACConfig if backbone == "sac" else PPOConfig
     values = dict(config[backbone])
@@ -122,7 +124,7 @@ def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> dict[str, 
         check_run_seed(config["seed"])
         if not isinstance(config.get(config["backbone"]), dict):
             raise ValueError(f"field {config['backbone']!r} must hold the {config['backbone']} hyperparameters")
-        _hyperparameters(config)
+        hyperparameters(config)
     except (TypeError, ValueError) as e:
         raise RunError(f"{path}: {e}") from None
     if suite is not None and name != shiftbench.suite(suite).name:
@@ -153,31 +155,25 @@ def _status(config: dict[str, Any], progress: int, total: int) -> dict[str, Any]
     }
 
 
-def load_learner(run_dir: str | os.PathLike, config: dict[str, Any], split: str = "train"):
+def load_learner(run_dir: str | os.PathLike, config: dict[str, Any], split: str = "train") -> tuple[Learner, bool]:
     """The run's learner restored from its checkpoint (a fresh one if it has none yet), and whether it finished.
 
     Returns:
-        ``(learner, finished)``: a :class:`RecurrentSAC` or an sb3 ``RecurrentPPO``.
+        ``(learner, finished)``: a :class:`~baselines.rl2.learner.Learner` of the run's backbone.
 
     Raises:
         RunError: the checkpoint is damaged, corrupt or holds more than tensors (nothing in it is run).
     """
     path = pathlib.Path(run_dir) / CHECKPOINT
-    hp = _hyperparameters(config)
     try:
         state = load_checkpoint(path) if checkpoint_status(path) is not None else None
     except CheckpointError as e:
         raise RunError(str(e)) from None
-    if config["backbone"] == "sac":
-        learner = RecurrentSAC(config["suite"], hp, seed=config["seed"], split=split)
-        if state is not None:
-            learner.load_state_dict(state)
-            learner.wall_time = state["wall_time"]
-        return learner, learner.iteration >= hp.iterations
-    learner = make_ppo(config["suite"], hp, config["seed"], split)
+    learner = make_learner(config["backbone"], config["suite"], hyperparameters(config), config["seed"], split)
     if state is not None:
-        load_ppo_state(learner, state)
-    return learner, learner.num_timesteps >= hp.total_timesteps
+        learner.load_state_dict(state)
+        learner.wall_time = state.get("wall_time", 0.0)
+    return learner, learner.finished
 
 
 def method_name(config: dict[str, Any]) -> str:
@@ -187,17 +183,12 @@ def method_name(config: dict[str, Any]) -> str:
     return f"rl2-{config['backbone']}"
 
 
-def agent_of(learner) -> Agent:
-    """The deterministic scoring agent of a learner of either backbone."""
-    return learner.agent() if isinstance(learner, RecurrentSAC) else RL2PPOAgent(learner)
-
-
 class TrainedRL2(Agent):
     """A trained run as an :class:`Agent`: acts with the deterministic policy, adapts by fine-tuning its learner."""
 
-    def __init__(self, learner, config: dict[str, Any]) -> None:
+    def __init__(self, learner: Learner, config: dict[str, Any]) -> None:
         self.learner, self.config = learner, config
-        self._agent = agent_of(learner)
+        self._agent = learner.agent()
 
     def reset(self, n: int) -> None:
         self._agent.reset(n)
@@ -206,49 +197,52 @@ class TrainedRL2(Agent):
         return self._agent.act(obs)
 
     def adapt(self, suite: str, split: str, iterations: int, meta_episodes: int, seed: int):
-        return fine_tune(self.learner, self.config, split, iterations, meta_episodes, seed)
+        return fine_tune(self.learner, split, iterations, meta_episodes, seed)
 
 
-def _train_sac(algo: RecurrentSAC, config: dict[str, Any], run_dir: pathlib.Path, log_dir, every_s: float, progress):
-    hp = algo.config
+def _train(learner: Learner, config: dict[str, Any], run_dir: pathlib.Path, log_dir, every_s: float, progress):
+    """Train ``learner`` to its budget: per iteration its logs (and an evaluation every ``eval_every``
+    iterations, recurrent SAC), a checkpoint every ``every_s`` seconds, at the end and on Ctrl-C."""
     logger = configure(str(log_dir), ["csv", "tensorboard"])
-    start = time.perf_counter() - getattr(algo, "wall_time", 0.0)
+    start = time.perf_counter() - getattr(learner, "wall_time", 0.0)
     last_checkpoint = time.perf_counter()
+    eval_every = getattr(learner.config, "eval_every", 0)
     bar = tqdm(
-        total=hp.iterations,
-        initial=algo.iteration,
-        desc=f"RL2 {algo.suite.name} seed {algo.seed}",
+        total=learner.total,
+        initial=learner.progress,
+        desc=f"RL2 ({learner.backbone}) {learner.suite.name} seed {learner.seed}",
         disable=not progress,
-        unit="it",
+        unit=learner.unit,
     )
     with StopRequest() as stop:
-        while algo.iteration < hp.iterations:
-            logs = algo.train_iteration()
-            if hp.eval_every and (algo.iteration % hp.eval_every == 0 or algo.iteration == hp.iterations):
-                logs.update(evaluate(algo.agent(), algo.suite.name))
+        while not learner.finished:
+            before = learner.progress
+            logs = learner.train_iteration()
+            if eval_every and (learner.progress % eval_every == 0 or learner.finished):
+                logs.update(evaluate(learner.agent(), learner.suite.name))
                 bar.set_postfix(score=f"{logs['eval/score']:.1f}")
             elapsed = time.perf_counter() - start
             logs.update(
                 {
-                    "time/iterations": algo.iteration,
-                    "time/env_steps": algo.env_steps,
+                    "time/progress": learner.progress,
+                    "time/env_steps": learner.env_steps,
                     "time/wall_s": elapsed,
-                    "time/fps": algo.env_steps / max(elapsed, 1e-9),
+                    "time/fps": learner.env_steps / max(elapsed, 1e-9),
                 }
             )
             for key, value in logs.items():
                 logger.record(key, value)
-            logger.dump(algo.env_steps)
-            bar.update(1)
-            if stop.requested or time.perf_counter() - last_checkpoint >= every_s or algo.iteration == hp.iterations:
-                state = algo.state_dict()
+            logger.dump(learner.env_steps)
+            bar.update(learner.progress - before)
+            if stop.requested or time.perf_counter() - last_checkpoint >= every_s or learner.finished:
+                state = learner.state_dict()
                 state["wall_time"] = time.perf_counter() - start
-                save_checkpoint(run_dir / CHECKPOINT, state, **_status(config, algo.iteration, hp.iterations))
+                save_checkpoint(run_dir / CHECKPOINT, state, **_status(config, learner.progress, learner.total))
                 last_checkpoint = time.perf_counter()
-            if stop.requested and algo.iteration < hp.iterations:
+            if stop.requested and not learner.finished:
                 bar.close()
                 logger.close()
-                raise Interrupted(f"stopped at iteration {algo.iteration} of {hp.iterations}, checkpoint saved")
+                raise Interrupted(f"stopped at {learner.unit} {learner.progress} of {learner.total}, checkpoint saved")
     bar.close()
     logger.close()
 
@@ -307,16 +301,7 @@ def train_rl2(
     sessions = run_dir / "logs"
     log_dir = sessions / str(len(list(sessions.iterdir())) if sessions.exists() else 0)
     try:
-        if config["backbone"] == "sac":
-            _train_sac(learner, config, run_dir, log_dir, checkpoint_every_s, progress)
-        else:
-            total = _hyperparameters(config).total_timesteps
-
-            def save(model) -> None:
-                state = {"parameters": model.get_parameters(), "num_timesteps": model.num_timesteps}
-                save_checkpoint(run_dir / CHECKPOINT, state, **_status(config, model.num_timesteps, total))
-
-            learn(learner, total, log_dir, save, checkpoint_every_s, progress)
+        _train(learner, config, run_dir, log_dir, checkpoint_every_s, progress)
     except Interrupted as e:
         raise Interrupted(
             f"RL2 on {name} {e}; resume with: shiftbench train rl2 {name} --out {run_dir} --resume"
@@ -324,39 +309,16 @@ def train_rl2(
     return learner
 
 
-def fine_tune(learner, config: dict[str, Any], split: str, iterations: int, meta_episodes: int, seed: int):
+def fine_tune(learner: Learner, split: str, iterations: int, meta_episodes: int, seed: int):
     """Test-time fine-tuning of RL2 with its own learner (appendix G), from the trained weights, which it leaves
     unchanged; its randomness comes from :func:`~baselines.agent.split_seed` of (``seed``, suite, split) only.
 
     Returns:
         ``(agent, curve)``: the fine-tuned scoring agent and the mean score of each iteration's meta-episodes.
     """
-    tuning_seed = int(np.random.SeedSequence(split_seed(seed, config["suite"], split)).generate_state(1)[0] >> 1)
-    if isinstance(learner, RecurrentSAC):
-        tuned, curve = learner.fine_tune(split, iterations, meta_episodes, seed=tuning_seed)
-        return tuned.agent(), curve
-    return _fine_tune_ppo(learner, config, split, iterations, meta_episodes, tuning_seed)
-
-
-def _fine_tune_ppo(model, config, split, iterations, meta_episodes, seed):
-    import io
-
-    from sb3_contrib import RecurrentPPO
-
-    buffer = io.BytesIO()
-    model.save(buffer)  # in memory: a copy of this process's own model, nothing read from disk
-    buffer.seek(0)
-    tuned = RecurrentPPO.load(
-        buffer,
-        env=ppo_envs(config["suite"], meta_episodes, split, seed),
-        device="cpu",
-        batch_size=meta_episodes * model.n_steps,
-    )
-    tuned.set_random_seed(seed)
-    k = shiftbench.suite(config["suite"]).family.k
-    curve = []
-    for _ in range(iterations):
-        tuned.learn(meta_episodes * tuned.n_steps, reset_num_timesteps=False)
-        returns = [info["r"] for info in list(tuned.ep_info_buffer)[-meta_episodes:]]
-        curve.append(float(np.mean(returns)) / k if returns else float("nan"))
-    return RL2PPOAgent(tuned), curve
+    entropy = split_seed(seed, learner.suite.name, split)
+    tuning_seed = int(np.random.SeedSequence(entropy).generate_state(1)[0] >> 1)
+    tuned, curve = learner.fine_tune(split, iterations, meta_episodes, seed=tuning_seed)
+    agent = tuned.agent()
+    tuned.close()
+    return agent, curve

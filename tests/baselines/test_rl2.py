@@ -15,7 +15,8 @@ import torch
 import shiftbench
 from baselines.checkpoint import load_checkpoint, save_checkpoint
 from baselines.rl2.config import sac_config
-from baselines.rl2.recurrent_sac import RecurrentSAC, SequenceReplayBuffer
+from baselines.rl2.learner import make_learner
+from baselines.rl2.recurrent_sac import SequenceReplayBuffer
 from baselines.rl2.train import CHECKPOINT, RunError, evaluate, load_learner, load_run, run_status, train_rl2
 from leaderboard.cli import main
 
@@ -30,7 +31,7 @@ def flat(state):
 @pytest.mark.parametrize("cell", ["lstm", "gru"])
 def test_hidden_state_survives_the_inner_episode_boundary(cell):
     s = shiftbench.suite(SUITE)
-    algo = RecurrentSAC(SUITE, sac_config(SUITE, "smoke", cell=cell), seed=0)
+    algo = make_learner("sac", SUITE, sac_config(SUITE, "smoke", cell=cell), seed=0)
     agent = algo.agent()
     envs = gym.make_vec(s.env_id, num_envs=2, vectorization_mode="vector_entry_point")
     obs, _ = envs.reset(seed=0)
@@ -53,8 +54,8 @@ def params(algo):
     return torch.cat([p.detach().flatten() for p in algo.actor.parameters()])
 
 
-def params_ppo(model):
-    return [p.detach() for p in model.policy.parameters()]
+def params_ppo(learner):
+    return [p.detach() for p in learner.model.policy.parameters()]
 
 
 def test_updates_sample_only_the_replay_window_of_newest_meta_episodes():
@@ -77,7 +78,7 @@ def test_updates_sample_only_the_replay_window_of_newest_meta_episodes():
     assert buffer.newest(100)["rewards"][:, 0].tolist() == list(range(3, 13))  # at most what is kept
     assert set(buffer.sample(rng, 500)["rewards"][:, 0].int().tolist()) == set(range(3, 13))  # all kept
     with pytest.raises(ValueError, match="replay_window must be an integer >= 1 or None, got 0"):
-        RecurrentSAC(SUITE, sac_config(SUITE, "smoke", replay_window=0))
+        sac_config(SUITE, "smoke", replay_window=0)
 
 
 def test_same_seed_same_training(tmp_path):
@@ -145,12 +146,12 @@ def test_a_mujoco_run_resumes_exactly_from_its_checkpoint(tmp_path):
     """Subprocess (MuJoCo) copies keep their RNGs out of reach: the learner reseeds them each iteration."""
     suite, overrides = "WheeledNav-OOS", {"num_envs": 2, "eval_every": 0, "buffer_episodes": 8}
     straight = train_rl2(suite, tmp_path / "straight", seed=5, budget="smoke", progress=False, **overrides)
-    half = RecurrentSAC(suite, sac_config(suite, "smoke", **overrides), seed=5)
+    half = make_learner("sac", suite, sac_config(suite, "smoke", **overrides), seed=5)
     for _ in range(2):
         half.train_iteration()
     save_checkpoint(tmp_path / "half", half.state_dict())  # before a new learner reseeds torch
-    half.envs.close()
-    resumed = RecurrentSAC(suite, sac_config(suite, "smoke", **overrides), seed=5)
+    half.close()
+    resumed = make_learner("sac", suite, sac_config(suite, "smoke", **overrides), seed=5)
     resumed.load_state_dict(load_checkpoint(tmp_path / "half"))
     resumed.train_iteration()
     assert resumed.iteration == straight.iteration == 3 and resumed.env_steps == straight.env_steps
@@ -160,7 +161,7 @@ def test_a_mujoco_run_resumes_exactly_from_its_checkpoint(tmp_path):
     loaded, finished = load_learner(tmp_path / "straight", config)  # what `shiftbench score` loads
     assert finished and torch.equal(params(loaded), params(straight))
     for learner in (resumed, straight, loaded):
-        learner.envs.close()
+        learner.close()
 
 
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
@@ -203,7 +204,7 @@ def test_the_recurrent_ppo_backbone_trains_resumes_and_scores(tmp_path):
 
     run = tmp_path / "ppo"
     model = train_rl2(SUITE, run, seed=0, budget="smoke", backbone="ppo", progress=False)
-    assert model.num_timesteps == 960 and run_status(run) == {
+    assert model.progress == 960 and run_status(run) == {
         "suite": SUITE,
         "backbone": "ppo",
         "progress": 960,
@@ -212,7 +213,7 @@ def test_the_recurrent_ppo_backbone_trains_resumes_and_scores(tmp_path):
     }
     assert json.loads((run / "config.json").read_text())["backbone"] == "ppo"
     resumed = train_rl2(SUITE, run, resume=True, progress=False)  # already at its budget: nothing more to do
-    assert resumed.num_timesteps == 960
+    assert resumed.progress == 960
     (path,) = score_run(run, tmp_path / "results", splits="test-0", adapt_iterations=2, adapt_meta_episodes=4)
     record = read_record(path)
     assert record["method"] == "rl2-ppo" and len(record["adaptation"]["curve"]) == 2

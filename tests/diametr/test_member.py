@@ -60,14 +60,13 @@ def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl
     import gymnasium as gym
 
     import shiftbench
-    from baselines.rl2.recurrent_sac import RecurrentSAC, SACConfig
-    from baselines.rl2.train import load_run
+    from baselines.rl2.learner import make_learner
+    from baselines.rl2.train import hyperparameters, load_run
     from diametr.member import _keep_best_snapshot, _scores
 
     checkpoint = load_checkpoint(rl2_run / CHECKPOINT)
-    run = load_run(rl2_run, "PointNav-OOS")
-    sac = SACConfig(**{**run["sac"], "layers": tuple(run["sac"]["layers"])})
-    actor = RecurrentSAC("PointNav-OOS", sac, seed=0).actor
+    learner = make_learner("sac", "PointNav-OOS", hyperparameters(load_run(rl2_run, "PointNav-OOS")), seed=0)
+    actor = learner.actor
     trained = checkpoint["actor"]
     generator = torch.Generator().manual_seed(0)
     noisy = {k: v + 3 * torch.randn(v.shape, generator=generator) for k, v in trained.items()}
@@ -81,18 +80,18 @@ def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl
     for state in (noisy, trained):
         actor.load_state_dict(state)
         envs = make_env(), make_env()
-        first, second = (_scores(env, actor, seed=5) for env in envs)
+        first, second = (_scores(env, learner.agent(), seed=5) for env in envs)
         for env in envs:
             env.close()
         assert np.array_equal(first, second)  # the same tasks for every snapshot
         means.append(float(first.mean()))
-    kept = _keep_best_snapshot(actor, [(7, noisy), (8, trained)], make_env, seed=5)
+    kept = _keep_best_snapshot(learner, [(7, noisy), (8, trained)], make_env, seed=5)
     assert kept["scores"] == means and kept["kept"] == (7 if means[0] > means[1] else 8)
     best = noisy if kept["kept"] == 7 else trained
     assert all(torch.equal(actor.state_dict()[k], best[k]) for k in best)
-    tie = _keep_best_snapshot(actor, [(3, trained), (4, trained)], make_env, seed=5)
+    tie = _keep_best_snapshot(learner, [(3, trained), (4, trained)], make_env, seed=5)
     assert tie["kept"] == 4 and tie["scores"][0] == tie["scores"][1]
-    alone = _keep_best_snapshot(actor, [(9, noisy)], make_env, seed=5)
+    alone = _keep_best_snapshot(learner, [(9, noisy)], make_env, seed=5)
     assert alone == {"iterations": [9], "scores": [], "kept": 9, "tasks": 0}  # nothing to compare: not played
     assert all(torch.equal(actor.state_dict()[k], noisy[k]) for k in noisy)
 

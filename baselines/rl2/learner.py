@@ -1,0 +1,177 @@
+"""The learner interface of RL2's two backbones, which training, scoring, fine-tuning and DiAMetR's members call.
+
+A :class:`Learner` takes the vector env it collects on, as stable-baselines3's algorithms do, so that a caller
+decides where its tasks come from (the train split, a test split when fine-tuning, a DiAMetR member's imagined
+tasks). :func:`make_learner` builds either backbone by name; :func:`make_envs` builds the envs it collects on by
+default; :func:`policy_agent` rebuilds a saved policy (a family member) as a scoring agent without a learner.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+import shiftbench
+from baselines.agent import Agent
+
+__all__ = ["BACKBONES", "Learner", "make_envs", "make_learner", "policy_agent"]
+
+#: The RL2 backbones by name: off-policy recurrent SAC (the paper's, the default) and sb3-contrib RecurrentPPO.
+BACKBONES = ("sac", "ppo")
+
+
+def make_envs(
+    suite: str, num_envs: int, split: str = "train", autoreset_mode: str = "NextStep"
+) -> gym.vector.VectorEnv:
+    """``num_envs`` copies of ``suite``'s meta-episode env on ``split``: the native vector env where the suite has
+    one (2-D navigation), else Gymnasium's subprocess vector env (MuJoCo)."""
+    s = shiftbench.suite(suite)
+    if s.family.physics_entry_point is not None:
+        return gym.make_vec(
+            s.env_id,
+            num_envs=num_envs,
+            vectorization_mode="vector_entry_point",
+            split=split,
+            autoreset_mode=autoreset_mode,
+        )
+    vector_kwargs = {"autoreset_mode": gym.vector.AutoresetMode(autoreset_mode)}
+    return gym.make_vec(
+        s.env_id, num_envs=num_envs, vectorization_mode="async", split=split, vector_kwargs=vector_kwargs
+    )
+
+
+class Learner(ABC):
+    """One RL2 backbone's learner on the copies of ``envs``.
+
+    Attributes:
+        backbone: its name in :data:`BACKBONES` and in a run's ``config.json``.
+        autoreset_mode: the autoreset mode its envs must use (Gymnasium's ``NextStep``; sb3's ``SameStep``).
+        unit: what :attr:`progress` and :attr:`total` count (``iteration``, ``step``).
+        suite: the suite it learns.
+        config: its hyperparameters (``SACConfig`` or ``PPOConfig``).
+        seed: seeds its networks, its sampling and its envs.
+        envs: the copies it collects on.
+        env_steps: steps collected so far, over all copies.
+    """
+
+    backbone: ClassVar[str]
+    autoreset_mode: ClassVar[str] = "NextStep"
+    unit: ClassVar[str] = "iteration"
+    env_steps: int
+
+    def __init__(self, suite: str, envs: gym.vector.VectorEnv, config: Any, seed: int) -> None:
+        self.suite, self.envs, self.config, self.seed = shiftbench.suite(suite), envs, config, seed
+        self._check_envs(envs)
+
+    def _check_envs(self, envs: gym.vector.VectorEnv) -> None:
+        if envs.num_envs != self.config.num_envs:
+            raise ValueError(f"envs must have config.num_envs = {self.config.num_envs} copies, got {envs.num_envs}")
+        mode = envs.metadata.get("autoreset_mode")
+        if mode is not None and gym.vector.AutoresetMode(mode) != gym.vector.AutoresetMode(self.autoreset_mode):
+            raise ValueError(f"envs must use autoreset_mode={self.autoreset_mode} ({self.backbone}), got {mode}")
+
+    def set_envs(self, envs: gym.vector.VectorEnv) -> None:
+        """Collect on ``envs`` from the next iteration on (as sb3's ``set_env``); the old envs are closed."""
+        self._check_envs(envs)
+        self.envs.close()
+        self.envs = envs
+
+    @property
+    @abstractmethod
+    def progress(self) -> int:
+        """Training done, in the unit of :attr:`total` (iterations for SAC, env steps for PPO)."""
+
+    @property
+    @abstractmethod
+    def total(self) -> int:
+        """The training budget of :attr:`config`, in the unit of :attr:`progress`."""
+
+    @property
+    def finished(self) -> bool:
+        return self.progress >= self.total
+
+    @abstractmethod
+    def train_iteration(self) -> dict[str, float]:
+        """Collect on :attr:`envs` and update once; the logged values, ``rollout/score`` (eq. 14's mean) among them."""
+
+    @abstractmethod
+    def agent(self, deterministic: bool = True) -> Agent:
+        """The current policy as an :class:`Agent` (deterministic: scoring)."""
+
+    @abstractmethod
+    def policy_state(self) -> dict[str, torch.Tensor]:
+        """The policy's tensors: what :func:`policy_agent` rebuilds a scoring agent from."""
+
+    @abstractmethod
+    def load_policy_state(self, state: dict[str, torch.Tensor]) -> None:
+        """Set the policy to one of :meth:`policy_state`'s."""
+
+    @abstractmethod
+    def warm_start(self, source: Learner) -> None:
+        """Continue from ``source``'s networks and optimiser states (``source`` is left unchanged), with this
+        learner's own envs, data and RNGs."""
+
+    @abstractmethod
+    def fine_tune(self, split: str, iterations: int, meta_episodes: int, seed: int) -> tuple[Learner, list[float]]:
+        """Test-time fine-tuning (appendix G): a copy of this learner trained ``iterations`` times on
+        ``meta_episodes`` fresh meta-episodes of ``split``; returns it and each iteration's mean score."""
+
+    @abstractmethod
+    def dataset(self, n: int) -> dict[str, np.ndarray]:
+        """``n`` meta-episodes of the trained policy on the train split (DiAMetR's stage 1): ``obs (N, T+1, D)``,
+        ``actions (N, T, A)``, ``rewards (N, T)``, ``mask (N, T)``."""
+
+    @abstractmethod
+    def state_dict(self) -> dict[str, Any]:
+        """Everything a resumed run needs (tensors and plain containers only: :mod:`baselines.checkpoint`)."""
+
+    @abstractmethod
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Continue from a :meth:`state_dict`."""
+
+    @classmethod
+    @abstractmethod
+    def policy_agent(cls, suite: str, config: Any, state: dict[str, torch.Tensor]) -> Agent:
+        """A deterministic scoring agent of :meth:`policy_state`'s ``state``, built without envs or a learner."""
+
+    def close(self) -> None:
+        """Close :attr:`envs`."""
+        self.envs.close()
+
+
+def learner_class(backbone: str) -> type[Learner]:
+    """The :class:`Learner` of ``backbone`` (a ValueError naming the backbones otherwise)."""
+    if backbone == "sac":
+        from baselines.rl2.recurrent_sac import RecurrentSAC
+
+        return RecurrentSAC
+    if backbone == "ppo":
+        from baselines.rl2.ppo import RecurrentPPOLearner
+
+        return RecurrentPPOLearner
+    raise ValueError(f"backbone must be one of {', '.join(BACKBONES)}, got {backbone!r}")
+
+
+def make_learner(
+    backbone: str,
+    suite: str,
+    config: Any,
+    seed: int,
+    split: str = "train",
+    envs: gym.vector.VectorEnv | None = None,
+) -> Learner:
+    """A fresh learner of ``backbone`` on ``envs`` (default: ``config.num_envs`` copies of ``split``)."""
+    cls = learner_class(backbone)
+    if envs is None:
+        envs = make_envs(suite, config.num_envs, split, cls.autoreset_mode)
+    return cls(suite, envs, config, seed)
+
+
+def policy_agent(backbone: str, suite: str, config: Any, state: dict[str, torch.Tensor]) -> Agent:
+    """A deterministic scoring agent of a saved policy (:meth:`Learner.policy_state`) of ``backbone`` with
+    hyperparameters ``config``, built without envs or a learner."""
+    return learner_class(backbone).policy_agent(suite, config, state)
