@@ -1,1 +1,11 @@
-"""DiAMetR (Ajay et al., NeurIPS 2022): distributionally adaptive meta-RL. Built on ``baselines``' RL2."""
+"""DiAMetR (Ajay et al., NeurIPS 2022): distributionally adaptive meta-RL. Built on ``baselines``' RL2.
+
+Importing this package is cheap (no torch): the names the command line chooses from live here.
+"""
+
+#: Out of support, the task model a family learns (appendix A): the structured reward VAE (eq. 11), its vanilla
+#: ablation (Fig. 8), the structured dynamics VAE (eq. 12); :mod:`diametr.task_fit` builds them.
+TASK_MODELS = ("structured", "vanilla", "dynamics")
+#: The test-time rules (:mod:`diametr.selection`): Thompson sampling (DiAMetR (Adapt), appendix C), CEM (appendix
+#: J), a uniform choice, and the fixed members of Fig. 9, Mid and Conservative.
+SELECTORS = ("thompson", "cem", "uniform", "mid", "conservative")

@@ -15,13 +15,13 @@ import itertools
 import math
 from dataclasses import dataclass, field, replace
 
+from baselines.rl2 import BUDGETS
 from diametr.adversary import AdversaryConfig
 from shiftbench.envs.base import positive_int
 from shiftbench.suites import N_EMPIRICAL_TRAIN
 
-__all__ = ["BUDGETS", "IS_EPSILONS", "OOS_EPSILONS", "DiAMetRConfig", "check_epsilons", "diametr_config"]
+__all__ = ["IS_EPSILONS", "OOS_EPSILONS", "DiAMetRConfig", "check_epsilons", "diametr_config"]
 
-BUDGETS = ("smoke", "default", "paper")
 ADVERSARY_DIMS = ("active", "all")
 #: ``imagined_fraction`` where tasks differ in dynamics (WindNav): the dynamics VAE is not accurate enough to train
 #: on alone. Measured on WindNav-OOS (default budget, 3 seeds, five members): with every copy in the learned

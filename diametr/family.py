@@ -25,10 +25,11 @@ import numpy as np
 import shiftbench
 from baselines.agent import Agent
 from baselines.checkpoint import CheckpointError, load_checkpoint
-from baselines.rl2.learner import BACKBONES, Learner, policy_agent
-from diametr import rejection
+from baselines.rl2 import BACKBONES
+from baselines.rl2.learner import Learner, policy_agent
+from diametr import SELECTORS, rejection
 from diametr.config import check_epsilons
-from diametr.selection import SELECTORS, fixed_arm, select_member
+from diametr.selection import fixed_arm, select_member
 from shiftbench.io import FileFormatError, read_json
 
 __all__ = [
@@ -65,10 +66,15 @@ def member_dir(family_dir: str | os.PathLike, epsilon: float) -> pathlib.Path:
     return pathlib.Path(family_dir) / "members" / f"eps-{epsilon:g}"
 
 
-def variant_tag(task_model: str | None, rejection_sampling: bool) -> str:
-    """What a family's directory name adds for its variant: ``-vanilla`` (Fig. 8), ``-rs`` (Adapt-RS), both, or
-    nothing (``diametr{tag}-SUITE-seedN``)."""
-    return (VANILLA_TAG if task_model == VANILLA else "") + rejection.suffix(rejection_sampling)
+#: What a family's names add for the backbone of its RL2 run: nothing for the paper's recurrent SAC.
+BACKBONE_TAGS = {"sac": "", "ppo": "-ppo"}
+
+
+def variant_tag(task_model: str | None, rejection_sampling: bool, backbone: str = "sac") -> str:
+    """What a family's directory and method names add for its variant: ``-ppo`` (members on RecurrentPPO),
+    ``-vanilla`` (Fig. 8), ``-rs`` (Adapt-RS), in that order, or nothing (``diametr{tag}-SUITE-seedN``)."""
+    vanilla = VANILLA_TAG if task_model == VANILLA else ""
+    return BACKBONE_TAGS[backbone] + vanilla + rejection.suffix(rejection_sampling)
 
 
 def read_family_file(path: pathlib.Path) -> dict[str, Any]:
@@ -210,10 +216,12 @@ class FamilyAgent(Agent):
 
     @property
     def method(self) -> str:
-        """The records' method name: ``diametr[-vanilla]-<rule>[-rs]`` (e.g. appendix I's ``diametr-adapt-rs``)."""
-        ablation = VANILLA_TAG if self.family.meta.get("task_model") == VANILLA else ""
-        rs = rejection.suffix(bool(self.family.meta.get("rejection_sampling")))
-        return f"diametr{ablation}-{METHOD_OF_SELECTOR[self.selector]}{rs}"
+        """The records' method name: ``diametr[-ppo][-vanilla]-<rule>[-rs]`` (e.g. appendix I's
+        ``diametr-adapt-rs``)."""
+        meta = self.family.meta
+        prefix = BACKBONE_TAGS[meta.get("backbone", "sac")] + (VANILLA_TAG if meta.get("task_model") == VANILLA else "")
+        rs = rejection.suffix(bool(meta.get("rejection_sampling")))
+        return f"diametr{prefix}-{METHOD_OF_SELECTOR[self.selector]}{rs}"
 
     def _member(self) -> Agent:
         if self.fixed is None:

@@ -19,10 +19,11 @@ import numpy as np
 
 import shiftbench
 from baselines.agent import Agent, Assigned, run_meta_episodes, split_seed
+from diametr import SELECTORS
 from shiftbench.envs.base import positive_int
 
 __all__ = [
-    "SELECTORS",
+    "SELECTOR_CLASSES",
     "CEMSelector",
     "Conservative",
     "Mid",
@@ -285,14 +286,10 @@ class Conservative(_Fixed):
         return n_arms - 1
 
 
-#: Selector classes by their CLI name.
-SELECTORS: dict[str, type[Selector]] = {
-    "thompson": ThompsonSampling,
-    "cem": CEMSelector,
-    "mid": Mid,
-    "conservative": Conservative,
-    "uniform": UniformChoice,
-}
+#: Selector classes by their name in :data:`diametr.SELECTORS`.
+SELECTOR_CLASSES: dict[str, type[Selector]] = dict(
+    zip(SELECTORS, (ThompsonSampling, CEMSelector, UniformChoice, Mid, Conservative), strict=True)
+)
 
 
 def fixed_arm(name: str, n_arms: int) -> int | None:
@@ -300,7 +297,7 @@ def fixed_arm(name: str, n_arms: int) -> int | None:
     ``conservative``: ``n_arms - 1``), or ``None`` for a selector that adapts."""
     if name not in SELECTORS:
         raise ValueError(f"selector must be one of {', '.join(SELECTORS)}, got {name!r}")
-    rule = SELECTORS[name]
+    rule = SELECTOR_CLASSES[name]
     return rule.arm_of(positive_int("n_arms", n_arms)) if issubclass(rule, _Fixed) else None
 
 
@@ -308,7 +305,7 @@ def make_selector(name: str, n_arms: int, seed: int | None = None, **kwargs) -> 
     """The selector called ``name`` (one of :data:`SELECTORS`)."""
     if name not in SELECTORS:
         raise ValueError(f"selector must be one of {', '.join(SELECTORS)}, got {name!r}")
-    return SELECTORS[name](n_arms, seed=seed, **kwargs)
+    return SELECTOR_CLASSES[name](n_arms, seed=seed, **kwargs)
 
 
 def selection_regret(arms: np.ndarray, true_means: np.ndarray) -> float:

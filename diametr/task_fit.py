@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 import shiftbench
-from diametr import rejection
+from diametr import TASK_MODELS, rejection
 from diametr.adversary import AdversaryConfig
 from diametr.config import DiAMetRConfig
 from diametr.family import TASK_MODEL, FamilyError, load_family_checkpoint, load_rl2_learner
@@ -35,7 +35,6 @@ __all__ = [
     "train_task_model",
 ]
 
-TASK_MODELS = ("structured", "vanilla", "dynamics")
 #: The task model of in-support families: none, the adversary reweights train tasks (appendix B).
 REWEIGHTING = "reweighting"
 TaskModel = StructuredRewardVAE | VanillaRewardVAE | StructuredDynamicsVAE

@@ -1,7 +1,7 @@
 """The package layout: no module reaches into another package's private names, and no module is too long.
 
-The packages form one chain, ``shiftbench <- baselines <- diametr <- leaderboard``; each uses the others through
-their public names only. The scan reads every module's source (``ast``), and the benchmark scripts', and finds:
+The packages form one chain, ``shiftbench <- baselines <- diametr <- leaderboard <- shiftbench_app``: each imports
+only the packages before it, and uses them through their public names only. The scan reads every module's source (``ast``), and the benchmark scripts', and finds:
 
 - ``from A.x import _y`` and imports of a private module ``A._x`` of another package ``A``;
 - attribute chains on a module or object imported from another package, ``A.x._y`` or ``alias._y``;
@@ -22,7 +22,7 @@ import textwrap
 import pytest
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-PACKAGES = ("shiftbench", "baselines", "diametr", "leaderboard")
+PACKAGES = ("shiftbench", "baselines", "diametr", "leaderboard", "shiftbench_app")
 #: The most lines a module of the packages may have.
 MAX_LINES = 500
 
@@ -198,6 +198,28 @@ def test_the_scan_finds_each_kind_of_private_use(tmp_path):
 
 
 MODULES = [path for package, path in _sources() if package in PACKAGES]
+
+
+def upward_imports(root: pathlib.Path = ROOT) -> dict[str, list[str]]:
+    """Per module of the packages, the packages it imports that come after its own in :data:`PACKAGES`."""
+    report = {}
+    for package, path in _sources(root):
+        if package not in PACKAGES:
+            continue
+        imported = {dotted.split(".")[0] for dotted in _bindings(ast.parse(path.read_text())).values()}
+        above = sorted(p for p in imported if p in PACKAGES and PACKAGES.index(p) > PACKAGES.index(package))
+        if above:
+            report[str(path.relative_to(root))] = above
+    return report
+
+
+def test_each_package_imports_only_the_packages_below_it(tmp_path):
+    assert upward_imports() == {}
+    for package in PACKAGES:  # a positive control: the scan sees an import of a package above
+        (tmp_path / package).mkdir()
+    (tmp_path / "benchmarks").mkdir()
+    (tmp_path / "diametr" / "bad.py").write_text("import shiftbench\nfrom leaderboard.records import read_record\n")
+    assert upward_imports(tmp_path) == {"diametr/bad.py": ["leaderboard"]}
 
 
 @pytest.mark.parametrize("path", MODULES, ids=[str(path.relative_to(ROOT)) for path in MODULES])

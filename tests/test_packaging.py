@@ -54,7 +54,7 @@ class Blocked(importlib.abc.MetaPathFinder):
         if name.split(".")[0] == "torch":
             raise ModuleNotFoundError(f"No module named {name!r}", name=name)
 sys.meta_path.insert(0, Blocked())
-from leaderboard.cli import main
+from shiftbench_app.cli import main
 sys.exit(main(["train", "rl2", "PointNav-OOS", "--budget", "smoke", "--out", sys.argv[1]]))
 """
 

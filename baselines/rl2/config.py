@@ -9,13 +9,11 @@ from __future__ import annotations
 from dataclasses import replace
 
 import shiftbench
+from baselines.rl2 import BACKBONES, BUDGETS
 from baselines.rl2.ppo import PPOConfig
 from baselines.rl2.recurrent_sac import SACConfig
 
-__all__ = ["BACKBONES", "BUDGETS", "backbone_config", "ppo_config", "sac_config"]
-
-BUDGETS = ("smoke", "default", "paper")
-BACKBONES = ("sac", "ppo")
+__all__ = ["backbone_config", "ppo_config", "sac_config"]
 
 _SMOKE = SACConfig(
     num_envs=4,

@@ -17,11 +17,9 @@ import torch
 
 import shiftbench
 from baselines.agent import Agent
+from baselines.rl2 import BACKBONES
 
-__all__ = ["BACKBONES", "Learner", "make_envs", "make_learner", "policy_agent"]
-
-#: The RL2 backbones by name: off-policy recurrent SAC (the paper's, the default) and sb3-contrib RecurrentPPO.
-BACKBONES = ("sac", "ppo")
+__all__ = ["Learner", "make_envs", "make_learner", "policy_agent"]
 
 
 def make_envs(

@@ -36,8 +36,9 @@ from baselines.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from baselines.rl2 import BACKBONES
 from baselines.rl2.config import backbone_config
-from baselines.rl2.learner import BACKBONES, Learner, make_learner
+from baselines.rl2.learner import Learner, make_learner
 from baselines.rl2.ppo import PPOConfig
 from baselines.rl2.recurrent_sac import SACConfig
 from shiftbench.io import FileFormatError, atomic_write, read_json, writable_dir

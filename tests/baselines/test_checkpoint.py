@@ -145,7 +145,7 @@ def _copy(src: pathlib.Path, dst: pathlib.Path) -> pathlib.Path:
 def test_a_crafted_run_checkpoint_is_refused_by_scoring_resuming_and_as_a_familys_rl2_run(
     run_and_family, tmp_path, capsys
 ):
-    from leaderboard.cli import main
+    from shiftbench_app.cli import main
 
     run = _copy(run_and_family[0], tmp_path / "crafted")
     marker = tmp_path / "pwned"
@@ -165,7 +165,7 @@ def test_a_crafted_run_checkpoint_is_refused_by_scoring_resuming_and_as_a_family
 def test_a_crafted_member_or_task_model_is_refused_by_adapt_and_by_resume(run_and_family, tmp_path, capsys):
     from diametr.build import train_family
     from diametr.family import FamilyError, member_dir
-    from leaderboard.cli import main
+    from shiftbench_app.cli import main
 
     marker = tmp_path / "pwned"
     family = _copy(run_and_family[1], tmp_path / "member")

@@ -18,7 +18,7 @@ from baselines.rl2.config import sac_config
 from baselines.rl2.learner import make_learner
 from baselines.rl2.recurrent_sac import SequenceReplayBuffer
 from baselines.rl2.train import CHECKPOINT, RunError, evaluate, load_learner, load_run, run_status, train_rl2
-from leaderboard.cli import main
+from shiftbench_app.cli import main
 
 SUITE = "PointNav-OOS"
 
@@ -238,7 +238,7 @@ import dataclasses, sys
 from baselines.rl2 import config
 for key in [k for k in config._TABLE if k[1] == "smoke"]:  # a smoke run long enough to be interrupted
     config._TABLE[key] = dataclasses.replace(config._TABLE[key], iterations=100, eval_every=0)
-from leaderboard.cli import main
+from shiftbench_app.cli import main
 sys.exit(main(["train", "rl2", "PointNav-OOS", "--budget", "smoke", "--seed", "1", "--out", sys.argv[1]]))
 """
 

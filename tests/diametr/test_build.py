@@ -13,8 +13,8 @@ from diametr.build import train_family
 from diametr.config import diametr_config
 from diametr.family import FamilyError, load_family, member_dir
 from diametr.task_fit import make_task_model
-from leaderboard.cli import main
 from leaderboard.records import read_record
+from shiftbench_app.cli import main
 
 
 def test_the_family_is_one_artifact_with_its_metadata(family_dir):
@@ -179,3 +179,28 @@ def test_a_variant_copies_the_epsilon_0_member_of_a_family_with_the_same_setting
         member_iterations=1,
     )
     assert "copied_from" not in json.loads((member_dir(other, 0.0) / "member.json").read_text())
+
+
+def test_a_family_trains_on_its_recurrent_ppo_run_and_scores(tmp_path, capsys):
+    """The members train on the backbone of the RL2 run they start from: here sb3-contrib's RecurrentPPO."""
+    from leaderboard.protocol import score_family
+
+    run = tmp_path / "rl2-ppo"
+    train_rl2("PointNav-OOS", run, seed=0, budget="smoke", backbone="ppo", progress=False)
+    assert main(["train", "diametr", "PointNav-OOS", "--rl2", str(run), "--out", str(tmp_path / "f")]) == 2
+    assert "is an RL2 run of the ppo backbone: pass --backbone ppo" in capsys.readouterr().err
+    out = tmp_path / "fam"
+    args = ["train", "diametr", "PointNav-OOS", "--budget", "smoke", "--backbone", "ppo", "--rl2", str(run)]
+    assert main([*args, "--out", str(out)]) == 0
+    meta = json.loads((out / "family.json").read_text())
+    assert meta["backbone"] == "ppo" and meta["rl2_config"]["lstm_hidden_size"] == 8
+    for epsilon in meta["epsilons"]:  # each member kept a RecurrentPPO policy, not a recurrent-SAC actor
+        state = load_checkpoint(member_dir(out, epsilon) / "actor.json")["actor"]
+        assert any(key.startswith("lstm_actor.") for key in state)
+    family = load_family(out)
+    paths = score_family(out, tmp_path / "results", splits=["test-3"])
+    record = read_record(paths[0])
+    assert record["method"] == "diametr-ppo-adapt" and len(record["scores"]) == 100
+    member = family.agents[-1]
+    member.reset(1)
+    assert member.act(np.zeros((1, member.policy.observation_space.shape[0]), dtype=np.float32)).shape == (1, 2)

@@ -3,9 +3,9 @@
 import pytest
 
 from diametr.family import FamilyAgent, FamilyError, load_family, variant_tag
-from leaderboard.cli import main
 from leaderboard.protocol import score_family
 from leaderboard.records import read_record
+from shiftbench_app.cli import main
 
 
 def test_loading_refusals_name_what_is_wrong(family_dir, tmp_path):

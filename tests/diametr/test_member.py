@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from baselines.checkpoint import load_checkpoint
-from baselines.rl2.train import CHECKPOINT
+from baselines.rl2.train import CHECKPOINT, hyperparameters, load_run
 from diametr.build import FamilyBuild
 from diametr.config import diametr_config
 from diametr.family import member_dir
@@ -102,7 +102,8 @@ def test_a_member_job_is_a_frozen_picklable_record_of_its_training(rl2_run, tmp_
     assert isinstance(robust, MemberJob) and pickle.loads(pickle.dumps(robust)) == robust
     assert (zero.epsilon, robust.epsilon) == (0.0, 0.4) and robust.family_dir == str(tmp_path / "fam")
     assert zero.member_seed == 3000 and robust.member_seed == 3040  # 1000 seed + 100 epsilon
-    assert robust.config == diametr_config("PointNav-OOS", "smoke") and robust.sac.eval_every == 0
+    assert robust.config == diametr_config("PointNav-OOS", "smoke") and robust.backbone == "sac"
+    assert robust.rl2 == hyperparameters(load_run(rl2_run))  # the members train with their RL2 run's settings
     assert not robust.in_support and not robust.adapt_rs and robust.previous_q is None
     with pytest.raises(dataclasses.FrozenInstanceError):
         robust.epsilon = 0.2

@@ -7,9 +7,9 @@ import pytest
 
 import shiftbench
 from baselines.rl2.train import train_rl2
-from leaderboard.cli import main
 from leaderboard.protocol import score_reference, score_run
 from leaderboard.records import SCHEMA_VERSION, RecordError, read_record
+from shiftbench_app.cli import main
 
 SUITE = "PointNav-OOS"
 

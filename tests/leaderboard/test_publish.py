@@ -13,10 +13,10 @@ import pytest
 
 from leaderboard import figures, styles
 from leaderboard.aggregate import aggregate, aggregate_normalized, performance_profile
-from leaderboard.cli import main
 from leaderboard.records import read_store, write_record
 from leaderboard.site import MARKER, SiteError, build
 from leaderboard.tables import best_marks, cells, ranks, table_csv, table_markdown
+from shiftbench_app.cli import main
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

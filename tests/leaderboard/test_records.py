@@ -7,7 +7,6 @@ import pathlib
 import numpy as np
 import pytest
 
-from leaderboard.cli import main
 from leaderboard.records import (
     PACKAGES,
     RecordError,
@@ -17,6 +16,7 @@ from leaderboard.records import (
     validate_record,
     write_record,
 )
+from shiftbench_app.cli import main
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 

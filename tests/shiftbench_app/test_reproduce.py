@@ -4,9 +4,9 @@ import json
 
 import pytest
 
-from leaderboard.cli import main
 from leaderboard.records import read_store
-from leaderboard.reproduce import reproduce
+from shiftbench_app.cli import main
+from shiftbench_app.reproduce import reproduce
 
 
 @pytest.mark.slow

@@ -18,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import shiftbench
-from leaderboard.cli import main
+from shiftbench_app.cli import main
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
@@ -65,7 +65,7 @@ def test_ci_runs_exactly_the_readme_test_command():
 STOPPED_POOL = """
 import multiprocessing as mp, time
 from concurrent.futures import ProcessPoolExecutor
-from leaderboard.cli import stop_workers_on_sigterm
+from shiftbench_app.cli import stop_workers_on_sigterm
 if __name__ == "__main__":
     stop_workers_on_sigterm()
     with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
@@ -280,7 +280,7 @@ import dataclasses, sys
 from baselines.rl2 import config
 for key in [k for k in config._TABLE if k[1] == "smoke"]:  # smoke RL2 runs long enough to be interrupted
     config._TABLE[key] = dataclasses.replace(config._TABLE[key], iterations=300, eval_every=0)
-from leaderboard.cli import main
+from shiftbench_app.cli import main
 sys.exit(main(["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0,1", "--out", sys.argv[1]]))
 """
 

@@ -1,16 +1,18 @@
-"""``shiftbench``: the one console command (``list``, ``train``, ``score``, ``reference``; more to come)."""
+"""``shiftbench``: the one console command, its parser and its entry point (the commands: :mod:`.commands`)."""
 
 from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import pathlib
 import signal
 import sys
 import threading
 from collections.abc import Sequence
 
-__all__ = ["INTERRUPTED", "main", "suites_table"]
+from shiftbench_app import commands
+from shiftbench_app.commands import INTERRUPTED
+
+__all__ = ["INTERRUPTED", "build_parser", "main"]
 
 #: The optional dependencies (top-level modules) and the extra that installs each (pyproject.toml).
 EXTRAS = {
@@ -24,73 +26,6 @@ EXTRAS = {
     "matplotlib": "leaderboard",
     "arch": "leaderboard",
 }
-#: Exit status after Ctrl-C stopped a training at a checkpoint (128 + SIGINT, as shells report it).
-INTERRUPTED = 128 + signal.SIGINT
-
-
-def suites_table(markdown: bool = False) -> str:
-    """Every suite of the registry as a text (or Markdown) table: ID, dims, H, k, train law, test laws."""
-    import shiftbench
-
-    header = ["ID", "obs", "meta obs", "act", "H", "k", "shifts", "env", "train", "tests (test-0, test-1, ...)"]
-    rows = []
-    for s in shiftbench.suites():
-        f = s.family
-        rows.append(
-            [
-                s.env_id,
-                str(f.obs_dim),
-                str(f.meta_obs_dim),
-                str(f.action_dim),
-                str(f.horizon),
-                str(f.k),
-                f.shifts,
-                "yes" if s.has_env else "planned",
-                str(s.train),
-                ", ".join(str(t.magnitude) for t in s.tests),
-            ]
-        )
-    if markdown:
-        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-        return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
-    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
-    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    notes = "meta obs = [obs, prev_action, prev_reward, flag]; a meta-episode is k inner episodes of H steps."
-    return "\n".join([fmt.format(*r).rstrip() for r in [header, *rows]] + ["", notes])
-
-
-def _list(args: argparse.Namespace) -> int:
-    print(suites_table(markdown=args.markdown))
-    return 0
-
-
-def _train(args: argparse.Namespace) -> int:
-    if args.method == "diametr":
-        return _train_diametr(args)
-    from baselines.checkpoint import Interrupted
-    from baselines.rl2.train import RunError, train_rl2
-
-    for flag in ("rl2", "task_model", "epsilons", "rejection_sampling"):
-        if getattr(args, flag) not in (None, False):
-            print(f"shiftbench train: --{flag.replace('_', '-')} applies to diametr only", file=sys.stderr)
-            return 2
-    tag = "sac-memoryless" if args.cell == "none" else f"rl2-{args.backbone}"
-    out = args.out or f"runs/{tag}-{args.suite}-seed{args.seed}"
-    overrides = {} if args.cell is None else {"cell": None if args.cell == "none" else args.cell}
-    try:
-        if overrides and args.backbone != "sac":
-            raise RunError("--cell applies to the sac backbone only")
-        train_rl2(
-            args.suite, out, seed=args.seed, budget=args.budget, backbone=args.backbone, resume=args.resume, **overrides
-        )
-    except ValueError as e:  # RunError, CheckpointError, a bad path
-        print(f"shiftbench train: {e}", file=sys.stderr)
-        return 2
-    except Interrupted as e:
-        print(f"shiftbench train: {e}", file=sys.stderr)
-        return INTERRUPTED
-    print(f"trained RL2 ({args.backbone}) on {args.suite} -> {out}")
-    return 0
 
 
 def _items(value: str, what: str) -> list[str]:
@@ -114,161 +49,8 @@ def _epsilon_list(value: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
-def _train_diametr(args: argparse.Namespace) -> int:
-    from baselines.checkpoint import Interrupted
-    from diametr.build import train_family
-    from diametr.family import variant_tag
-
-    if args.cell is not None or args.backbone != "sac":
-        print(
-            "shiftbench train: DiAMetR builds on the sac backbone; --cell and --backbone do not apply", file=sys.stderr
-        )
-        return 2
-    rl2 = args.rl2 or f"runs/rl2-sac-{args.suite}-seed{args.seed}"
-    tag = variant_tag(args.task_model, args.rejection_sampling)
-    out = args.out or f"runs/diametr{tag}-{args.suite}-seed{args.seed}"
-    overrides = {} if args.epsilons is None else {"epsilons": args.epsilons}
-    try:
-        path = train_family(
-            args.suite,
-            rl2,
-            out,
-            budget=args.budget,
-            seed=args.seed,
-            task_model=args.task_model,
-            resume=args.resume,
-            rejection_sampling=args.rejection_sampling,
-            **overrides,
-        )
-    except ValueError as e:  # FamilyError, RunError
-        print(f"shiftbench train: {e}", file=sys.stderr)
-        return 2
-    except Interrupted as e:
-        print(f"shiftbench train: {e}", file=sys.stderr)
-        return INTERRUPTED
-    print(f"trained the DiAMetR family on {args.suite} -> {path.parent}")
-    return 0
-
-
-def _adapt(args: argparse.Namespace) -> int:
-    from leaderboard.protocol import score_family
-
-    return _write_records(
-        "adapt",
-        lambda: score_family(
-            args.family_dir, args.results, selector=args.selector, splits=args.split, force=args.force
-        ),
-    )
-
-
 def _split_list(value: str) -> str | list[str]:
     return "all" if value == "all" else _items(value, "splits")
-
-
-def _write_records(command: str, write) -> int:
-    """Run ``write()`` (which returns the paths it wrote: records, figures) and print them; a refusal (a
-    ValueError) becomes exit status 2."""
-    try:
-        paths = write()
-    except ValueError as e:  # RunError and RecordError are ValueErrors too
-        print(f"shiftbench {command}: {e}", file=sys.stderr)
-        return 2
-    for path in paths:
-        print(path)
-    return 0
-
-
-def _score(args: argparse.Namespace) -> int:
-    from leaderboard.protocol import score_run
-
-    return _write_records(
-        "score",
-        lambda: score_run(args.run_dir, args.results, splits=args.splits, adapt=args.adapt, force=args.force),
-    )
-
-
-def _reference(args: argparse.Namespace) -> int:
-    from leaderboard.protocol import score_reference
-
-    return _write_records(
-        "reference",
-        lambda: score_reference(args.name, args.suite, args.results, splits=args.splits, force=args.force),
-    )
-
-
-def _validate(args: argparse.Namespace) -> int:
-    from leaderboard.records import validate_files
-
-    problems = validate_files(args.files, store=args.store)
-    for line in problems:
-        print(line, file=sys.stderr)
-    if not problems:
-        print(f"{len(args.files)} record(s) valid")
-    return 1 if problems else 0
-
-
-def _build(args: argparse.Namespace) -> int:
-    from leaderboard.site import SiteError, build
-
-    refused: list[str] = []
-    try:
-        index = build(
-            args.results_dir,
-            args.out,
-            reps=args.reps,
-            seed=args.seed,
-            baseline=args.baseline,
-            extra_figures=[(path, pathlib.Path(path).stem) for path in args.figure],
-            refused=refused,
-        )
-    except (SiteError, ValueError) as e:
-        for line in refused:
-            print(f"shiftbench leaderboard build: left out {line}", file=sys.stderr)
-        print(f"shiftbench leaderboard build: {e}", file=sys.stderr)
-        return 2
-    for line in refused:
-        print(f"shiftbench leaderboard build: left out {line}", file=sys.stderr)
-    print(index)
-    return 0
-
-
-def _visitation(args: argparse.Namespace) -> int:
-    from leaderboard.figures import visitation
-    from leaderboard.protocol import load_agent
-
-    def draw():
-        from shiftbench.io import writable_dir
-
-        writable_dir(pathlib.Path(args.out).parent, "--out's directory")
-        agents = dict(load_agent(spec, args.suite) for spec in args.agents)
-        if len(agents) != len(args.agents):
-            raise ValueError("two agents have the same label: name each run or reference once")
-        return visitation(agents, args.suite, args.split, args.out)
-
-    return _write_records("leaderboard visitation", draw)
-
-
-def _reproduce(args: argparse.Namespace) -> int:
-    from baselines.checkpoint import Interrupted
-    from leaderboard.reproduce import reproduce
-
-    try:
-        reproduce(
-            args.suite,
-            args.out,
-            budget=args.budget,
-            seeds=args.seeds,
-            workers=args.workers,
-            task_model=args.task_model,
-            rejection_sampling=args.rejection_sampling,
-        )
-    except ValueError as e:
-        print(f"shiftbench reproduce: {e}", file=sys.stderr)
-        return 2
-    except Interrupted as e:
-        print(f"shiftbench reproduce: {e}", file=sys.stderr)
-        return INTERRUPTED
-    return 0
 
 
 def _seed(value: str) -> int:
@@ -300,25 +82,29 @@ def _positive_int(value: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from baselines.rl2 import BACKBONES, BUDGETS
+    from diametr import SELECTORS, TASK_MODELS
+
     parser = argparse.ArgumentParser(prog="shiftbench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("list", help="list every suite: ID, dims, H, k, train and test laws")
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
-    p.set_defaults(func=_list)
+    p.set_defaults(func=commands.list_suites)
 
     p = sub.add_parser("train", help="train a method on a suite's train split")
     p.add_argument("method", choices=["rl2", "diametr"], help="rl2, or the DiAMetR family (from a finished RL2 run)")
     p.add_argument("suite", type=_suite_name, help="the suite, e.g. PointNav-OOS (see `shiftbench list`)")
     p.add_argument(
         "--backbone",
-        choices=["sac", "ppo"],
+        choices=BACKBONES,
         default="sac",
-        help="RL2's learner: off-policy recurrent SAC (default) or sb3-contrib RecurrentPPO",
+        help="RL2's learner: off-policy recurrent SAC (default) or sb3-contrib RecurrentPPO; diametr: the backbone "
+        "of its RL2 run, which its members train on",
     )
     p.add_argument("--seed", type=_seed, default=0, help="the run's seed, an integer in [0, 2**31 - 1]")
     p.add_argument(
         "--budget",
-        choices=["smoke", "default", "paper"],
+        choices=BUDGETS,
         default="default",
         help="smoke: seconds (tests); default: a laptop run; paper: the appendix's budget",
     )
@@ -329,10 +115,10 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["lstm", "gru", "none"],
         help="recurrent cell of the sac backbone (default lstm); none: the memoryless control",
     )
-    p.add_argument("--rl2", help="diametr: the epsilon = 0 RL2 run (default runs/rl2-sac-SUITE-seedN)")
+    p.add_argument("--rl2", help="diametr: the epsilon = 0 RL2 run (default runs/rl2-BACKBONE-SUITE-seedN)")
     p.add_argument(
         "--task-model",
-        choices=["structured", "vanilla", "dynamics"],
+        choices=TASK_MODELS,
         help="diametr, out of support: the task model (reward suites: structured, or vanilla for the Fig. 8 "
         "ablation; WindNav: dynamics); in-support suites learn none",
     )
@@ -342,20 +128,20 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="diametr: the Adapt-RS variant (appendix I), members of different support trained one after another",
     )
-    p.set_defaults(func=_train)
+    p.set_defaults(func=commands.train)
 
     p = sub.add_parser("adapt", help="DiAMetR at test time: select a member on a split, score its held-out tasks")
     p.add_argument("family_dir", help="a family directory made by `shiftbench train diametr`")
     p.add_argument("--split", type=_split_list, required=True, help="a split, a comma-separated list, or all")
     p.add_argument(
         "--selector",
-        choices=["thompson", "cem", "uniform", "mid", "conservative"],
+        choices=SELECTORS,
         default="thompson",
         help="thompson: DiAMetR (Adapt); mid and conservative: a fixed member",
     )
     p.add_argument("--results", default="results")
     p.add_argument("--force", action="append", default=[], metavar="RECORD")
-    p.set_defaults(func=_adapt)
+    p.set_defaults(func=commands.adapt)
 
     p = sub.add_parser("score", help="score a trained run on every shift level: one result record per split")
     p.add_argument("run_dir", help="a run directory made by `shiftbench train`")
@@ -374,7 +160,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="RECORD",
         help="replace this existing record (its file name); repeat for several",
     )
-    p.set_defaults(func=_score)
+    p.set_defaults(func=commands.score)
 
     p = sub.add_parser("reference", help="score a reference agent (scripted searcher, oracle) by the protocol")
     p.add_argument("name", choices=["scripted-searcher", "oracle"])
@@ -382,19 +168,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--splits", type=_split_list, default="all")
     p.add_argument("--results", default="results")
     p.add_argument("--force", action="append", default=[], metavar="RECORD")
-    p.set_defaults(func=_reference)
+    p.set_defaults(func=commands.reference)
 
     p = sub.add_parser(
         "reproduce", help="the main job: RL2 and DiAMetR on a suite, every split scored, tables and figures"
     )
     p.add_argument("suite", type=_suite_name, help="the suite, e.g. PointNav-OOS")
-    p.add_argument("--budget", choices=["smoke", "default", "paper"], default="default")
+    p.add_argument("--budget", choices=BUDGETS, default="default")
     p.add_argument("--seeds", type=_seed_list, default=[0, 1, 2], help="comma-separated seeds (default 0,1,2)")
     p.add_argument("--out", default="reproduce", help="the output directory (default reproduce/); resumes there")
     p.add_argument("--workers", type=_positive_int, default=2, help="processes for per-seed stages (default 2)")
     p.add_argument(
         "--task-model",
-        choices=["structured", "vanilla", "dynamics"],
+        choices=TASK_MODELS,
         help="out of support: DiAMetR's task model (vanilla: the Fig. 8 ablation, next to the structured runs in OUT)",
     )
     p.add_argument(
@@ -402,14 +188,14 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="DiAMetR (Adapt-RS, appendix I): members of different support, next to the runs in OUT",
     )
-    p.set_defaults(func=_reproduce)
+    p.set_defaults(func=commands.reproduce)
 
     p = sub.add_parser("leaderboard", help="the results store: validate records, build the page (tables, figures)")
     board = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     v = board.add_parser("validate", help="check record files against the versioned schema; exit 1 on any problem")
     v.add_argument("files", nargs="+", help="record files (JSON)")
     v.add_argument("--store", help="a results directory: refuse records already in it")
-    v.set_defaults(func=_validate)
+    v.set_defaults(func=commands.validate)
     b = board.add_parser("build", help="build the static site of a results directory: tables, figures, index.html")
     b.add_argument("results_dir", nargs="+", help="results directories of records (one or several)")
     b.add_argument("--out", required=True, help="the site directory (replaced if an earlier build made it)")
@@ -423,13 +209,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PNG",
         help="another figure for the page (e.g. from `leaderboard visitation`); its SVG beside it is copied too",
     )
-    b.set_defaults(func=_build)
+    b.set_defaults(func=commands.build)
     m = board.add_parser("visitation", help="x-y visitation heat maps of agents on a split's held-out tasks (Fig. 20)")
     m.add_argument("suite", type=_suite_name, help="a navigation suite, e.g. PointNav-OOS")
     m.add_argument("split", help="the split whose held-out tasks the agents play")
     m.add_argument("agents", nargs="+", metavar="AGENT", help="a run directory, or oracle / scripted-searcher")
     m.add_argument("--out", required=True, help="output path without extension (writes .png and .svg)")
-    m.set_defaults(func=_visitation)
+    m.set_defaults(func=commands.visitation)
     return parser
 
 
@@ -481,7 +267,3 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"shiftbench {args.command}: interrupted; what was finished is kept, run it again to go on", file=sys.stderr
         )
         return INTERRUPTED
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -1,0 +1,259 @@
+"""The commands of ``shiftbench``, one function each: parsed arguments in, an exit status out (0 done, 1 invalid
+records, 2 refused input, :data:`~shiftbench_app.cli.INTERRUPTED` after Ctrl-C).
+
+Each imports what it runs when it runs, so that ``shiftbench list`` and ``--help`` start without torch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+import signal
+import sys
+
+__all__ = [
+    "INTERRUPTED",
+    "adapt",
+    "build",
+    "list_suites",
+    "reference",
+    "reproduce",
+    "score",
+    "suites_table",
+    "train",
+    "train_diametr",
+    "validate",
+    "visitation",
+    "write_records",
+]
+
+#: Exit status after Ctrl-C stopped a training at a checkpoint (128 + SIGINT, as shells report it).
+INTERRUPTED = 128 + signal.SIGINT
+
+
+def suites_table(markdown: bool = False) -> str:
+    """Every suite of the registry as a text (or Markdown) table: ID, dims, H, k, train law, test laws."""
+    import shiftbench
+
+    header = ["ID", "obs", "meta obs", "act", "H", "k", "shifts", "env", "train", "tests (test-0, test-1, ...)"]
+    rows = []
+    for s in shiftbench.suites():
+        f = s.family
+        rows.append(
+            [
+                s.env_id,
+                str(f.obs_dim),
+                str(f.meta_obs_dim),
+                str(f.action_dim),
+                str(f.horizon),
+                str(f.k),
+                f.shifts,
+                "yes" if s.has_env else "planned",
+                str(s.train),
+                ", ".join(str(t.magnitude) for t in s.tests),
+            ]
+        )
+    if markdown:
+        lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+        return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
+    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    notes = "meta obs = [obs, prev_action, prev_reward, flag]; a meta-episode is k inner episodes of H steps."
+    return "\n".join([fmt.format(*r).rstrip() for r in [header, *rows]] + ["", notes])
+
+
+def list_suites(args: argparse.Namespace) -> int:
+    print(suites_table(markdown=args.markdown))
+    return 0
+
+
+def train(args: argparse.Namespace) -> int:
+    if args.method == "diametr":
+        return train_diametr(args)
+    from baselines.checkpoint import Interrupted
+    from baselines.rl2.train import RunError, train_rl2
+
+    for flag in ("rl2", "task_model", "epsilons", "rejection_sampling"):
+        if getattr(args, flag) not in (None, False):
+            print(f"shiftbench train: --{flag.replace('_', '-')} applies to diametr only", file=sys.stderr)
+            return 2
+    tag = "sac-memoryless" if args.cell == "none" else f"rl2-{args.backbone}"
+    out = args.out or f"runs/{tag}-{args.suite}-seed{args.seed}"
+    overrides = {} if args.cell is None else {"cell": None if args.cell == "none" else args.cell}
+    try:
+        if overrides and args.backbone != "sac":
+            raise RunError("--cell applies to the sac backbone only")
+        train_rl2(
+            args.suite, out, seed=args.seed, budget=args.budget, backbone=args.backbone, resume=args.resume, **overrides
+        )
+    except ValueError as e:  # RunError, CheckpointError, a bad path
+        print(f"shiftbench train: {e}", file=sys.stderr)
+        return 2
+    except Interrupted as e:
+        print(f"shiftbench train: {e}", file=sys.stderr)
+        return INTERRUPTED
+    print(f"trained RL2 ({args.backbone}) on {args.suite} -> {out}")
+    return 0
+
+
+def train_diametr(args: argparse.Namespace) -> int:
+    from baselines.checkpoint import Interrupted
+    from baselines.rl2.train import RunError, load_run
+    from diametr.build import train_family
+    from diametr.family import variant_tag
+
+    if args.cell is not None:
+        print("shiftbench train: --cell applies to rl2; a family's members keep their RL2 run's", file=sys.stderr)
+        return 2
+    rl2 = args.rl2 or f"runs/rl2-{args.backbone}-{args.suite}-seed{args.seed}"
+    try:
+        backbone = load_run(rl2)["backbone"]
+    except RunError as e:
+        print(f"shiftbench train: {e}", file=sys.stderr)
+        return 2
+    if backbone != args.backbone:
+        print(
+            f"shiftbench train: {rl2} is an RL2 run of the {backbone} backbone: pass --backbone {backbone}",
+            file=sys.stderr,
+        )
+        return 2
+    tag = variant_tag(args.task_model, args.rejection_sampling, backbone)
+    out = args.out or f"runs/diametr{tag}-{args.suite}-seed{args.seed}"
+    overrides = {} if args.epsilons is None else {"epsilons": args.epsilons}
+    try:
+        path = train_family(
+            args.suite,
+            rl2,
+            out,
+            budget=args.budget,
+            seed=args.seed,
+            task_model=args.task_model,
+            resume=args.resume,
+            rejection_sampling=args.rejection_sampling,
+            **overrides,
+        )
+    except ValueError as e:  # FamilyError, RunError
+        print(f"shiftbench train: {e}", file=sys.stderr)
+        return 2
+    except Interrupted as e:
+        print(f"shiftbench train: {e}", file=sys.stderr)
+        return INTERRUPTED
+    print(f"trained the DiAMetR family on {args.suite} -> {path.parent}")
+    return 0
+
+
+def adapt(args: argparse.Namespace) -> int:
+    from leaderboard.protocol import score_family
+
+    return write_records(
+        "adapt",
+        lambda: score_family(
+            args.family_dir, args.results, selector=args.selector, splits=args.split, force=args.force
+        ),
+    )
+
+
+def write_records(command: str, write) -> int:
+    """Run ``write()`` (which returns the paths it wrote: records, figures) and print them; a refusal (a
+    ValueError) becomes exit status 2."""
+    try:
+        paths = write()
+    except ValueError as e:  # RunError and RecordError are ValueErrors too
+        print(f"shiftbench {command}: {e}", file=sys.stderr)
+        return 2
+    for path in paths:
+        print(path)
+    return 0
+
+
+def score(args: argparse.Namespace) -> int:
+    from leaderboard.protocol import score_run
+
+    return write_records(
+        "score",
+        lambda: score_run(args.run_dir, args.results, splits=args.splits, adapt=args.adapt, force=args.force),
+    )
+
+
+def reference(args: argparse.Namespace) -> int:
+    from leaderboard.protocol import score_reference
+
+    return write_records(
+        "reference",
+        lambda: score_reference(args.name, args.suite, args.results, splits=args.splits, force=args.force),
+    )
+
+
+def validate(args: argparse.Namespace) -> int:
+    from leaderboard.records import validate_files
+
+    problems = validate_files(args.files, store=args.store)
+    for line in problems:
+        print(line, file=sys.stderr)
+    if not problems:
+        print(f"{len(args.files)} record(s) valid")
+    return 1 if problems else 0
+
+
+def build(args: argparse.Namespace) -> int:
+    from leaderboard.site import SiteError, build
+
+    refused: list[str] = []
+    try:
+        index = build(
+            args.results_dir,
+            args.out,
+            reps=args.reps,
+            seed=args.seed,
+            baseline=args.baseline,
+            extra_figures=[(path, pathlib.Path(path).stem) for path in args.figure],
+            refused=refused,
+        )
+    except (SiteError, ValueError) as e:
+        for line in refused:
+            print(f"shiftbench leaderboard build: left out {line}", file=sys.stderr)
+        print(f"shiftbench leaderboard build: {e}", file=sys.stderr)
+        return 2
+    for line in refused:
+        print(f"shiftbench leaderboard build: left out {line}", file=sys.stderr)
+    print(index)
+    return 0
+
+
+def visitation(args: argparse.Namespace) -> int:
+    from leaderboard.figures import visitation
+    from leaderboard.protocol import load_agent
+
+    def draw():
+        from shiftbench.io import writable_dir
+
+        writable_dir(pathlib.Path(args.out).parent, "--out's directory")
+        agents = dict(load_agent(spec, args.suite) for spec in args.agents)
+        if len(agents) != len(args.agents):
+            raise ValueError("two agents have the same label: name each run or reference once")
+        return visitation(agents, args.suite, args.split, args.out)
+
+    return write_records("leaderboard visitation", draw)
+
+
+def reproduce(args: argparse.Namespace) -> int:
+    from baselines.checkpoint import Interrupted
+    from shiftbench_app.reproduce import reproduce as run_reproduce
+
+    try:
+        run_reproduce(
+            args.suite,
+            args.out,
+            budget=args.budget,
+            seeds=args.seeds,
+            workers=args.workers,
+            task_model=args.task_model,
+            rejection_sampling=args.rejection_sampling,
+        )
+    except ValueError as e:
+        print(f"shiftbench reproduce: {e}", file=sys.stderr)
+        return 2
+    except Interrupted as e:
+        print(f"shiftbench reproduce: {e}", file=sys.stderr)
+        return INTERRUPTED
+    return 0
