@@ -1,7 +1,8 @@
 """The package layout: no module reaches into another package's private names, and no module is too long.
 
 The packages form one chain, ``shiftbench <- baselines <- diametr <- leaderboard <- shiftbench_app``: each imports
-only the packages before it, and uses them through their public names only. The scan reads every module's source (``ast``), and the benchmark scripts', and finds:
+only the packages before it, and uses them through their public names only. The scan reads every module's source
+(``ast``), and the benchmark scripts', and finds:
 
 - ``from A.x import _y`` and imports of a private module ``A._x`` of another package ``A``;
 - attribute chains on a module or object imported from another package, ``A.x._y`` or ``alias._y``;
