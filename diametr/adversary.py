@@ -58,9 +58,7 @@ class AdversaryConfig:
     #: ``max(0, lambda + rho (KL - epsilon))`` at the current KL, so an overshoot is pushed back within the
     #: iteration rather than one step 9 later. ``lambda`` itself still follows step 9 with ``lambda_lr`` (the
     #: method of multipliers would step it by rho). 0 (the default) is the paper's plain ``lambda KL``: a penalty
-    #: holds the KL at its bound, but members held there are less robust, the plain multiplier's overshoots being
-    #: part of what the family's epsilons buy (see docs/results/pointnav-oos-2026-12-13-snapshots/README.md;
-    #: ``benchmarks/adversary_kl.py --penalty`` measures the damping).
+    #: holds the KL at its bound, but members held there are less robust (docs/measurements.md#adversary-penalty).
     penalty: float = 0.0
     min_log_sigma: float = -3.0
     #: out of support: one sigma shared by the moved latent dims (``N(mu, sigma^2 I)``) instead of one per dim
@@ -185,11 +183,8 @@ class GaussianAdversary(_PPOAdversary):
 
     ``dims`` restricts ``q_phi`` to some latent dims (the task model's active ones): the others keep the prior
     ``N(0, 1)``, so they add nothing to the KL and cancel in the PPO ratio. With ``config.isotropic`` the moved
-    dims share one ``sigma``. Why both (measured on PointNav-OOS, the structured VAE of 2 active dims out of 16,
-    the default budget): a per-dim ``sigma`` over all 16 dims widened one active dim (``sigma`` 2.3-3.7 on it, about
-    1 elsewhere), i.e. targets along one axis of the plane, and the members learned to search that axis: an
-    epsilon = 0.8 member scored 29.5 on its imagined targets at radius 0.6-0.7 and 9.5 on real ones at the same radii
-    in every direction.
+    dims share one ``sigma``: a per-dim ``sigma`` over every dim widens one axis of the plane, and the members learn
+    to search that axis only (docs/measurements.md#isotropic-q-phi).
 
     Args:
         latent_dim: dimension of ``z``.

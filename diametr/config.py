@@ -24,9 +24,7 @@ __all__ = ["IS_EPSILONS", "OOS_EPSILONS", "DiAMetRConfig", "check_epsilons", "di
 
 ADVERSARY_DIMS = ("active", "all")
 #: ``imagined_fraction`` where tasks differ in dynamics (WindNav): the dynamics VAE is not accurate enough to train
-#: on alone. Measured on WindNav-OOS (default budget, 3 seeds, five members): with every copy in the learned
-#: dynamics, DiAMetR (Conservative) scored 9.2 on train (RL2 22.0, the oracle 22.2) and (Mid) 17.4; with half of
-#: them, 22.1 and 22.0 (Conservative's lowest split: 20.5, test-4).
+#: on alone (docs/measurements.md#dynamics-imagined-fraction).
 DYNAMICS_IMAGINED_FRACTION = 0.5
 #: Table 3.
 OOS_EPSILONS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8)
@@ -42,19 +40,20 @@ class DiAMetRConfig:
         member_iterations: meta-RL iterations of each member after its warm start from RL2 (epsilon = 0 too).
         imagined_fraction: share of the collecting copies that play imagined tasks (step 7's mix); the rest play
             real train tasks. 1 is Algorithm 3's step 7 out of support (the update is over ``z ~ q_phi`` only,
-            whose draws near the prior are the train tasks' model). Measured on PointNav-OOS (seed 0, 150 member
-            iterations, the best member on test-3 / test-4): 33.2 / 24.7 with 1, 27.4 / 11.2 with 0.5. Suites
-            whose tasks differ in dynamics get :data:`DYNAMICS_IMAGINED_FRACTION` instead.
+            whose draws near the prior are the train tasks' model), the more robust of 1 and 0.5
+            (docs/measurements.md#imagined-fraction). Suites whose tasks differ in dynamics get
+            :data:`DYNAMICS_IMAGINED_FRACTION` instead.
         binary_imagined_reward: imagined steps of a reward model earn 0/1 (its predicted reward thresholded at
-            0.5, the navigation suites' sparse reward) rather than the predicted value; measured in
-            ``diametr.imagined.ImaginedNavVectorEnv``.
+            0.5, the navigation suites' sparse reward) rather than the predicted value
+            (docs/measurements.md#binary-imagined-reward).
         latent_dim, vae_hidden: Table 3 (16; 256, 256, 256).
         init_log_sigma: initial log sigma of the reward model. Table 3 says -5; on PointNav's positions that
-            leaves the reward term flat (measured, see ``StructuredRewardVAE``), so log 0.15 is used.
+            leaves the reward term flat, so log 0.15 is used (docs/measurements.md#reward-vae-init-log-sigma).
         vae_steps, vae_batch, vae_lr: Adam steps on the dataset's rewarded meta-episodes.
         dataset_episodes: meta-episodes kept from the RL2 replay buffer (appendix L keeps 1e6 / H).
         dynamics_noise_std: the dynamics VAE's likelihood scale (``StructuredDynamicsVAE``): eq. 12 as printed
-            is ``1/sqrt 2``, under which the posterior collapses on WindNav's small winds (measured there).
+            is ``1/sqrt 2``, under which the posterior collapses on WindNav's small winds
+            (docs/measurements.md#dynamics-vae-noise-std).
         adversary_dims: ``"active"``: ``q_phi`` moves only the task model's active latent dims
             (:func:`diametr.task_models.active_dims`), the prior stays on the rest; ``"all"``: every dim.
         rs_beta: Adapt-RS's threshold on ``log q^{i-1}(z)`` (appendix I: -45).

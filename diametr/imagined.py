@@ -70,12 +70,8 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         success_threshold: an imagined step counts as a success when its learned reward is at least this.
         binary_reward: a reward model's imagined step earns ``1`` where its predicted reward is at least
             ``success_threshold`` and ``0`` elsewhere, the 0/1 form of the real rewards that appendix A.1's model
-            is built for, instead of the predicted value itself. Measured on PointNav-OOS (an epsilon = 0 member,
-            200 imagined tasks drawn from the prior, whose decoded targets lie where the train tasks do): the
-            member scores 56.1 with 0/1 rewards, as on real train tasks, and 35.6 with the predicted values
-            (``exp(-d^2 / sigma^2)`` with the learned ``sigma = 0.26`` pays 0.55 at the goal radius 0.2 and
-            reaches 1 only at the centre), so the imagined tasks were unlike every real one before any
-            adversary moved them.
+            is built for, instead of the predicted value itself, which pays little at the goal's edge and makes
+            imagined tasks unlike every real one (docs/measurements.md#binary-imagined-reward).
         seed: seeds the latent draws.
         **kwargs: as :class:`NavVectorEnv`.
 

@@ -81,10 +81,8 @@ class StructuredRewardVAE(nn.Module):
         latent_dim: dimension of ``z`` (Table 3: 16).
         hidden: hidden layers of the encoder and the decoder (Table 3: 256, 256, 256).
         mask: ``M``, shape ``(d,)`` (default all ones).
-        init_log_sigma: initial ``log sigma`` (Table 3: -5). Measured on PointNav positions (oracle trajectories,
-            64 of them, 600 Adam steps): from -5 (sigma = 0.0067, far below the 0.2 goal radius) the predicted
-            reward stays 0 and the reward term does not fall; from log 0.15 it falls from 59 to 1.0. Table 3's
-            value may belong to another state scale; pass ``init_log_sigma`` to suit yours.
+        init_log_sigma: initial ``log sigma`` (Table 3: -5, far below PointNav's 0.2 goal radius: the predicted
+            reward stays 0, docs/measurements.md#reward-vae-init-log-sigma); pass one that suits your state scale.
     """
 
     def __init__(
@@ -166,11 +164,8 @@ class StructuredDynamicsVAE(nn.Module):
         latent_dim: dimension of ``z`` (Table 3: 16).
         hidden: hidden layers of ``p_dyn`` (Table 3: 256, 256, 256); the GRU has ``hidden[0]`` units.
         noise_std: the squared error is divided by ``2 noise_std^2`` (a Gaussian likelihood); the default
-            ``1/sqrt(2)`` is eq. 12 as printed. Measured on WindNav (64 trajectories of 25 random steps): with the
-            printed weight the posterior collapses (the KL costs more than the winds' squared error, at most
-            0.05^2 a step) and ``W z`` misses the wind by about its own size; with ``noise_std = 0.01`` the loss
-            falls below what any wind-agnostic model reaches (0.005 against 0.02 after 1000 Adam steps), while the
-            wind read off ``W z`` is still off by about half its size at that budget.
+            ``1/sqrt(2)`` is eq. 12 as printed, under which the posterior collapses on WindNav's small winds
+            (docs/measurements.md#dynamics-vae-noise-std).
     """
 
     def __init__(

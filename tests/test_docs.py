@@ -33,3 +33,38 @@ def test_the_committed_leaderboard_links_only_files_it_has():
     assert [link for link in links if not (site / link).is_file()] == []
     for table in ("PointNav-OOS", "PointNav-IS", "WindNav-OOS", "overall"):
         assert f"tables/{table}.md" in (ROOT / "README.md").read_text()
+
+
+def test_every_name_the_readme_layout_points_to_exists():
+    """The Layout section's ``package.module.Name`` pointers resolve: a rename must update the map."""
+    import importlib
+
+    text = (ROOT / "README.md").read_text()
+    layout = text[text.index("## Layout") : text.index("## Benchmarks")]
+    packages = ("shiftbench", "baselines", "diametr", "leaderboard", "shiftbench_app")
+    names = [n for n in re.findall(r"`([a-z_]+(?:\.[A-Za-z_0-9]+)+)`", layout) if n.split(".")[0] in packages]
+    assert len(names) >= 15
+    for dotted in names:
+        parts = dotted.split(".")
+        for cut in range(len(parts), 0, -1):  # the longest importable module, then attributes
+            try:
+                obj = importlib.import_module(".".join(parts[:cut]))
+            except ModuleNotFoundError:
+                continue
+            for attribute in parts[cut:]:
+                assert hasattr(obj, attribute), f"README Layout: {dotted} does not exist"
+                obj = getattr(obj, attribute)
+            break
+        else:
+            raise AssertionError(f"README Layout: no module of {dotted}")
+
+
+def test_every_pointer_to_the_measurements_names_a_section():
+    """A default's docstring points to ``docs/measurements.md#name``: that section must exist (and each be used)."""
+    sections = set(re.findall(r"^## ([a-z0-9-]+)$", (ROOT / "docs" / "measurements.md").read_text(), re.M))
+    pointers = set()
+    for package in ("shiftbench", "baselines", "diametr", "leaderboard", "shiftbench_app"):
+        for path in (ROOT / package).rglob("*.py"):
+            pointers |= set(re.findall(r"docs/measurements\.md#([a-z0-9-]+)", path.read_text()))
+    assert pointers and pointers <= sections, sorted(pointers - sections)
+    assert sections <= pointers, f"sections nothing points to: {sorted(sections - pointers)}"

@@ -33,8 +33,8 @@ _TABLE: dict[tuple[str, str], SACConfig] = {
     ("*", "smoke"): _SMOKE,
     ("*", "paper"): _PAPER,
     ("*", "default"): SACConfig(),
-    # PointNav: about 1.5M env steps. Updates sample the newest 1,600 meta-episodes (50 iterations): with all
-    # 10,000 kept (312 iterations, mostly older policies') episode 2 scored below episode 1 (see the RL2 issue's note)
+    # PointNav: about 1.5M env steps; updates sample the newest 50 iterations' meta-episodes, with which the
+    # second inner episode gains on the first (docs/measurements.md#rl2-replay-window)
     ("PointNav", "default"): SACConfig(iterations=400, replay_window=1_600),
     ("WindNav", "default"): SACConfig(iterations=300),
 }

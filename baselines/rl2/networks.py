@@ -1,9 +1,9 @@
 """Recurrent actor and twin critic of off-policy RL2 (separate RNNs, as pomdp-baselines' ``rnn`` agents).
 
 Inputs are meta-episode observations ``x_t = [obs_t, prev_action, prev_reward, flag]``; the RNN state carries
-everything seen since the meta-episode began, across inner-episode boundaries. The cell is an LSTM by default:
-on CPU its forward+backward over a 121-step batch of 32 takes 10.9 ms against the GRU's 30.1 ms (measured here,
-PyTorch 2.13, one thread). ``cell=None`` is the memoryless positive control, which sees only ``x_t``.
+everything seen since the meta-episode began, across inner-episode boundaries. The cell is an LSTM by default, the
+faster of the two on CPU (docs/measurements.md#rl2-cell). ``cell=None`` is the memoryless positive control, which
+sees only ``x_t``.
 """
 
 from __future__ import annotations

@@ -2,8 +2,8 @@
 
 The native vector env runs many copies through :class:`baselines.vec_env.SB3VecEnv`; RecurrentPPO zeroes its
 LSTM state only when an env reports ``done``, which the meta-episode env does only at the meta-episode's end,
-so the memory survives inner-episode boundaries. Measured on sparse PointNav (issue 4): it tends to collapse to
-hovering near the start; it is kept, and scored, as the on-policy comparison.
+so the memory survives inner-episode boundaries. On sparse PointNav it tends to collapse to hovering near the start
+(docs/measurements.md#rl2-ppo); it is kept, and scored, as the on-policy comparison.
 """
 
 from __future__ import annotations
@@ -33,8 +33,7 @@ __all__ = ["PPOConfig", "RL2PPOAgent", "RecurrentPPOLearner"]
 class PPOConfig:
     """Hyperparameters of RecurrentPPO RL2 (per-suite defaults live in ``baselines.rl2.config``).
 
-    LSTM 64 and 2 epochs: 21k env steps/s here against 6.7-7.2k for LSTM 128 and 4 epochs (measured side by side,
-    PointNav-OOS, 256 copies, one thread); on sparse PointNav both hover near the start (issue 4's note).
+    LSTM 64 and 2 epochs: three times the throughput of LSTM 128 and 4 epochs (docs/measurements.md#rl2-ppo).
     """
 
     num_envs: int = 256

@@ -57,9 +57,8 @@ class AntNavEnv(TaskEnv):
     The plain env never truncates (``gym.make(..., meta_episode=False)`` adds ``TimeLimit(H = 200)``). It
     **terminates when the Ant flips**: the torso's up axis points below the horizon (its world z component < 0: on
     its back the Ant cannot right itself) or the state is not finite. ``info["flipped"]`` says which step that was.
-    Unlike Gymnasium's Ant it does not end when the torso leaves (0.2, 1.0) m: a jump is not a fall (measured with
-    uniform random torques over 20,000 steps: that rule ends 190 of 249 episodes early; the flip rule ends 134 of
-    173, so random exploration flips the Ant often). In a meta-episode
+    Unlike Gymnasium's Ant it does not end when the torso leaves (0.2, 1.0) m: a jump is not a fall
+    (docs/measurements.md#ant-termination). In a meta-episode
     the flip ends the *inner* episode only: the meta-episode wrapper starts the next inner episode from a fresh
     start pose, with the inner-done flag set to 1 in that observation (the agent can tell), and the reward of the
     lost steps is simply not earned. A flip in the last inner episode ends the meta-episode with ``terminated =

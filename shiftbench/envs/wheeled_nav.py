@@ -62,8 +62,7 @@ class WheeledNavEnv(TaskEnv):
     ## Episode End
 
     The plain env never terminates or truncates (``gym.make(..., meta_episode=False)`` adds
-    ``TimeLimit(H = 60)``); the robot does not flip on flat ground (measured: 20,000 uniform random actions tilt the
-    chassis by at most 25 degrees, and never lift it).
+    ``TimeLimit(H = 60)``); the robot does not flip on flat ground (docs/measurements.md#wheeled-flip).
 
     ## Arguments
 
