@@ -54,23 +54,11 @@ from diametr.member import MemberJob, train_member
 from diametr.task_fit import extract_dataset, resolve_variant, task_model_state, train_task_model
 from shiftbench.io import atomic_write, writable_dir
 
-__all__ = ["ADDED_SETTINGS", "FamilyBuild", "train_family"]
-
-#: Settings added to ``run.json`` after families had been made without them, each with the value that gives what the
-#: code did before the setting existed: a family an earlier version started resumes (and is reused) as if it had it.
-ADDED_SETTINGS: dict[tuple[str, ...], Any] = {("config", "adversary", "penalty"): 0.0}
-
+__all__ = ["FamilyBuild", "train_family"]
 
 def _settings(meta: dict[str, Any]) -> dict[str, Any]:
-    """``meta`` (a ``run.json``) as plain JSON, with each of :data:`ADDED_SETTINGS` it lacks at its earlier value."""
-    meta = json.loads(json.dumps(meta))
-    for path, value in ADDED_SETTINGS.items():
-        node = meta
-        for key in path[:-1]:
-            node = node.get(key) if isinstance(node, dict) else None
-        if isinstance(node, dict):
-            node.setdefault(path[-1], value)
-    return meta
+    """``meta`` (a ``run.json``) as it reads back from JSON (tuples as lists), for comparing settings."""
+    return json.loads(json.dumps(meta))
 
 
 def _finished_member(family_dir: pathlib.Path, epsilon: float) -> dict[str, Any] | None:

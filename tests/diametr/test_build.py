@@ -56,30 +56,23 @@ def test_resume_reuses_finished_stages_and_continues_a_member(rl2_run, family_di
     assert len(load_family(family_dir)) == 2
 
 
-def test_a_family_from_before_a_setting_existed_resumes_as_if_it_had_its_earlier_value(rl2_run, family_dir, tmp_path):
-    """``run.json`` written before ``AdversaryConfig.penalty`` existed: that code ran without a penalty (0)."""
+def test_a_family_resumes_with_the_settings_it_started_with_and_refuses_others(rl2_run, family_dir, tmp_path):
     import shutil
 
     from diametr.adversary import AdversaryConfig
 
-    old = tmp_path / "old"
-    shutil.copytree(family_dir, old)
-    meta = json.loads((old / "run.json").read_text())
-    del meta["config"]["adversary"]["penalty"]
-    (old / "run.json").write_text(json.dumps(meta))
-    stamp = (member_dir(old, 0.4) / "member.json").stat().st_mtime_ns
-    train_family("PointNav-OOS", rl2_run, old, budget="smoke", resume=True, progress=False)
-    assert (member_dir(old, 0.4) / "member.json").stat().st_mtime_ns == stamp  # resumed, nothing retrained
-    with pytest.raises(FamilyError, match="started with other settings"):
-        train_family(
-            "PointNav-OOS",
-            rl2_run,
-            old,
-            budget="smoke",
-            resume=True,
-            progress=False,
-            adversary=AdversaryConfig(iterations=1, trajectories=4, epochs=2, penalty=1.0),
-        )
+    copy = tmp_path / "copy"
+    shutil.copytree(family_dir, copy)
+    stamp = (member_dir(copy, 0.4) / "member.json").stat().st_mtime_ns
+    train_family("PointNav-OOS", rl2_run, copy, budget="smoke", resume=True, progress=False)
+    assert (member_dir(copy, 0.4) / "member.json").stat().st_mtime_ns == stamp  # resumed, nothing retrained
+    meta = json.loads((copy / "run.json").read_text())
+    del meta["config"]["adversary"]["penalty"]  # a setting missing from run.json is another setting
+    (copy / "run.json").write_text(json.dumps(meta))
+    for adversary in (None, AdversaryConfig(iterations=1, trajectories=4, epochs=2, penalty=1.0)):
+        overrides = {} if adversary is None else {"adversary": adversary}
+        with pytest.raises(FamilyError, match="started with other settings"):
+            train_family("PointNav-OOS", rl2_run, copy, budget="smoke", resume=True, progress=False, **overrides)
 
 
 def test_refusals_name_what_is_wrong(rl2_run, family_dir, tmp_path):
