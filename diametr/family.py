@@ -34,9 +34,9 @@ from shiftbench.io import FileFormatError, read_json
 
 __all__ = [
     "FAMILY",
-    "Family",
     "FamilyAgent",
     "FamilyError",
+    "PolicyFamily",
     "epsilon_index",
     "load_family",
     "member_dir",
@@ -104,8 +104,9 @@ def load_rl2_learner(rl2_run: str | os.PathLike) -> Learner:
 
 
 # ------------------------------------------------------------------------------------------------ loading
-class Family:
-    """A trained family: its metadata and one deterministic scoring agent per member, in epsilon order."""
+class PolicyFamily:
+    """A trained DiAMetR family of meta-policies: its metadata and one deterministic scoring agent per member, in
+    epsilon order (not :class:`shiftbench.suites.Family`, a family of environments)."""
 
     def __init__(self, directory: pathlib.Path, meta: dict[str, Any], agents: list[Agent]) -> None:
         self.directory, self.meta, self.agents = directory, meta, agents
@@ -153,7 +154,7 @@ def _member_config(meta: dict[str, Any]):
         raise ValueError(f"field 'rl2_config': {e}") from None
 
 
-def load_family(directory: str | os.PathLike, suite: str | None = None) -> Family:
+def load_family(directory: str | os.PathLike, suite: str | None = None) -> PolicyFamily:
     """Load a family directory; refuses one that is incomplete or belongs to another suite, naming what is wrong."""
     directory = pathlib.Path(directory)
     path = directory / FAMILY
@@ -177,7 +178,7 @@ def load_family(directory: str | os.PathLike, suite: str | None = None) -> Famil
             agents.append(policy_agent(backbone, meta["suite"], config, load_family_checkpoint(actor_path)["actor"]))
         except (RuntimeError, KeyError) as e:
             raise FamilyError(f"{actor_path} is not a readable member ({e})") from None
-    return Family(directory, meta, agents)
+    return PolicyFamily(directory, meta, agents)
 
 
 def epsilon_index(epsilons: Sequence[float], value: float) -> int:
@@ -208,7 +209,7 @@ class FamilyAgent(Agent):
     ``conservative`` it is that fixed member (:func:`diametr.selection.fixed_arm`) and does not adapt.
     """
 
-    def __init__(self, family: Family, selector: str = "thompson") -> None:
+    def __init__(self, family: PolicyFamily, selector: str = "thompson") -> None:
         if selector not in SELECTORS:
             raise FamilyError(f"selector must be one of {', '.join(SELECTORS)}, got {selector!r}")
         self.family, self.selector = family, selector
