@@ -82,14 +82,22 @@ def _positive_int(value: str) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from baselines.rl2 import BACKBONES, BUDGETS
-    from diametr import SELECTORS, TASK_MODELS
-
+    """The parser of every command; its choices come from the packages' registries (cheap to import)."""
     parser = argparse.ArgumentParser(prog="shiftbench", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     p = sub.add_parser("list", help="list every suite: ID, dims, H, k, train and test laws")
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
     p.set_defaults(func=commands.list_suites)
+    _add_train(sub)
+    _add_scoring(sub)
+    _add_reproduce(sub)
+    _add_leaderboard(sub)
+    return parser
+
+
+def _add_train(sub) -> None:
+    from baselines.rl2 import BACKBONES, BUDGETS
+    from diametr import TASK_MODELS
 
     p = sub.add_parser("train", help="train a method on a suite's train split")
     p.add_argument("method", choices=["rl2", "diametr"], help="rl2, or the DiAMetR family (from a finished RL2 run)")
@@ -130,6 +138,22 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=commands.train)
 
+
+def _add_records_out(p: argparse.ArgumentParser) -> None:
+    """``--results`` and ``--force``, the options of every command that writes result records."""
+    p.add_argument("--results", default="results", help="the results directory (default results/)")
+    p.add_argument(
+        "--force",
+        action="append",
+        default=[],
+        metavar="RECORD",
+        help="replace this existing record (its file name); repeat for several",
+    )
+
+
+def _add_scoring(sub) -> None:
+    from diametr import SELECTORS
+
     p = sub.add_parser("adapt", help="DiAMetR at test time: select a member on a split, score its held-out tasks")
     p.add_argument("family_dir", help="a family directory made by `shiftbench train diametr`")
     p.add_argument("--split", type=_split_list, required=True, help="a split, a comma-separated list, or all")
@@ -139,12 +163,11 @@ def build_parser() -> argparse.ArgumentParser:
         default="thompson",
         help="thompson: DiAMetR (Adapt); mid and conservative: a fixed member",
     )
-    p.add_argument("--results", default="results")
-    p.add_argument("--force", action="append", default=[], metavar="RECORD")
+    _add_records_out(p)
     p.set_defaults(func=commands.adapt)
 
     p = sub.add_parser("score", help="score a trained run on every shift level: one result record per split")
-    p.add_argument("run_dir", help="a run directory made by `shiftbench train`")
+    p.add_argument("run_dir", help="a run directory made by `shiftbench train rl2` (a family: `shiftbench adapt`)")
     p.add_argument("--splits", type=_split_list, default="all", help="'all' or a comma-separated list of splits")
     p.add_argument(
         "--adapt",
@@ -152,23 +175,20 @@ def build_parser() -> argparse.ArgumentParser:
         default=True,
         help="test-time adaptation before scoring (appendix G: 10 iterations x 25 meta-episodes)",
     )
-    p.add_argument("--results", default="results", help="the results directory (default results/)")
-    p.add_argument(
-        "--force",
-        action="append",
-        default=[],
-        metavar="RECORD",
-        help="replace this existing record (its file name); repeat for several",
-    )
+    _add_records_out(p)
     p.set_defaults(func=commands.score)
 
     p = sub.add_parser("reference", help="score a reference agent (scripted searcher, oracle) by the protocol")
     p.add_argument("name", choices=["scripted-searcher", "oracle"])
     p.add_argument("suite", type=_suite_name)
-    p.add_argument("--splits", type=_split_list, default="all")
-    p.add_argument("--results", default="results")
-    p.add_argument("--force", action="append", default=[], metavar="RECORD")
+    p.add_argument("--splits", type=_split_list, default="all", help="'all' or a comma-separated list of splits")
+    _add_records_out(p)
     p.set_defaults(func=commands.reference)
+
+
+def _add_reproduce(sub) -> None:
+    from baselines.rl2 import BUDGETS
+    from diametr import TASK_MODELS
 
     p = sub.add_parser(
         "reproduce", help="the main job: RL2 and DiAMetR on a suite, every split scored, tables and figures"
@@ -190,6 +210,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=commands.reproduce)
 
+
+def _add_leaderboard(sub) -> None:
     p = sub.add_parser("leaderboard", help="the results store: validate records, build the page (tables, figures)")
     board = p.add_subparsers(dest="action", required=True, metavar="ACTION")
     v = board.add_parser("validate", help="check record files against the versioned schema; exit 1 on any problem")
@@ -216,7 +238,6 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("agents", nargs="+", metavar="AGENT", help="a run directory, or oracle / scripted-searcher")
     m.add_argument("--out", required=True, help="output path without extension (writes .png and .svg)")
     m.set_defaults(func=commands.visitation)
-    return parser
 
 
 def _suite_name(value: str) -> str:

@@ -167,8 +167,12 @@ def write_records(command: str, write) -> int:
 
 
 def score(args: argparse.Namespace) -> int:
+    from diametr.family import RUN
     from leaderboard.protocol import score_run
 
+    if (pathlib.Path(args.run_dir) / RUN).is_file():
+        print(f"shiftbench score: {args.run_dir} is a DiAMetR family: score it with shiftbench adapt", file=sys.stderr)
+        return 2
     return write_records(
         "score",
         lambda: score_run(args.run_dir, args.results, splits=args.splits, adapt=args.adapt, force=args.force),

@@ -190,6 +190,8 @@ def test_a_family_trains_on_its_recurrent_ppo_run_and_scores(tmp_path, capsys):
     for epsilon in meta["epsilons"]:  # each member kept a RecurrentPPO policy, not a recurrent-SAC actor
         state = load_checkpoint(member_dir(out, epsilon) / "actor.json")["actor"]
         assert any(key.startswith("lstm_actor.") for key in state)
+    assert main(["score", str(out)]) == 2  # a family is scored by `adapt`, and the refusal says so
+    assert "is a DiAMetR family: score it with shiftbench adapt" in capsys.readouterr().err
     family = load_family(out)
     paths = score_family(out, tmp_path / "results", splits=["test-3"])
     record = read_record(paths[0])
