@@ -102,6 +102,115 @@ def _member_stage(job: MemberJob) -> float:
     return time.perf_counter() - start
 
 
+class _Timings:
+    """Every job's wall time (seconds, measured in its process), kept in ``path`` across calls."""
+
+    def __init__(self, path: pathlib.Path, progress: bool) -> None:
+        self.path, self.progress = path, progress
+        self.values: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
+
+    def record(self, stage: str, seconds: float) -> None:
+        from tqdm.auto import tqdm
+
+        if seconds > 0:  # a reused stage keeps the time it took when it ran
+            self.values[stage] = round(seconds, 1)
+        atomic_write(self.path, lambda f: f.write(json.dumps(self.values, indent=1).encode()))
+        if self.progress:
+            tqdm.write(f"[reproduce] {stage}: {self.values.get(stage, 0):.0f} s")
+
+
+class _Pipeline:
+    """The jobs of every seed in one pool: RL2, then the family's first stages, its members (each as soon as it is
+    ready), then the seed's scoring; each job is submitted when what it needs has finished."""
+
+    def __init__(self, suite, out, budget, seeds, task_model, rejection_sampling, timings, progress) -> None:
+        from tqdm.auto import tqdm
+
+        from diametr.family import variant_tag
+
+        self.suite, self.budget, self.seeds, self.timings = suite, budget, seeds, timings
+        self.task_model, self.rejection_sampling = task_model, rejection_sampling
+        self.tag = variant_tag(task_model, rejection_sampling)
+        self.runs, self.results = out / "runs", out / "results"
+        self.rl2_runs = {seed: self.runs / f"rl2-sac-{suite}-seed{seed}" for seed in seeds}
+        self.families = {seed: self.runs / f"diametr{self.tag}-{suite}-seed{seed}" for seed in seeds}
+        self.builds, self.family_args, self.left, self.futures = {}, {}, {}, {}
+        self.bar = tqdm(total=2 * len(seeds), desc=f"reproduce {suite}", unit="job", disable=not progress)
+
+    def run(self, workers: int) -> bool:
+        """Run every job in ``workers`` processes; whether Ctrl-C stopped them (trainings at their checkpoints)."""
+        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+        from baselines.checkpoint import Interrupted, StopRequest, defer_sigint
+
+        self.stop = StopRequest()  # Ctrl-C: no new job starts, trainings stop at their next checkpoint
+        context = mp.get_context("spawn")
+        with self.stop, ProcessPoolExecutor(workers, mp_context=context, initializer=defer_sigint) as self.pool:
+            for seed in self.seeds:
+                job = (self.suite, str(self.rl2_runs[seed]), seed, self.budget)
+                self._submit("rl2", seed, f"rl2_training_seed{seed}", _rl2_stage, job)
+            while self.futures:
+                done, _ = wait(self.futures, return_when=FIRST_COMPLETED)
+                for future in done:
+                    kind, seed, label = self.futures.pop(future)
+                    if self.stop.requested and isinstance(future.exception(), Interrupted):
+                        continue  # a training stopped at its checkpoint; the rerun resumes it
+                    self.timings.record(label, future.result())  # a failed job raises here, naming its error
+                    self.bar.update(1)
+                    self._finished(kind, seed)
+        self.bar.close()
+        return self.stop.requested
+
+    def _submit(self, kind: str, seed: int, label: str, func, arg) -> None:
+        if not self.stop.requested:
+            self.futures[self.pool.submit(func, arg)] = (kind, seed, label)
+
+    def _finished(self, kind: str, seed: int) -> None:
+        """Submit what a finished job of ``kind`` makes ready."""
+        from diametr.build import FamilyBuild
+        from diametr.family import FAMILY
+
+        if kind == "rl2":
+            if (self.families[seed] / FAMILY).is_file():
+                self._score(seed)
+                return
+            self.family_args[seed] = {
+                "suite": self.suite,
+                "rl2_run": str(self.rl2_runs[seed]),
+                "out": str(self.families[seed]),
+                "budget": self.budget,
+                "task_model": self.task_model,
+                "resume": (self.families[seed] / "run.json").is_file(),
+                "rejection_sampling": self.rejection_sampling,
+                # a variant copies the structured family's epsilon = 0 member: the same training
+                "reuse_from": str(self.runs / f"diametr-{self.suite}-seed{seed}") if self.tag else None,
+            }
+            self.bar.total += 1
+            label = f"diametr{self.tag}_task_model_seed{seed}"
+            self._submit("family", seed, label, _family_stage, self.family_args[seed])
+        elif kind == "family":  # its stages are on disk now: this build reuses them and hands out members
+            self.builds[seed] = FamilyBuild(**{**self.family_args[seed], "resume": True})
+            self.left[seed] = 0
+            self._members(seed, self.builds[seed].prepare())
+        elif kind == "member":
+            self.left[seed] -= 1
+            self._members(seed, self.builds[seed].ready_jobs())  # Adapt-RS: the next member, now ready
+
+    def _members(self, seed: int, jobs: list[MemberJob]) -> None:
+        """Submit ``jobs`` of seed's family; once none is left in flight, finish the family and score it."""
+        self.left[seed] += len(jobs)
+        self.bar.total += len(jobs)
+        for job in jobs:
+            self._submit("member", seed, f"diametr{self.tag}_member_seed{seed}_eps{job.epsilon:g}", _member_stage, job)
+        if self.left[seed] == 0:
+            self.builds[seed].finish()
+            self._score(seed)
+
+    def _score(self, seed: int) -> None:
+        job = (self.suite, str(self.rl2_runs[seed]), str(self.families[seed]), seed, str(self.results))
+        self._submit("score", seed, f"scoring_seed{seed}", _score_stage, job)
+
+
 def reproduce(
     suite: str,
     out: str | os.PathLike = "reproduce",
@@ -123,116 +232,39 @@ def reproduce(
         rejection_sampling: the Adapt-RS families of appendix I (``OUT/runs/diametr-rs-SUITE-seedN``), also next
             to the runs already in ``OUT``.
     """
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    from tqdm.auto import tqdm
-
-    from baselines.checkpoint import Interrupted, StopRequest, defer_sigint
-    from diametr.build import FamilyBuild
-    from diametr.family import FAMILY, load_family, variant_tag
+    from baselines.checkpoint import Interrupted
+    from baselines.rl2.train import check_run_seed
+    from diametr.family import variant_tag
     from diametr.task_fit import resolve_variant
-    from leaderboard import figures
-    from leaderboard.protocol import score_reference
-    from leaderboard.records import read_store
-    from leaderboard.site import publish
 
     s = shiftbench.suite(suite)
     resolve_variant(s.name, task_model, rejection_sampling)  # refuse a variant that does not apply before training
-    from baselines.rl2.train import check_run_seed
-
     seeds = [check_run_seed(v, "each seed") for v in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct integers, got {list(seeds)}")
     out = pathlib.Path(out)
-    runs, results = out / "runs", out / "results"
-    writable_dir(runs, "the reproduce directory's runs/")
-    writable_dir(results, "the reproduce directory's results/")
+    writable_dir(out / "runs", "the reproduce directory's runs/")
+    writable_dir(out / "results", "the reproduce directory's results/")
     tag = variant_tag(task_model, rejection_sampling)
-    timing_path = out / f"reproduce{tag}.json"
-    timings: dict[str, Any] = json.loads(timing_path.read_text()) if timing_path.exists() else {}
+    timings = _Timings(out / f"reproduce{tag}.json", progress)
     began = time.perf_counter()
-
-    def record(stage: str, seconds: float) -> None:
-        if seconds > 0:  # a reused stage keeps the time it took when it ran
-            timings[stage] = round(seconds, 1)
-        atomic_write(timing_path, lambda f: f.write(json.dumps(timings, indent=1).encode()))
-        if progress:
-            tqdm.write(f"[reproduce] {stage}: {timings.get(stage, 0):.0f} s")
-
-    rl2_runs = {seed: runs / f"rl2-sac-{s.name}-seed{seed}" for seed in seeds}
-    families = {seed: runs / f"diametr{tag}-{s.name}-seed{seed}" for seed in seeds}
-    builds: dict[int, FamilyBuild] = {}
-    family_args: dict[int, dict[str, Any]] = {}
-    left: dict[int, int] = {}
-    bar = tqdm(total=2 * len(seeds), desc=f"reproduce {s.name}", unit="job", disable=not progress)
-    context = mp.get_context("spawn")
-    stop = StopRequest()  # Ctrl-C: no new job starts, trainings stop at their next checkpoint, the rest finish
-    with stop, ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=defer_sigint) as pool:
-        futures: dict[Any, tuple[str, int, str]] = {}
-
-        def submit(kind: str, seed: int, label: str, func, arg) -> None:
-            if not stop.requested:
-                futures[pool.submit(func, arg)] = (kind, seed, label)
-
-        def family_ready(seed: int) -> None:
-            submit(
-                "score",
-                seed,
-                f"scoring_seed{seed}",
-                _score_stage,
-                (s.name, str(rl2_runs[seed]), str(families[seed]), seed, str(results)),
-            )
-
-        def submit_members(seed: int, jobs: list[MemberJob]) -> None:
-            """Submit ``jobs`` of seed's family; once none is left in flight, finish the family and score it."""
-            left[seed] += len(jobs)
-            bar.total += len(jobs)
-            for job in jobs:
-                submit("member", seed, f"diametr{tag}_member_seed{seed}_eps{job.epsilon:g}", _member_stage, job)
-            if left[seed] == 0:
-                builds[seed].finish()
-                family_ready(seed)
-
-        for seed in seeds:
-            submit("rl2", seed, f"rl2_training_seed{seed}", _rl2_stage, (s.name, str(rl2_runs[seed]), seed, budget))
-        while futures:
-            done, _ = wait(futures, return_when=FIRST_COMPLETED)
-            for future in done:
-                kind, seed, label = futures.pop(future)
-                if stop.requested and isinstance(future.exception(), Interrupted):
-                    continue  # a training stopped at its checkpoint; the rerun resumes it
-                record(label, future.result())  # a failed job raises here, naming its error
-                bar.update(1)
-                if kind == "rl2":
-                    if (families[seed] / FAMILY).is_file():
-                        family_ready(seed)
-                        continue
-                    family_args[seed] = {
-                        "suite": s.name,
-                        "rl2_run": str(rl2_runs[seed]),
-                        "out": str(families[seed]),
-                        "budget": budget,
-                        "task_model": task_model,
-                        "resume": (families[seed] / "run.json").is_file(),
-                        "rejection_sampling": rejection_sampling,
-                        # a variant copies the structured family's epsilon = 0 member: the same training
-                        "reuse_from": str(runs / f"diametr-{s.name}-seed{seed}") if tag else None,
-                    }
-                    bar.total += 1
-                    submit("family", seed, f"diametr{tag}_task_model_seed{seed}", _family_stage, family_args[seed])
-                elif kind == "family":  # its stages are on disk now: this build reuses them and hands out members
-                    builds[seed] = FamilyBuild(**{**family_args[seed], "resume": True})
-                    left[seed] = 0
-                    submit_members(seed, builds[seed].prepare())
-                elif kind == "member":
-                    left[seed] -= 1
-                    submit_members(seed, builds[seed].ready_jobs())  # Adapt-RS: the next member, now ready
-    bar.close()
-    if stop.requested:
+    pipeline = _Pipeline(s.name, out, budget, seeds, task_model, rejection_sampling, timings, progress)
+    if pipeline.run(workers):
         raise Interrupted(
             f"reproduce {s.name} stopped: finished stages, records and checkpoints are kept in {out}; "
             "run the same command again to resume"
         )
+    _score_references(s, out / "results", timings)
+    table = _publish(s, out, pipeline.families[seeds[0]], seeds[0], reps, task_model, rejection_sampling, timings)
+    timings.record("total_this_call", time.perf_counter() - began)
+    if progress:
+        print(table)
+    return {"timings": timings.values, "table": out / "table.md", "site": out / "site" / "index.html"}
+
+
+def _score_references(s, results: pathlib.Path, timings: _Timings) -> None:
+    """The references' records (the oracle; on PointNav the scripted searcher), once for every seed set."""
+    from leaderboard.protocol import score_reference
 
     start = time.perf_counter()
     references = ["oracle"] + (["scripted-searcher"] if s.family.name == "PointNav" else [])
@@ -240,24 +272,32 @@ def reproduce(
         missing = _missing(results, s.name, name, 0)
         if missing:
             score_reference(name, s.name, results, splits=missing)
-    record("scoring_references", time.perf_counter() - start)
+    timings.record("scoring_references", time.perf_counter() - start)
+
+
+def _publish(s, out, family_dir, seed, reps, task_model, rejection_sampling, timings: _Timings) -> str:
+    """Build the page from the suite's records, with the visitation maps of ``family_dir`` (navigation suites);
+    returns the suite's table (Markdown), also written to ``OUT/table.md``."""
+    from diametr.family import load_family, variant_tag
+    from leaderboard import figures
+    from leaderboard.records import read_store
+    from leaderboard.site import publish
 
     start = time.perf_counter()
+    results = out / "results"
     records = [r for r in read_store(results) if r["suite"] == s.name]
     extra = []
     if s.family.name in figures.NAV_FAMILIES:
-        family = load_family(families[seeds[0]], s.name)
+        family = load_family(family_dir, s.name)
         members = {f"eps = {e:g}": agent for e, agent in zip(family.epsilons, family.agents, strict=True)}
+        tag = variant_tag(task_model, rejection_sampling)
         for split in (s.split_names[0], s.split_names[-2]):
             stem = out / "figures" / f"{s.name}-{split}-family{tag}-visitation"
             variant = ("vanilla-VAE " if task_model == "vanilla" else "") + ("Adapt-RS " if rejection_sampling else "")
-            caption = f"{variant}family members on {split} (seed {seeds[0]})"
+            caption = f"{variant}family members on {split} (seed {seed})"
             extra.append((figures.visitation(members, s.name, split, stem)[0], caption))
     publish(records, out / "site", reps=reps, title=f"ShiftBench: {s.name}", source=str(results), extra_figures=extra)
     table = (out / "site" / "tables" / f"{s.name}.md").read_text()
     atomic_write(out / "table.md", lambda f: f.write(table.encode()))
-    record("publishing", time.perf_counter() - start)
-    record("total_this_call", time.perf_counter() - began)
-    if progress:
-        print(table)
-    return {"timings": timings, "table": out / "table.md", "site": out / "site" / "index.html"}
+    timings.record("publishing", time.perf_counter() - start)
+    return table
