@@ -22,7 +22,6 @@ directory and moved into place at the end, so a failed build leaves nothing half
 from __future__ import annotations
 
 import datetime as dt
-import html
 import json
 import os
 import pathlib
@@ -30,8 +29,6 @@ import shutil
 import tempfile
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
-
-import pandas as pd
 
 import shiftbench
 from leaderboard import figures, styles, tables
@@ -43,6 +40,7 @@ from leaderboard.aggregate import (
     aggregate_normalized,
     aggregate_overall,
 )
+from leaderboard.html import board, escape, figure, improvement, page
 from leaderboard.records import RecordError, read_store, record_key
 from shiftbench.io import writable_dir
 
@@ -51,69 +49,12 @@ __all__ = ["MARKER", "SiteError", "build", "publish"]
 MARKER = ".shiftbench-site"
 
 
-#: Characters of a method name beyond which its table cell wraps (shorter names stay on one line).
-LONG_NAME = 30
-
-
 class SiteError(ValueError):
     """A site that cannot be built as asked; the message says why."""
 
 
-_CSS = """
-*, *::before, *::after { box-sizing: border-box; }
-body { font-family: system-ui, sans-serif; margin: 2rem auto; max-width: 1800px; padding: 0 1rem; color: #222;
-  line-height: 1.4; }
-h1 { font-size: 1.6rem; }
-p, li, figcaption, h1, h2, h3 { overflow-wrap: anywhere; }
-.scroll { overflow-x: auto; max-width: 100%; margin: 0.5rem 0 1.5rem; }
-table { border-collapse: collapse; font-size: 0.9rem; }
-th, td { border: 1px solid #ccc; padding: 0.3rem 0.5rem; text-align: right; white-space: nowrap; }
-th { background: #f3f3f3; cursor: pointer; user-select: none; }
-th[aria-sort="ascending"]::after { content: " \\25B2"; }
-th[aria-sort="descending"]::after { content: " \\25BC"; }
-td.method, th.method, td.prov, th.prov { text-align: left; }
-td.method.long { white-space: normal; overflow-wrap: anywhere; min-width: 16rem; }
-td.best { font-weight: bold; background: #eef7ee; }
-tr.reference td { font-style: italic; color: #555; }
-td.prov { font-size: 0.75rem; color: #666; white-space: normal; overflow-wrap: anywhere; min-width: 14rem;
-  max-width: 24rem; }
-.swatch { display: inline-block; width: 0.8em; height: 0.8em; margin-right: 0.35em; border-radius: 2px;
-  vertical-align: baseline; }
-figure { margin: 1rem 0; }
-figure img { max-width: 100%; height: auto; border: 1px solid #ddd; }
-.note { color: #555; font-size: 0.85rem; }
-"""
-
 # Click a header to sort its table by that column (numbers by data-value, empty cells last); click again to flip.
 # The references (rows of class "reference") stay last, in their order, whatever the sort.
-_JS = """
-document.querySelectorAll("table.board").forEach(function (table) {
-  table.querySelectorAll("th").forEach(function (th, col) {
-    th.addEventListener("click", function () {
-      var descending = th.getAttribute("aria-sort") !== "descending";
-      table.querySelectorAll("th").forEach(function (h) { h.removeAttribute("aria-sort"); });
-      th.setAttribute("aria-sort", descending ? "descending" : "ascending");
-      var numeric = th.dataset.type === "num";
-      var body = table.tBodies[0];
-      var rows = Array.prototype.slice.call(body.rows);
-      var references = rows.filter(function (r) { return r.classList.contains("reference"); });
-      var competing = rows.filter(function (r) { return !r.classList.contains("reference"); });
-      competing.sort(function (a, b) {
-        var x = a.cells[col].dataset.value, y = b.cells[col].dataset.value;
-        var xEmpty = x === "" || x === undefined, yEmpty = y === "" || y === undefined;
-        if (xEmpty || yEmpty) { return xEmpty - yEmpty; }
-        var c = numeric ? parseFloat(x) - parseFloat(y) : x.localeCompare(y);
-        return descending ? -c : c;
-      });
-      competing.concat(references).forEach(function (r) { body.appendChild(r); });
-    });
-  });
-});
-"""
-
-
-def _e(value: Any) -> str:
-    return html.escape(str(value), quote=True)
 
 
 def _provenance(records: list[Mapping[str, Any]]) -> dict[tuple[str, str], str]:
@@ -131,95 +72,6 @@ def _provenance(records: list[Mapping[str, Any]]) -> dict[tuple[str, str], str]:
             f"{dates[0] if len(dates) == 1 else dates[0] + ' to ' + dates[-1]}"
         )
     return out
-
-
-def _method_cell(method: str, palette: Mapping[str, styles.Style]) -> str:
-    """A method's cell: a swatch of its figure colour, then its name."""
-    swatch = f'<span class="swatch" style="background:{palette[method].color}" aria-hidden="true"></span>'
-    cls = "method long" if len(method) > LONG_NAME else "method"
-    return f'<td class="{cls}" data-value="{_e(method)}">{swatch}{_e(method)}</td>'
-
-
-def _table(table_id: str, head: str, rows: list[str]) -> str:
-    return (
-        f'<div class="scroll"><table class="board" id="{_e(table_id)}"><thead><tr>{head}</tr></thead>'
-        f"<tbody>{''.join(rows)}</tbody></table></div>"
-    )
-
-
-def _row(method: str, cells: list[str]) -> str:
-    cls = ' class="reference"' if method in tables.REFERENCES else ""
-    return f"<tr{cls}>" + "".join(cells) + "</tr>"
-
-
-def _board(
-    frame: pd.DataFrame,
-    table_id: str,
-    digits: int,
-    provenance: Mapping[str, str],
-    summary: pd.DataFrame,
-    palette: Mapping[str, styles.Style],
-) -> str:
-    """One sortable HTML table (:func:`leaderboard.tables.cells`): rank, method, seeds, IQM per shift level, the
-    overall normalised IQM when ``summary`` has rows, provenance."""
-    t = tables.cells(frame, digits, summary)
-    values = frame.pivot(index="method", columns="split", values="iqm")
-    if tables.OVERALL_COLUMN in t.columns:
-        values[tables.OVERALL_COLUMN] = summary.set_index("method")["iqm"]
-    head = '<th data-type="num">rank</th><th class="method" data-type="text">method</th><th data-type="num">seeds</th>'
-    head += "".join(f'<th data-type="num">{_e(c)}</th>' for c in t.columns)
-    head += '<th class="prov" data-type="text">provenance</th>'
-    rows = []
-    for method in t.text.index:
-        rank = t.rank.get(method, "")
-        cells = [f'<td data-value="{rank}">{rank}</td>', _method_cell(method, palette)]
-        seeds = t.seeds[method]
-        cells.append(f'<td data-value="{_e(seeds.split("/")[-1])}">{_e(seeds)}</td>')
-        for column in t.columns:
-            value = values.loc[method, column] if method in values.index and column in values.columns else None
-            data = "" if value is None or pd.isna(value) else f"{value:.6g}"
-            mark = ' class="best"' if t.best.loc[method, column] else ""
-            cells.append(f'<td{mark} data-value="{data}">{_e(t.text.loc[method, column])}</td>')
-        prov = provenance.get(method, "")
-        cells.append(f'<td class="prov" data-value="{_e(prov)}">{_e(prov)}</td>')
-        rows.append(_row(method, cells))
-    return _table(table_id, head, rows)
-
-
-def _improvement(frame: pd.DataFrame, table_id: str, palette: Mapping[str, styles.Style]) -> str:
-    """A sortable table of P(method > baseline) per shift level, ``p [low, high]``; references last."""
-    rows = frame.dropna(subset=["p_improve"])
-    if rows.empty:
-        return ""
-    text = rows.assign(
-        cell=[tables.estimate_text(r.p_improve, r.p_improve_low, r.p_improve_high, 2) for r in rows.itertuples()]
-    )
-    splits = frame.sort_values("split_index")["split"].drop_duplicates().tolist()
-    head = '<th class="method" data-type="text">method</th>' + "".join(
-        f'<th data-type="num">{_e(s)}</th>' for s in splits
-    )
-    body = []
-    groups = dict(list(text.groupby("method")))
-    for method in styles.order(groups):
-        by = groups[method].set_index("split")
-        cells = [_method_cell(method, palette)]
-        for split in splits:
-            if split in by.index:
-                cells.append(f'<td data-value="{by.loc[split, "p_improve"]:.6g}">{_e(by.loc[split, "cell"])}</td>')
-            else:
-                cells.append('<td data-value=""></td>')
-        body.append(_row(method, cells))
-    return _table(table_id, head, body)
-
-
-def _figure(path: pathlib.Path, root: pathlib.Path, caption: str) -> str:
-    rel = path.relative_to(root).as_posix()
-    svg = path.with_suffix(".svg")
-    link = f' (<a href="{_e(svg.relative_to(root).as_posix())}">SVG</a>)' if svg.exists() else ""
-    return (
-        f'<figure><a href="{_e(rel)}"><img src="{_e(rel)}" alt="{_e(caption)}"></a>'
-        f"<figcaption>{_e(caption)}{link}</figcaption></figure>"
-    )
 
 
 def _saved(fig: Any, root: pathlib.Path, stem: str, caption: str) -> tuple[pathlib.Path, str]:
@@ -243,6 +95,7 @@ def _render(
     extra_figures: Iterable[tuple[str | os.PathLike, str]],
     refused: Sequence[str],
 ) -> dict[str, Any]:
+    """Write the page's numbers (CSV), tables, figures and ``index.html`` into ``root``; returns the build's info."""
     methods = {r["method"] for r in records}
     if baseline is None:
         baseline = BASELINE
@@ -256,95 +109,20 @@ def _render(
     summary.map(tables.csv_cell).to_csv(root / "normalized.csv", index=False, lineterminator="\n")
     gains.map(tables.csv_cell).to_csv(root / "improvement.csv", index=False, lineterminator="\n")
     palette = styles.palette(methods)
-    prov = _provenance(records)
     scope = {name: rows for name, rows in summary.groupby("scope")}
-    empty = summary.iloc[:0]
-    sections = []
-    summary_figures = []
-    if not summary.empty:
-        caption = "oracle-normalised IQM per suite and overall, 95% run-bootstrap intervals (rliable)"
-        summary_figures.append(_saved(figures.interval_estimates(summary, palette), root, "normalized-iqm", caption))
-        fig = figures.performance_profiles(records, reps, seed, palette)
-        caption = "performance profiles: fraction of runs x held-out tasks above an oracle-normalised score (rliable)"
-        summary_figures.append(_saved(fig, root, "performance-profiles", caption))
-    if not gains.empty:
-        caption = f"probability of improvement over {baseline}, pooled over the splits (rliable)"
-        summary_figures.append(_saved(figures.improvement(gains, baseline, palette), root, "improvement", caption))
-    if summary_figures:
-        sections.append(
-            '<section id="summary"><h2>Summary</h2><p class="note">rliable\'s plots on these records; every '
-            "interval is a 95% percentile bootstrap that resamples whole runs (seeds). Normalised: a score divided "
-            "by the oracle's mean on the same suite and split, pooled over the splits with an oracle record; a "
-            "method enters a panel when it has every one of them. Numbers: "
-            '<a href="normalized.csv">normalized.csv</a>, <a href="improvement.csv">improvement.csv</a>.</p>'
-            + "".join(_figure(p, root, c) for p, c in summary_figures)
-            + "</section>"
-        )
-    if not overall.empty:
-        across = scope.get(OVERALL, empty)
-        title_o, pooled = "Overall (oracle-normalised)", "every suite's splits"
-        _write(root / "tables" / "overall.md", tables.table_markdown(overall, title_o, 2, across, pooled))
-        _write(root / "tables" / "overall.csv", tables.table_csv(overall, 2, across))
-        suites_of = {
-            m: "suites " + s.replace(",", ", ") for m, s in overall.groupby("method")["suites"].first().items()
-        }
-        sections.append(
-            '<section id="overall"><h2>Overall</h2><p class="note">Per shift level: scores divided by the '
-            "oracle's mean on the same suite and split (1 = the ceiling), suites side by side; only methods scored "
-            f"on every suite with an oracle record. {_e(tables.notes(pooled if not across.empty else None))} "
-            'Click a header to sort. Tables: <a href="tables/overall.md">Markdown</a>, '
-            '<a href="tables/overall.csv">CSV</a>.</p>'
-            + _board(overall, "table-overall", 2, suites_of, across, palette)
-            + "</section>"
-        )
+    scope_of = lambda name: scope.get(name, summary.iloc[:0])  # noqa: E731 (the normalised rows of a scope)
+    prov = _provenance(records)
+    sections = [
+        _summary_section(records, summary, gains, baseline, palette, root, reps, seed),
+        _overall_section(overall, scope_of(OVERALL), palette, root),
+    ]
     for suite, rows in frame.groupby("suite"):
-        title_s = tables.suite_title(suite)
-        mine = scope.get(suite, empty)
-        _write(root / "tables" / f"{suite}.md", tables.table_markdown(rows, title_s, 1, mine, "the suite's splits"))
-        _write(root / "tables" / f"{suite}.csv", tables.table_csv(rows, 1, mine))
-        headline, variants = styles.split_methods(rows["method"])
-        shift = "under task-distribution shift"
-        fig = figures.score_vs_shift(rows, suite, headline, f"{suite}: the main comparison {shift}", palette)
-        figs = [_saved(fig, root, f"{suite}-score", "IQM score vs shift")]
-        if variants:
-            fig = figures.score_vs_shift(rows, suite, variants, f"{suite}: variants and ablations {shift}", palette)
-            figs.append(_saved(fig, root, f"{suite}-variants", "IQM score vs shift, variants and ablations"))
-        mine_records = [r for r in records if r["suite"] == suite]
-        if any(r["adaptation"] is not None for r in mine_records):
-            fig = figures.adaptation_curves(mine_records, suite, reps, seed, palette)
-            figs.append(_saved(fig, root, f"{suite}-adaptation", "adaptation"))
-        if any(r["selection"] is not None for r in mine_records):
-            fig = figures.chosen_epsilon(mine_records, suite, palette)
-            figs.append(_saved(fig, root, f"{suite}-epsilon", "epsilon chosen per shift level"))
-        f = shiftbench.suite(suite).family
-        note = tables.notes("the suite's splits" if not mine.empty else None)
+        suite_prov = {m: p for (s, m), p in prov.items() if s == suite}
+        suite_records = [r for r in records if r["suite"] == suite]
         sections.append(
-            f'<section id="suite-{_e(suite)}"><h2>{_e(suite)}</h2>'
-            f'<p class="note">{_e(f.name)}: k = {f.k} inner episodes of H = {f.horizon} steps per meta-episode; '
-            f"scores: eq. 14 per meta-episode. {_e(note)} References in italics. Click a header to sort. "
-            f'Tables: <a href="tables/{_e(suite)}.md">Markdown</a>, <a href="tables/{_e(suite)}.csv">CSV</a>.</p>'
-            + _board(rows, f"table-{suite}", 1, {m: p for (s, m), p in prov.items() if s == suite}, mine, palette)
-            + (
-                f"<h3>Probability of improvement over {_e(baseline)}</h3>"
-                + _improvement(rows, f"improve-{suite}", palette)
-                if rows["p_improve"].notna().any()
-                else ""
-            )
-            + "".join(_figure(p, root, f"{suite}: {c}") for p, c in figs)
-            + "</section>"
+            _suite_section(suite, rows, suite_records, scope_of(suite), suite_prov, baseline, palette, root, reps, seed)
         )
-    extras = []
-    for i, (path, caption) in enumerate(extra_figures):
-        path = pathlib.Path(path)
-        if not path.is_file():
-            raise SiteError(f"extra figure {path} does not exist")
-        target = root / "figures" / f"extra-{i}-{path.name}"
-        shutil.copyfile(path, target)
-        if path.with_suffix(".svg").is_file() and path.suffix != ".svg":
-            shutil.copyfile(path.with_suffix(".svg"), target.with_suffix(".svg"))
-        extras.append(_figure(target, root, caption))
-    if extras:
-        sections.append('<section id="more"><h2>More figures</h2>' + "".join(extras) + "</section>")
+    sections.append(_extra_section(extra_figures, root))
     built = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     info = {
         "built": built,
@@ -356,26 +134,107 @@ def _render(
         "baseline": baseline,
         "source": source,
     }
-    page = (
-        f'<!DOCTYPE html><html lang="en"><head><meta charset="utf-8">'
-        f'<meta name="viewport" content="width=device-width, initial-scale=1"><title>{_e(title)}</title>'
-        f"<style>{_CSS}</style></head><body><h1>{_e(title)}</h1>"
-        f'<p class="note">Built {_e(built)} by shiftbench {_e(shiftbench.__version__)} from {len(records)} '
-        f"records of {_e(source)}. Intervals: percentile bootstrap over seeds (whole runs resampled), "
-        f'{reps} replications, seed {seed}. Every table as numbers: <a href="aggregates.csv">aggregates.csv</a>.</p>'
-        + (
-            f'<section id="refused"><h2>Record files left out ({len(refused)})</h2><ul class="note">'
-            + "".join(f"<li>{_e(line)}</li>" for line in refused)
-            + "</ul></section>"
-            if refused
-            else ""
-        )
-        + "".join(sections)
-        + f"<script>{_JS}</script></body></html>\n"
-    )
-    _write(root / "index.html", page)
+    _write(root / "index.html", page(title, info, "".join(sections)))
     _write(root / MARKER, json.dumps(info, indent=1) + "\n")
     return info
+
+
+def _summary_section(records, summary, gains, baseline, palette, root, reps, seed) -> str:
+    """rliable's interval estimates, performance profiles and probability of improvement ('' without data)."""
+    summary_figures = []
+    if not summary.empty:
+        caption = "oracle-normalised IQM per suite and overall, 95% run-bootstrap intervals (rliable)"
+        summary_figures.append(_saved(figures.interval_estimates(summary, palette), root, "normalized-iqm", caption))
+        fig = figures.performance_profiles(records, reps, seed, palette)
+        caption = "performance profiles: fraction of runs x held-out tasks above an oracle-normalised score (rliable)"
+        summary_figures.append(_saved(fig, root, "performance-profiles", caption))
+    if not gains.empty:
+        caption = f"probability of improvement over {baseline}, pooled over the splits (rliable)"
+        summary_figures.append(_saved(figures.improvement(gains, baseline, palette), root, "improvement", caption))
+    if not summary_figures:
+        return ""
+    return (
+        '<section id="summary"><h2>Summary</h2><p class="note">rliable\'s plots on these records; every '
+        "interval is a 95% percentile bootstrap that resamples whole runs (seeds). Normalised: a score divided "
+        "by the oracle's mean on the same suite and split, pooled over the splits with an oracle record; a "
+        "method enters a panel when it has every one of them. Numbers: "
+        '<a href="normalized.csv">normalized.csv</a>, <a href="improvement.csv">improvement.csv</a>.</p>'
+        + "".join(figure(p, root, c) for p, c in summary_figures)
+        + "</section>"
+    )
+
+
+def _overall_section(overall, across, palette, root) -> str:
+    """The overall table, suites side by side ('' when no method has every suite)."""
+    if overall.empty:
+        return ""
+    title, pooled = "Overall (oracle-normalised)", "every suite's splits"
+    _write(root / "tables" / "overall.md", tables.table_markdown(overall, title, 2, across, pooled))
+    _write(root / "tables" / "overall.csv", tables.table_csv(overall, 2, across))
+    suites_of = {m: "suites " + s.replace(",", ", ") for m, s in overall.groupby("method")["suites"].first().items()}
+    return (
+        '<section id="overall"><h2>Overall</h2><p class="note">Per shift level: scores divided by the '
+        "oracle's mean on the same suite and split (1 = the ceiling), suites side by side; only methods scored "
+        f"on every suite with an oracle record. {escape(tables.notes(pooled if not across.empty else None))} "
+        'Click a header to sort. Tables: <a href="tables/overall.md">Markdown</a>, '
+        '<a href="tables/overall.csv">CSV</a>.</p>'
+        + board(overall, "table-overall", 2, suites_of, across, palette)
+        + "</section>"
+    )
+
+
+def _suite_section(suite, rows, records, mine, prov, baseline, palette, root, reps, seed) -> str:
+    """One suite's table, probability of improvement and figures (score vs shift, adaptation, epsilon chosen)."""
+    _write(
+        root / "tables" / f"{suite}.md",
+        tables.table_markdown(rows, tables.suite_title(suite), 1, mine, "the suite's splits"),
+    )
+    _write(root / "tables" / f"{suite}.csv", tables.table_csv(rows, 1, mine))
+    headline, variants = styles.split_methods(rows["method"])
+    shift = "under task-distribution shift"
+    fig = figures.score_vs_shift(rows, suite, headline, f"{suite}: the main comparison {shift}", palette)
+    figs = [_saved(fig, root, f"{suite}-score", "IQM score vs shift")]
+    if variants:
+        fig = figures.score_vs_shift(rows, suite, variants, f"{suite}: variants and ablations {shift}", palette)
+        figs.append(_saved(fig, root, f"{suite}-variants", "IQM score vs shift, variants and ablations"))
+    if any(r["adaptation"] is not None for r in records):
+        fig = figures.adaptation_curves(records, suite, reps, seed, palette)
+        figs.append(_saved(fig, root, f"{suite}-adaptation", "adaptation"))
+    if any(r["selection"] is not None for r in records):
+        fig = figures.chosen_epsilon(records, suite, palette)
+        figs.append(_saved(fig, root, f"{suite}-epsilon", "epsilon chosen per shift level"))
+    f = shiftbench.suite(suite).family
+    note = tables.notes("the suite's splits" if not mine.empty else None)
+    gains = (
+        f"<h3>Probability of improvement over {escape(baseline)}</h3>" + improvement(rows, f"improve-{suite}", palette)
+        if rows["p_improve"].notna().any()
+        else ""
+    )
+    return (
+        f'<section id="suite-{escape(suite)}"><h2>{escape(suite)}</h2>'
+        f'<p class="note">{escape(f.name)}: k = {f.k} inner episodes of H = {f.horizon} steps per meta-episode; '
+        f"scores: eq. 14 per meta-episode. {escape(note)} References in italics. Click a header to sort. "
+        f'Tables: <a href="tables/{escape(suite)}.md">Markdown</a>, <a href="tables/{escape(suite)}.csv">CSV</a>.</p>'
+        + board(rows, f"table-{suite}", 1, prov, mine, palette)
+        + gains
+        + "".join(figure(p, root, f"{suite}: {c}") for p, c in figs)
+        + "</section>"
+    )
+
+
+def _extra_section(extra_figures, root) -> str:
+    """The caller's further figures, copied into the site (with an SVG beside a PNG); '' when none."""
+    extras = []
+    for i, (path, caption) in enumerate(extra_figures):
+        path = pathlib.Path(path)
+        if not path.is_file():
+            raise SiteError(f"extra figure {path} does not exist")
+        target = root / "figures" / f"extra-{i}-{path.name}"
+        shutil.copyfile(path, target)
+        if path.with_suffix(".svg").is_file() and path.suffix != ".svg":
+            shutil.copyfile(path.with_suffix(".svg"), target.with_suffix(".svg"))
+        extras.append(figure(target, root, caption))
+    return '<section id="more"><h2>More figures</h2>' + "".join(extras) + "</section>" if extras else ""
 
 
 def _remove_stale_builds(out: pathlib.Path) -> None:
