@@ -257,6 +257,23 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
     if not _is(version, _INT) or version not in READABLE_VERSIONS:
         known = ", ".join(map(str, READABLE_VERSIONS))
         raise fail("schema_version", f"must be one of {known} (the versions this reader knows), got {version!r}")
+    _check_fields(record, version, fail)
+    suite = _check_suite(record, fail)
+    bounds = _check_scores(record, suite, fail)
+    _check_summary(record, fail)
+    _check_adaptation(record["adaptation"], bounds, fail)
+    upgraded = {"selection": None} if version == 1 else {}
+    if version < 3:
+        upgraded.update(dict.fromkeys(_ADDED_IN_3))
+    if upgraded:
+        record = {**record, "schema_version": SCHEMA_VERSION, **upgraded}
+    if record["selection"] is not None:
+        _validate_selection(record["selection"], fail, bounds)
+    return record
+
+
+def _check_fields(record: dict[str, Any], version: int, fail) -> None:
+    """Every field of schema ``version`` present, no other, and the plain ones of their types."""
     fields = _FIELDS_OF[version]
     missing = [f for f in fields if f not in record]
     if missing:
@@ -284,6 +301,10 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
         dt.datetime.fromisoformat(record["created"])
     except ValueError:
         raise fail("created", f"must be {FIELDS['created']}, got {record['created']!r}") from None
+
+
+def _check_suite(record: dict[str, Any], fail):
+    """The record's suite (by its canonical name), with its split and a method name a file can carry."""
     try:
         suite = shiftbench.suite(record["suite"])
     except ValueError as e:
@@ -298,7 +319,12 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
         record_name(suite.name, record["split"], record["method"], record["seed"])
     except RecordError as e:
         raise fail("method", str(e)) from None
+    return suite
 
+
+def _check_scores(record: dict[str, Any], suite, fail) -> tuple[float, float]:
+    """One score, success and row of ``k`` inner returns per held-out task, all within the suite's score bounds
+    (returned)."""
     scores, successes, inner = record["scores"], record["successes"], record["inner_returns"]
     if not _numbers(scores) or not scores:
         raise fail("scores", f"must be {FIELDS['scores']}, and not empty")
@@ -327,34 +353,34 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
                 field,
                 f"must lie in [{low:g}, {high:g}] on {suite.name} (H x the step reward's bounds), got {outside[0]!r}",
             )
+    return low, high
 
+
+def _check_summary(record: dict[str, Any], fail) -> None:
+    """The stored summary equals the one recomputed from the raw scores."""
     summary = record["summary"]
-    expected = {"score_mean": float(np.mean(scores)), "success_rate": float(np.mean(successes))}
+    expected = {"score_mean": float(np.mean(record["scores"])), "success_rate": float(np.mean(record["successes"]))}
     if not isinstance(summary, dict) or set(summary) != set(expected):
         raise fail("summary", f"must be {FIELDS['summary']}")
     for key, value in expected.items():
         if not _is(summary[key], _NUM) or not math.isclose(summary[key], value, rel_tol=1e-9, abs_tol=1e-9):
             raise fail("summary", f"{key} = {summary[key]!r} disagrees with the raw scores ({value!r})")
 
-    adaptation = record["adaptation"]
-    if adaptation is not None:
-        keys = {"iterations", "meta_episodes_per_iteration", "curve"}
-        if not isinstance(adaptation, dict) or set(adaptation) != keys:
-            raise fail("adaptation", f"must be {FIELDS['adaptation']}")
-        counts = adaptation["iterations"], adaptation["meta_episodes_per_iteration"]
-        if not all(_is(n, _INT) and n >= 1 for n in counts):
-            raise fail("adaptation", f"iterations and meta_episodes_per_iteration must be integers >= 1, got {counts}")
-        curve = adaptation["curve"]
-        if not _numbers(curve) or len(curve) != adaptation["iterations"] or not all(low <= v <= high for v in curve):
-            raise fail("adaptation", f"curve must hold one number in [{low:g}, {high:g}] per iteration")
-    upgraded = {"selection": None} if version == 1 else {}
-    if version < 3:
-        upgraded.update(dict.fromkeys(_ADDED_IN_3))
-    if upgraded:
-        record = {**record, "schema_version": SCHEMA_VERSION, **upgraded}
-    if record["selection"] is not None:
-        _validate_selection(record["selection"], fail, (low, high))
-    return record
+
+def _check_adaptation(adaptation: Any, bounds: tuple[float, float], fail) -> None:
+    """None, or the counts (integers >= 1) and one curve point per iteration within ``bounds``."""
+    if adaptation is None:
+        return
+    low, high = bounds
+    keys = {"iterations", "meta_episodes_per_iteration", "curve"}
+    if not isinstance(adaptation, dict) or set(adaptation) != keys:
+        raise fail("adaptation", f"must be {FIELDS['adaptation']}")
+    counts = adaptation["iterations"], adaptation["meta_episodes_per_iteration"]
+    if not all(_is(n, _INT) and n >= 1 for n in counts):
+        raise fail("adaptation", f"iterations and meta_episodes_per_iteration must be integers >= 1, got {counts}")
+    curve = adaptation["curve"]
+    if not _numbers(curve) or len(curve) != adaptation["iterations"] or not all(low <= v <= high for v in curve):
+        raise fail("adaptation", f"curve must hold one number in [{low:g}, {high:g}] per iteration")
 
 
 def _validate_selection(selection: Any, fail, bounds: tuple[float, float]) -> None:
