@@ -187,6 +187,26 @@ def interval(
     return point, np.asarray(bounds, dtype=np.float64).reshape(2, -1)
 
 
+def _against(scores, base, reps, seed, key, confidence) -> dict[str, float]:
+    """P(improvement) of ``scores`` over ``base`` and the ratio of their means, with their run-bootstrap intervals
+    (``key`` seeds them); nothing when the two score different numbers of tasks."""
+    if base.shape[1] != scores.shape[1]:
+        return {}
+
+    def statistics(x, y):
+        return np.array([probability_of_improvement(x, y), ratio_of_means(x, y)])
+
+    point, b = interval([scores, base], statistics, reps, seed, *key, confidence=confidence)
+    return {
+        "p_improve": point[0],
+        "p_improve_low": b[0, 0],
+        "p_improve_high": b[1, 0],
+        "ratio": point[1],
+        "ratio_low": b[0, 1],
+        "ratio_high": b[1, 1],
+    }
+
+
 def aggregate(
     records: Iterable[Mapping[str, Any]],
     reps: int = 2000,
@@ -232,21 +252,7 @@ def aggregate(
         }
         base = groups.get((suite, split, baseline))
         if base is not None and method != baseline:
-            y = score_matrix(base)
-            if y.shape[1] == scores.shape[1]:
-                point, b = interval(
-                    [scores, y],
-                    lambda x, y: np.array([probability_of_improvement(x, y), ratio_of_means(x, y)]),
-                    reps,
-                    seed,
-                    suite,
-                    split,
-                    method,
-                    baseline,
-                    confidence=confidence,
-                )
-                row.update(p_improve=point[0], p_improve_low=b[0, 0], p_improve_high=b[1, 0])
-                row.update(ratio=point[1], ratio_low=b[0, 1], ratio_high=b[1, 1])
+            row.update(_against(scores, score_matrix(base), reps, seed, (suite, split, method, baseline), confidence))
         rows.append(row)
     frame = pd.DataFrame(rows)
     if frame.empty:
