@@ -226,3 +226,36 @@ def test_each_package_imports_only_the_packages_below_it(tmp_path):
 @pytest.mark.parametrize("path", MODULES, ids=[str(path.relative_to(ROOT)) for path in MODULES])
 def test_no_module_of_the_packages_is_longer_than_max_lines(path):
     assert len(path.read_text().splitlines()) <= MAX_LINES
+
+
+#: Test files that span modules, with what they test.
+CROSS_CUTTING = {
+    "tests/test_docs.py": "the README's examples and pointers",
+    "tests/test_layout.py": "this layout",
+    "tests/test_packaging.py": "the installed distribution",
+    "tests/shiftbench/test_fuzz.py": "every env's arguments, fuzzed",
+    "tests/shiftbench/test_mujoco_envs.py": "the MuJoCo families of shiftbench.envs together",
+    "tests/leaderboard/test_site_browser.py": "the page of leaderboard.site in a browser",
+}
+
+
+def unmirrored_tests(root: pathlib.Path = ROOT) -> list[str]:
+    """Test files ``tests/<package>/.../test_<name>.py`` with no module or subpackage ``<package>/.../<name>``."""
+    found = []
+    for path in sorted((root / "tests").rglob("test_*.py")):
+        rel = path.relative_to(root / "tests")
+        name = rel.with_name(rel.name.removeprefix("test_")).with_suffix("")
+        if (root / f"{name}.py").is_file() or (root / name).is_dir() or str(path.relative_to(root)) in CROSS_CUTTING:
+            continue
+        found.append(str(path.relative_to(root)))
+    return found
+
+
+def test_tests_mirror_the_modules(tmp_path):
+    assert unmirrored_tests() == []
+    (tmp_path / "tests" / "diametr").mkdir(parents=True)
+    (tmp_path / "diametr").mkdir()
+    (tmp_path / "diametr" / "member.py").write_text("")
+    for name in ("test_member.py", "test_misc.py"):
+        (tmp_path / "tests" / "diametr" / name).write_text("")
+    assert unmirrored_tests(tmp_path) == ["tests/diametr/test_misc.py"]

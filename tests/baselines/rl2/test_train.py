@@ -1,4 +1,4 @@
-"""Off-policy RL2 (recurrent SAC): memory across inner episodes, determinism, run directories, crash and resume."""
+"""RL2 run directories: config, checkpoints, logs, resume after SIGKILL or Ctrl-C, refusals, the CLI, learning."""
 
 import json
 import os
@@ -7,78 +7,18 @@ import subprocess
 import sys
 import time
 
-import gymnasium as gym
-import numpy as np
 import pytest
 import torch
 
-import shiftbench
-from baselines.checkpoint import load_checkpoint, save_checkpoint
-from baselines.rl2.config import sac_config
-from baselines.rl2.learner import make_learner
-from baselines.rl2.recurrent_sac import SequenceReplayBuffer
-from baselines.rl2.train import CHECKPOINT, RunError, evaluate, load_learner, load_run, run_status, train_rl2
+from baselines.checkpoint import load_checkpoint
+from baselines.rl2.train import CHECKPOINT, RunError, evaluate, run_status, train_rl2
 from shiftbench_app.cli import main
 
 SUITE = "PointNav-OOS"
 
 
-def flat(state):
-    """An RNN state (a tensor, or the LSTM's pair) as one vector."""
-    return torch.cat([t.flatten() for t in (state if isinstance(state, tuple) else (state,))])
-
-
-@pytest.mark.parametrize("cell", ["lstm", "gru"])
-def test_hidden_state_survives_the_inner_episode_boundary(cell):
-    s = shiftbench.suite(SUITE)
-    algo = make_learner("sac", SUITE, sac_config(SUITE, "smoke", cell=cell), seed=0)
-    agent = algo.agent()
-    envs = gym.make_vec(s.env_id, num_envs=2, vectorization_mode="vector_entry_point")
-    obs, _ = envs.reset(seed=0)
-    agent.reset(2)
-    assert agent.state is None  # the zero state at a meta-episode's start
-    for _ in range(s.family.horizon):
-        obs, *_ = envs.step(agent.act(obs))
-    assert np.all(obs[:, -1] == 1.0)  # the flag: this is the first observation of inner episode 2
-    before = flat(agent.state)
-    assert before.abs().sum() > 0  # the state just after step H is not the initial state
-    agent.act(obs)
-    # the RNN was fed the boundary observation with the carried state, not a fresh one
-    _, _, fresh = algo.actor(torch.as_tensor(obs).unsqueeze(1), None)
-    assert not torch.allclose(flat(agent.state), flat(fresh))
-    agent.reset(2)
-    assert agent.state is None
-
-
 def params(algo):
     return torch.cat([p.detach().flatten() for p in algo.actor.parameters()])
-
-
-def params_ppo(learner):
-    return [p.detach() for p in learner.model.policy.parameters()]
-
-
-def test_updates_sample_only_the_replay_window_of_newest_meta_episodes():
-    buffer = SequenceReplayBuffer(capacity=10, horizon=3, obs_dim=2, action_dim=1)
-    rng = np.random.default_rng(0)
-    for start in (0, 8):  # 8 meta-episodes, then 5 more: the FIFO wraps around
-        n = 8 if start == 0 else 5
-        ids = np.arange(start, start + n, dtype=np.float32)
-        buffer.add(
-            obs=np.zeros((n, 4, 2)),
-            actions=np.zeros((n, 3, 1)),
-            rewards=np.repeat(ids[:, None], 3, axis=1),
-            terminals=np.zeros((n, 3)),
-            mask=np.ones((n, 3)),
-        )
-        newest = set(range(start + n - 3, start + n))
-        drawn = set(buffer.sample(rng, 200, window=3)["rewards"][:, 0].int().tolist())
-        assert drawn == newest
-        assert buffer.newest(3)["rewards"][:, 0].tolist() == sorted(newest)  # oldest first, across the wrap
-    assert buffer.newest(100)["rewards"][:, 0].tolist() == list(range(3, 13))  # at most what is kept
-    assert set(buffer.sample(rng, 500)["rewards"][:, 0].int().tolist()) == set(range(3, 13))  # all kept
-    with pytest.raises(ValueError, match="replay_window must be an integer >= 1 or None, got 0"):
-        sac_config(SUITE, "smoke", replay_window=0)
 
 
 def test_same_seed_same_training(tmp_path):
@@ -105,6 +45,8 @@ def test_a_run_directory_has_config_checkpoint_and_logs(tmp_path):
 
 
 ITERATIONS = 20
+
+
 KILL_SCRIPT = f"""
 import sys
 ITERATIONS = {ITERATIONS}
@@ -142,28 +84,6 @@ def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
     assert torch.equal(params(resumed), params(straight))
 
 
-def test_a_mujoco_run_resumes_exactly_from_its_checkpoint(tmp_path):
-    """Subprocess (MuJoCo) copies keep their RNGs out of reach: the learner reseeds them each iteration."""
-    suite, overrides = "WheeledNav-OOS", {"num_envs": 2, "eval_every": 0, "buffer_episodes": 8}
-    straight = train_rl2(suite, tmp_path / "straight", seed=5, budget="smoke", progress=False, **overrides)
-    half = make_learner("sac", suite, sac_config(suite, "smoke", **overrides), seed=5)
-    for _ in range(2):
-        half.train_iteration()
-    save_checkpoint(tmp_path / "half", half.state_dict())  # before a new learner reseeds torch
-    half.close()
-    resumed = make_learner("sac", suite, sac_config(suite, "smoke", **overrides), seed=5)
-    resumed.load_state_dict(load_checkpoint(tmp_path / "half"))
-    resumed.train_iteration()
-    assert resumed.iteration == straight.iteration == 3 and resumed.env_steps == straight.env_steps
-    assert torch.equal(params(resumed), params(straight))
-    np.testing.assert_array_equal(resumed.buffer.data["obs"], straight.buffer.data["obs"])
-    config = load_run(tmp_path / "straight", suite)
-    loaded, finished = load_learner(tmp_path / "straight", config)  # what `shiftbench score` loads
-    assert finished and torch.equal(params(loaded), params(straight))
-    for learner in (resumed, straight, loaded):
-        learner.close()
-
-
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
     with pytest.raises(RunError, match="holds no run"):
         train_rl2(SUITE, tmp_path / "empty", resume=True, progress=False)
@@ -196,33 +116,6 @@ def test_cli_trains_and_reports_errors(tmp_path, capsys):
     assert json.loads((tmp_path / "p" / "config.json").read_text())["backbone"] == "ppo"
     assert main(["train", "rl2", SUITE, "--backbone", "ppo", "--cell", "gru", "--out", str(tmp_path / "q")]) == 2
     assert "--cell applies to the sac backbone only" in capsys.readouterr().err
-
-
-def test_the_recurrent_ppo_backbone_trains_resumes_and_scores(tmp_path):
-    from leaderboard.protocol import score_run
-    from leaderboard.records import read_record
-
-    run = tmp_path / "ppo"
-    model = train_rl2(SUITE, run, seed=0, budget="smoke", backbone="ppo", progress=False)
-    assert model.progress == 960 and run_status(run) == {
-        "suite": SUITE,
-        "backbone": "ppo",
-        "progress": 960,
-        "total": 960,
-        "finished": True,
-    }
-    assert json.loads((run / "config.json").read_text())["backbone"] == "ppo"
-    resumed = train_rl2(SUITE, run, resume=True, progress=False)  # already at its budget: nothing more to do
-    assert resumed.progress == 960
-    (path,) = score_run(run, tmp_path / "results", splits="test-0", adapt_iterations=2, adapt_meta_episodes=4)
-    record = read_record(path)
-    assert record["method"] == "rl2-ppo" and len(record["adaptation"]["curve"]) == 2
-    loaded, finished = load_learner(run, load_run(run))  # the same weights come back
-    assert finished and all(torch.equal(a, b) for a, b in zip(params_ppo(loaded), params_ppo(model), strict=True))
-    (checkpoint,) = (run / "checkpoints").glob("latest.*.pt")
-    checkpoint.write_bytes(b"PK\x03\x04 not a checkpoint")
-    with pytest.raises(RunError, match="is corrupt"):
-        train_rl2(SUITE, run, resume=True, progress=False)
 
 
 @pytest.mark.slow

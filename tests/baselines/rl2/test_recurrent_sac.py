@@ -1,0 +1,62 @@
+"""Off-policy RL2's learner: the replay window, exact resumption on subprocess copies."""
+
+import numpy as np
+import pytest
+import torch
+
+from baselines.checkpoint import load_checkpoint, save_checkpoint
+from baselines.rl2.config import sac_config
+from baselines.rl2.learner import make_learner
+from baselines.rl2.recurrent_sac import SequenceReplayBuffer
+from baselines.rl2.train import load_learner, load_run, train_rl2
+
+SUITE = "PointNav-OOS"
+
+
+def params(algo):
+    return torch.cat([p.detach().flatten() for p in algo.actor.parameters()])
+
+
+def test_updates_sample_only_the_replay_window_of_newest_meta_episodes():
+    buffer = SequenceReplayBuffer(capacity=10, horizon=3, obs_dim=2, action_dim=1)
+    rng = np.random.default_rng(0)
+    for start in (0, 8):  # 8 meta-episodes, then 5 more: the FIFO wraps around
+        n = 8 if start == 0 else 5
+        ids = np.arange(start, start + n, dtype=np.float32)
+        buffer.add(
+            obs=np.zeros((n, 4, 2)),
+            actions=np.zeros((n, 3, 1)),
+            rewards=np.repeat(ids[:, None], 3, axis=1),
+            terminals=np.zeros((n, 3)),
+            mask=np.ones((n, 3)),
+        )
+        newest = set(range(start + n - 3, start + n))
+        drawn = set(buffer.sample(rng, 200, window=3)["rewards"][:, 0].int().tolist())
+        assert drawn == newest
+        assert buffer.newest(3)["rewards"][:, 0].tolist() == sorted(newest)  # oldest first, across the wrap
+    assert buffer.newest(100)["rewards"][:, 0].tolist() == list(range(3, 13))  # at most what is kept
+    assert set(buffer.sample(rng, 500)["rewards"][:, 0].int().tolist()) == set(range(3, 13))  # all kept
+    with pytest.raises(ValueError, match="replay_window must be an integer >= 1 or None, got 0"):
+        sac_config(SUITE, "smoke", replay_window=0)
+
+
+def test_a_mujoco_run_resumes_exactly_from_its_checkpoint(tmp_path):
+    """Subprocess (MuJoCo) copies keep their RNGs out of reach: the learner reseeds them each iteration."""
+    suite, overrides = "WheeledNav-OOS", {"num_envs": 2, "eval_every": 0, "buffer_episodes": 8}
+    straight = train_rl2(suite, tmp_path / "straight", seed=5, budget="smoke", progress=False, **overrides)
+    half = make_learner("sac", suite, sac_config(suite, "smoke", **overrides), seed=5)
+    for _ in range(2):
+        half.train_iteration()
+    save_checkpoint(tmp_path / "half", half.state_dict())  # before a new learner reseeds torch
+    half.close()
+    resumed = make_learner("sac", suite, sac_config(suite, "smoke", **overrides), seed=5)
+    resumed.load_state_dict(load_checkpoint(tmp_path / "half"))
+    resumed.train_iteration()
+    assert resumed.iteration == straight.iteration == 3 and resumed.env_steps == straight.env_steps
+    assert torch.equal(params(resumed), params(straight))
+    np.testing.assert_array_equal(resumed.buffer.data["obs"], straight.buffer.data["obs"])
+    config = load_run(tmp_path / "straight", suite)
+    loaded, finished = load_learner(tmp_path / "straight", config)  # what `shiftbench score` loads
+    assert finished and torch.equal(params(loaded), params(straight))
+    for learner in (resumed, straight, loaded):
+        learner.close()
