@@ -16,7 +16,22 @@ from dataclasses import dataclass
 import gymnasium as gym
 import numpy as np
 
-__all__ = ["Agent", "Assigned", "MetaEpisodeResults", "rollout", "run_heldout", "run_meta_episodes", "split_seed"]
+__all__ = [
+    "ADAPT_ITERATIONS",
+    "ADAPT_META_EPISODES",
+    "Agent",
+    "Assigned",
+    "MetaEpisodeResults",
+    "rollout",
+    "run_heldout",
+    "run_meta_episodes",
+    "split_seed",
+]
+
+
+#: The test-time budget of appendix G, for every method that adapts (fine-tuning, DiAMetR's selection):
+#: iterations x meta-episodes per iteration, on fresh tasks of the split.
+ADAPT_ITERATIONS, ADAPT_META_EPISODES = 10, 25
 
 
 def split_seed(seed: int, suite: str, split: str) -> list[int]:

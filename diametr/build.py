@@ -56,6 +56,7 @@ from shiftbench.io import atomic_write, writable_dir
 
 __all__ = ["FamilyBuild", "train_family"]
 
+
 def _settings(meta: dict[str, Any]) -> dict[str, Any]:
     """``meta`` (a ``run.json``) as it reads back from JSON (tuples as lists), for comparing settings."""
     return json.loads(json.dumps(meta))

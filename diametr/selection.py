@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 import shiftbench
-from baselines.agent import Agent, Assigned, run_meta_episodes, split_seed
+from baselines.agent import ADAPT_ITERATIONS, ADAPT_META_EPISODES, Agent, Assigned, run_meta_episodes, split_seed
 from diametr import SELECTORS
 from shiftbench.envs.base import positive_int
 
@@ -38,10 +38,6 @@ __all__ = [
     "select_member",
     "selection_regret",
 ]
-
-#: The appendix's test-time budget (section G): iterations x meta-episodes per iteration.
-ITERATIONS = 10
-META_EPISODES_PER_ITERATION = 25
 
 
 class Selector(ABC):
@@ -200,7 +196,7 @@ class CEMSelector(Selector):
         n_arms: int,
         seed: int | None = None,
         epsilons: Sequence[float] | None = None,
-        batch: int = META_EPISODES_PER_ITERATION,
+        batch: int = ADAPT_META_EPISODES,
         elite_fraction: float = 0.4,
     ) -> None:
         super().__init__(n_arms, seed)
@@ -348,8 +344,8 @@ class SelectionResult:
 def run_selection(
     selector: Selector,
     pull: Callable[[np.ndarray], np.ndarray],
-    iterations: int = ITERATIONS,
-    batch: int = META_EPISODES_PER_ITERATION,
+    iterations: int = ADAPT_ITERATIONS,
+    batch: int = ADAPT_META_EPISODES,
     true_means: np.ndarray | None = None,
 ) -> SelectionResult:
     """Spend ``iterations x batch`` meta-episodes choosing among the family (appendix G: 10 x 25).
@@ -390,7 +386,7 @@ def meta_episode_pull(
     suite: str,
     split: str,
     seed: int | None = None,
-    batch: int = META_EPISODES_PER_ITERATION,
+    batch: int = ADAPT_META_EPISODES,
 ) -> Callable[[np.ndarray], np.ndarray]:
     """A ``pull`` for :func:`run_selection`: one meta-episode per arm, all in parallel, on fresh tasks of ``split``.
 
@@ -426,8 +422,8 @@ def select_member(
     split: str,
     selector: str = "thompson",
     seed: int | None = None,
-    iterations: int = ITERATIONS,
-    batch: int = META_EPISODES_PER_ITERATION,
+    iterations: int = ADAPT_ITERATIONS,
+    batch: int = ADAPT_META_EPISODES,
     epsilons: Sequence[float] | None = None,
 ) -> SelectionResult:
     """Test-time selection of a family member on ``split``: the appendix's budget through the meta-episode runner.

@@ -13,7 +13,7 @@ import pathlib
 from collections.abc import Sequence
 
 import shiftbench
-from baselines.agent import Agent, run_heldout
+from baselines.agent import ADAPT_ITERATIONS, ADAPT_META_EPISODES, Agent, run_heldout
 from leaderboard.records import RecordError, make_record, record_name, write_record
 from shiftbench.io import writable_dir
 
@@ -30,7 +30,6 @@ __all__ = [
 ]
 
 #: Appendix G: test-time adaptation budget.
-ADAPT_ITERATIONS, ADAPT_META_EPISODES = 10, 25
 
 
 def _splits(suite: shiftbench.Suite, splits: str | Sequence[str]) -> list[str]:

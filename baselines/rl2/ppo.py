@@ -180,7 +180,7 @@ class RecurrentPPOLearner(Learner):
         self.model.set_parameters(copy.deepcopy(source.model.get_parameters()), exact_match=True, device="cpu")
         self.model.set_random_seed(self.seed)
 
-    def fine_tune(self, split: str, iterations: int = 10, meta_episodes: int = 25, seed: int = 0) -> tuple:
+    def fine_tune(self, split: str, iterations: int, meta_episodes: int, seed: int) -> tuple:
         """Test-time fine-tuning (appendix G): a copy of this learner on ``meta_episodes`` copies of ``split``,
         each iteration one meta-episode per copy and its update; this learner is left unchanged.
 

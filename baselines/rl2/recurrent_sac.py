@@ -260,7 +260,7 @@ class RecurrentSAC(Learner):
         self.iteration += 1
         return logs
 
-    def fine_tune(self, split: str, iterations: int = 10, meta_episodes: int = 25, seed: int = 0) -> tuple:
+    def fine_tune(self, split: str, iterations: int, meta_episodes: int, seed: int) -> tuple:
         """Test-time fine-tuning of RL2 with its own learner (appendix G): ``iterations`` x (``meta_episodes``
         collected on fresh tasks of ``split``, then ``updates_per_iteration`` SAC steps on them).
 
