@@ -136,17 +136,17 @@ def train_family(
 
 def _run_jobs(jobs: list[MemberJob], workers: int, progress: bool) -> None:
     """Train ``jobs``, in ``workers`` spawned processes (which leave Ctrl-C to the trainings) when more than one."""
-    from tqdm.auto import tqdm
+    from baselines.progress import Progress
 
-    bar = tqdm(total=len(jobs), desc="DiAMetR members", unit="member", disable=not progress or not jobs)
+    bar = Progress(len(jobs), "DiAMetR members", "member", enabled=progress and bool(jobs), every_s=0)
     if workers <= 1 or len(jobs) <= 1:
         for job in jobs:
             train_member(job)
-            bar.update(1)
+            bar.update(1, epsilon=job.epsilon)
     else:
         with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=defer_sigint) as pool:
-            for _ in pool.imap_unordered(train_member, jobs):
-                bar.update(1)
+            for summary in pool.imap_unordered(train_member, jobs):
+                bar.update(1, epsilon=summary["epsilon"])
     bar.close()
 
 

@@ -14,6 +14,7 @@ from collections.abc import Sequence
 
 import shiftbench
 from baselines.agent import ADAPT_ITERATIONS, ADAPT_META_EPISODES, Agent, run_heldout
+from baselines.progress import Progress
 from leaderboard.records import RecordError, make_record, record_name, write_record
 from shiftbench.io import writable_dir
 
@@ -67,12 +68,13 @@ def score_splits(
     adapt_iterations: int = ADAPT_ITERATIONS,
     adapt_meta_episodes: int = ADAPT_META_EPISODES,
     extra: dict | None = None,
+    progress: bool = False,
 ) -> list[pathlib.Path]:
     """The protocol for any :class:`Agent`: per split, ``agent.adapt`` (if ``adapt`` and the method adapts,
     always from the agent as given), then one meta-episode per held-out task; one record per split.
 
     Every record this call would write is checked first: an existing one stops the call before any work,
-    unless ``force`` names it.
+    unless ``force`` names it. ``progress`` shows each split as it is scored (:class:`baselines.progress.Progress`).
     """
     s = shiftbench.suite(suite)
     chosen = _splits(s, splits)
@@ -81,6 +83,7 @@ def score_splits(
     _check_free(results_dir, names, force)
     writable_dir(results_dir, "the results directory")
     paths = []
+    bar = Progress(len(chosen), f"score {method} seed {seed} on {s.name}", "split", enabled=progress, every_s=0)
     for split, name in zip(chosen, names, strict=True):
         adapted = agent.adapt(s.name, split, adapt_iterations, adapt_meta_episodes, seed) if adapt else None
         player, curve, *chosen = (agent, None) if adapted is None else adapted
@@ -101,6 +104,8 @@ def score_splits(
             extra=extra,
         )
         paths.append(write_record(record, results_dir, force=name in force))
+        bar.update(1, split=split, score=float(result.scores.mean()))
+    bar.close()
     return paths
 
 
@@ -129,6 +134,7 @@ def score_run(
     force: Sequence[str] = (),
     adapt_iterations: int = ADAPT_ITERATIONS,
     adapt_meta_episodes: int = ADAPT_META_EPISODES,
+    progress: bool = False,
 ) -> list[pathlib.Path]:
     """Score a finished RL2 run on ``splits`` by :func:`score_splits`; RL2 adapts by fine-tuning its learner."""
     from baselines.rl2.train import TrainedRL2, load_run, method_name
@@ -149,6 +155,7 @@ def score_run(
         adapt_iterations=adapt_iterations,
         adapt_meta_episodes=adapt_meta_episodes,
         extra={"hyperparameters": config[config["backbone"]], "code_version": config["code_version"]},
+        progress=progress,
     )
 
 
@@ -160,6 +167,7 @@ def score_family(
     force: Sequence[str] = (),
     adapt_iterations: int = ADAPT_ITERATIONS,
     adapt_meta_episodes: int = ADAPT_META_EPISODES,
+    progress: bool = False,
 ) -> list[pathlib.Path]:
     """Score a DiAMetR family with a test-time ``selector`` by :func:`score_splits` (method ``diametr-adapt``
     for Thompson sampling, ``diametr-mid``, ``diametr-conservative``, ...); records keep what the selector did."""
@@ -181,6 +189,7 @@ def score_family(
         adapt_iterations=adapt_iterations,
         adapt_meta_episodes=adapt_meta_episodes,
         extra={"epsilons": family.epsilons, "task_model": family.meta["task_model"], "rl2_run": family.meta["rl2_run"]},
+        progress=progress,
     )
 
 
@@ -217,7 +226,9 @@ def score_reference(
     results_dir: str | os.PathLike,
     splits: str | Sequence[str] = "all",
     force: Sequence[str] = (),
+    progress: bool = False,
 ) -> list[pathlib.Path]:
     """Score a reference agent (``"scripted-searcher"`` or ``"oracle"``) by the same protocol (they do not adapt)."""
     agent = reference_agent(name, suite)
-    return score_splits(agent, shiftbench.suite(suite).name, name, results_dir, splits=splits, force=force)
+    s = shiftbench.suite(suite).name
+    return score_splits(agent, s, name, results_dir, splits=splits, force=force, progress=progress)

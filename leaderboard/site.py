@@ -31,6 +31,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 import shiftbench
+from baselines.progress import Progress
 from leaderboard import figures, styles, tables
 from leaderboard.aggregate import (
     BASELINE,
@@ -94,6 +95,7 @@ def _render(
     source: str,
     extra_figures: Iterable[tuple[str | os.PathLike, str]],
     refused: Sequence[str],
+    progress: bool = False,
 ) -> dict[str, Any]:
     """Write the page's numbers (CSV), tables, figures and ``index.html`` into ``root``; returns the build's info."""
     methods = {r["method"] for r in records}
@@ -101,6 +103,8 @@ def _render(
         baseline = BASELINE
     elif baseline not in methods:
         raise SiteError(f"baseline {baseline!r} has no records; the methods are: {', '.join(sorted(methods))}")
+    n_suites = len({r["suite"] for r in records})
+    bar = Progress(2 + n_suites, "leaderboard build", "step", enabled=progress, every_s=0)
     frame = aggregate(records, reps=reps, seed=seed, baseline=baseline)
     overall = aggregate_overall(records, reps=reps, seed=seed)
     summary = aggregate_normalized(records, reps=reps, seed=seed)
@@ -108,6 +112,7 @@ def _render(
     frame.map(tables.csv_cell).to_csv(root / "aggregates.csv", index=False, lineterminator="\n")
     summary.map(tables.csv_cell).to_csv(root / "normalized.csv", index=False, lineterminator="\n")
     gains.map(tables.csv_cell).to_csv(root / "improvement.csv", index=False, lineterminator="\n")
+    bar.update(1, done="intervals")
     palette = styles.palette(methods)
     scope = {name: rows for name, rows in summary.groupby("scope")}
     scope_of = lambda name: scope.get(name, summary.iloc[:0])  # noqa: E731 (the normalised rows of a scope)
@@ -116,12 +121,14 @@ def _render(
         _summary_section(records, summary, gains, baseline, palette, root, reps, seed),
         _overall_section(overall, scope_of(OVERALL), palette, root),
     ]
+    bar.update(1, done="summary figures")
     for suite, rows in frame.groupby("suite"):
         suite_prov = {m: p for (s, m), p in prov.items() if s == suite}
         suite_records = [r for r in records if r["suite"] == suite]
         sections.append(
             _suite_section(suite, rows, suite_records, scope_of(suite), suite_prov, baseline, palette, root, reps, seed)
         )
+        bar.update(1, done=suite)
     sections.append(_extra_section(extra_figures, root))
     built = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     info = {
@@ -136,6 +143,7 @@ def _render(
     }
     _write(root / "index.html", page(title, info, "".join(sections)))
     _write(root / MARKER, json.dumps(info, indent=1) + "\n")
+    bar.close()
     return info
 
 
@@ -266,6 +274,7 @@ def publish(
     source: str = "a results store",
     extra_figures: Iterable[tuple[str | os.PathLike, str]] = (),
     refused: Sequence[str] = (),
+    progress: bool = False,
 ) -> pathlib.Path:
     """Write the site of ``records`` (validated records) to ``out_dir``, atomically; returns ``index.html``.
 
@@ -275,6 +284,7 @@ def publish(
         extra_figures: ``(png_path, caption)`` pairs copied into the page (e.g. visitation maps); an SVG beside
             a PNG is copied too.
         refused: lines naming record files that were left out (listed on the page).
+        progress: show each step (intervals, summary figures, each suite) as it is done.
 
     Temporary directories of earlier builds of ``out_dir`` that were killed before they finished are removed.
 
@@ -293,7 +303,7 @@ def publish(
     _remove_stale_builds(out)
     tmp = pathlib.Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.build-{os.getpid()}-"))
     try:
-        _render(list(records), tmp, reps, seed, baseline, title, source, extra_figures, refused)
+        _render(list(records), tmp, reps, seed, baseline, title, source, extra_figures, refused, progress)
         tmp.chmod(0o755)
         if out.exists():
             old = out.with_name(f".{out.name}.old-{os.getpid()}")
@@ -317,6 +327,7 @@ def build(
     title: str = "ShiftBench leaderboard",
     extra_figures: Iterable[tuple[str | os.PathLike, str]] = (),
     refused: list[str] | None = None,
+    progress: bool = False,
 ) -> pathlib.Path:
     """The site of every valid record in ``results_dir`` (one results directory or several; see :func:`publish`).
 
@@ -345,5 +356,14 @@ def build(
         raise SiteError(f"{', '.join(map(str, dirs))} hold no valid records (*.json)")
     source = ", ".join(pathlib.Path(d).name for d in dirs)
     return publish(
-        records, out_dir, reps, seed, baseline, title, source=source, extra_figures=extra_figures, refused=left_out
+        records,
+        out_dir,
+        reps,
+        seed,
+        baseline,
+        title,
+        source=source,
+        extra_figures=extra_figures,
+        refused=left_out,
+        progress=progress,
     )

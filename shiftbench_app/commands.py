@@ -19,6 +19,7 @@ __all__ = [
     "reference",
     "reproduce",
     "score",
+    "scores_table",
     "suites_table",
     "train",
     "train_diametr",
@@ -148,14 +149,15 @@ def adapt(args: argparse.Namespace) -> int:
     return write_records(
         "adapt",
         lambda: score_family(
-            args.family_dir, args.results, selector=args.selector, splits=args.split, force=args.force
+            args.family_dir, args.results, selector=args.selector, splits=args.split, force=args.force, progress=True
         ),
     )
 
 
 def write_records(command: str, write) -> int:
-    """Run ``write()`` (which returns the paths it wrote: records, figures) and print them; a refusal (a
-    ValueError) becomes exit status 2."""
+    """Run ``write()`` (which returns the paths it wrote: records, figures) and print them, one per line on
+    standard output, then the scores of the records among them as a table on standard error (for the reader; the
+    paths stay a list a script can read). A refusal (a ValueError) becomes exit status 2."""
     try:
         paths = write()
     except ValueError as e:  # RunError and RecordError are ValueErrors too
@@ -163,7 +165,39 @@ def write_records(command: str, write) -> int:
         return 2
     for path in paths:
         print(path)
+    table = scores_table([p for p in paths if pathlib.Path(p).suffix == ".json"])
+    if table:
+        print(table, file=sys.stderr)
     return 0
+
+
+def scores_table(paths) -> str:
+    """The records at ``paths`` as a plain-text table: suite, split, method, seed, mean score, success rate (and
+    the member a selection chose); '' for none."""
+    from leaderboard.records import read_record
+
+    rows = []
+    for path in paths:
+        r = read_record(path)
+        chosen = r["selection"]["epsilons"][r["selection"]["chosen"]] if r["selection"] else None
+        rows.append(
+            [
+                r["suite"],
+                r["split"],
+                r["method"],
+                str(r["seed"]),
+                f"{r['summary']['score_mean']:.1f}",
+                f"{r['summary']['success_rate']:.2f}",
+                "" if chosen is None else f"{chosen:g}",
+            ]
+        )
+    if not rows:
+        return ""
+    head = ["suite", "split", "method", "seed", "score", "success", "epsilon"]
+    if all(row[-1] == "" for row in rows):
+        head, rows = head[:-1], [row[:-1] for row in rows]
+    widths = [max(len(x) for x in column) for column in zip(head, *rows, strict=True)]
+    return "\n".join("  ".join(x.ljust(w) for x, w in zip(row, widths, strict=True)).rstrip() for row in [head, *rows])
 
 
 def score(args: argparse.Namespace) -> int:
@@ -175,7 +209,9 @@ def score(args: argparse.Namespace) -> int:
         return 2
     return write_records(
         "score",
-        lambda: score_run(args.run_dir, args.results, splits=args.splits, adapt=args.adapt, force=args.force),
+        lambda: score_run(
+            args.run_dir, args.results, splits=args.splits, adapt=args.adapt, force=args.force, progress=True
+        ),
     )
 
 
@@ -184,7 +220,9 @@ def reference(args: argparse.Namespace) -> int:
 
     return write_records(
         "reference",
-        lambda: score_reference(args.name, args.suite, args.results, splits=args.splits, force=args.force),
+        lambda: score_reference(
+            args.name, args.suite, args.results, splits=args.splits, force=args.force, progress=True
+        ),
     )
 
 
@@ -212,6 +250,7 @@ def build(args: argparse.Namespace) -> int:
             baseline=args.baseline,
             extra_figures=[(path, pathlib.Path(path).stem) for path in args.figure],
             refused=refused,
+            progress=True,
         )
     except (SiteError, ValueError) as e:
         for line in refused:

@@ -124,8 +124,7 @@ class _Pipeline:
     ready), then the seed's scoring; each job is submitted when what it needs has finished."""
 
     def __init__(self, suite, out, budget, seeds, task_model, rejection_sampling, timings, progress) -> None:
-        from tqdm.auto import tqdm
-
+        from baselines.progress import Progress
         from diametr.family import variant_tag
 
         self.suite, self.budget, self.seeds, self.timings = suite, budget, seeds, timings
@@ -135,7 +134,7 @@ class _Pipeline:
         self.rl2_runs = {seed: self.runs / f"rl2-sac-{suite}-seed{seed}" for seed in seeds}
         self.families = {seed: self.runs / f"diametr{self.tag}-{suite}-seed{seed}" for seed in seeds}
         self.builds, self.family_args, self.left, self.futures = {}, {}, {}, {}
-        self.bar = tqdm(total=2 * len(seeds), desc=f"reproduce {suite}", unit="job", disable=not progress)
+        self.bar = Progress(2 * len(seeds), f"reproduce {suite}", "job", enabled=progress, every_s=0)
 
     def run(self, workers: int) -> bool:
         """Run every job in ``workers`` processes; whether Ctrl-C stopped them (trainings at their checkpoints)."""
@@ -156,7 +155,7 @@ class _Pipeline:
                     if self.stop.requested and isinstance(future.exception(), Interrupted):
                         continue  # a training stopped at its checkpoint; the rerun resumes it
                     self.timings.record(label, future.result())  # a failed job raises here, naming its error
-                    self.bar.update(1)
+                    self.bar.update(1, done=label)
                     self._finished(kind, seed)
         self.bar.close()
         return self.stop.requested
@@ -185,7 +184,7 @@ class _Pipeline:
                 # a variant copies the structured family's epsilon = 0 member: the same training
                 "reuse_from": str(self.runs / f"diametr-{self.suite}-seed{seed}") if self.tag else None,
             }
-            self.bar.total += 1
+            self.bar.grow(1)
             label = f"diametr{self.tag}_task_model_seed{seed}"
             self._submit("family", seed, label, _family_stage, self.family_args[seed])
         elif kind == "family":  # its stages are on disk now: this build reuses them and hands out members
@@ -199,7 +198,7 @@ class _Pipeline:
     def _members(self, seed: int, jobs: list[MemberJob]) -> None:
         """Submit ``jobs`` of seed's family; once none is left in flight, finish the family and score it."""
         self.left[seed] += len(jobs)
-        self.bar.total += len(jobs)
+        self.bar.grow(len(jobs))
         for job in jobs:
             self._submit("member", seed, f"diametr{self.tag}_member_seed{seed}_eps{job.epsilon:g}", _member_stage, job)
         if self.left[seed] == 0:
@@ -296,7 +295,8 @@ def _publish(s, out, family_dir, seed, reps, task_model, rejection_sampling, tim
             variant = ("vanilla-VAE " if task_model == "vanilla" else "") + ("Adapt-RS " if rejection_sampling else "")
             caption = f"{variant}family members on {split} (seed {seed})"
             extra.append((figures.visitation(members, s.name, split, stem)[0], caption))
-    publish(records, out / "site", reps=reps, title=f"ShiftBench: {s.name}", source=str(results), extra_figures=extra)
+    title = f"ShiftBench: {s.name}"
+    publish(records, out / "site", reps=reps, title=title, source=str(results), extra_figures=extra, progress=True)
     table = (out / "site" / "tables" / f"{s.name}.md").read_text()
     atomic_write(out / "table.md", lambda f: f.write(table.encode()))
     timings.record("publishing", time.perf_counter() - start)

@@ -24,7 +24,6 @@ from typing import Any
 
 import numpy as np
 from stable_baselines3.common.logger import configure
-from tqdm.auto import tqdm
 
 import shiftbench
 from baselines.agent import Agent, run_heldout, split_seed
@@ -36,6 +35,7 @@ from baselines.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from baselines.progress import Progress
 from baselines.rl2 import BACKBONES
 from baselines.rl2.config import backbone_config
 from baselines.rl2.learner import Learner, make_learner
@@ -208,20 +208,14 @@ def _train(learner: Learner, config: dict[str, Any], run_dir: pathlib.Path, log_
     start = time.perf_counter() - getattr(learner, "wall_time", 0.0)
     last_checkpoint = time.perf_counter()
     eval_every = getattr(learner.config, "eval_every", 0)
-    bar = tqdm(
-        total=learner.total,
-        initial=learner.progress,
-        desc=f"RL2 ({learner.backbone}) {learner.suite.name} seed {learner.seed}",
-        disable=not progress,
-        unit=learner.unit,
-    )
+    desc = f"RL2 ({learner.backbone}) {learner.suite.name} seed {learner.seed}"
+    bar = Progress(learner.total, desc, learner.unit, initial=learner.progress, enabled=progress, every_s=0)
     with StopRequest() as stop:
         while not learner.finished:
             before = learner.progress
             logs = learner.train_iteration()
             if eval_every and (learner.progress % eval_every == 0 or learner.finished):
                 logs.update(evaluate(learner.agent(), learner.suite.name))
-                bar.set_postfix(score=f"{logs['eval/score']:.1f}")
             elapsed = time.perf_counter() - start
             logs.update(
                 {
@@ -234,7 +228,8 @@ def _train(learner: Learner, config: dict[str, Any], run_dir: pathlib.Path, log_
             for key, value in logs.items():
                 logger.record(key, value)
             logger.dump(learner.env_steps)
-            bar.update(learner.progress - before)
+            shown = {"score": logs["rollout/score"], **({"eval": logs["eval/score"]} if "eval/score" in logs else {})}
+            bar.update(learner.progress - before, **shown)
             if stop.requested or time.perf_counter() - last_checkpoint >= every_s or learner.finished:
                 state = learner.state_dict()
                 state["wall_time"] = time.perf_counter() - start

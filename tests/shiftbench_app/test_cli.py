@@ -328,3 +328,13 @@ def _running_in_group(pgid: int) -> list[int]:
         if group == pgid and state != "Z":
             running.append(int(stat.parent.name))
     return running
+
+
+def test_a_scoring_command_shows_each_split_and_ends_with_a_table_of_the_scores(tmp_path, capsys):
+    assert main(["reference", "oracle", "PointNav-OOS", "--splits", "train,test-3", "--results", str(tmp_path)]) == 0
+    out, err = capsys.readouterr()
+    assert out.split() == [str(tmp_path / f"PointNav-OOS__{s}__oracle__seed0.json") for s in ("train", "test-3")]
+    lines = err.splitlines()  # not a terminal: one progress line per split, then the table
+    assert lines[0].startswith("score oracle seed 0 on PointNav-OOS: 1/2 split") and "split=train" in lines[0]
+    assert lines[2].split() == ["suite", "split", "method", "seed", "score", "success"]
+    assert lines[3].split()[:4] == ["PointNav-OOS", "train", "oracle", "0"] and float(lines[3].split()[4]) > 50
