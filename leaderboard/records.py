@@ -6,8 +6,10 @@ test-time selector did when the method is a family (DiAMetR(Adapt)), and provena
 time, run). Summaries are recomputed from the raw scores whenever a record is read.
 
 Schema history: 1; 2 adds ``selection``; 3 adds ``code_commit`` and ``code_dirty`` (the git commit of the code
-that made the record and whether its tracked files had changes). Records of schemas 1 and 2 are read and upgraded
-(``selection``, ``code_commit``, ``code_dirty``: null); new records are always written in the current schema.
+that made the record and whether its tracked files had changes); 4 adds ``suite_fingerprint``
+(:attr:`shiftbench.suites.Suite.fingerprint`). Records of earlier schemas are read and upgraded (``selection``,
+``code_commit``, ``code_dirty``: null; ``suite_fingerprint``: that of version 0 of their suite, the only version
+there was before schema 4); new records are always written in the current schema.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import os
 import pathlib
 import subprocess
 import urllib.parse
+from collections.abc import Iterable
 from importlib import metadata
 from typing import Any
 
@@ -27,6 +30,7 @@ import numpy as np
 
 import shiftbench
 from shiftbench.io import FileFormatError, atomic_write, read_json
+from shiftbench.suites import PINNED_FINGERPRINTS
 
 __all__ = [
     "FIELDS",
@@ -34,6 +38,7 @@ __all__ = [
     "READABLE_VERSIONS",
     "SCHEMA_VERSION",
     "RecordError",
+    "check_fingerprints",
     "code_commit",
     "make_record",
     "read_record",
@@ -46,9 +51,9 @@ __all__ = [
     "write_record",
 ]
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 #: Every schema version this reader knows.
-READABLE_VERSIONS = (1, 2, 3)
+READABLE_VERSIONS = (1, 2, 3, 4)
 #: The packages whose versions a record keeps (provenance).
 PACKAGES = (
     "shiftbench",
@@ -150,6 +155,7 @@ def make_record(
     record = {
         "schema_version": SCHEMA_VERSION,
         "suite": s.name,
+        "suite_fingerprint": s.fingerprint,
         "split": split,
         "method": method,
         "seed": int(seed),
@@ -194,10 +200,11 @@ def write_record(record: dict[str, Any], results_dir: str | os.PathLike, force: 
 _STR, _INT, _NUM, _BOOL = "a string", "an integer", "a number", "a boolean"
 _HEX = "0123456789abcdef"
 
-#: Schema 3: field -> what it must be. ``None`` allowed where the description says "or null".
+#: Schema 4: field -> what it must be. ``None`` allowed where the description says "or null".
 FIELDS: dict[str, str] = {
     "schema_version": _INT,
     "suite": _STR,
+    "suite_fingerprint": "16 hexadecimal digits, the fingerprint of the suite version it was measured on",
     "split": _STR,
     "method": _STR,
     "seed": _INT,
@@ -218,10 +225,12 @@ FIELDS: dict[str, str] = {
 }
 #: The fields of each readable schema version.
 _ADDED_IN_3 = ("code_commit", "code_dirty")
+_ADDED_IN_4 = ("suite_fingerprint",)
 _FIELDS_OF = {
-    1: [f for f in FIELDS if f != "selection" and f not in _ADDED_IN_3],
-    2: [f for f in FIELDS if f not in _ADDED_IN_3],
-    3: list(FIELDS),
+    1: [f for f in FIELDS if f != "selection" and f not in _ADDED_IN_3 + _ADDED_IN_4],
+    2: [f for f in FIELDS if f not in _ADDED_IN_3 + _ADDED_IN_4],
+    3: [f for f in FIELDS if f not in _ADDED_IN_4],
+    4: list(FIELDS),
 }
 
 
@@ -265,6 +274,8 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
     upgraded = {"selection": None} if version == 1 else {}
     if version < 3:
         upgraded.update(dict.fromkeys(_ADDED_IN_3))
+    if version < 4:  # measured before suites had versions: on version 0
+        upgraded["suite_fingerprint"] = PINNED_FINGERPRINTS[f"ShiftBench/{suite.name}-v0"]
     if upgraded:
         record = {**record, "schema_version": SCHEMA_VERSION, **upgraded}
     if record["selection"] is not None:
@@ -291,6 +302,10 @@ def _check_fields(record: dict[str, Any], version: int, fail) -> None:
     for field in ("packages", "extra"):
         if not isinstance(record[field], dict):
             raise fail(field, f"must be {FIELDS[field]}")
+    if version >= 4:
+        value = record["suite_fingerprint"]
+        if not (_is(value, _STR) and len(value) == 16 and set(value) <= set(_HEX)):
+            raise fail("suite_fingerprint", f"must be {FIELDS['suite_fingerprint']}, got {value!r}")
     if version >= 3:
         commit = record["code_commit"]
         if commit is not None and not (_is(commit, _STR) and len(commit) == 40 and set(commit) <= set(_HEX)):
@@ -411,6 +426,25 @@ def read_record(path: str | os.PathLike) -> dict[str, Any]:
     except FileFormatError as e:
         raise RecordError(f"{path.name}: {e.reason}") from None
     return validate_record(record, where=path.name)
+
+
+def check_fingerprints(records: Iterable[dict[str, Any]]) -> None:
+    """Refuse records of one suite measured on different definitions of it (different ``suite_fingerprint``s):
+    a :class:`RecordError` naming the suite, both fingerprints and a record of each."""
+    seen: dict[str, tuple[str, tuple]] = {}
+    for record in records:
+        fingerprint, key = record["suite_fingerprint"], record_key(record)
+        first = seen.setdefault(record["suite"], (fingerprint, key))
+        if first[0] != fingerprint:
+            raise RecordError(
+                f"records of {record['suite']} were measured on two definitions of it: fingerprint {first[0]} "
+                f"({_describe_key(first[1])}) and {fingerprint} ({_describe_key(key)}); aggregate one of them"
+            )
+
+
+def _describe_key(key: tuple) -> str:
+    _, split, method, seed = key
+    return f"{method} seed {seed} on {split}"
 
 
 def record_key(record: dict[str, Any]) -> tuple[str, str, str, int]:

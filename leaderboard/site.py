@@ -42,7 +42,7 @@ from leaderboard.aggregate import (
     aggregate_overall,
 )
 from leaderboard.html import board, escape, figure, improvement, page
-from leaderboard.records import RecordError, read_store, record_key
+from leaderboard.records import RecordError, check_fingerprints, read_store, record_key
 from shiftbench.io import writable_dir
 
 __all__ = ["MARKER", "SiteError", "build", "publish"]
@@ -293,6 +293,10 @@ def publish(
     """
     if not records:
         raise SiteError("no records to publish")
+    try:
+        check_fingerprints(records)
+    except RecordError as e:
+        raise SiteError(str(e)) from None
     out = pathlib.Path(out_dir)
     if out.exists() and not (out / MARKER).is_file():
         raise SiteError(f"{out} exists and is not a site built by shiftbench (no {MARKER}): choose another --out")

@@ -5,7 +5,14 @@ Tests, benchmarks, the leaderboard and ``shiftbench list`` loop over :func:`suit
 
 from __future__ import annotations
 
+import dataclasses
+import functools
+import hashlib
+import importlib
+import inspect
+import json
 import math
+import numbers
 import zlib
 from dataclasses import dataclass
 
@@ -13,7 +20,7 @@ import numpy as np
 
 from shiftbench.distributions import Exponential, MagnitudeLaw, TaskDistribution, Uniform, describe
 
-__all__ = ["FAMILIES", "Family", "Suite", "suite", "suites"]
+__all__ = ["FAMILIES", "PINNED_FINGERPRINTS", "Family", "Suite", "suite", "suites"]
 
 #: Number of held-out tasks per split used for scoring, and of empirical train tasks ``n_tr`` (appendix B).
 N_HELDOUT = 100
@@ -69,6 +76,7 @@ class Suite:
     support: str  # "OOS" (out-of-support shifts) or "IS" (in-support shifts)
     train: TaskDistribution
     tests: tuple[TaskDistribution, ...]
+    version: int = 0
 
     @property
     def name(self) -> str:
@@ -76,7 +84,34 @@ class Suite:
 
     @property
     def env_id(self) -> str:
-        return f"ShiftBench/{self.name}-v0"
+        return f"ShiftBench/{self.name}-v{self.version}"
+
+    @functools.cached_property
+    def fingerprint(self) -> str:
+        """16 hex digits of a SHA-256 of what a score on this suite depends on: its ID and version, the family
+        (Table 1's dimensions, H, k, entry points), every split's task law, the physics defaults (the keyword
+        defaults of the env and of its batched physics) and the held-out and empirical train task arrays.
+
+        A record carries the fingerprint of the suite it was measured on: two records of one suite with
+        different fingerprints were measured on different definitions of it and do not aggregate.
+        """
+        spec = {
+            "id": self.env_id,
+            "version": self.version,
+            "family": dataclasses.asdict(self.family),
+            "support": self.support,
+            "splits": {name: repr(self.split(name)) for name in self.split_names},
+            "physics": {
+                entry: _keyword_defaults(entry)
+                for entry in (self.family.entry_point, self.family.physics_entry_point)
+                if entry is not None
+            },
+        }
+        digest = hashlib.sha256(json.dumps(spec, sort_keys=True).encode())
+        for name in self.split_names:
+            digest.update(np.ascontiguousarray(self.heldout_tasks(name), dtype="<f8").tobytes())
+        digest.update(np.ascontiguousarray(self.empirical_train_tasks(), dtype="<f8").tobytes())
+        return digest.hexdigest()[:16]
 
     @property
     def has_env(self) -> bool:
@@ -104,6 +139,18 @@ class Suite:
     def empirical_train_tasks(self, n: int = N_EMPIRICAL_TRAIN) -> np.ndarray:
         """The ``n_tr`` empirical train tasks that in-support reweighting works on (appendix B), ``(n, 2)``."""
         return self.train.sample(self._rng("empirical-train"), n)
+
+
+def _keyword_defaults(entry_point: str) -> dict[str, float | int | str | bool | None]:
+    """The keyword defaults of ``module:Class``'s constructor that are plain values (the physics' settings)."""
+    module, name = entry_point.split(":")
+    parameters = inspect.signature(getattr(importlib.import_module(module), name)).parameters
+    plain = (numbers.Number, str, bool, type(None))
+    return {
+        k: p.default
+        for k, p in parameters.items()
+        if p.default is not inspect.Parameter.empty and isinstance(p.default, plain) and k != "render_mode"
+    }
 
 
 def _families() -> dict[str, Family]:
@@ -169,6 +216,25 @@ def _suites() -> dict[str, Suite]:
 
 _SUITES: dict[str, Suite] = _suites()
 
+#: The fingerprint of every suite version ever released, by env ID. A change to a suite's laws, physics defaults
+#: or tasks changes its fingerprint, and ``tests/shiftbench/test_suites.py`` fails until the suite's version is
+#: bumped and the new version's fingerprint added here (the old ones stay: records measured on them name them).
+PINNED_FINGERPRINTS: dict[str, str] = {
+    "ShiftBench/PointNav-OOS-v0": "94b0af82926244fe",
+    "ShiftBench/PointNav-IS-v0": "05d05acce7c1e1f2",
+    "ShiftBench/WheeledNav-OOS-v0": "6d3e2ab5afebea40",
+    "ShiftBench/WheeledNav-IS-v0": "8378bc67b15fe851",
+    "ShiftBench/AntNav-OOS-v0": "5eed534729d2db18",
+    "ShiftBench/AntNav-IS-v0": "47194cd9b9e3b19c",
+    "ShiftBench/DenseAntNav-IS-v0": "718c2bf96d2e1b91",
+    "ShiftBench/WindNav-OOS-v0": "816a015bea9f9929",
+    "ShiftBench/WindNav-IS-v0": "d86d205225e28c47",
+    "ShiftBench/ObjectLoc-OOS-v0": "b4509a60893486fe",
+    "ShiftBench/ObjectLoc-IS-v0": "084728485febb895",
+    "ShiftBench/BlockPush-OOS-v0": "bef91119f44d43bb",
+    "ShiftBench/BlockPush-IS-v0": "b57ffa7c4af865b2",
+}
+
 
 def suites() -> tuple[Suite, ...]:
     """Every suite of Table 2, MuJoCo ones included, in Table 2's order."""
@@ -176,10 +242,12 @@ def suites() -> tuple[Suite, ...]:
 
 
 def suite(name: str) -> Suite:
-    """The suite called ``name`` (``"PointNav-OOS"``; the env ID ``"ShiftBench/PointNav-OOS-v0"`` works too)."""
+    """The suite called ``name`` (``"PointNav-OOS"``; its env ID ``"ShiftBench/PointNav-OOS-v0"`` works too)."""
     key = name
-    if isinstance(key, str) and key.startswith("ShiftBench/") and key.endswith("-v0"):
-        key = key[len("ShiftBench/") : -len("-v0")]
+    if isinstance(key, str) and key.startswith("ShiftBench/"):
+        stem, _, version = key[len("ShiftBench/") :].rpartition("-v")
+        if stem in _SUITES and version == str(_SUITES[stem].version):
+            key = stem
     if not (isinstance(key, str) and key in _SUITES):
         raise ValueError(f"suite must be one of {', '.join(_SUITES)}, got {describe(name)}")
     return _SUITES[key]

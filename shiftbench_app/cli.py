@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
+import os
 import signal
 import sys
 import threading
@@ -280,6 +281,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    except BrokenPipeError:  # the reader went away (``shiftbench list | head``): nothing left to say, as cat does
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error when Python flushes
+        return 128 + signal.SIGPIPE
     except OSError as e:  # a path the checks before the work could not foresee (a disk that filled up, ...)
         print(f"shiftbench {args.command}: {e}", file=sys.stderr)
         return 2

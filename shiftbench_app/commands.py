@@ -33,10 +33,23 @@ INTERRUPTED = 128 + signal.SIGINT
 
 
 def suites_table(markdown: bool = False) -> str:
-    """Every suite of the registry as a text (or Markdown) table: ID, dims, H, k, train law, test laws."""
+    """Every suite of the registry as a text (or Markdown) table: ID, dims, H, k, train law, test laws, and the
+    fingerprint that records measured on it carry."""
     import shiftbench
 
-    header = ["ID", "obs", "meta obs", "act", "H", "k", "shifts", "env", "train", "tests (test-0, test-1, ...)"]
+    header = [
+        "ID",
+        "obs",
+        "meta obs",
+        "act",
+        "H",
+        "k",
+        "shifts",
+        "env",
+        "train",
+        "tests (test-0, test-1, ...)",
+        "fingerprint",
+    ]
     rows = []
     for s in shiftbench.suites():
         f = s.family
@@ -52,6 +65,7 @@ def suites_table(markdown: bool = False) -> str:
                 "yes" if s.has_env else "planned",
                 str(s.train),
                 ", ".join(str(t.magnitude) for t in s.tests),
+                s.fingerprint,
             ]
         )
     if markdown:

@@ -16,6 +16,7 @@ from leaderboard.records import (
     validate_record,
     write_record,
 )
+from shiftbench.suites import PINNED_FINGERPRINTS
 from shiftbench_app.cli import main
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
@@ -79,15 +80,23 @@ def test_a_family_record_keeps_what_the_selector_did(tmp_path):
     assert read_record(write_record(rec, tmp_path))["selection"]["chosen"] == 1
 
 
-@pytest.mark.parametrize("version", [1, 2])
+@pytest.mark.parametrize("version", [1, 2, 3])
 def test_an_older_schema_record_is_read_and_upgraded(record, tmp_path, version):
-    dropped = {"code_commit", "code_dirty"} | ({"selection"} if version == 1 else set())
+    dropped = {"suite_fingerprint"} | ({"code_commit", "code_dirty"} if version < 3 else set())
+    dropped |= {"selection"} if version == 1 else set()
     old = {k: v for k, v in record.items() if k not in dropped} | {"schema_version": version}
     path = tmp_path / "old.json"
     path.write_text(json.dumps(old))
     upgraded = read_record(path)
-    assert upgraded["schema_version"] == 3 and upgraded["code_commit"] is None and upgraded["code_dirty"] is None
-    assert upgraded["selection"] == record["selection"] and upgraded["scores"] == record["scores"]
+    assert upgraded["schema_version"] == 4 and upgraded["selection"] == record["selection"]
+    assert upgraded["scores"] == record["scores"]
+    # measured before suites had versions, on version 0: its fingerprint is the pinned one of v0
+    assert upgraded["suite_fingerprint"] == PINNED_FINGERPRINTS["ShiftBench/PointNav-OOS-v0"]
+    with pytest.raises(RecordError, match=f"field 'suite_fingerprint' is not a field of schema {version}"):
+        validate_record(old | {"suite_fingerprint": record["suite_fingerprint"]})
+    if version == 3:
+        return
+    assert upgraded["code_commit"] is None and upgraded["code_dirty"] is None
     with pytest.raises(RecordError, match=f"field 'code_commit' is not a field of schema {version}"):
         validate_record(old | {"code_commit": None})
     if version == 1:
@@ -113,9 +122,9 @@ def mutated(record, change):
     ("change", "message"),
     [
         (lambda r: r.pop("scores"), "field 'scores' is missing"),
-        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 3"),
-        (lambda r: r.update(schema_version=4), "field 'schema_version' must be one of 1, 2, 3 .* got 4"),
-        (lambda r: r.update(schema_version="2"), "field 'schema_version' must be one of 1, 2, 3 .* got '2'"),
+        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 4"),
+        (lambda r: r.update(schema_version=5), "field 'schema_version' must be one of 1, 2, 3, 4 .* got 5"),
+        (lambda r: r.update(schema_version="2"), "field 'schema_version' must be one of 1, 2, 3, 4 .* got '2'"),
         (lambda r: r.update(code_commit="abc"), "field 'code_commit' must be a 40-digit hexadecimal git commit"),
         (lambda r: r.update(code_dirty="no"), "field 'code_dirty' must be a boolean or null"),
         (lambda r: r.pop("selection"), "field 'selection' is missing"),

@@ -14,6 +14,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+import shiftbench
 from leaderboard.records import read_store, write_record
 from leaderboard.site import MARKER, SiteError, build
 from shiftbench_app.cli import main
@@ -191,3 +192,18 @@ def test_a_killed_builds_temporary_directory_is_removed_by_the_next_build(store,
     running.mkdir()
     build(store, tmp_path / "site", reps=10)
     assert not stale.exists() and running.exists()
+
+
+def test_records_of_one_suite_measured_on_two_definitions_of_it_are_refused(store, tmp_path, rec, capsys):
+    """A record whose suite fingerprint differs from the others' of its suite stops the build, naming both."""
+    from leaderboard.records import write_record
+
+    other = tmp_path / "other"
+    changed = rec("my-agent", 0, [10.0, 20.0]) | {"suite_fingerprint": "0123456789abcdef"}
+    write_record(changed, other)
+    assert main(["leaderboard", "build", str(store), str(other), "--out", str(tmp_path / "site"), "--reps", "20"]) == 2
+    err = capsys.readouterr().err
+    assert "records of PointNav-OOS were measured on two definitions of it" in err
+    assert "0123456789abcdef (my-agent seed 0 on train)" in err
+    assert shiftbench.suite("PointNav-OOS").fingerprint in err
+    assert not (tmp_path / "site").exists()

@@ -126,3 +126,41 @@ def test_env_resets_draw_tasks_that_follow_table_2(s, split):
     theta = np.mod(np.arctan2(tasks[:, 1], tasks[:, 0]), 2 * math.pi)
     assert stats.kstest(r, scipy_law(law).cdf).pvalue > 0.001
     assert stats.kstest(theta, stats.uniform(0, theta_max).cdf).pvalue > 0.001
+
+
+def test_every_suite_version_has_its_pinned_fingerprint():
+    """A change to a suite's laws, physics defaults or tasks fails here until its version is bumped on purpose."""
+    from shiftbench.suites import PINNED_FINGERPRINTS
+
+    for s in shiftbench.suites():
+        assert len(s.fingerprint) == 16 and int(s.fingerprint, 16) >= 0
+        assert PINNED_FINGERPRINTS.get(s.env_id) == s.fingerprint, f"{s.env_id}: bump its version"
+    assert len({s.fingerprint for s in shiftbench.suites()}) == len(shiftbench.suites())
+
+
+def test_the_fingerprint_changes_with_a_physics_default_a_law_or_the_version(monkeypatch):
+    import dataclasses
+    import sys
+    import types
+
+    from shiftbench.distributions import TaskDistribution, Uniform
+    from shiftbench.envs.point_nav import PointNavEnv
+
+    s = shiftbench.suite("PointNav-OOS")
+
+    class WiderGoal(PointNavEnv):  # the same env, one physics default changed
+        def __init__(self, task_distribution=None, render_mode=None, step_size=0.1, goal_radius=0.25, **kwargs):
+            super().__init__(task_distribution, render_mode, step_size, goal_radius, **kwargs)
+
+    module = types.ModuleType("wider_goal")
+    module.WiderGoal = WiderGoal
+    monkeypatch.setitem(sys.modules, "wider_goal", module)
+    wider = dataclasses.replace(s, family=dataclasses.replace(s.family, entry_point="wider_goal:WiderGoal"))
+    farther = dataclasses.replace(s, tests=(*s.tests[:-1], TaskDistribution(Uniform(0.65, 0.75), 2 * math.pi)))
+    bumped = dataclasses.replace(s, version=1)
+    prints = {x.fingerprint for x in (s, wider, farther, bumped)}
+    assert len(prints) == 4
+    assert bumped.env_id == "ShiftBench/PointNav-OOS-v1"
+    assert shiftbench.suite("ShiftBench/PointNav-OOS-v0") is s
+    with pytest.raises(ValueError, match="suite must be one of"):
+        shiftbench.suite("ShiftBench/PointNav-OOS-v1")  # no such version registered
