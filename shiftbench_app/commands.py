@@ -18,6 +18,7 @@ __all__ = [
     "list_suites",
     "reference",
     "reproduce",
+    "run_work",
     "score",
     "scores_table",
     "suites_table",
@@ -85,7 +86,6 @@ def list_suites(args: argparse.Namespace) -> int:
 def train(args: argparse.Namespace) -> int:
     if args.method == "diametr":
         return train_diametr(args)
-    from baselines.checkpoint import Interrupted
     from baselines.rl2.train import RunError, train_rl2
 
     for flag in ("rl2", "task_model", "epsilons", "rejection_sampling"):
@@ -95,47 +95,53 @@ def train(args: argparse.Namespace) -> int:
     tag = "sac-memoryless" if args.cell == "none" else f"rl2-{args.backbone}"
     out = args.out or f"runs/{tag}-{args.suite}-seed{args.seed}"
     overrides = {} if args.cell is None else {"cell": None if args.cell == "none" else args.cell}
-    try:
+
+    def work() -> str:
         if overrides and args.backbone != "sac":
             raise RunError("--cell applies to the sac backbone only")
         train_rl2(
             args.suite, out, seed=args.seed, budget=args.budget, backbone=args.backbone, resume=args.resume, **overrides
         )
-    except ValueError as e:  # RunError, CheckpointError, a bad path
-        print(f"shiftbench train: {e}", file=sys.stderr)
+        return f"trained RL2 ({args.backbone}) on {args.suite} -> {out}"
+
+    return run_work("train", work)
+
+
+def run_work(command: str, work) -> int:
+    """Run ``work()`` and print what it returns: 0; a refusal (a ValueError: RunError, FamilyError, a bad path)
+    prints its message and is 2; a Ctrl-C that stopped a training at its checkpoint (``Interrupted``) is
+    :data:`INTERRUPTED`."""
+    from baselines.checkpoint import Interrupted
+
+    try:
+        done = work()
+    except ValueError as e:
+        print(f"shiftbench {command}: {e}", file=sys.stderr)
         return 2
     except Interrupted as e:
-        print(f"shiftbench train: {e}", file=sys.stderr)
+        print(f"shiftbench {command}: {e}", file=sys.stderr)
         return INTERRUPTED
-    print(f"trained RL2 ({args.backbone}) on {args.suite} -> {out}")
+    if done:
+        print(done)
     return 0
 
 
 def train_diametr(args: argparse.Namespace) -> int:
-    from baselines.checkpoint import Interrupted
-    from baselines.rl2.train import RunError, load_run
+    from baselines.rl2.train import load_run
     from diametr.build import train_family
     from diametr.family import variant_tag
 
-    if args.cell is not None:
-        print("shiftbench train: --cell applies to rl2; a family's members keep their RL2 run's", file=sys.stderr)
-        return 2
     rl2 = args.rl2 or f"runs/rl2-{args.backbone}-{args.suite}-seed{args.seed}"
-    try:
-        backbone = load_run(rl2)["backbone"]
-    except RunError as e:
-        print(f"shiftbench train: {e}", file=sys.stderr)
-        return 2
-    if backbone != args.backbone:
-        print(
-            f"shiftbench train: {rl2} is an RL2 run of the {backbone} backbone: pass --backbone {backbone}",
-            file=sys.stderr,
-        )
-        return 2
-    tag = variant_tag(args.task_model, args.rejection_sampling, backbone)
-    out = args.out or f"runs/diametr{tag}-{args.suite}-seed{args.seed}"
     overrides = {} if args.epsilons is None else {"epsilons": args.epsilons}
-    try:
+
+    def work() -> str:
+        if args.cell is not None:
+            raise ValueError("--cell applies to rl2; a family's members keep their RL2 run's")
+        backbone = load_run(rl2)["backbone"]
+        if backbone != args.backbone:
+            raise ValueError(f"{rl2} is an RL2 run of the {backbone} backbone: pass --backbone {backbone}")
+        tag = variant_tag(args.task_model, args.rejection_sampling, backbone)
+        out = args.out or f"runs/diametr{tag}-{args.suite}-seed{args.seed}"
         path = train_family(
             args.suite,
             rl2,
@@ -147,14 +153,9 @@ def train_diametr(args: argparse.Namespace) -> int:
             rejection_sampling=args.rejection_sampling,
             **overrides,
         )
-    except ValueError as e:  # FamilyError, RunError
-        print(f"shiftbench train: {e}", file=sys.stderr)
-        return 2
-    except Interrupted as e:
-        print(f"shiftbench train: {e}", file=sys.stderr)
-        return INTERRUPTED
-    print(f"trained the DiAMetR family on {args.suite} -> {path.parent}")
-    return 0
+        return f"trained the DiAMetR family on {args.suite} -> {path.parent}"
+
+    return run_work("train", work)
 
 
 def adapt(args: argparse.Namespace) -> int:
@@ -294,10 +295,9 @@ def visitation(args: argparse.Namespace) -> int:
 
 
 def reproduce(args: argparse.Namespace) -> int:
-    from baselines.checkpoint import Interrupted
     from shiftbench_app.reproduce import reproduce as run_reproduce
 
-    try:
+    def work() -> None:
         run_reproduce(
             args.suite,
             args.out,
@@ -307,10 +307,5 @@ def reproduce(args: argparse.Namespace) -> int:
             task_model=args.task_model,
             rejection_sampling=args.rejection_sampling,
         )
-    except ValueError as e:
-        print(f"shiftbench reproduce: {e}", file=sys.stderr)
-        return 2
-    except Interrupted as e:
-        print(f"shiftbench reproduce: {e}", file=sys.stderr)
-        return INTERRUPTED
-    return 0
+
+    return run_work("reproduce", work)
