@@ -141,6 +141,10 @@ class Suite:
         return self.train.sample(self._rng("empirical-train"), n)
 
 
+#: Keywords that change how an env is drawn, not what it does: left out of the fingerprint.
+_RENDERING = ("render_mode", "width", "height")
+
+
 def _keyword_defaults(entry_point: str) -> dict[str, float | int | str | bool | None]:
     """The keyword defaults of ``module:Class``'s constructor that are plain values (the physics' settings)."""
     module, name = entry_point.split(":")
@@ -149,7 +153,7 @@ def _keyword_defaults(entry_point: str) -> dict[str, float | int | str | bool | 
     return {
         k: p.default
         for k, p in parameters.items()
-        if p.default is not inspect.Parameter.empty and isinstance(p.default, plain) and k != "render_mode"
+        if p.default is not inspect.Parameter.empty and isinstance(p.default, plain) and k not in _RENDERING
     }
 
 

@@ -9,7 +9,15 @@ import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import MAX_LENGTH, TaskEnv, check_render_mode, headless_gl, positive, sanitize_action
+from shiftbench.envs.base import (
+    MAX_LENGTH,
+    TaskEnv,
+    check_render_mode,
+    frame_size,
+    headless_gl,
+    positive,
+    sanitize_action,
+)
 
 __all__ = ["AntNavEnv", "DenseAntNavEnv"]
 
@@ -68,8 +76,8 @@ class AntNavEnv(TaskEnv):
 
     ``gym.make("ShiftBench/AntNav-OOS-v0", split="train", k=2, goal_radius=0.2, reset_noise_scale=0.1,
     render_mode=None)``: ``goal_radius`` in metres (in ``(0, 1e6]``), ``reset_noise_scale`` in [0, 1];
-    ``render_mode="rgb_array"`` renders 256 x 256 frames (headless through OSMesa when no display is set, see
-    :func:`shiftbench.envs.base.headless_gl`).
+    ``render_mode="rgb_array"`` renders ``width`` x ``height`` frames (256 x 256 by default) (headless through
+    OSMesa when no display is set, see :func:`shiftbench.envs.base.headless_gl`).
 
     ## Shift
 
@@ -90,8 +98,11 @@ class AntNavEnv(TaskEnv):
         render_mode: str | None = None,
         goal_radius: float = 0.2,
         reset_noise_scale: float = 0.1,
+        width: int = 256,
+        height: int = 256,
     ) -> None:
         super().__init__(task_distribution)
+        width, height = frame_size(width, height)
         from gymnasium.envs.mujoco.ant_v5 import AntEnv
 
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
@@ -106,8 +117,8 @@ class AntNavEnv(TaskEnv):
             reset_noise_scale=noise,
             terminate_when_unhealthy=False,
             render_mode=render_mode,
-            width=256,
-            height=256,
+            width=width,
+            height=height,
         )
         self._target_site = self.ant.model.site("target").id
         self.ant.model.site_size[self._target_site, 0] = self.goal_radius
@@ -147,7 +158,7 @@ class AntNavEnv(TaskEnv):
         return self._obs(obs), reward, flipped, False, info
 
     def render(self) -> np.ndarray | None:
-        """A ``(256, 256, 3)`` uint8 frame of Gymnasium's default camera following the Ant; the target is the
+        """A ``(height, width, 3)`` uint8 frame of Gymnasium's default camera following the Ant; the target is the
         translucent green disc of ``goal_radius`` on the floor (drawn only, it has no collision)."""
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")

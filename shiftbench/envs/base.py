@@ -26,6 +26,7 @@ from shiftbench.distributions import (
 )
 
 __all__ = [
+    "MAX_FRAME",
     "MAX_LENGTH",
     "NavEnv",
     "NavPhysics",
@@ -34,6 +35,7 @@ __all__ = [
     "check_render_mode",
     "check_seed",
     "flag",
+    "frame_size",
     "headless_gl",
     "positive",
     "positive_int",
@@ -112,6 +114,16 @@ def check_render_mode(value: Any, modes: list[str]) -> str | None:
     if value is not None and not (isinstance(value, str) and value in modes):
         raise ValueError(f"render_mode must be one of {modes} or None, got {describe(value)}")
     return value
+
+
+#: Largest frame side ``width``/``height`` a MuJoCo env renders, pixels (OSMesa's default buffer limit).
+MAX_FRAME = 4096
+
+
+def frame_size(width: Any, height: Any) -> tuple[int, int]:
+    """``(width, height)`` of rendered frames if both are integers in ``[1, MAX_FRAME]`` pixels, else a
+    ``ValueError`` naming the one that is not (as Gymnasium's MuJoCo envs take them)."""
+    return positive_int("width", width, MAX_FRAME), positive_int("height", height, MAX_FRAME)
 
 
 def headless_gl(render_mode: str | None) -> None:

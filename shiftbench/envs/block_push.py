@@ -61,8 +61,8 @@ class BlockPushEnv(FetchTaskEnv):
     ## Arguments
 
     ``gym.make("ShiftBench/BlockPush-OOS-v0", split="train", k=2, goal_radius=0.05, render_mode=None)``;
-    ``render_mode="rgb_array"`` renders 256 x 256 frames of Fetch's default camera, the target shown as Fetch's
-    red sphere (headless through OSMesa when no display is set).
+    ``render_mode="rgb_array"`` renders ``width`` x ``height`` (256 x 256) frames of Fetch's default camera, the
+    target shown as Fetch's red sphere (headless through OSMesa when no display is set).
 
     ## Shift
 
@@ -76,9 +76,14 @@ class BlockPushEnv(FetchTaskEnv):
     """
 
     def __init__(
-        self, task_distribution: Distribution, render_mode: str | None = None, goal_radius: float = 0.05
+        self,
+        task_distribution: Distribution,
+        render_mode: str | None = None,
+        goal_radius: float = 0.05,
+        width: int = 256,
+        height: int = 256,
     ) -> None:
-        super().__init__(task_distribution, render_mode, goal_radius)
+        super().__init__(task_distribution, render_mode, goal_radius, width, height)
         self.observation_space = gym.spaces.Box(_LOW, _HIGH, dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (4,), np.float32)
 

@@ -9,7 +9,7 @@ import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import MAX_LENGTH, TaskEnv, check_render_mode, headless_gl, positive
+from shiftbench.envs.base import MAX_LENGTH, TaskEnv, check_render_mode, frame_size, headless_gl, positive
 
 __all__ = ["FRAME_SKIP", "FetchTaskEnv"]
 
@@ -25,8 +25,11 @@ class FetchTaskEnv(TaskEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
     reward_bounds = (0.0, 1.0)
 
-    def __init__(self, task_distribution: Distribution, render_mode: str | None, goal_radius: float) -> None:
+    def __init__(
+        self, task_distribution: Distribution, render_mode: str | None, goal_radius: float, width: int, height: int
+    ) -> None:
         super().__init__(task_distribution)
+        width, height = frame_size(width, height)
         from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
         from gymnasium_robotics.envs.fetch.push import MODEL_XML_PATH
 
@@ -55,8 +58,8 @@ class FetchTaskEnv(TaskEnv):
             },
             reward_type="sparse",
             render_mode=render_mode,
-            width=256,
-            height=256,
+            width=width,
+            height=height,
         )
         self._utils, self._mujoco = self.fetch._utils, self.fetch._mujoco
         self.model, self.data = self.fetch.model, self.fetch.data
@@ -90,7 +93,7 @@ class FetchTaskEnv(TaskEnv):
         self._mujoco.mj_forward(self.model, self.data)
 
     def render(self) -> np.ndarray | None:
-        """A ``(256, 256, 3)`` uint8 frame of Fetch's default camera: the robot, the table, the cube (and Fetch's
+        """A ``(height, width, 3)`` uint8 frame of Fetch's default camera: the robot, the table, the cube (and Fetch's
         red target sphere where the env puts it)."""
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")

@@ -78,8 +78,8 @@ class ObjectLocEnv(FetchTaskEnv):
     ## Arguments
 
     ``gym.make("ShiftBench/ObjectLoc-OOS-v0", split="train", k=2, render_mode=None)``; ``render_mode="rgb_array"``
-    renders 256 x 256 frames of Fetch's default camera, the cube visible (headless through OSMesa when no display
-    is set).
+    renders ``width`` x ``height`` (256 x 256) frames of Fetch's default camera, the cube visible (headless through
+    OSMesa when no display is set).
 
     ## Shift
 
@@ -93,8 +93,10 @@ class ObjectLocEnv(FetchTaskEnv):
     * v0: first version.
     """
 
-    def __init__(self, task_distribution: Distribution, render_mode: str | None = None) -> None:
-        super().__init__(task_distribution, render_mode, goal_radius=0.05)
+    def __init__(
+        self, task_distribution: Distribution, render_mode: str | None = None, width: int = 256, height: int = 256
+    ) -> None:
+        super().__init__(task_distribution, render_mode, 0.05, width, height)
         self.observation_space = gym.spaces.Box(_LOW, _HIGH, dtype=np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
         names = ("robot0:r_gripper_finger_link", "robot0:l_gripper_finger_link", "robot0:gripper_link")

@@ -10,7 +10,15 @@ import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import MAX_LENGTH, TaskEnv, check_render_mode, headless_gl, positive, sanitize_action
+from shiftbench.envs.base import (
+    MAX_LENGTH,
+    TaskEnv,
+    check_render_mode,
+    frame_size,
+    headless_gl,
+    positive,
+    sanitize_action,
+)
 
 __all__ = ["WheeledNavEnv"]
 
@@ -67,8 +75,8 @@ class WheeledNavEnv(TaskEnv):
     ## Arguments
 
     ``gym.make("ShiftBench/WheeledNav-OOS-v0", split="train", k=2, goal_radius=0.2, render_mode=None)``;
-    ``render_mode="rgb_array"`` renders 256 x 256 top-down frames of the +-0.9 m square around the origin
-    (headless through OSMesa when no display is set).
+    ``render_mode="rgb_array"`` renders ``width`` x ``height`` (256 x 256) top-down frames of the +-0.9 m square
+    around the origin (headless through OSMesa when no display is set).
 
     ## Shift
 
@@ -83,9 +91,15 @@ class WheeledNavEnv(TaskEnv):
     reward_bounds = (0.0, 1.0)
 
     def __init__(
-        self, task_distribution: Distribution, render_mode: str | None = None, goal_radius: float = 0.2
+        self,
+        task_distribution: Distribution,
+        render_mode: str | None = None,
+        goal_radius: float = 0.2,
+        width: int = 256,
+        height: int = 256,
     ) -> None:
         super().__init__(task_distribution)
+        self.width, self.height = frame_size(width, height)
         import mujoco
 
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
@@ -135,7 +149,7 @@ class WheeledNavEnv(TaskEnv):
         return np.clip([forward - turn, forward + turn], -1.0, 1.0).astype(np.float32)
 
     def render(self) -> np.ndarray | None:
-        """A ``(256, 256, 3)`` uint8 top-down frame (``x`` to the right, ``y`` up, +-0.9 m around the origin): the
+        """A ``(height, width, 3)`` uint8 top-down frame (``x`` to the right, ``y`` up, +-0.9 m around the origin): the
         robot (blue chassis, red nose at its front) and the target (the translucent green disc of
         ``goal_radius``)."""
         if self.render_mode is None:
@@ -144,7 +158,8 @@ class WheeledNavEnv(TaskEnv):
         if self._renderer is None:  # Gymnasium's renderer: it makes the GL context MUJOCO_GL names (OSMesa here)
             from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
 
-            self._renderer = MujocoRenderer(self.model, self.data, width=256, height=256, camera_name="top")
+            size = {"width": self.width, "height": self.height}
+            self._renderer = MujocoRenderer(self.model, self.data, **size, camera_name="top")
         return self._renderer.render("rgb_array")
 
     def close(self) -> None:

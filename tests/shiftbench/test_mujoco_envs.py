@@ -163,3 +163,15 @@ def test_object_loc_pays_on_touch_and_each_inner_episode_puts_the_cube_back():
     assert obs[-1] == 1.0 and info["inner_episode"] == 1 and not (terminated or truncated)
     assert unwrapped.cube()[:2] == pytest.approx(place, abs=1e-6)  # back where the task puts it
     env.close()
+
+
+@pytest.mark.parametrize("env_id", [f"ShiftBench/{f}-OOS-v0" for f in ("WheeledNav", "AntNav", "BlockPush", "ObjectLoc")])
+def test_frames_have_the_width_and_height_asked_for_and_bad_sizes_are_refused(env_id):
+    env = gym.make(env_id, render_mode="rgb_array", width=96, height=64)
+    env.reset(seed=0)
+    frame = env.render()
+    env.close()
+    assert frame.shape == (64, 96, 3) and frame.dtype == np.uint8 and frame.std() > 0
+    for size, message in [({"width": 0}, "width must be an integer >= 1"), ({"height": 5000}, "height must be")]:
+        with pytest.raises(ValueError, match=message):
+            gym.make(env_id, **size)
