@@ -292,3 +292,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"shiftbench {args.command}: interrupted; what was finished is kept, run it again to go on", file=sys.stderr
         )
         return INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())
