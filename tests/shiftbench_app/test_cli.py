@@ -338,3 +338,11 @@ def test_a_scoring_command_shows_each_split_and_ends_with_a_table_of_the_scores(
     assert lines[0].startswith("score oracle seed 0 on PointNav-OOS: 1/2 split") and "split=train" in lines[0]
     assert lines[2].split() == ["suite", "split", "method", "seed", "score", "success"]
     assert lines[3].split()[:4] == ["PointNav-OOS", "train", "oracle", "0"] and float(lines[3].split()[4]) > 50
+
+
+def test_the_command_runs_as_a_module_too():
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "shiftbench_app.cli", "list"], capture_output=True, text=True)
+    assert done.returncode == 0 and "ShiftBench/PointNav-OOS-v0" in done.stdout
