@@ -431,20 +431,15 @@ def read_record(path: str | os.PathLike) -> dict[str, Any]:
 def check_fingerprints(records: Iterable[dict[str, Any]]) -> None:
     """Refuse records of one suite measured on different definitions of it (different ``suite_fingerprint``s):
     a :class:`RecordError` naming the suite, both fingerprints and a record of each."""
-    seen: dict[str, tuple[str, tuple]] = {}
-    for record in records:
-        fingerprint, key = record["suite_fingerprint"], record_key(record)
-        first = seen.setdefault(record["suite"], (fingerprint, key))
+    seen: dict[str, tuple[str, str]] = {}
+    for r in records:
+        fingerprint, which = r["suite_fingerprint"], f"{r['method']} seed {r['seed']} on {r['split']}"
+        first = seen.setdefault(r["suite"], (fingerprint, which))
         if first[0] != fingerprint:
             raise RecordError(
-                f"records of {record['suite']} were measured on two definitions of it: fingerprint {first[0]} "
-                f"({_describe_key(first[1])}) and {fingerprint} ({_describe_key(key)}); aggregate one of them"
+                f"records of {r['suite']} were measured on two definitions of it: fingerprint {first[0]} "
+                f"({first[1]}) and {fingerprint} ({which}); aggregate one of them"
             )
-
-
-def _describe_key(key: tuple) -> str:
-    _, split, method, seed = key
-    return f"{method} seed {seed} on {split}"
 
 
 def record_key(record: dict[str, Any]) -> tuple[str, str, str, int]:
