@@ -52,15 +52,15 @@ class _Memory(nn.Module):
         return x.new_zeros((*x.shape[:-1], self.hidden)), None
 
 
-class RecurrentActor(nn.Module):
-    """``pi(a_t | x_0..x_t)``: an RNN over the history, then a tanh-squashed Gaussian head on ``[h_t, x_t]``.
+class _RecurrentNet(nn.Module):
+    """What the actor and the critic share: the memory over the history and their sizes (the heads are theirs).
 
     Args:
         obs_dim: dimension of ``x_t``.
         action_dim: dimension of the action (in ``[-1, 1]``).
         hidden: RNN state size.
+        layers: sizes of the heads' hidden layers.
         cell: "lstm", "gru" or None (memoryless).
-        layers: sizes of the head's hidden layers.
     """
 
     def __init__(
@@ -73,8 +73,16 @@ class RecurrentActor(nn.Module):
     ) -> None:
         super().__init__()
         self.memory = _Memory(obs_dim, hidden, cell)
-        self.head = mlp([hidden + obs_dim, *layers, 2 * action_dim])
-        self.hidden, self.action_dim = hidden, action_dim
+        self.obs_dim, self.action_dim, self.hidden, self.layers = obs_dim, action_dim, hidden, tuple(layers)
+
+
+class RecurrentActor(_RecurrentNet):
+    """``pi(a_t | x_0..x_t)``: an RNN over the history, then a tanh-squashed Gaussian head on ``[h_t, x_t]``
+    (arguments: :class:`_RecurrentNet`'s)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.head = mlp([self.hidden + self.obs_dim, *self.layers, 2 * self.action_dim])
 
     def forward(self, x: torch.Tensor, state=None) -> tuple:
         """``(mean, log_std, state_T)`` for ``x`` of shape ``(B, T, obs_dim)``; mean, log_std are ``(B, T, A)``."""
@@ -93,21 +101,15 @@ class RecurrentActor(nn.Module):
         return action, log_prob
 
 
-class RecurrentCritic(nn.Module):
-    """Twin ``Q(x_0..x_t, a_t)``: one RNN over the history shared by two heads on ``[h_t, x_t, a_t]``."""
+class RecurrentCritic(_RecurrentNet):
+    """Twin ``Q(x_0..x_t, a_t)``: one RNN over the history shared by two heads on ``[h_t, x_t, a_t]`` (arguments:
+    :class:`_RecurrentNet`'s)."""
 
-    def __init__(
-        self,
-        obs_dim: int,
-        action_dim: int,
-        hidden: int = 64,
-        layers: tuple[int, ...] = (64, 64),
-        cell: str | None = "lstm",
-    ) -> None:
-        super().__init__()
-        self.memory = _Memory(obs_dim, hidden, cell)
-        self.q1 = mlp([hidden + obs_dim + action_dim, *layers, 1])
-        self.q2 = mlp([hidden + obs_dim + action_dim, *layers, 1])
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        width = self.hidden + self.obs_dim + self.action_dim
+        self.q1 = mlp([width, *self.layers, 1])
+        self.q2 = mlp([width, *self.layers, 1])
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """RNN outputs ``(B, T, hidden)`` for ``x`` of shape ``(B, T, obs_dim)``."""
