@@ -73,51 +73,21 @@ def _write_json(path: pathlib.Path, value: dict[str, Any]) -> None:
 
 
 def train_family(
-    suite: str,
-    rl2_run: str | os.PathLike,
-    out: str | os.PathLike,
-    budget: str = "default",
-    seed: int | None = None,
-    task_model: str | None = None,
-    resume: bool = False,
-    checkpoint_every_s: float = 120.0,
-    progress: bool = True,
-    rejection_sampling: bool = False,
-    reuse_from: str | os.PathLike | None = None,
-    **overrides,
+    suite: str, rl2_run: str | os.PathLike, out: str | os.PathLike, progress: bool = True, **settings
 ) -> pathlib.Path:
-    """Train the DiAMetR family of ``suite`` from a finished RL2 (recurrent-SAC) run into ``out``.
+    """Train the DiAMetR family of ``suite`` from a finished RL2 run (either backbone) into ``out``.
 
     Args:
         rl2_run: the epsilon = 0 run (``shiftbench train rl2 SUITE``).
-        seed: the family's seed (default: the RL2 run's).
-        task_model: out of support, ``"structured"`` (appendix A.1, the default) or ``"vanilla"`` (the Fig. 8
-            ablation); in support none is learned (``None`` or ``"reweighting"``).
-        resume: continue the family in ``out``, reusing every finished stage and member.
-        checkpoint_every_s: seconds of a member's work between two of its checkpoints.
-        rejection_sampling: the Adapt-RS variant (appendix I, out of support only): members of different
-            support, trained one after another, each on latents its predecessor's ``q_phi`` gives log density
-            ``<= rs_beta`` and with ``KL`` between the previous epsilon and its own.
-        reuse_from: a family of the same RL2 run and settings but another task model (or Adapt-RS): its
-            finished epsilon = 0 member is copied rather than trained again (:meth:`FamilyBuild.prepare`).
-        **overrides: fields of :class:`DiAMetRConfig` (e.g. ``epsilons``).
+        progress: show the members as they finish.
+        **settings: :class:`FamilyBuild`'s (``budget``, ``seed``, ``task_model``, ``resume``,
+            ``checkpoint_every_s``, ``rejection_sampling``, ``reuse_from``) and fields of :class:`DiAMetRConfig`
+            (e.g. ``epsilons``).
 
     Returns:
         The path of ``family.json``.
     """
-    build = FamilyBuild(
-        suite,
-        rl2_run,
-        out,
-        budget,
-        seed,
-        task_model,
-        resume,
-        checkpoint_every_s,
-        rejection_sampling,
-        reuse_from,
-        **overrides,
-    )
+    build = FamilyBuild(suite, rl2_run, out, **settings)
     jobs = build.prepare()
     start = time.perf_counter()
     try:
@@ -153,7 +123,23 @@ def _run_jobs(jobs: list[MemberJob], workers: int, progress: bool) -> None:
 class FamilyBuild:
     """The stages of :func:`train_family` for a caller that runs the member jobs itself (``shiftbench reproduce``
     schedules every seed's members in one pool): :meth:`prepare` (checks, dataset, task model; returns the member
-    jobs still to run, each for :func:`diametr.member.train_member`), then :meth:`finish`."""
+    jobs still to run, each for :func:`diametr.member.train_member`), then :meth:`finish`.
+
+    Args:
+        rl2_run: the epsilon = 0 run (``shiftbench train rl2 SUITE``).
+        budget: the row of :mod:`diametr.config`'s table.
+        seed: the family's seed (default: the RL2 run's).
+        task_model: out of support, ``"structured"`` (appendix A.1, the default) or ``"vanilla"`` (the Fig. 8
+            ablation); in support none is learned (``None`` or ``"reweighting"``).
+        resume: continue the family in ``out``, reusing every finished stage and member.
+        checkpoint_every_s: seconds of a member's work between two of its checkpoints.
+        rejection_sampling: the Adapt-RS variant (appendix I, out of support only): members of different
+            support, trained one after another, each on latents its predecessor's ``q_phi`` gives log density
+            ``<= rs_beta`` and with ``KL`` between the previous epsilon and its own.
+        reuse_from: a family of the same RL2 run and settings but another task model (or Adapt-RS): its
+            finished epsilon = 0 member is copied rather than trained again (:meth:`prepare`).
+        **overrides: fields of :class:`DiAMetRConfig` (e.g. ``epsilons``).
+    """
 
     def __init__(
         self,
