@@ -23,7 +23,7 @@ def main() -> None:
     print("| family means | selector | chosen = best | mean regret | mean gap of chosen arm |")
     print("|---|---|---|---|---|")
     for kind in ("evenly spaced", "i.i.d. uniform"):
-        for name in ("thompson", "cem", "uniform"):
+        for name in ("adapt", "cem", "uniform"):
             hits, regrets, gaps = [], [], []
             for seed in range(args.families):
                 rng = np.random.default_rng(seed)

@@ -6,6 +6,7 @@ Importing this package is cheap (no torch): the names the command line chooses f
 #: Out of support, the task model a family learns (appendix A): the structured reward VAE (eq. 11), its vanilla
 #: ablation (Fig. 8), the structured dynamics VAE (eq. 12); :mod:`diametr.task_fit` builds them.
 TASK_MODELS = ("structured", "vanilla", "dynamics")
-#: The test-time rules (:mod:`diametr.selection`): Thompson sampling (DiAMetR (Adapt), appendix C), CEM (appendix
-#: J), a uniform choice, and the fixed members of Fig. 9, Mid and Conservative.
-SELECTORS = ("thompson", "cem", "uniform", "mid", "conservative")
+#: The test-time rules (:mod:`diametr.selection`), each also the name of its records' method (``diametr-<rule>``):
+#: DiAMetR (Adapt), Thompson sampling over the members (appendix C); CEM (appendix J); a uniform choice; and the
+#: fixed members of Fig. 9, Mid and Conservative.
+SELECTORS = ("adapt", "cem", "uniform", "mid", "conservative")

@@ -190,26 +190,18 @@ def epsilon_index(epsilons: Sequence[float], value: float) -> int:
 
 
 # ------------------------------------------------------------------------------------ the family as an agent
-#: The record's method name of each test-time rule (Fig. 9's DiAMetR (Adapt), (Mid), (Conservative)).
-METHOD_OF_SELECTOR = {
-    "thompson": "adapt",
-    "cem": "cem",
-    "uniform": "uniform",
-    "mid": "mid",
-    "conservative": "conservative",
-}
 
 
 class FamilyAgent(Agent):
     """A family as one agent of the scoring protocol.
 
-    With an adaptive selector (``thompson``, ``cem``, ``uniform``), :meth:`adapt` runs the test-time selection
-    (appendix C: 10 iterations x 25 meta-episodes on fresh tasks of the split) and returns the chosen member,
+    With an adaptive selector (``adapt``: Thompson sampling, ``cem``, ``uniform``), :meth:`adapt` runs the test-time
+    selection (appendix C: 10 iterations x 25 meta-episodes on fresh tasks of the split) and returns the chosen member,
     the adaptation curve and what the selector did; it cannot act before it has adapted. With ``mid`` or
     ``conservative`` it is that fixed member (:func:`diametr.selection.fixed_arm`) and does not adapt.
     """
 
-    def __init__(self, family: PolicyFamily, selector: str = "thompson") -> None:
+    def __init__(self, family: PolicyFamily, selector: str = "adapt") -> None:
         if selector not in SELECTORS:
             raise FamilyError(f"selector must be one of {', '.join(SELECTORS)}, got {selector!r}")
         self.family, self.selector = family, selector
@@ -222,7 +214,7 @@ class FamilyAgent(Agent):
         meta = self.family.meta
         prefix = BACKBONE_TAGS[meta.get("backbone", "sac")] + (VANILLA_TAG if meta.get("task_model") == VANILLA else "")
         rs = rejection.suffix(bool(meta.get("rejection_sampling")))
-        return f"diametr{prefix}-{METHOD_OF_SELECTOR[self.selector]}{rs}"
+        return f"diametr{prefix}-{self.selector}{rs}"
 
     def _member(self) -> Agent:
         if self.fixed is None:

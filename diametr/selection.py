@@ -420,7 +420,7 @@ def select_member(
     agents: Sequence[Agent],
     suite: str,
     split: str,
-    selector: str = "thompson",
+    selector: str = "adapt",
     seed: int | None = None,
     iterations: int = ADAPT_ITERATIONS,
     batch: int = ADAPT_META_EPISODES,

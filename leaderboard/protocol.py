@@ -162,7 +162,7 @@ def score_run(
 def score_family(
     family_dir: str | os.PathLike,
     results_dir: str | os.PathLike,
-    selector: str = "thompson",
+    selector: str = "adapt",
     splits: str | Sequence[str] = "all",
     force: Sequence[str] = (),
     adapt_iterations: int = ADAPT_ITERATIONS,

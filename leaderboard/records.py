@@ -276,6 +276,9 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
         upgraded.update(dict.fromkeys(_ADDED_IN_3))
     if version < 4:  # measured before suites had versions: on version 0
         upgraded["suite_fingerprint"] = PINNED_FINGERPRINTS[f"ShiftBench/{suite.name}-v0"]
+    selection = record.get("selection")
+    if isinstance(selection, dict) and selection.get("selector") == "thompson":
+        upgraded["selection"] = {**selection, "selector": "adapt"}  # the rule's name before it took the method's
     if upgraded:
         record = {**record, "schema_version": SCHEMA_VERSION, **upgraded}
     if record["selection"] is not None:

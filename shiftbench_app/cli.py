@@ -161,8 +161,9 @@ def _add_scoring(sub) -> None:
     p.add_argument(
         "--selector",
         choices=SELECTORS,
-        default="thompson",
-        help="thompson: DiAMetR (Adapt); mid and conservative: a fixed member",
+        default="adapt",
+        help="adapt: DiAMetR (Adapt), Thompson sampling over the members; cem: appendix J's CEM; mid and "
+        "conservative: a fixed member",
     )
     _add_records_out(p)
     p.set_defaults(func=commands.adapt)

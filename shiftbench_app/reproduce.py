@@ -76,7 +76,7 @@ def _score_stage(job: tuple[str, str, str, int, str]) -> float:
         score_run(rl2_run, results_dir, splits=missing)
         scored = True
     family = load_family(family_dir, suite)
-    for selector in ("thompson", "mid", "conservative"):
+    for selector in ("adapt", "mid", "conservative"):
         missing = _missing(results_dir, suite, FamilyAgent(family, selector).method, seed)
         if missing:
             score_family(family_dir, results_dir, selector=selector, splits=missing)

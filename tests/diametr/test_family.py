@@ -19,7 +19,7 @@ def test_loading_refusals_name_what_is_wrong(family_dir, tmp_path):
     with pytest.raises(FamilyError, match="selector must be one of"):
         FamilyAgent(load_family(family_dir), "greedy")
     with pytest.raises(FamilyError, match="chooses its member at test time: adapt first"):
-        FamilyAgent(load_family(family_dir), "thompson").reset(3)
+        FamilyAgent(load_family(family_dir), "adapt").reset(3)
 
 
 def test_test_time_rules_write_records_with_the_selection(family_dir, tmp_path, capsys):

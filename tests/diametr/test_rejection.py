@@ -53,7 +53,7 @@ def test_adapt_rs_trains_members_one_after_another_with_the_previous_q_phi(rl2_r
     build.finish()
     meta = json.loads((out / "family.json").read_text())
     assert meta["rejection_sampling"] is True and meta["epsilons"] == [0.0, 0.2, 0.4]
-    assert FamilyAgent(load_family(out), "thompson").method == "diametr-adapt-rs"
+    assert FamilyAgent(load_family(out), "adapt").method == "diametr-adapt-rs"
     assert FamilyAgent(load_family(out), "conservative").method == "diametr-conservative-rs"
     with pytest.raises(FamilyError, match="Adapt-RS .* not PointNav-IS"):
         FamilyBuild("PointNav-IS", rl2_run, tmp_path / "x", "smoke", rejection_sampling=True)

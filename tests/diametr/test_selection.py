@@ -43,7 +43,7 @@ def run_families(name):
 
 
 def test_thompson_finds_the_best_arm_with_less_regret_than_cem_and_uniform():
-    ts_hits, ts_regret = run_families("thompson")
+    ts_hits, ts_regret = run_families("adapt")
     _, cem_regret = run_families("cem")
     _, uniform_regret = run_families("uniform")
     assert ts_hits >= 0.85
@@ -112,9 +112,9 @@ def test_cem_follows_algorithm_4():
 def test_fixed_choices_and_registry():
     assert Mid(9).choose() == Mid(9).best() == 4  # eps = 0.4 of {0, 0.1, ..., 0.8}
     assert Conservative(9).choose() == 8
-    assert set(SELECTOR_CLASSES) == {"thompson", "cem", "mid", "conservative", "uniform"}
+    assert set(SELECTOR_CLASSES) == {"adapt", "cem", "mid", "conservative", "uniform"}
     assert fixed_arm("mid", 9) == 4 and fixed_arm("conservative", 9) == 8 and fixed_arm("mid", 2) == 1
-    assert fixed_arm("thompson", 9) is None and fixed_arm("cem", 9) is None and fixed_arm("uniform", 9) is None
+    assert fixed_arm("adapt", 9) is None and fixed_arm("cem", 9) is None and fixed_arm("uniform", 9) is None
 
 
 @pytest.mark.parametrize(
@@ -127,7 +127,7 @@ def test_fixed_choices_and_registry():
         (lambda: ThompsonSampling(3).update(-1, 1.0), "arm must be an integer in"),
         (lambda: ThompsonSampling(3).update(0, float("nan")), "score must be a finite real number"),
         (lambda: CEMSelector(3).update(0, float("inf")), "score must be a finite real number"),
-        (lambda: make_selector("greedy", 3), "selector must be one of thompson, cem, uniform, mid, conservative"),
+        (lambda: make_selector("greedy", 3), "selector must be one of adapt, cem, uniform, mid, conservative"),
         (lambda: CEMSelector(3, epsilons=[0.2, 0.1, 0.3]), "epsilons must be 3 finite, strictly increasing"),
         (lambda: ThompsonSampling(3).best(), "best\\(\\) needs at least one score"),
         (lambda: run_selection(ThompsonSampling(2), lambda arms: np.zeros(3), batch=4), "one score per arm"),

@@ -48,7 +48,7 @@ def store(tmp_path):
             scores = rng.uniform(0, 60 - 8 * i, 10)
             write_record(_record("rl2-sac", seed, scores, split, curve=list(rng.uniform(0, 50, 3))), out)
             sel = {
-                "selector": "thompson",
+                "selector": "adapt",
                 "epsilons": [0.0, 0.4, 0.8],
                 "arms": [0, 1, 2, min(2, i // 2)],
                 "scores": [1.0, 2.0, 3.0, 4.0],
@@ -115,7 +115,7 @@ def board_store(tmp_path):
                 sel = None
                 if method == "diametr-adapt":
                     sel = {
-                        "selector": "thompson",
+                        "selector": "adapt",
                         "epsilons": [0.0, 0.4, 0.8],
                         "arms": [0, 1, 2],
                         "scores": [1.0, 2.0, 3.0],

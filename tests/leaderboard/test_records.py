@@ -49,7 +49,7 @@ def test_a_made_record_is_valid_and_round_trips(record, tmp_path):
 
 def selection(**changes):
     return {
-        "selector": "thompson",
+        "selector": "adapt",
         "epsilons": [0.0, 0.4, 0.8],
         "arms": [0, 1, 2],
         "scores": [1.0, 2.0, 0.5],
@@ -168,7 +168,7 @@ def mutated(record, change):
             r"field 'scores' must hold one score per held-out task of test-2 \(100\), got 200000",
         ),
         (lambda r: r.update(packages=[]), "field 'packages' must be an object of strings"),
-        (lambda r: r.update(selection={"selector": "thompson"}), "field 'selection' must be an object with"),
+        (lambda r: r.update(selection={"selector": "adapt"}), "field 'selection' must be an object with"),
         (lambda r: r.update(selection=selection(arms=[0, 3])), "field 'selection' arms must be a list of member"),
         (lambda r: r.update(selection=selection(epsilons=[])), "field 'selection' epsilons must be a non-empty"),
         (lambda r: r.update(selection=selection(epsilons=[0.0, -0.1, 0.2])), "epsilons must be .* >= 0"),
@@ -209,3 +209,11 @@ def test_cli_validate(record, tmp_path, capsys):
     assert main(["leaderboard", "validate", str(good), str(bad)]) == 1
     assert "bad.json: field 'summary' score_mean = 0.0 disagrees" in capsys.readouterr().err
     assert main(["leaderboard", "validate", str(good), "--store", str(tmp_path / "good")]) == 1
+
+
+def test_a_selection_by_the_rules_old_name_reads_back_under_its_method_name(record, tmp_path):
+    """DiAMetR (Adapt)'s rule was called ``thompson`` in records before it took its method's name."""
+    selection = {"selector": "thompson", "epsilons": [0.0, 0.4], "arms": [0, 1], "scores": [3.0, 4.0], "chosen": 1}
+    path = tmp_path / "old.json"
+    path.write_text(json.dumps(record | {"selection": selection}))
+    assert read_record(path)["selection"] == {**selection, "selector": "adapt"}

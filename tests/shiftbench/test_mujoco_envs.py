@@ -165,7 +165,9 @@ def test_object_loc_pays_on_touch_and_each_inner_episode_puts_the_cube_back():
     env.close()
 
 
-@pytest.mark.parametrize("env_id", [f"ShiftBench/{f}-OOS-v0" for f in ("WheeledNav", "AntNav", "BlockPush", "ObjectLoc")])
+@pytest.mark.parametrize(
+    "env_id", [f"ShiftBench/{f}-OOS-v0" for f in ("WheeledNav", "AntNav", "BlockPush", "ObjectLoc")]
+)
 def test_frames_have_the_width_and_height_asked_for_and_bad_sizes_are_refused(env_id):
     env = gym.make(env_id, render_mode="rgb_array", width=96, height=64)
     env.reset(seed=0)
