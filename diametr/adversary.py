@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from shiftbench.envs.base import positive, positive_int
+from shiftbench.envs.base import flag, positive, positive_int
 
 __all__ = ["AdversaryConfig", "GaussianAdversary", "ReweightingAdversary", "kl_from_prior"]
 
@@ -63,6 +63,10 @@ class AdversaryConfig:
     min_log_sigma: float = -3.0
     #: out of support: one sigma shared by the moved latent dims (``N(mu, sigma^2 I)``) instead of one per dim
     isotropic: bool = True
+    #: out of support: ``q_phi``'s mean moves (eq. 10's ``N(mu, sigma)``, the default); ``False`` keeps it at the
+    #: prior's 0, so the KL budget only widens ``q_phi``, in every direction at once: members chase no direction
+    #: (docs/measurements.md#q-phi-direction measures how direction-bound the default's members are)
+    learn_mean: bool = True
 
     def __post_init__(self) -> None:
         for name in ("iterations", "trajectories", "epochs"):
@@ -73,6 +77,8 @@ class AdversaryConfig:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"adversary {name} must be a finite number >= 0, got {value!r}")
+        for name in ("isotropic", "learn_mean"):
+            flag(f"adversary {name}", getattr(self, name))
 
 
 class _PPOAdversary:
@@ -207,9 +213,9 @@ class GaussianAdversary(_PPOAdversary):
         if not dims or dims[0] < 0 or dims[-1] >= latent_dim:
             raise ValueError(f"dims must be a non-empty set of latent dims in [0, {latent_dim}), got {dims!r}")
         self.dims = torch.tensor(dims, dtype=torch.long)
-        self.mu = torch.zeros(len(dims), requires_grad=True)
+        self.mu = torch.zeros(len(dims), requires_grad=config.learn_mean)
         self.log_sigma = torch.zeros(1 if config.isotropic else len(dims), requires_grad=True)
-        self.params = [self.mu, self.log_sigma]
+        self.params = [self.mu, self.log_sigma] if config.learn_mean else [self.log_sigma]
         super().__init__(epsilon, config, lower_epsilon)
 
     def _log_sigma(self) -> torch.Tensor:

@@ -159,3 +159,24 @@ def test_bad_epsilon_and_shapes_are_refused():
             GaussianAdversary(2, bad)
     with pytest.raises(ValueError, match="z must be"):
         GaussianAdversary(2, 0.1).update(np.zeros((3, 5)), np.zeros(3))
+
+
+def test_an_adversary_without_a_mean_only_widens_and_still_holds_the_kl_at_its_bound():
+    """``learn_mean=False``: mu stays at 0 and the KL budget goes into sigma alone, every direction widened together
+    (here against a return that is low far out on both sides); the default's mean chases a low side."""
+    epsilon, rng = 0.4, np.random.default_rng(0)
+    adversary = GaussianAdversary(4, epsilon, AdversaryConfig(learn_mean=False), dims=[0, 2])
+    chasing = GaussianAdversary(4, epsilon, AdversaryConfig(), dims=[0, 2])
+    kls = []
+    for _ in range(120):
+        for q, returns in ((adversary, lambda z: -np.abs(z[:, 0])), (chasing, lambda z: -z[:, 0])):
+            for _ in range(3):
+                z = q.sample(100, rng)
+                q.update(z, returns(z))
+            q.update_lambda()
+        kls.append(adversary.kl())
+    assert np.all(np.asarray(adversary.summary()["mu"]) == 0.0) and adversary.summary()["sigma"][0] > 1.3
+    assert chasing.summary()["mu"][0] > 0.5  # the default moves its mean to the low side (+x)
+    assert 0.6 * epsilon < np.mean(kls[-40:]) < 1.5 * epsilon
+    with pytest.raises(ValueError, match="adversary learn_mean must be a bool"):
+        AdversaryConfig(learn_mean="False")
