@@ -23,6 +23,7 @@ Layout::
 
 from __future__ import annotations
 
+import collections
 import json
 import multiprocessing as mp
 import os
@@ -121,7 +122,8 @@ class _Timings:
 
 class _Pipeline:
     """The jobs of every seed in one pool: RL2, then the family's first stages, its members (each as soon as it is
-    ready), then the seed's scoring; each job is submitted when what it needs has finished."""
+    ready), then the seed's scoring; each job is queued when what it needs has finished, and handed to the pool
+    only when a worker is free, so that after Ctrl-C no queued job starts."""
 
     def __init__(self, suite, out, budget, seeds, task_model, rejection_sampling, timings, progress) -> None:
         from baselines.progress import Progress
@@ -134,6 +136,7 @@ class _Pipeline:
         self.rl2_runs = {seed: self.runs / f"rl2-sac-{suite}-seed{seed}" for seed in seeds}
         self.families = {seed: self.runs / f"diametr{self.tag}-{suite}-seed{seed}" for seed in seeds}
         self.builds, self.family_args, self.left, self.futures = {}, {}, {}, {}
+        self.queued: collections.deque = collections.deque()  # (kind, seed, label, func, arg) not yet in the pool
         self.bar = Progress(2 * len(seeds), f"reproduce {suite}", "job", enabled=progress, every_s=0)
 
     def run(self, workers: int) -> bool:
@@ -145,6 +148,7 @@ class _Pipeline:
         self.stop = StopRequest()  # Ctrl-C: no new job starts, trainings stop at their next checkpoint
         context = mp.get_context("spawn")
         with self.stop, ProcessPoolExecutor(workers, mp_context=context, initializer=defer_sigint) as self.pool:
+            self.workers = workers
             for seed in self.seeds:
                 job = (self.suite, str(self.rl2_runs[seed]), seed, self.budget)
                 self._submit("rl2", seed, f"rl2_training_seed{seed}", _rl2_stage, job)
@@ -157,11 +161,20 @@ class _Pipeline:
                     self.timings.record(label, future.result())  # a failed job raises here, naming its error
                     self.bar.update(1, done=label)
                     self._finished(kind, seed)
+                self._fill()
         self.bar.close()
         return self.stop.requested
 
     def _submit(self, kind: str, seed: int, label: str, func, arg) -> None:
-        if not self.stop.requested:
+        self.queued.append((kind, seed, label, func, arg))
+        self._fill()
+
+    def _fill(self) -> None:
+        """Hand queued jobs to the pool while a worker is free; after Ctrl-C, drop them (a rerun resumes)."""
+        if self.stop.requested:
+            self.queued.clear()
+        while self.queued and len(self.futures) < self.workers:
+            kind, seed, label, func, arg = self.queued.popleft()
             self.futures[self.pool.submit(func, arg)] = (kind, seed, label)
 
     def _finished(self, kind: str, seed: int) -> None:
