@@ -3,20 +3,22 @@
     python benchmarks/compare_records.py DIR_A DIR_B
 
 Each ``DIR`` is a results directory or a ``shiftbench reproduce`` output (its ``results/`` is read). Records are
-matched by file name; every field is compared exactly (floats bit for bit, NaN equal to NaN): the scores,
-successes, inner returns, summary, adaptation curve, selection and ``extra``, except the provenance of
-:data:`PROVENANCE` (and :data:`EXTRA_PROVENANCE` inside ``extra``), which differs between any two runs. Prints
-every difference and exits 1 if there is one (a record in one directory only counts), 0 otherwise.
+read as the leaderboard reads them (an older schema's upgraded to the current one) and matched by file name; every
+field is compared exactly (floats bit for bit, NaN equal to NaN): the scores, successes, inner returns, summary,
+adaptation curve, selection and ``extra``, except the provenance of :data:`PROVENANCE` (and :data:`EXTRA_PROVENANCE`
+inside ``extra``), which differs between any two runs. Prints every difference and exits 1 if there is one (a record
+in one directory only counts), 0 otherwise.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import pathlib
 import sys
 from typing import Any
+
+from leaderboard.records import read_record
 
 #: Record fields that say where and when a record was made, not what the method scored.
 PROVENANCE = frozenset({"schema_version", "run", "code_version", "code_commit", "code_dirty", "packages", "created"})
@@ -25,9 +27,10 @@ EXTRA_PROVENANCE = frozenset({"rl2_run", "code_version"})
 
 
 def records(directory: pathlib.Path) -> dict[str, dict[str, Any]]:
-    """The records of ``directory`` (or of its ``results/``) by file name."""
+    """The records of ``directory`` (or of its ``results/``) by file name, read as the leaderboard reads them: an
+    older schema's record upgraded to the current one, so that two code versions' records compare field by field."""
     results = directory / "results" if (directory / "results").is_dir() else directory
-    return {path.name: json.loads(path.read_text()) for path in sorted(results.glob("*.json"))}
+    return {path.name: read_record(path) for path in sorted(results.glob("*.json"))}
 
 
 def differences(a: Any, b: Any, where: str) -> list[str]:
