@@ -20,7 +20,6 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-import shiftbench
 from baselines.agent import Agent, rollout
 from baselines.checkpoint import Interrupted, StopRequest, save_checkpoint
 from baselines.rl2.learner import Learner, make_envs, make_learner
@@ -228,35 +227,46 @@ def _member_envs(job: MemberJob, run: _Training) -> gym.vector.VectorEnv:
     ``z ~ q_phi`` (Adapt-RS: through its :class:`RejectionSampler`), the probe's all of them.
     """
     config, n, adversary = job.config, job.rl2.num_envs, run.adversary
-    seed, mode = job.member_seed + run.iteration, run.learner.autoreset_mode
+    seed = job.member_seed + run.iteration
+    if adversary is not None:
+        adapt_rs = job.adapt_rs and not job.in_support  # appendix I, step 7: tasks q^{i-1} finds unlikely
+        run.sampler = RejectionSampler(adversary, job.previous_q, config.rs_beta) if adapt_rs else adversary.sample
+    envs = _training_envs(job, run, n, seed, run.learner.autoreset_mode)
+    run.imagined = getattr(envs, "imagined", np.full(n, adversary is not None))
     if adversary is None:
-        run.imagined = np.zeros(n, dtype=bool)
-        return make_envs(job.suite, n, "train", mode)
+        return envs
     probe_seed, n_probe = seed + PROBE_SEED_OFFSET, config.adversary.trajectories
     if job.in_support:
-        run.sampler = adversary.sample
-        envs = make_reweighted_envs(job.suite, n, run.train_tasks, run.sampler, seed=seed, autoreset_mode=mode)
         run.probe = make_reweighted_envs(job.suite, n_probe, run.train_tasks, adversary.sample, seed=probe_seed)
-        run.imagined = np.ones(n, dtype=bool)
-    else:  # appendix I, step 7: only tasks the previous member's q^{i-1} gives log density <= beta
-        run.sampler = RejectionSampler(adversary, job.previous_q, config.rs_beta) if job.adapt_rs else adversary.sample
+    else:
         binary = config.binary_imagined_reward
-        envs = make_imagined_envs(
-            job.suite,
-            n,
-            run.model,
-            run.sampler,
-            config.imagined_fraction,
-            seed=seed,
-            binary_reward=binary,
-            autoreset_mode=mode,
-        )
         run.probe = make_imagined_envs(
             job.suite, n_probe, run.model, adversary.sample, 1.0, seed=probe_seed, binary_reward=binary
         )
-        run.imagined = envs.imagined
     run.probe.reset(seed=seed)
     return envs
+
+
+def _training_envs(job: MemberJob, run: _Training, n: int, seed: int, autoreset_mode: str = "NextStep"):
+    """``n`` copies of the member's own training distribution, drawing through ``run.sampler``: the real train
+    split (epsilon = 0), train tasks drawn from ``q_phi`` (in support), or the mix of imagined tasks and real train
+    tasks that step 7 trains on (out of support)."""
+    if run.sampler is None:
+        return make_envs(job.suite, n, "train", autoreset_mode)
+    if job.in_support:
+        return make_reweighted_envs(
+            job.suite, n, run.train_tasks, run.sampler, seed=seed, autoreset_mode=autoreset_mode
+        )
+    return make_imagined_envs(
+        job.suite,
+        n,
+        run.model,
+        run.sampler,
+        job.config.imagined_fraction,
+        seed=seed,
+        binary_reward=job.config.binary_imagined_reward,
+        autoreset_mode=autoreset_mode,
+    )
 
 
 # -------------------------------------------------------------------------------- per-iteration bookkeeping
@@ -356,26 +366,9 @@ def _scores(env, agent: Agent, seed: int | None = None) -> np.ndarray:
 
 
 def _selection_env(job: MemberJob, run: _Training, seed: int):
-    """``config.snapshot_tasks`` copies playing the member's own training distribution, for
-    :func:`_keep_best_snapshot`: the real train split (epsilon = 0), train tasks drawn from the final ``q_phi``
-    (in support), or the mix of imagined tasks ``z ~ q_phi`` (through Adapt-RS's sampler where it trains on
-    one) and real train tasks that step 7 trains on (out of support)."""
-    config, n = job.config, job.config.snapshot_tasks
-    if run.sampler is None:
-        return gym.make_vec(
-            shiftbench.suite(job.suite).env_id, num_envs=n, vectorization_mode="vector_entry_point", split="train"
-        )
-    if job.in_support:
-        return make_reweighted_envs(job.suite, n, run.train_tasks, run.sampler, seed=seed)
-    return make_imagined_envs(
-        job.suite,
-        n,
-        run.model,
-        run.sampler,
-        config.imagined_fraction,
-        seed=seed,
-        binary_reward=config.binary_imagined_reward,
-    )
+    """``config.snapshot_tasks`` copies playing the member's own training distribution (:func:`_training_envs`,
+    with its final ``q_phi``), for :func:`_keep_best_snapshot`."""
+    return _training_envs(job, run, job.config.snapshot_tasks, seed)
 
 
 def _keep_best_snapshot(learner: Learner, snapshots: list[tuple[int, dict]], make_env, seed: int) -> dict[str, Any]:

@@ -19,8 +19,6 @@ from leaderboard.records import RecordError, make_record, record_name, write_rec
 from shiftbench.io import writable_dir
 
 __all__ = [
-    "ADAPT_ITERATIONS",
-    "ADAPT_META_EPISODES",
     "load_agent",
     "reference_agent",
     "run_path",
