@@ -280,15 +280,17 @@ import dataclasses, sys
 from baselines.rl2 import config
 for key in [k for k in config._TABLE if k[1] == "smoke"]:  # smoke RL2 runs long enough to be interrupted
     config._TABLE[key] = dataclasses.replace(config._TABLE[key], iterations=300, eval_every=0)
-from shiftbench_app.cli import main
-sys.exit(main(["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0,1,2", "--out", sys.argv[1]]))
+if __name__ == "__main__":
+    from shiftbench_app.cli import main
+    sys.exit(main(["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0,1,2", "--out", sys.argv[1]]))
 """
 
 
 def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process(tmp_path):
-    out = tmp_path / "reproduce"
+    out, script = tmp_path / "reproduce", tmp_path / "long_smoke_reproduce.py"
+    script.write_text(LONG_SMOKE_REPRODUCE)  # a file: the spawned pool workers import it, and so its longer budget
     proc = subprocess.Popen(
-        [sys.executable, "-c", LONG_SMOKE_REPRODUCE, str(out)],
+        [sys.executable, str(script), str(out)],
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -309,7 +311,7 @@ def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process
 
     for seed in (0, 1):  # each training stopped at a checkpoint of its own
         status = run_status(out / "runs" / f"rl2-sac-PointNav-OOS-seed{seed}")
-        assert status is not None and 0 < status["progress"] < 300
+        assert status is not None and 0 < status["progress"] < 300 and not status["finished"]
     assert not (out / "runs" / "rl2-sac-PointNav-OOS-seed2").exists()  # queued behind them: never started
     deadline = time.time() + 30
     while _running_in_group(proc.pid) and time.time() < deadline:
