@@ -1,4 +1,7 @@
 """Agents to score against: RL2 (recurrent SAC; RecurrentPPO), VariBAD, HyperX, SAC, scripted searcher, oracle.
 
-So far: :class:`baselines.vec_env.SB3VecEnv`, the adapter that runs ShiftBench's native vector envs under sb3.
+Importing this package is cheap (no torch): the registries live here and in the subpackages' ``__init__``.
 """
+
+#: The methods a run directory trains (``shiftbench train METHOD``; DiAMetR's families are trained from RL2 runs).
+METHODS = ("rl2", "varibad", "hyperx")

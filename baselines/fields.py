@@ -1,5 +1,5 @@
-"""Checks of the hyperparameter dataclasses (``SACConfig``, ``PPOConfig``): each field's type and range by its
-annotation, so one function serves every learner's settings."""
+"""Checks of the hyperparameter dataclasses (``SACConfig``, ``PPOConfig``, ``VariBADConfig``, ``HyperXConfig``):
+each field's type and range by its annotation, so one function serves every learner's settings."""
 
 from __future__ import annotations
 
@@ -22,8 +22,8 @@ def _is_int(value) -> bool:
 def check_fields(config: Any) -> Any:
     """``config`` (a dataclass of hyperparameters) if every field has its type and range, else a ``ValueError``
     naming the field: integers count something (>= 1; a few may be 0), numbers are finite and >= 0, layer widths
-    >= 1, the cell is a known one. Called by each hyperparameter dataclass's ``__post_init__``, so a hand-edited
-    ``config.json`` fails when it is read, not mid-run."""
+    >= 1, switches are booleans, the cell is a known one. Called by each hyperparameter dataclass's
+    ``__post_init__``, so a hand-edited ``config.json`` fails when it is read, not mid-run."""
     for field in dataclasses.fields(config):
         name, value, kind = field.name, getattr(config, field.name), str(field.type)
         if kind == "int":
@@ -37,6 +37,8 @@ def check_fields(config: Any) -> Any:
         elif kind == "tuple[int, ...]":
             ok = isinstance(value, tuple) and bool(value) and all(_is_int(v) and v >= 1 for v in value)
             allowed = "a non-empty tuple of integers >= 1"
+        elif kind == "bool":
+            ok, allowed = isinstance(value, bool), "true or false"
         elif name == "cell":
             ok, allowed = value in _CELLS, "lstm, gru or None"
         else:

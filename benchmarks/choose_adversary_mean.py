@@ -22,7 +22,7 @@ from family_members import half_plane_gap
 
 import shiftbench
 from baselines.agent import run_heldout
-from baselines.rl2.train import CONFIG, run_status, train_rl2
+from baselines.runs import CONFIG, run_status, train_run
 from diametr.adversary import AdversaryConfig
 from diametr.build import train_family
 from diametr.family import FAMILY, RUN, load_family
@@ -36,9 +36,9 @@ def rl2(job: tuple[pathlib.Path, int]) -> None:
     run, seed = job
     if (run / CONFIG).is_file():
         if not (run_status(run) or {}).get("finished"):
-            train_rl2(SUITE, run, resume=True, progress=False)
+            train_run(SUITE, run, resume=True, progress=False)
     else:
-        train_rl2(SUITE, run, seed=seed, budget="default", progress=False)
+        train_run(SUITE, run, seed=seed, budget="default", progress=False)
 
 
 def family(out: pathlib.Path, run: pathlib.Path, epsilons: tuple[float, ...], adversary: AdversaryConfig) -> None:

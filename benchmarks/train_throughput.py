@@ -22,8 +22,8 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import shiftbench
+from baselines.learner import make_learner
 from baselines.rl2.config import ppo_config, sac_config
-from baselines.rl2.learner import make_learner
 
 
 def plain_sb3(suite: str, steps: int) -> float:

@@ -22,7 +22,7 @@ import torch
 
 from baselines.agent import run_heldout
 from baselines.checkpoint import load_checkpoint
-from baselines.rl2.train import train_rl2
+from baselines.runs import train_run
 from diametr.build import train_family
 from diametr.family import load_family, member_dir
 
@@ -60,7 +60,7 @@ def main() -> None:
     parser.add_argument("--member-iterations", type=int, default=8)
     args = parser.parse_args()
     rl2, fam = args.out / "rl2", args.out / "fam"
-    train_rl2(SUITE, rl2, seed=0, budget="default", iterations=args.rl2_iterations, progress=False)
+    train_run(SUITE, rl2, seed=0, budget="default", iterations=args.rl2_iterations, progress=False)
     train_family(
         SUITE,
         rl2,

@@ -34,7 +34,7 @@ import shiftbench
 from baselines.checkpoint import Interrupted, StopRequest, defer_sigint, save_checkpoint
 from baselines.rl2.ppo import PPOConfig
 from baselines.rl2.recurrent_sac import SACConfig
-from baselines.rl2.train import hyperparameters
+from baselines.runs import hyperparameters
 from diametr import rejection
 from diametr.config import diametr_config
 from diametr.family import (
@@ -328,9 +328,11 @@ def _member_entry(member: dict[str, Any]) -> dict[str, Any]:
 
 def _finished_rl2_run(rl2_run: str | os.PathLike, suite: str) -> dict[str, Any]:
     """The ``config.json`` of the RL2 run a family of ``suite`` starts from (either backbone), checked finished."""
-    from baselines.rl2.train import RunError, load_run, run_status
+    from baselines.runs import RunError, load_run, run_status
 
     run = load_run(rl2_run, suite)
+    if run["method"] != "rl2":
+        raise FamilyError(f"{rl2_run} is a {run['method']} run: a family starts from an RL2 run")
     try:
         finished = (run_status(rl2_run) or {}).get("finished", False)
     except RunError as e:

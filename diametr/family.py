@@ -25,8 +25,8 @@ import numpy as np
 import shiftbench
 from baselines.agent import Agent
 from baselines.checkpoint import CheckpointError, load_checkpoint
+from baselines.learner import Learner, policy_agent
 from baselines.rl2 import BACKBONES
-from baselines.rl2.learner import Learner, policy_agent
 from diametr import SELECTORS, rejection
 from diametr.config import check_epsilons
 from diametr.selection import fixed_arm, select_member
@@ -95,7 +95,7 @@ def load_family_checkpoint(path: pathlib.Path) -> dict[str, Any]:
 
 def load_rl2_learner(rl2_run: str | os.PathLike) -> Learner:
     """The learner of the RL2 run a family starts from (checked finished by :class:`diametr.build.FamilyBuild`)."""
-    from baselines.rl2.train import RunError, load_learner, load_run
+    from baselines.runs import RunError, load_learner, load_run
 
     try:
         return load_learner(rl2_run, load_run(rl2_run))[0]
@@ -119,7 +119,7 @@ class PolicyFamily:
 
 def _check_family_meta(meta: dict[str, Any]) -> tuple[float, ...]:
     """The epsilons of a ``family.json``, after checking every field a loaded family reads."""
-    from baselines.rl2.train import check_run_seed
+    from baselines.runs import check_run_seed
 
     missing = [
         f for f in ("suite", "epsilons", "seed", "budget", "task_model", "rl2_run", "rl2_config") if f not in meta
@@ -141,7 +141,7 @@ def _check_family_meta(meta: dict[str, Any]) -> tuple[float, ...]:
 def _member_config(meta: dict[str, Any]):
     """``(backbone, hyperparameters)`` of a family's members: its RL2 run's (``backbone`` absent: recurrent SAC,
     the only one before families trained on RecurrentPPO), checked field by field."""
-    from baselines.rl2.train import hyperparameters
+    from baselines.runs import hyperparameters
 
     backbone = meta.get("backbone", "sac")
     if backbone not in BACKBONES:

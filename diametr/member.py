@@ -22,7 +22,7 @@ import torch
 
 from baselines.agent import Agent, rollout
 from baselines.checkpoint import Interrupted, StopRequest, save_checkpoint
-from baselines.rl2.learner import Learner, make_envs, make_learner
+from baselines.learner import Learner, make_envs, make_learner
 from baselines.rl2.ppo import PPOConfig
 from baselines.rl2.recurrent_sac import SACConfig
 from diametr.adversary import GaussianAdversary, ReweightingAdversary
@@ -60,7 +60,7 @@ class MemberJob:
         seed: the family's seed (the member's own is :attr:`member_seed`).
         rl2_run: the finished RL2 run every member warm-starts from.
         config: the family's hyperparameters.
-        backbone: the RL2 run's backbone (:data:`baselines.rl2.learner.BACKBONES`), the member's learner.
+        backbone: the RL2 run's backbone (:data:`baselines.learner.BACKBONES`), the member's learner.
         rl2: the RL2 run's hyperparameters of that backbone, without evaluation during training.
         in_support: the adversary reweights the empirical train tasks (appendix B) instead of moving a Gaussian
             over the task model's latent.
@@ -161,7 +161,7 @@ def _set_up(job: MemberJob, checkpoint: pathlib.Path) -> _Training:
     their envs.
 
     The learner is built on the train split before the adversary and its task model, then given the member's
-    envs (:meth:`~baselines.rl2.learner.Learner.set_envs`): that order fixes the torch RNG stream a member trains
+    envs (:meth:`~baselines.learner.Learner.set_envs`): that order fixes the torch RNG stream a member trains
     with, the same for every code version since the family format began.
     """
     rl2 = None if checkpoint.exists() else load_rl2_learner(job.rl2_run)  # loaded first: it sets torch's RNG

@@ -46,7 +46,7 @@ LOSS_EVERY = 50
 
 def extract_dataset(rl2_run: str | os.PathLike, path: str | os.PathLike, max_episodes: int) -> dict[str, np.ndarray]:
     """Stage 1: ``max_episodes`` meta-episodes of the RL2 run saved to ``path`` (npz): the newest of recurrent
-    SAC's replay buffer, or RecurrentPPO's policy played afresh (:meth:`~baselines.rl2.learner.Learner.dataset`).
+    SAC's replay buffer, or RecurrentPPO's policy played afresh (:meth:`~baselines.learner.Learner.dataset`).
 
     Returns:
         ``obs (N, T+1, meta_obs_dim)``, ``actions (N, T, A)``, ``rewards (N, T)``, ``mask (N, T)``.

@@ -117,7 +117,7 @@ def run_path(run_dir: str | os.PathLike, results_dir: str | os.PathLike) -> str:
 
 def _finished_learner(run_dir: str | os.PathLike, config: dict):
     """The learner of a finished run (its status is read first: an unfinished run builds nothing)."""
-    from baselines.rl2.train import load_learner, run_status
+    from baselines.runs import load_learner, run_status
 
     if not (run_status(run_dir) or {}).get("finished"):
         raise RecordError(f"{run_dir} is not finished: resume its training (shiftbench train --resume) first")
@@ -134,13 +134,14 @@ def score_run(
     adapt_meta_episodes: int = ADAPT_META_EPISODES,
     progress: bool = False,
 ) -> list[pathlib.Path]:
-    """Score a finished RL2 run on ``splits`` by :func:`score_splits`; RL2 adapts by fine-tuning its learner."""
-    from baselines.rl2.train import TrainedRL2, load_run, method_name
+    """Score a finished training run (RL2, VariBAD, HyperX) on ``splits`` by :func:`score_splits`; it adapts by
+    fine-tuning its own learner."""
+    from baselines.runs import TrainedRun, learner_name, load_run, method_name
 
     config = load_run(run_dir)
     learner = _finished_learner(run_dir, config)
     return score_splits(
-        TrainedRL2(learner, config),
+        TrainedRun(learner, config),
         config["suite"],
         method_name(config),
         results_dir,
@@ -152,7 +153,7 @@ def score_run(
         run=run_path(run_dir, results_dir),
         adapt_iterations=adapt_iterations,
         adapt_meta_episodes=adapt_meta_episodes,
-        extra={"hyperparameters": config[config["backbone"]], "code_version": config["code_version"]},
+        extra={"hyperparameters": config[learner_name(config)], "code_version": config["code_version"]},
         progress=progress,
     )
 
@@ -209,13 +210,13 @@ def load_agent(spec: str, suite: str) -> tuple[str, Agent]:
     """``(label, agent)`` for a reference name or a finished run directory of ``suite``."""
     if spec in ("scripted-searcher", "oracle"):
         return spec, reference_agent(spec, suite)
-    from baselines.rl2.train import TrainedRL2, load_run, method_name
+    from baselines.runs import TrainedRun, load_run, method_name
 
     config = load_run(spec)
     if config["suite"] != shiftbench.suite(suite).name:
         raise RecordError(f"{spec} is a run of {config['suite']}, not of {suite}")
     learner = _finished_learner(spec, config)
-    return f"{method_name(config)} seed {config['seed']}", TrainedRL2(learner, config)
+    return f"{method_name(config)} seed {config['seed']}", TrainedRun(learner, config)
 
 
 def score_reference(

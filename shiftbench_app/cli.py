@@ -55,7 +55,7 @@ def _split_list(value: str) -> str | list[str]:
 
 
 def _seed(value: str) -> int:
-    from baselines.rl2.train import MAX_SEED, check_run_seed
+    from baselines.runs import MAX_SEED, check_run_seed
 
     try:
         if not value.isascii() or not value.isdigit():  # int() also reads " 3", "3_0" and other scripts' digits
@@ -97,16 +97,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_train(sub) -> None:
+    from baselines import METHODS
     from baselines.rl2 import BACKBONES, BUDGETS
     from diametr import TASK_MODELS
 
     p = sub.add_parser("train", help="train a method on a suite's train split")
-    p.add_argument("method", choices=["rl2", "diametr"], help="rl2, or the DiAMetR family (from a finished RL2 run)")
+    p.add_argument(
+        "method",
+        choices=[*METHODS, "diametr"],
+        help="rl2, varibad, hyperx, or the DiAMetR family (from a finished RL2 run)",
+    )
     p.add_argument("suite", type=_suite_name, help="the suite, e.g. PointNav-OOS (see `shiftbench list`)")
     p.add_argument(
         "--backbone",
         choices=BACKBONES,
-        default="sac",
         help="RL2's learner: off-policy recurrent SAC (default) or sb3-contrib RecurrentPPO; diametr: the backbone "
         "of its RL2 run, which its members train on",
     )
@@ -117,7 +121,7 @@ def _add_train(sub) -> None:
         default="default",
         help="smoke: seconds (tests); default: a laptop run; paper: the appendix's budget",
     )
-    p.add_argument("--out", help="the run directory (default runs/rl2-BACKBONE-SUITE-seedN)")
+    p.add_argument("--out", help="the run directory (default runs/rl2-BACKBONE-SUITE-seedN, runs/METHOD-SUITE-seedN)")
     p.add_argument("--resume", action="store_true", help="continue the run in --out to its total budget")
     p.add_argument(
         "--cell",

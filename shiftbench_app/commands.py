@@ -86,23 +86,37 @@ def list_suites(args: argparse.Namespace) -> int:
 def train(args: argparse.Namespace) -> int:
     if args.method == "diametr":
         return train_diametr(args)
-    from baselines.rl2.train import RunError, train_rl2
+    from baselines.runs import RunError, train_run
 
     for flag in ("rl2", "task_model", "epsilons", "rejection_sampling"):
         if getattr(args, flag) not in (None, False):
             print(f"shiftbench train: --{flag.replace('_', '-')} applies to diametr only", file=sys.stderr)
             return 2
-    tag = "sac-memoryless" if args.cell == "none" else f"rl2-{args.backbone}"
+    if args.method != "rl2" and (args.backbone, args.cell) != (None, None):
+        print(f"shiftbench train: --backbone and --cell apply to rl2 and diametr, not {args.method}", file=sys.stderr)
+        return 2
+    backbone = args.backbone or "sac"
+    if args.method != "rl2":
+        tag = args.method
+    else:
+        tag = "sac-memoryless" if args.cell == "none" else f"rl2-{backbone}"
     out = args.out or f"runs/{tag}-{args.suite}-seed{args.seed}"
     overrides = {} if args.cell is None else {"cell": None if args.cell == "none" else args.cell}
 
     def work() -> str:
-        if overrides and args.backbone != "sac":
+        if overrides and backbone != "sac":
             raise RunError("--cell applies to the sac backbone only")
-        train_rl2(
-            args.suite, out, seed=args.seed, budget=args.budget, backbone=args.backbone, resume=args.resume, **overrides
+        learner = train_run(
+            args.suite,
+            out,
+            seed=args.seed,
+            budget=args.budget,
+            backbone=backbone,
+            resume=args.resume,
+            method=args.method,
+            **overrides,
         )
-        return f"trained RL2 ({args.backbone}) on {args.suite} -> {out}"
+        return f"trained {learner.title} on {args.suite} -> {out}"
 
     return run_work("train", work)
 
@@ -127,19 +141,24 @@ def run_work(command: str, work) -> int:
 
 
 def train_diametr(args: argparse.Namespace) -> int:
-    from baselines.rl2.train import load_run
+    from baselines.runs import load_run
     from diametr.build import train_family
     from diametr.family import variant_tag
 
-    rl2 = args.rl2 or f"runs/rl2-{args.backbone}-{args.suite}-seed{args.seed}"
+    backbone = args.backbone or "sac"
+    rl2 = args.rl2 or f"runs/rl2-{backbone}-{args.suite}-seed{args.seed}"
     overrides = {} if args.epsilons is None else {"epsilons": args.epsilons}
 
     def work() -> str:
         if args.cell is not None:
             raise ValueError("--cell applies to rl2; a family's members keep their RL2 run's")
-        backbone = load_run(rl2)["backbone"]
-        if backbone != args.backbone:
-            raise ValueError(f"{rl2} is an RL2 run of the {backbone} backbone: pass --backbone {backbone}")
+        run = load_run(rl2)
+        if run["method"] != "rl2":
+            raise ValueError(f"{rl2} is a {run['method']} run: a family starts from an RL2 run (--rl2)")
+        if run["backbone"] != backbone:
+            raise ValueError(
+                f"{rl2} is an RL2 run of the {run['backbone']} backbone: pass --backbone {run['backbone']}"
+            )
         tag = variant_tag(args.task_model, args.rejection_sampling, backbone)
         out = args.out or f"runs/diametr{tag}-{args.suite}-seed{args.seed}"
         path = train_family(

@@ -42,7 +42,7 @@ __all__ = ["reproduce"]
 
 
 def _rl2_stage(job: tuple[str, str, int, str]) -> float:
-    from baselines.rl2.train import CONFIG, load_run, run_status, train_rl2
+    from baselines.runs import CONFIG, load_run, run_status, train_run
 
     suite, run, seed, budget = job
     start = time.perf_counter()
@@ -51,9 +51,9 @@ def _rl2_stage(job: tuple[str, str, int, str]) -> float:
         load_run(run_dir, suite)
         if (run_status(run_dir) or {}).get("finished"):
             return 0.0
-        train_rl2(suite, run_dir, resume=True, progress=False)
+        train_run(suite, run_dir, resume=True, progress=False)
     else:
-        train_rl2(suite, run_dir, seed=seed, budget=budget, progress=False)
+        train_run(suite, run_dir, seed=seed, budget=budget, progress=False)
     return time.perf_counter() - start
 
 
@@ -245,7 +245,7 @@ def reproduce(
             to the runs already in ``OUT``.
     """
     from baselines.checkpoint import Interrupted
-    from baselines.rl2.train import check_run_seed
+    from baselines.runs import check_run_seed
     from diametr.family import variant_tag
     from diametr.task_fit import resolve_variant
 

@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 import shiftbench
 from baselines.agent import Agent, rollout
 from baselines.fields import check_fields
-from baselines.rl2.learner import Learner, make_envs
+from baselines.learner import Learner, make_envs
 from baselines.vec_env import SB3VecEnv
 
 __all__ = ["PPOConfig", "RL2PPOAgent", "RecurrentPPOLearner"]
@@ -78,7 +78,7 @@ class RL2PPOAgent(Agent):
 
 class RecurrentPPOLearner(Learner):
     """On-policy RL2 on the copies of ``envs``: sb3-contrib's ``RecurrentPPO`` as a
-    :class:`~baselines.rl2.learner.Learner`, one iteration being one rollout of ``n_steps`` per copy and its update.
+    :class:`~baselines.learner.Learner`, one iteration being one rollout of ``n_steps`` per copy and its update.
 
     Args:
         suite: the suite (``"PointNav-OOS"``).
@@ -88,7 +88,9 @@ class RecurrentPPOLearner(Learner):
         seed: seeds sb3 (torch, NumPy, the action space) and the envs.
     """
 
-    backbone = "ppo"
+    name = "ppo"
+    title = "RL2 (ppo)"
+    config_class = PPOConfig
     autoreset_mode = "SameStep"
     unit = "step"
 

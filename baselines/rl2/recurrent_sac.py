@@ -21,7 +21,7 @@ from stable_baselines3.common.utils import polyak_update
 import shiftbench
 from baselines.agent import Agent, rollout
 from baselines.fields import check_fields
-from baselines.rl2.learner import Learner, make_envs
+from baselines.learner import Learner, make_envs
 from baselines.rl2.networks import RecurrentActor, RecurrentCritic
 
 __all__ = ["RL2Agent", "RecurrentSAC", "SACConfig", "SequenceReplayBuffer"]
@@ -144,17 +144,19 @@ class _UniformAgent(Agent):
 
 
 class RecurrentSAC(Learner):
-    """Off-policy RL2 on the copies of ``envs`` (a :class:`~baselines.rl2.learner.Learner`).
+    """Off-policy RL2 on the copies of ``envs`` (a :class:`~baselines.learner.Learner`).
 
     Args:
         suite: the suite (``"PointNav-OOS"``).
         envs: ``config.num_envs`` copies of its meta-episode env, autoreset ``NextStep``
-            (:func:`~baselines.rl2.learner.make_envs`: the train split; a test split when fine-tuning).
+            (:func:`~baselines.learner.make_envs`: the train split; a test split when fine-tuning).
         config: hyperparameters.
         seed: seeds torch, the replay sampling and the envs.
     """
 
-    backbone = "sac"
+    name = "sac"
+    title = "RL2 (sac)"
+    config_class = SACConfig
 
     def __init__(self, suite: str, envs: gym.vector.VectorEnv, config: SACConfig, seed: int = 0) -> None:
         super().__init__(suite, envs, config, seed)

@@ -126,11 +126,11 @@ def test_a_missing_or_truncated_state_file_names_the_file_and_what_to_do(tmp_pat
 @pytest.fixture(scope="module")
 def run_and_family(tmp_path_factory):
     """A finished smoke RL2 run and a DiAMetR family trained from it."""
-    from baselines.rl2.train import train_rl2
+    from baselines.runs import train_run
     from diametr.build import train_family
 
     root = tmp_path_factory.mktemp("trusted")
-    train_rl2("PointNav-OOS", root / "rl2", seed=0, budget="smoke", progress=False)
+    train_run("PointNav-OOS", root / "rl2", seed=0, budget="smoke", progress=False)
     train_family("PointNav-OOS", root / "rl2", root / "family", budget="smoke", progress=False)
     return root / "rl2", root / "family"
 

@@ -2,14 +2,14 @@
 
 import pytest
 
-from baselines.rl2.train import train_rl2
+from baselines.runs import train_run
 from diametr.build import train_family
 
 
 @pytest.fixture(scope="session")
 def rl2_run(tmp_path_factory):
     run = tmp_path_factory.mktemp("rl2") / "run"
-    train_rl2("PointNav-OOS", run, seed=0, budget="smoke", progress=False)
+    train_run("PointNav-OOS", run, seed=0, budget="smoke", progress=False)
     return run
 
 

@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from baselines.checkpoint import load_checkpoint
-from baselines.rl2.train import train_rl2
+from baselines.runs import train_run
 from diametr.build import train_family
 from diametr.config import diametr_config
 from diametr.family import FamilyError, load_family, member_dir
@@ -105,7 +105,7 @@ def test_an_in_support_family_reweights_the_empirical_train_tasks(rl2_run, tmp_p
     import shiftbench
 
     rl2_is = tmp_path / "rl2-is"
-    train_rl2("PointNav-IS", rl2_is, seed=0, budget="smoke", progress=False)
+    train_run("PointNav-IS", rl2_is, seed=0, budget="smoke", progress=False)
     with pytest.raises(FamilyError, match="in-support suite: .* task model 'vanilla' does not apply"):
         train_family("PointNav-IS", rl2_is, tmp_path / "v", budget="smoke", task_model="vanilla")
     with pytest.raises(ValueError, match="is a run of PointNav-OOS"):
@@ -131,7 +131,7 @@ def test_a_dynamics_family_imagines_winds_with_the_dynamics_vae(tmp_path):
     """WindNav-OOS (appendix A.2, eq. 12): the task model is the structured dynamics VAE; members train on copies
     that the VAE moves (``s' = p_dyn(s, a) + W z``) and the real reward pays."""
     rl2 = tmp_path / "rl2-wind"
-    train_rl2("WindNav-OOS", rl2, seed=0, budget="smoke", progress=False)
+    train_run("WindNav-OOS", rl2, seed=0, budget="smoke", progress=False)
     with pytest.raises(FamilyError, match="must be one of dynamics, got 'structured'"):
         train_family("WindNav-OOS", rl2, tmp_path / "s", budget="smoke", task_model="structured")
     out = tmp_path / "fam-wind"
@@ -179,7 +179,7 @@ def test_a_family_trains_on_its_recurrent_ppo_run_and_scores(tmp_path, capsys):
     from leaderboard.protocol import score_family
 
     run = tmp_path / "rl2-ppo"
-    train_rl2("PointNav-OOS", run, seed=0, budget="smoke", backbone="ppo", progress=False)
+    train_run("PointNav-OOS", run, seed=0, budget="smoke", backbone="ppo", progress=False)
     assert main(["train", "diametr", "PointNav-OOS", "--rl2", str(run), "--out", str(tmp_path / "f")]) == 2
     assert "is an RL2 run of the ppo backbone: pass --backbone ppo" in capsys.readouterr().err
     out = tmp_path / "fam"

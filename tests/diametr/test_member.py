@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from baselines.checkpoint import load_checkpoint
-from baselines.rl2.train import CHECKPOINT, hyperparameters, load_run
+from baselines.runs import CHECKPOINT, hyperparameters, load_run
 from diametr.build import FamilyBuild
 from diametr.config import diametr_config
 from diametr.family import member_dir
@@ -60,8 +60,8 @@ def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl
     import gymnasium as gym
 
     import shiftbench
-    from baselines.rl2.learner import make_learner
-    from baselines.rl2.train import hyperparameters, load_run
+    from baselines.learner import make_learner
+    from baselines.runs import hyperparameters, load_run
     from diametr.member import _keep_best_snapshot, _scores
 
     checkpoint = load_checkpoint(rl2_run / CHECKPOINT)

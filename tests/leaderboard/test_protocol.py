@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import shiftbench
-from baselines.rl2.train import train_rl2
+from baselines.runs import train_run
 from leaderboard.protocol import score_reference, score_run
 from leaderboard.records import SCHEMA_VERSION, RecordError, read_record
 from shiftbench_app.cli import main
@@ -44,7 +44,7 @@ def test_scoring_twice_refuses_unless_forced(tmp_path):
 
 def test_a_trained_run_is_scored_with_and_without_adaptation(tmp_path):
     run = tmp_path / "run"
-    train_rl2(SUITE, run, seed=0, budget="smoke", progress=False)
+    train_run(SUITE, run, seed=0, budget="smoke", progress=False)
     paths = score_run(run, tmp_path / "results", splits=["train", "test-3"], adapt_iterations=2, adapt_meta_episodes=5)
     records = [read_record(p) for p in paths]
     assert [r["split"] for r in records] == ["train", "test-3"]
@@ -82,7 +82,7 @@ def _comparable(record):
 @pytest.mark.parametrize("backbone", ["sac", "ppo"])
 def test_a_record_depends_on_the_run_split_and_seed_not_on_the_other_splits_of_the_call(tmp_path, backbone):
     run = tmp_path / "run"
-    train_rl2(SUITE, run, seed=3, budget="smoke", backbone=backbone, progress=False)
+    train_run(SUITE, run, seed=3, budget="smoke", backbone=backbone, progress=False)
     budget = {"adapt_iterations": 2, "adapt_meta_episodes": 4}
     alone = score_run(run, tmp_path / "alone", splits=["test-0"], **budget)
     together = score_run(run, tmp_path / "together", splits=["train", "test-2", "test-0"], **budget)

@@ -307,7 +307,7 @@ def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process
         f"shiftbench reproduce: reproduce PointNav-OOS stopped: finished stages, records and checkpoints are kept "
         f"in {out}; run the same command again to resume"
     )
-    from baselines.rl2.train import run_status
+    from baselines.runs import run_status
 
     for seed in (0, 1):  # each training stopped at a checkpoint of its own
         status = run_status(out / "runs" / f"rl2-sac-PointNav-OOS-seed{seed}")

@@ -6,8 +6,8 @@ import pytest
 import torch
 
 import shiftbench
+from baselines.learner import make_learner
 from baselines.rl2.config import sac_config
-from baselines.rl2.learner import make_learner
 
 SUITE = "PointNav-OOS"
 

@@ -5,7 +5,7 @@ import json
 import pytest
 import torch
 
-from baselines.rl2.train import RunError, load_learner, load_run, run_status, train_rl2
+from baselines.runs import RunError, load_learner, load_run, run_status, train_run
 
 SUITE = "PointNav-OOS"
 
@@ -19,16 +19,17 @@ def test_the_recurrent_ppo_backbone_trains_resumes_and_scores(tmp_path):
     from leaderboard.records import read_record
 
     run = tmp_path / "ppo"
-    model = train_rl2(SUITE, run, seed=0, budget="smoke", backbone="ppo", progress=False)
+    model = train_run(SUITE, run, seed=0, budget="smoke", backbone="ppo", progress=False)
     assert model.progress == 960 and run_status(run) == {
         "suite": SUITE,
+        "method": "rl2",
         "backbone": "ppo",
         "progress": 960,
         "total": 960,
         "finished": True,
     }
     assert json.loads((run / "config.json").read_text())["backbone"] == "ppo"
-    resumed = train_rl2(SUITE, run, resume=True, progress=False)  # already at its budget: nothing more to do
+    resumed = train_run(SUITE, run, resume=True, progress=False)  # already at its budget: nothing more to do
     assert resumed.progress == 960
     (path,) = score_run(run, tmp_path / "results", splits="test-0", adapt_iterations=2, adapt_meta_episodes=4)
     record = read_record(path)
@@ -38,4 +39,4 @@ def test_the_recurrent_ppo_backbone_trains_resumes_and_scores(tmp_path):
     (checkpoint,) = (run / "checkpoints").glob("latest.*.pt")
     checkpoint.write_bytes(b"PK\x03\x04 not a checkpoint")
     with pytest.raises(RunError, match="is corrupt"):
-        train_rl2(SUITE, run, resume=True, progress=False)
+        train_run(SUITE, run, resume=True, progress=False)

@@ -5,10 +5,10 @@ import pytest
 import torch
 
 from baselines.checkpoint import load_checkpoint, save_checkpoint
+from baselines.learner import make_learner
 from baselines.rl2.config import sac_config
-from baselines.rl2.learner import make_learner
 from baselines.rl2.recurrent_sac import SequenceReplayBuffer
-from baselines.rl2.train import load_learner, load_run, train_rl2
+from baselines.runs import load_learner, load_run, train_run
 
 SUITE = "PointNav-OOS"
 
@@ -43,7 +43,7 @@ def test_updates_sample_only_the_replay_window_of_newest_meta_episodes():
 def test_a_mujoco_run_resumes_exactly_from_its_checkpoint(tmp_path):
     """Subprocess (MuJoCo) copies keep their RNGs out of reach: the learner reseeds them each iteration."""
     suite, overrides = "WheeledNav-OOS", {"num_envs": 2, "eval_every": 0, "buffer_episodes": 8}
-    straight = train_rl2(suite, tmp_path / "straight", seed=5, budget="smoke", progress=False, **overrides)
+    straight = train_run(suite, tmp_path / "straight", seed=5, budget="smoke", progress=False, **overrides)
     half = make_learner("sac", suite, sac_config(suite, "smoke", **overrides), seed=5)
     for _ in range(2):
         half.train_iteration()

@@ -1,12 +1,14 @@
-"""Training runs of RL2 on disk: a run directory with its config, checkpoints and logs, that resumes after a crash.
+"""Training runs on disk (RL2 on either backbone, VariBAD, HyperX): a run directory with its config, checkpoints
+and logs, that resumes after a crash.
 
 RUN_DIR/
-  config.json              what was asked (suite, backbone, seed, budget, hyperparameters, code version)
+  config.json              what was asked (method, RL2's backbone, suite, seed, budget, hyperparameters under the
+                           learner's name, code version)
   checkpoints/latest.json  the checkpoint's manifest (:mod:`baselines.checkpoint`): its file and SHA-256, and the
-                           run's status (suite, backbone, progress, total, finished), read without loading it
-  checkpoints/latest.*.pt  the state, tensors only, written every few minutes and at the end; recurrent SAC:
-                           everything to continue exactly (networks, optimisers, replay buffer, RNG states,
-                           counters); RecurrentPPO: sb3's parameters (policy, optimiser) and its step counter
+                           run's status (suite, method, backbone, progress, total, finished), read without loading it
+  checkpoints/latest.*.pt  the state, tensors only, written every few minutes and at the end; recurrent SAC,
+                           VariBAD and HyperX: everything to continue exactly (networks, optimisers, buffers, RNG
+                           states, counters); RecurrentPPO: sb3's parameters (policy, optimiser) and its step counter
   logs/<session>/          progress.csv and TensorBoard events, one folder per (re)start
 """
 
@@ -26,6 +28,7 @@ import numpy as np
 from stable_baselines3.common.logger import configure
 
 import shiftbench
+from baselines import METHODS
 from baselines.agent import Agent, run_heldout, split_seed
 from baselines.checkpoint import (
     CheckpointError,
@@ -35,12 +38,9 @@ from baselines.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
+from baselines.learner import Learner, learner_class, learner_config, make_learner
 from baselines.progress import Progress
 from baselines.rl2 import BACKBONES
-from baselines.rl2.config import backbone_config
-from baselines.rl2.learner import Learner, make_learner
-from baselines.rl2.ppo import PPOConfig
-from baselines.rl2.recurrent_sac import SACConfig
 from shiftbench.io import FileFormatError, atomic_write, read_json, writable_dir
 
 __all__ = [
@@ -50,11 +50,12 @@ __all__ = [
     "evaluate",
     "fine_tune",
     "hyperparameters",
+    "learner_name",
     "load_learner",
     "load_run",
     "method_name",
     "run_status",
-    "train_rl2",
+    "train_run",
 ]
 
 CONFIG = "config.json"
@@ -74,17 +75,23 @@ def evaluate(agent: Agent, suite: str, split: str = "train") -> dict[str, float]
     return logs
 
 
-def hyperparameters(config: dict[str, Any]) -> SACConfig | PPOConfig:
-    """The backbone's hyperparameters of a run's ``config.json`` (a ValueError names an unknown field)."""
-    backbone = config["backbone"]
-    cls = SACConfig if backbone == "sac" else PPOConfig
-    values = dict(config[backbone])
+def learner_name(config: dict[str, Any]) -> str:
+    """The name of a run's learner (:func:`~baselines.learner.learner_class`), under which ``config.json`` holds
+    its hyperparameters: RL2's backbone (``sac``, ``ppo``), else the method (``varibad``, ``hyperx``)."""
+    return config["backbone"] if config.get("method", "rl2") == "rl2" else config["method"]
+
+
+def hyperparameters(config: dict[str, Any]) -> Any:
+    """The learner's hyperparameters of a run's ``config.json`` (a ValueError names an unknown field)."""
+    name = learner_name(config)
+    cls = learner_class(name).config_class
+    values = dict(config[name])
     unknown = sorted(set(values) - {f.name for f in dataclasses.fields(cls)})
     if unknown:  # named by repr: a key may hold any character
-        raise ValueError(f"{backbone} hyperparameters {unknown!r} are not fields of {cls.__name__}")
-    for key in ("layers", "net_arch"):
-        if isinstance(values.get(key), list):
-            values[key] = tuple(values[key])
+        raise ValueError(f"{name} hyperparameters {unknown!r} are not fields of {cls.__name__}")
+    for key, value in values.items():  # JSON has lists where the dataclasses hold tuples
+        if isinstance(value, list):
+            values[key] = tuple(value)
     return cls(**values)
 
 
@@ -115,16 +122,20 @@ def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> dict[str, 
         config = read_json(path)
     except FileFormatError as e:
         raise RunError(str(e)) from None
-    for field in ("suite", "backbone", "seed", "budget"):
+    config.setdefault("method", "rl2")  # runs made before VariBAD and HyperX were RL2's
+    for field in ("suite", "seed", "budget") + (("backbone",) if config["method"] == "rl2" else ()):
         if field not in config:
             raise RunError(f"{path}: field {field!r} is missing")
     try:
         name = shiftbench.suite(config["suite"]).name
-        if config["backbone"] not in BACKBONES:
+        if config["method"] not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {config['method']!r}")
+        if config["method"] == "rl2" and config["backbone"] not in BACKBONES:
             raise ValueError(f"backbone must be one of {', '.join(BACKBONES)}, got {config['backbone']!r}")
         check_run_seed(config["seed"])
-        if not isinstance(config.get(config["backbone"]), dict):
-            raise ValueError(f"field {config['backbone']!r} must hold the {config['backbone']} hyperparameters")
+        learner = learner_name(config)
+        if not isinstance(config.get(learner), dict):
+            raise ValueError(f"field {learner!r} must hold the {learner} hyperparameters")
         hyperparameters(config)
     except (TypeError, ValueError) as e:
         raise RunError(f"{path}: {e}") from None
@@ -134,7 +145,7 @@ def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> dict[str, 
 
 
 def run_status(run_dir: str | os.PathLike) -> dict[str, Any] | None:
-    """The status saved with the run's checkpoint (suite, backbone, progress, total, finished), or None when it
+    """The status saved with the run's checkpoint (suite, method, backbone, progress, total, finished), or None when it
     has none yet; reads the manifest only, not the state.
 
     Raises:
@@ -149,7 +160,8 @@ def run_status(run_dir: str | os.PathLike) -> dict[str, Any] | None:
 def _status(config: dict[str, Any], progress: int, total: int) -> dict[str, Any]:
     return {
         "suite": config["suite"],
-        "backbone": config["backbone"],
+        "method": config["method"],
+        "backbone": config.get("backbone"),
         "progress": progress,
         "total": total,
         "finished": progress >= total,
@@ -160,7 +172,7 @@ def load_learner(run_dir: str | os.PathLike, config: dict[str, Any], split: str 
     """The run's learner restored from its checkpoint (a fresh one if it has none yet), and whether it finished.
 
     Returns:
-        ``(learner, finished)``: a :class:`~baselines.rl2.learner.Learner` of the run's backbone.
+        ``(learner, finished)``: a :class:`~baselines.learner.Learner` of the run's method (and backbone).
 
     Raises:
         RunError: the checkpoint is damaged, corrupt or holds more than tensors (nothing in it is run).
@@ -170,7 +182,7 @@ def load_learner(run_dir: str | os.PathLike, config: dict[str, Any], split: str 
         state = load_checkpoint(path) if checkpoint_status(path) is not None else None
     except CheckpointError as e:
         raise RunError(str(e)) from None
-    learner = make_learner(config["backbone"], config["suite"], hyperparameters(config), config["seed"], split)
+    learner = make_learner(learner_name(config), config["suite"], hyperparameters(config), config["seed"], split)
     if state is not None:
         learner.load_state_dict(state)
         learner.wall_time = state.get("wall_time", 0.0)
@@ -178,13 +190,16 @@ def load_learner(run_dir: str | os.PathLike, config: dict[str, Any], split: str 
 
 
 def method_name(config: dict[str, Any]) -> str:
-    """The method's name in result records: ``rl2-sac``, ``rl2-ppo``, or ``sac-memoryless`` (the control)."""
+    """The method's name in result records: ``rl2-sac``, ``rl2-ppo``, ``sac-memoryless`` (the control),
+    ``varibad``, ``hyperx``."""
+    if config["method"] != "rl2":
+        return config["method"]
     if config["backbone"] == "sac" and config["sac"].get("cell", "lstm") is None:
         return "sac-memoryless"
     return f"rl2-{config['backbone']}"
 
 
-class TrainedRL2(Agent):
+class TrainedRun(Agent):
     """A trained run as an :class:`Agent`: acts with the deterministic policy, adapts by fine-tuning its learner."""
 
     def __init__(self, learner: Learner, config: dict[str, Any]) -> None:
@@ -208,7 +223,7 @@ def _train(learner: Learner, config: dict[str, Any], run_dir: pathlib.Path, log_
     start = time.perf_counter() - getattr(learner, "wall_time", 0.0)
     last_checkpoint = time.perf_counter()
     eval_every = getattr(learner.config, "eval_every", 0)
-    desc = f"RL2 ({learner.backbone}) {learner.suite.name} seed {learner.seed}"
+    desc = f"{learner.title} {learner.suite.name} seed {learner.seed}"
     bar = Progress(learner.total, desc, learner.unit, initial=learner.progress, enabled=progress, every_s=0)
     with StopRequest() as stop:
         while not learner.finished:
@@ -243,7 +258,7 @@ def _train(learner: Learner, config: dict[str, Any], run_dir: pathlib.Path, log_
     logger.close()
 
 
-def train_rl2(
+def train_run(
     suite: str,
     run_dir: str | os.PathLike,
     seed: int = 0,
@@ -252,23 +267,26 @@ def train_rl2(
     resume: bool = False,
     checkpoint_every_s: float = 120.0,
     progress: bool = True,
+    method: str = "rl2",
     **overrides,
 ):
-    """Train RL2 on ``suite``'s train split into ``run_dir`` (or continue it with ``resume``).
+    """Train ``method`` on ``suite``'s train split into ``run_dir`` (or continue it with ``resume``).
 
     Args:
         suite: the suite (``"PointNav-OOS"``).
         run_dir: the run directory (created; must not hold a run unless ``resume``).
         seed: the run's seed.
-        budget: ``"smoke"``, ``"default"`` or ``"paper"`` (``baselines.rl2.config``).
-        backbone: ``"sac"`` (off-policy recurrent SAC, the default) or ``"ppo"`` (sb3-contrib RecurrentPPO).
-        resume: continue the run in ``run_dir`` to its total budget (its own config, seed and backbone).
+        budget: ``"smoke"``, ``"default"`` or ``"paper"`` (each learner's budget table).
+        backbone: RL2's learner, ``"sac"`` (off-policy recurrent SAC, the default) or ``"ppo"`` (sb3-contrib
+            RecurrentPPO); the other methods have their own.
+        resume: continue the run in ``run_dir`` to its total budget (its own config, method and seed).
         checkpoint_every_s: seconds of work between checkpoints.
         progress: show a progress bar.
+        method: ``"rl2"``, ``"varibad"`` or ``"hyperx"`` (:data:`baselines.METHODS`).
         **overrides: hyperparameters that replace the budget table's.
 
     Returns:
-        The trained learner (:class:`RecurrentSAC` or ``RecurrentPPO``).
+        The trained :class:`~baselines.learner.Learner`.
     """
     run_dir = pathlib.Path(run_dir)
     name = shiftbench.suite(suite).name
@@ -280,14 +298,17 @@ def train_rl2(
         if (run_dir / CONFIG).exists():
             raise RunError(f"{run_dir} already holds a run; pass --resume to continue it or choose another --out")
         check_run_seed(seed)
-        hp = backbone_config(backbone, name, budget, **overrides)
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+        learner = learner_name({"method": method, "backbone": backbone})
+        hp = learner_config(learner, name, budget, **overrides)
         config = {
-            "method": "rl2",
-            "backbone": backbone,
+            "method": method,
+            **({"backbone": backbone} if method == "rl2" else {}),
             "suite": name,
             "seed": seed,
             "budget": budget,
-            backbone: asdict(hp),
+            learner: asdict(hp),
             "code_version": shiftbench.__version__,
             "created": dt.datetime.now(dt.timezone.utc).isoformat(),
         }
@@ -300,14 +321,15 @@ def train_rl2(
         _train(learner, config, run_dir, log_dir, checkpoint_every_s, progress)
     except Interrupted as e:
         raise Interrupted(
-            f"RL2 on {name} {e}; resume with: shiftbench train rl2 {name} --out {run_dir} --resume"
+            f"{learner.title} on {name} {e}; resume with: shiftbench train {config['method']} {name} --out {run_dir} "
+            "--resume"
         ) from None
     return learner
 
 
 def fine_tune(learner: Learner, split: str, iterations: int, meta_episodes: int, seed: int):
-    """Test-time fine-tuning of RL2 with its own learner (appendix G), from the trained weights, which it leaves
-    unchanged; its randomness comes from :func:`~baselines.agent.split_seed` of (``seed``, suite, split) only.
+    """Test-time fine-tuning of a trained run with its own learner (appendix G), from the trained weights, which
+    it leaves unchanged; its randomness comes from :func:`~baselines.agent.split_seed` of (``seed``, suite, split) only.
 
     Returns:
         ``(agent, curve)``: the fine-tuned scoring agent and the mean score of each iteration's meta-episodes.

@@ -1,9 +1,10 @@
-"""The learner interface of RL2's two backbones, which training, scoring, fine-tuning and DiAMetR's members call.
+"""The learner interface that training runs, scoring, fine-tuning and DiAMetR's members call: RL2 on its two
+backbones (recurrent SAC, RecurrentPPO), VariBAD and HyperX.
 
 A :class:`Learner` takes the vector env it collects on, as stable-baselines3's algorithms do, so that a caller
 decides where its tasks come from (the train split, a test split when fine-tuning, a DiAMetR member's imagined
-tasks). :func:`make_learner` builds either backbone by name; :func:`make_envs` builds the envs it collects on by
-default; :func:`policy_agent` rebuilds a saved policy (a family member) as a scoring agent without a learner.
+tasks). :func:`make_learner` builds one by name (:data:`LEARNERS`); :func:`make_envs` builds the envs it collects
+on by default; :func:`policy_agent` rebuilds a saved policy (a family member) as a scoring agent without a learner.
 """
 
 from __future__ import annotations
@@ -19,7 +20,10 @@ import shiftbench
 from baselines.agent import Agent
 from baselines.rl2 import BACKBONES
 
-__all__ = ["Learner", "make_envs", "make_learner", "policy_agent"]
+__all__ = ["LEARNERS", "Learner", "learner_class", "learner_config", "make_envs", "make_learner", "policy_agent"]
+
+#: Every learner by name: RL2's backbones, then the methods that have one learner each.
+LEARNERS = (*BACKBONES, "varibad", "hyperx")
 
 
 def make_envs(
@@ -43,10 +47,12 @@ def make_envs(
 
 
 class Learner(ABC):
-    """One RL2 backbone's learner on the copies of ``envs``.
+    """A meta-RL learner on the copies of ``envs``.
 
     Attributes:
-        backbone: its name in :data:`BACKBONES` and in a run's ``config.json``.
+        name: its name in :data:`LEARNERS`, the key of its hyperparameters in a run's ``config.json``.
+        title: how progress bars and messages name it (``RL2 (sac)``, ``VariBAD``).
+        config_class: the dataclass of its hyperparameters.
         autoreset_mode: the autoreset mode its envs must use (Gymnasium's ``NextStep``; sb3's ``SameStep``).
         unit: what :attr:`progress` and :attr:`total` count (``iteration``, ``step``).
         suite: the suite it learns.
@@ -56,7 +62,9 @@ class Learner(ABC):
         env_steps: steps collected so far, over all copies.
     """
 
-    backbone: ClassVar[str]
+    name: ClassVar[str]
+    title: ClassVar[str]
+    config_class: ClassVar[type]
     autoreset_mode: ClassVar[str] = "NextStep"
     unit: ClassVar[str] = "iteration"
     env_steps: int
@@ -70,7 +78,7 @@ class Learner(ABC):
             raise ValueError(f"envs must have config.num_envs = {self.config.num_envs} copies, got {envs.num_envs}")
         mode = envs.metadata.get("autoreset_mode")
         if mode is not None and gym.vector.AutoresetMode(mode) != gym.vector.AutoresetMode(self.autoreset_mode):
-            raise ValueError(f"envs must use autoreset_mode={self.autoreset_mode} ({self.backbone}), got {mode}")
+            raise ValueError(f"envs must use autoreset_mode={self.autoreset_mode} ({self.name}), got {mode}")
 
     def set_envs(self, envs: gym.vector.VectorEnv) -> None:
         """Collect on ``envs`` from the next iteration on (as sb3's ``set_env``); the old envs are closed."""
@@ -141,29 +149,55 @@ class Learner(ABC):
         self.envs.close()
 
 
-def learner_class(backbone: str) -> type[Learner]:
-    """The :class:`Learner` of ``backbone`` (a ValueError naming the backbones otherwise)."""
-    if backbone == "sac":
+def learner_class(name: str) -> type[Learner]:
+    """The :class:`Learner` named ``name`` (a ValueError naming :data:`LEARNERS` otherwise)."""
+    if name == "sac":
         from baselines.rl2.recurrent_sac import RecurrentSAC
 
         return RecurrentSAC
-    if backbone == "ppo":
+    if name == "ppo":
         from baselines.rl2.ppo import RecurrentPPOLearner
 
         return RecurrentPPOLearner
-    raise ValueError(f"backbone must be one of {', '.join(BACKBONES)}, got {backbone!r}")
+    if name == "varibad":
+        from baselines.varibad.learner import VariBADLearner
+
+        return VariBADLearner
+    if name == "hyperx":
+        from baselines.hyperx.learner import HyperXLearner
+
+        return HyperXLearner
+    raise ValueError(f"learner must be one of {', '.join(LEARNERS)}, got {name!r}")
+
+
+def learner_config(name: str, suite: str, budget: str, **overrides) -> Any:
+    """The hyperparameters of learner ``name`` on ``suite`` at ``budget`` (its method's budget table), with
+    ``overrides`` applied."""
+    if name in BACKBONES:
+        from baselines.rl2.config import backbone_config
+
+        return backbone_config(name, suite, budget, **overrides)
+    if name == "varibad":
+        from baselines.varibad.config import varibad_config
+
+        return varibad_config(suite, budget, **overrides)
+    if name == "hyperx":
+        from baselines.hyperx.config import hyperx_config
+
+        return hyperx_config(suite, budget, **overrides)
+    learner_class(name)  # a ValueError naming the learners
 
 
 def make_learner(
-    backbone: str,
+    name: str,
     suite: str,
     config: Any,
     seed: int,
     split: str = "train",
     envs: gym.vector.VectorEnv | None = None,
 ) -> Learner:
-    """A fresh learner of ``backbone`` on ``envs`` (default: ``config.num_envs`` copies of ``split``)."""
-    cls = learner_class(backbone)
+    """A fresh learner ``name`` on ``envs`` (default: ``config.num_envs`` copies of ``split``)."""
+    cls = learner_class(name)
     if envs is None:
         envs = make_envs(suite, config.num_envs, split, cls.autoreset_mode)
     return cls(suite, envs, config, seed)

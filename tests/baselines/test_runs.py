@@ -11,7 +11,7 @@ import pytest
 import torch
 
 from baselines.checkpoint import load_checkpoint
-from baselines.rl2.train import CHECKPOINT, RunError, evaluate, run_status, train_rl2
+from baselines.runs import CHECKPOINT, RunError, evaluate, run_status, train_run
 from shiftbench_app.cli import main
 
 SUITE = "PointNav-OOS"
@@ -22,15 +22,15 @@ def params(algo):
 
 
 def test_same_seed_same_training(tmp_path):
-    a = train_rl2(SUITE, tmp_path / "a", seed=3, budget="smoke", progress=False)
-    b = train_rl2(SUITE, tmp_path / "b", seed=3, budget="smoke", progress=False)
-    c = train_rl2(SUITE, tmp_path / "c", seed=4, budget="smoke", progress=False)
+    a = train_run(SUITE, tmp_path / "a", seed=3, budget="smoke", progress=False)
+    b = train_run(SUITE, tmp_path / "b", seed=3, budget="smoke", progress=False)
+    c = train_run(SUITE, tmp_path / "c", seed=4, budget="smoke", progress=False)
     assert torch.equal(params(a), params(b))
     assert not torch.equal(params(a), params(c))
 
 
 def test_a_run_directory_has_config_checkpoint_and_logs(tmp_path):
-    algo = train_rl2(SUITE, tmp_path / "run", seed=0, budget="smoke", progress=False)
+    algo = train_run(SUITE, tmp_path / "run", seed=0, budget="smoke", progress=False)
     config = json.loads((tmp_path / "run" / "config.json").read_text())
     assert config["suite"] == SUITE and config["budget"] == "smoke" and config["seed"] == 0
     assert algo.iteration == config["sac"]["iterations"] == 3
@@ -38,7 +38,7 @@ def test_a_run_directory_has_config_checkpoint_and_logs(tmp_path):
     checkpoint = load_checkpoint(tmp_path / "run" / CHECKPOINT)
     assert checkpoint["iteration"] == 3 and checkpoint["env_steps"] == algo.env_steps
     status = run_status(tmp_path / "run")  # read from the manifest, without building a learner
-    assert status == {"suite": SUITE, "backbone": "sac", "progress": 3, "total": 3, "finished": True}
+    assert status == {"suite": SUITE, "method": "rl2", "backbone": "sac", "progress": 3, "total": 3, "finished": True}
     progress = (tmp_path / "run" / "logs" / "0" / "progress.csv").read_text().splitlines()
     assert "eval/score" in progress[0] and len(progress) == 4
     assert list((tmp_path / "run" / "logs" / "0").glob("events.out.tfevents.*"))
@@ -50,8 +50,8 @@ ITERATIONS = 20
 KILL_SCRIPT = f"""
 import sys
 ITERATIONS = {ITERATIONS}
-from baselines.rl2.train import train_rl2
-train_rl2("PointNav-OOS", sys.argv[1], seed=1, budget="smoke", iterations=ITERATIONS, eval_every=0,
+from baselines.runs import train_run
+train_run("PointNav-OOS", sys.argv[1], seed=1, budget="smoke", iterations=ITERATIONS, eval_every=0,
           checkpoint_every_s=0.0, progress=False)
 """
 
@@ -72,13 +72,13 @@ def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
     assert 1 <= killed_at < ITERATIONS
     assert state["env_steps"] == killed_at * 4 * 120  # the checkpoint's counters agree
 
-    resumed = train_rl2(SUITE, run, resume=True, progress=False)
+    resumed = train_run(SUITE, run, resume=True, progress=False)
     assert resumed.iteration == ITERATIONS and resumed.env_steps == ITERATIONS * 4 * 120
     assert not [p for p in run.rglob("*") if p.name.endswith(".tmp")]  # no partial files
     assert len(list((run / "checkpoints").glob("latest.*.pt"))) == 1  # earlier saves' state files removed
     assert len(list((run / "logs").iterdir())) == 2  # one log session per start
     # the killed-and-resumed run equals an uninterrupted one
-    straight = train_rl2(
+    straight = train_run(
         SUITE, tmp_path / "straight", seed=1, budget="smoke", iterations=ITERATIONS, eval_every=0, progress=False
     )
     assert torch.equal(params(resumed), params(straight))
@@ -86,16 +86,16 @@ def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
 
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
     with pytest.raises(RunError, match="holds no run"):
-        train_rl2(SUITE, tmp_path / "empty", resume=True, progress=False)
-    train_rl2(SUITE, tmp_path / "run", budget="smoke", progress=False)
+        train_run(SUITE, tmp_path / "empty", resume=True, progress=False)
+    train_run(SUITE, tmp_path / "run", budget="smoke", progress=False)
     with pytest.raises(RunError, match="is a run of PointNav-OOS, not of WindNav-OOS"):
-        train_rl2("WindNav-OOS", tmp_path / "run", resume=True, progress=False)
+        train_run("WindNav-OOS", tmp_path / "run", resume=True, progress=False)
     with pytest.raises(RunError, match="already holds a run; pass --resume"):
-        train_rl2(SUITE, tmp_path / "run", budget="smoke", progress=False)
+        train_run(SUITE, tmp_path / "run", budget="smoke", progress=False)
     (checkpoint,) = (tmp_path / "run" / "checkpoints").glob("latest.*.pt")
     checkpoint.write_bytes(checkpoint.read_bytes()[: os.path.getsize(checkpoint) // 2])
     with pytest.raises(RunError, match=r"latest\..*\.pt is corrupt .*delete the directory"):
-        train_rl2(SUITE, tmp_path / "run", resume=True, progress=False)
+        train_run(SUITE, tmp_path / "run", resume=True, progress=False)
 
 
 def test_cli_trains_and_reports_errors(tmp_path, capsys):
@@ -122,7 +122,7 @@ def test_cli_trains_and_reports_errors(tmp_path, capsys):
 def test_rl2_learns_to_reach_the_target_against_the_wind(tmp_path):
     """A learning test (about a minute): on WindNav-OOS recurrent SAC goes from a score of 0 to near the oracle's
     22 within 200 iterations (measured: 21.9 at 180, 0 before 60)."""
-    algo = train_rl2("WindNav-OOS", tmp_path / "run", seed=0, iterations=200, eval_every=0, progress=False)
+    algo = train_run("WindNav-OOS", tmp_path / "run", seed=0, iterations=200, eval_every=0, progress=False)
     assert evaluate(algo.agent(), "WindNav-OOS")["eval/score"] >= 18.0
 
 
@@ -150,12 +150,12 @@ def test_ctrl_c_checkpoints_says_how_to_resume_and_the_resumed_run_is_exact(tmp_
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     last = err.strip().splitlines()[-1]
-    assert last.startswith("shiftbench train: RL2 on PointNav-OOS stopped at iteration ")
+    assert last.startswith("shiftbench train: RL2 (sac) on PointNav-OOS stopped at iteration ")
     assert last.endswith(f"checkpoint saved; resume with: shiftbench train rl2 PointNav-OOS --out {run} --resume")
     stopped = int(last.split("stopped at iteration ")[1].split()[0])
     assert run_status(run)["progress"] == stopped < 100  # the checkpoint is of the iteration it stopped after
-    resumed = train_rl2(SUITE, run, resume=True, progress=False)
-    straight = train_rl2(
+    resumed = train_run(SUITE, run, resume=True, progress=False)
+    straight = train_run(
         SUITE, tmp_path / "straight", seed=1, budget="smoke", iterations=100, eval_every=0, progress=False
     )
     assert resumed.iteration == 100 and torch.equal(params(resumed), params(straight))
