@@ -1,4 +1,5 @@
-"""RL2 run directories: config, checkpoints, logs, resume after SIGKILL or Ctrl-C, refusals, the CLI, learning."""
+"""Run directories (RL2, VariBAD, HyperX): config, checkpoints, logs, resume after SIGKILL or Ctrl-C, refusals, the
+CLI, learning."""
 
 import json
 import os
@@ -18,7 +19,7 @@ SUITE = "PointNav-OOS"
 
 
 def params(algo):
-    return torch.cat([p.detach().flatten() for p in algo.actor.parameters()])
+    return torch.cat([p.detach().flatten().float() for p in algo.policy_state().values()])
 
 
 def test_same_seed_same_training(tmp_path):
@@ -52,13 +53,14 @@ import sys
 ITERATIONS = {ITERATIONS}
 from baselines.runs import train_run
 train_run("PointNav-OOS", sys.argv[1], seed=1, budget="smoke", iterations=ITERATIONS, eval_every=0,
-          checkpoint_every_s=0.0, progress=False)
+          checkpoint_every_s=0.0, progress=False, method=sys.argv[2])
 """
 
 
-def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
+@pytest.mark.parametrize("method", ["rl2", "varibad", "hyperx"])
+def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path, method):
     run = tmp_path / "run"
-    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(run)])
+    proc = subprocess.Popen([sys.executable, "-c", KILL_SCRIPT, str(run), method])
     checkpoint = run / "checkpoints" / "latest.json"
     deadline = time.time() + 600  # generous: a loaded machine is slow to write the first checkpoint
     while not checkpoint.exists() and time.time() < deadline and proc.poll() is None:
@@ -79,7 +81,14 @@ def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path):
     assert len(list((run / "logs").iterdir())) == 2  # one log session per start
     # the killed-and-resumed run equals an uninterrupted one
     straight = train_run(
-        SUITE, tmp_path / "straight", seed=1, budget="smoke", iterations=ITERATIONS, eval_every=0, progress=False
+        SUITE,
+        tmp_path / "straight",
+        seed=1,
+        budget="smoke",
+        iterations=ITERATIONS,
+        eval_every=0,
+        progress=False,
+        method=method,
     )
     assert torch.equal(params(resumed), params(straight))
 
@@ -116,6 +125,17 @@ def test_cli_trains_and_reports_errors(tmp_path, capsys):
     assert json.loads((tmp_path / "p" / "config.json").read_text())["backbone"] == "ppo"
     assert main(["train", "rl2", SUITE, "--backbone", "ppo", "--cell", "gru", "--out", str(tmp_path / "q")]) == 2
     assert "--cell applies to the sac backbone only" in capsys.readouterr().err
+    # VariBAD and HyperX: their own run directories, named by the method
+    for method in ("varibad", "hyperx"):
+        assert main(["train", method, SUITE, "--budget", "smoke", "--out", str(tmp_path / method)]) == 0
+        assert capsys.readouterr().out.startswith(f"trained {'VariBAD' if method == 'varibad' else 'HyperX'} on ")
+        config = json.loads((tmp_path / method / "config.json").read_text())
+        assert config["method"] == method and "backbone" not in config and config[method]["latent_dim"] == 5
+        assert run_status(tmp_path / method) == {
+            "suite": SUITE, "method": method, "backbone": None, "progress": 3, "total": 3, "finished": True,
+        }  # fmt: skip
+    assert main(["train", "varibad", SUITE, "--backbone", "ppo", "--out", str(tmp_path / "v")]) == 2
+    assert "--backbone and --cell apply to rl2 and diametr, not varibad" in capsys.readouterr().err
 
 
 @pytest.mark.slow

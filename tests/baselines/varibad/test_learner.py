@@ -1,0 +1,66 @@
+"""VariBAD's learner: the belief lives across inner episodes, fine-tuning leaves the trained learner unchanged,
+a saved policy plays as its learner does, and a run is scored under its own method name."""
+
+import json
+
+import numpy as np
+import torch
+
+import shiftbench
+from baselines.learner import learner_config, make_envs, make_learner
+from baselines.runs import train_run
+
+SUITE = "PointNav-OOS"
+
+
+def test_the_belief_is_carried_across_the_inner_episode_boundary_and_reset_only_by_reset():
+    learner = make_learner("varibad", SUITE, learner_config("varibad", SUITE, "smoke"), seed=0)
+    episodes, _ = learner.collect()
+    obs = torch.from_numpy(episodes["obs"])
+    with torch.no_grad():
+        mu, _ = learner.encoder(obs)
+    agent, envs = learner.agent(), make_envs(SUITE, 4)
+    first, _ = envs.reset(seed=0)
+    agent.reset(4)
+    agent.act(episodes["obs"][:, 0])
+    for t in range(1, 70):  # past the first inner episode's 60 steps
+        agent.act(episodes["obs"][:, t])
+    assert episodes["obs"][:, 60, -1].all()  # the flag: the second inner episode starts here
+    online_mu = learner.encoder.mu(agent.h[0])
+    assert torch.allclose(online_mu, mu[:, 69], atol=1e-5)  # the batch encoding equals the online one
+    agent.reset(4)
+    agent.act(first)
+    prior_mu, _, _ = learner.encoder.prior(4)
+    assert torch.allclose(learner.encoder.mu(agent.h[0]), prior_mu)
+    envs.close()
+
+
+def test_fine_tuning_adapts_a_copy_and_a_saved_policy_acts_as_the_learner(tmp_path):
+    learner = make_learner("varibad", SUITE, learner_config("varibad", SUITE, "smoke"), seed=0)
+    learner.train_iteration()
+    before = {k: v.clone() for k, v in learner.policy_state().items()}
+    tuned, curve = learner.fine_tune("test-3", 2, 5, seed=0)
+    assert len(curve) == 2 and tuned.iteration == learner.iteration + 2
+    after = learner.policy_state()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    assert any(not torch.equal(before[k], tuned.policy_state()[k]) for k in before)
+    saved, live = type(learner).policy_agent(SUITE, learner.config, learner.policy_state()), learner.agent()
+    obs = np.random.default_rng(0).uniform(-1, 1, (3, 4, shiftbench.suite(SUITE).family.meta_obs_dim))
+    saved.reset(4)
+    live.reset(4)
+    for step in obs:  # the prior's action, then two steps of the belief
+        assert np.array_equal(saved.act(step.astype(np.float32)), live.act(step.astype(np.float32)))
+
+
+def test_a_varibad_run_is_scored_with_its_inner_returns_under_its_name(tmp_path):
+    from leaderboard.protocol import score_run
+    from leaderboard.records import read_record
+
+    train_run(SUITE, tmp_path / "run", budget="smoke", method="varibad", progress=False)
+    paths = score_run(tmp_path / "run", tmp_path / "results", splits=["train"], adapt_iterations=1,
+                      adapt_meta_episodes=4)  # fmt: skip
+    record = read_record(paths[0])
+    assert record["method"] == "varibad" and record["split"] == "train"
+    assert record["extra"]["hyperparameters"]["latent_dim"] == 5
+    assert len(record["adaptation"]["curve"]) == 1 and len(record["inner_returns"][0]) == 2
+    assert json.loads((tmp_path / "run" / "config.json").read_text())["method"] == "varibad"
