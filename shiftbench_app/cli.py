@@ -54,6 +54,16 @@ def _split_list(value: str) -> str | list[str]:
     return "all" if value == "all" else _items(value, "splits")
 
 
+def _method_list(value: str) -> list[str]:
+    from shiftbench_app.reproduce import METHODS
+
+    methods = _items(value, "methods")
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or len(set(methods)) != len(methods):
+        raise argparse.ArgumentTypeError(f"methods must be distinct names of {', '.join(METHODS)}, got {value!r}")
+    return methods
+
+
 def _seed(value: str) -> int:
     from baselines.runs import MAX_SEED, check_run_seed
 
@@ -197,13 +207,20 @@ def _add_reproduce(sub) -> None:
     from diametr import TASK_MODELS
 
     p = sub.add_parser(
-        "reproduce", help="the main job: RL2 and DiAMetR on a suite, every split scored, tables and figures"
+        "reproduce",
+        help="the main job: RL2, DiAMetR, VariBAD and HyperX on a suite, every split scored, tables and figures",
     )
     p.add_argument("suite", type=_suite_name, help="the suite, e.g. PointNav-OOS")
     p.add_argument("--budget", choices=BUDGETS, default="default")
     p.add_argument("--seeds", type=_seed_list, default=[0, 1, 2], help="comma-separated seeds (default 0,1,2)")
     p.add_argument("--out", default="reproduce", help="the output directory (default reproduce/); resumes there")
     p.add_argument("--workers", type=_positive_int, default=2, help="processes for per-seed stages (default 2)")
+    p.add_argument(
+        "--methods",
+        type=_method_list,
+        help="what to train and score, comma-separated from rl2, diametr, varibad, hyperx (default all; diametr "
+        "needs rl2; a DiAMetR variant: rl2,diametr)",
+    )
     p.add_argument(
         "--task-model",
         choices=TASK_MODELS,

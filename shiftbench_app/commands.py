@@ -325,6 +325,7 @@ def reproduce(args: argparse.Namespace) -> int:
             workers=args.workers,
             task_model=args.task_model,
             rejection_sampling=args.rejection_sampling,
+            methods=args.methods,
         )
 
     return run_work("reproduce", work)

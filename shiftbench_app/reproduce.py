@@ -1,11 +1,13 @@
 """``shiftbench reproduce SUITE``: the main job, every stage of the paper's comparison, resumable.
 
-For each seed: train RL2 (the epsilon = 0 policy, recurrent SAC), train the DiAMetR family from it, score RL2
-(fine-tuned on each split), DiAMetR (Adapt: Thompson sampling over the family), (Mid) and (Conservative) on
-every split by the protocol; score the reference agents once; then publish the leaderboard of the results
-(tables, figures, the page) through :mod:`leaderboard.site`, with the visitation maps of the first seed's
-family (Fig. 20). A stage that finished is reused when the command runs again; an unfinished training resumes
-from its checkpoint; a record that exists is not scored again.
+For each seed: train RL2 (the epsilon = 0 policy, recurrent SAC), train the DiAMetR family from it, train
+VariBAD and HyperX; score RL2, VariBAD and HyperX (each fine-tuned on each split by its own learner), DiAMetR
+(Adapt: Thompson sampling over the family), (Mid) and (Conservative) on every split by the protocol; score the
+reference agents once; then publish the leaderboard of the results (tables, figures, the page) through
+:mod:`leaderboard.site`, with the visitation maps of the first seed's family (Fig. 20). ``methods`` chooses
+among ``rl2``, ``diametr``, ``varibad`` and ``hyperx`` (:data:`METHODS`; DiAMetR needs RL2). A stage that
+finished is reused when the command runs again; an unfinished training resumes from its checkpoint; a record
+that exists is not scored again.
 
 The stages of all seeds share one pool of ``workers`` processes, each job starting as soon as what it needs
 has finished (seed 0's members train while seed 2's RL2 still does), so both cores stay busy. Every job's wall
@@ -16,6 +18,7 @@ Layout::
 
     OUT/runs/rl2-sac-SUITE-seedN/      RL2 runs
     OUT/runs/diametr-SUITE-seedN/      families (diametr-vanilla-SUITE-seedN: the Fig. 8 ablation)
+    OUT/runs/varibad-SUITE-seedN/      VariBAD runs (hyperx-SUITE-seedN: HyperX's)
     OUT/results/*.json                 result records
     OUT/site/                          the leaderboard (index.html, tables/, figures/)
     OUT/table.md                       the suite's table (also printed)
@@ -38,13 +41,17 @@ from shiftbench.io import atomic_write, writable_dir
 if TYPE_CHECKING:
     from diametr.member import MemberJob
 
-__all__ = ["reproduce"]
+__all__ = ["METHODS", "reproduce"]
+
+#: What ``reproduce`` can train and score: RL2, the DiAMetR family (from RL2's run), VariBAD, HyperX.
+METHODS = ("rl2", "diametr", "varibad", "hyperx")
 
 
-def _rl2_stage(job: tuple[str, str, int, str]) -> float:
+def _train_stage(job: tuple[str, str, str, int, str]) -> float:
+    """Train (or resume, or reuse when finished) the run of ``method`` (``rl2``: its sac backbone)."""
     from baselines.runs import CONFIG, load_run, run_status, train_run
 
-    suite, run, seed, budget = job
+    method, suite, run, seed, budget = job
     start = time.perf_counter()
     run_dir = pathlib.Path(run)
     if (run_dir / CONFIG).exists():
@@ -53,7 +60,7 @@ def _rl2_stage(job: tuple[str, str, int, str]) -> float:
             return 0.0
         train_run(suite, run_dir, resume=True, progress=False)
     else:
-        train_run(suite, run_dir, seed=seed, budget=budget, progress=False)
+        train_run(suite, run_dir, seed=seed, budget=budget, method=method, progress=False)
     return time.perf_counter() - start
 
 
@@ -64,18 +71,28 @@ def _missing(results: pathlib.Path, suite: str, method: str, seed: int) -> list[
     return [sp for sp in s.split_names if not (results / record_name(s.name, sp, method, seed)).exists()]
 
 
-def _score_stage(job: tuple[str, str, str, int, str]) -> float:
-    """Score one seed's RL2 run and family on every split it has no record of yet (0 s when none is missing)."""
-    from diametr.family import FamilyAgent, load_family
-    from leaderboard.protocol import score_family, score_run
+def _score_run_stage(job: tuple[str, str, int, str]) -> float:
+    """Score one training run on every split it has no record of yet (0 s when none is missing)."""
+    from baselines.runs import load_run, method_name
+    from leaderboard.protocol import score_run
 
-    suite, rl2_run, family_dir, seed, results = job
+    suite, run, seed, results = job
+    start = time.perf_counter()
+    missing = _missing(pathlib.Path(results), suite, method_name(load_run(run, suite)), seed)
+    if not missing:
+        return 0.0
+    score_run(run, results, splits=missing)
+    return time.perf_counter() - start
+
+
+def _score_family_stage(job: tuple[str, str, int, str]) -> float:
+    """Score one seed's family with each selector on every split it has no record of yet (0 s when none is)."""
+    from diametr.family import FamilyAgent, load_family
+    from leaderboard.protocol import score_family
+
+    suite, family_dir, seed, results = job
     results_dir = pathlib.Path(results)
     start, scored = time.perf_counter(), False
-    missing = _missing(results_dir, suite, "rl2-sac", seed)
-    if missing:
-        score_run(rl2_run, results_dir, splits=missing)
-        scored = True
     family = load_family(family_dir, suite)
     for selector in ("adapt", "mid", "conservative"):
         missing = _missing(results_dir, suite, FamilyAgent(family, selector).method, seed)
@@ -121,23 +138,28 @@ class _Timings:
 
 
 class _Pipeline:
-    """The jobs of every seed in one pool: RL2, then the family's first stages, its members (each as soon as it is
-    ready), then the seed's scoring; each job is queued when what it needs has finished, and handed to the pool
-    only when a worker is free, so that after Ctrl-C no queued job starts."""
+    """The jobs of every seed in one pool: the trainings (RL2, VariBAD, HyperX), then the family's first stages
+    from RL2's run, its members (each as soon as it is ready), and each run's and family's scoring; each job is
+    queued when what it needs has finished, and handed to the pool only when a worker is free, so that after
+    Ctrl-C no queued job starts."""
 
-    def __init__(self, suite, out, budget, seeds, task_model, rejection_sampling, timings, progress) -> None:
+    def __init__(self, suite, out, budget, seeds, methods, task_model, rejection_sampling, timings, progress):
         from baselines.progress import Progress
         from diametr.family import variant_tag
 
         self.suite, self.budget, self.seeds, self.timings = suite, budget, seeds, timings
-        self.task_model, self.rejection_sampling = task_model, rejection_sampling
+        self.methods, self.task_model, self.rejection_sampling = methods, task_model, rejection_sampling
         self.tag = variant_tag(task_model, rejection_sampling)
         self.runs, self.results = out / "runs", out / "results"
-        self.rl2_runs = {seed: self.runs / f"rl2-sac-{suite}-seed{seed}" for seed in seeds}
+        self.trained = [m for m in ("rl2", "varibad", "hyperx") if m in methods]
+        names = {"rl2": "rl2-sac", "varibad": "varibad", "hyperx": "hyperx"}
+        self.run_dirs = {
+            (m, seed): self.runs / f"{names[m]}-{suite}-seed{seed}" for m in self.trained for seed in seeds
+        }
         self.families = {seed: self.runs / f"diametr{self.tag}-{suite}-seed{seed}" for seed in seeds}
         self.builds, self.family_args, self.left, self.futures = {}, {}, {}, {}
         self.queued: collections.deque = collections.deque()  # (kind, seed, label, func, arg) not yet in the pool
-        self.bar = Progress(2 * len(seeds), f"reproduce {suite}", "job", enabled=progress, every_s=0)
+        self.bar = Progress(0, f"reproduce {suite}", "job", enabled=progress, every_s=0)
 
     def run(self, workers: int) -> bool:
         """Run every job in ``workers`` processes; whether Ctrl-C stopped them (trainings at their checkpoints)."""
@@ -149,9 +171,10 @@ class _Pipeline:
         context = mp.get_context("spawn")
         with self.stop, ProcessPoolExecutor(workers, mp_context=context, initializer=defer_sigint) as self.pool:
             self.workers = workers
-            for seed in self.seeds:
-                job = (self.suite, str(self.rl2_runs[seed]), seed, self.budget)
-                self._submit("rl2", seed, f"rl2_training_seed{seed}", _rl2_stage, job)
+            for method in self.trained:
+                for seed in self.seeds:
+                    job = (method, self.suite, str(self.run_dirs[method, seed]), seed, self.budget)
+                    self._submit(method, seed, f"{method}_training_seed{seed}", _train_stage, job)
             while self.futures:
                 done, _ = wait(self.futures, return_when=FIRST_COMPLETED)
                 for future in done:
@@ -166,6 +189,7 @@ class _Pipeline:
         return self.stop.requested
 
     def _submit(self, kind: str, seed: int, label: str, func, arg) -> None:
+        self.bar.grow(1)
         self.queued.append((kind, seed, label, func, arg))
         self._fill()
 
@@ -180,26 +204,13 @@ class _Pipeline:
     def _finished(self, kind: str, seed: int) -> None:
         """Submit what a finished job of ``kind`` makes ready."""
         from diametr.build import FamilyBuild
-        from diametr.family import FAMILY
 
-        if kind == "rl2":
-            if (self.families[seed] / FAMILY).is_file():
-                self._score(seed)
-                return
-            self.family_args[seed] = {
-                "suite": self.suite,
-                "rl2_run": str(self.rl2_runs[seed]),
-                "out": str(self.families[seed]),
-                "budget": self.budget,
-                "task_model": self.task_model,
-                "resume": (self.families[seed] / "run.json").is_file(),
-                "rejection_sampling": self.rejection_sampling,
-                # a variant copies the structured family's epsilon = 0 member: the same training
-                "reuse_from": str(self.runs / f"diametr-{self.suite}-seed{seed}") if self.tag else None,
-            }
-            self.bar.grow(1)
-            label = f"diametr{self.tag}_task_model_seed{seed}"
-            self._submit("family", seed, label, _family_stage, self.family_args[seed])
+        if kind in self.trained:
+            if kind in self.methods:
+                job = (self.suite, str(self.run_dirs[kind, seed]), seed, str(self.results))
+                self._submit("score", seed, f"{kind}_scoring_seed{seed}", _score_run_stage, job)
+            if kind == "rl2" and "diametr" in self.methods:
+                self._family(seed)
         elif kind == "family":  # its stages are on disk now: this build reuses them and hands out members
             self.builds[seed] = FamilyBuild(**{**self.family_args[seed], "resume": True})
             self.left[seed] = 0
@@ -208,19 +219,39 @@ class _Pipeline:
             self.left[seed] -= 1
             self._members(seed, self.builds[seed].ready_jobs())  # Adapt-RS: the next member, now ready
 
+    def _family(self, seed: int) -> None:
+        """Score seed's family if it is built, else submit its first stages."""
+        from diametr.family import FAMILY
+
+        if (self.families[seed] / FAMILY).is_file():
+            self._score_family(seed)
+            return
+        self.family_args[seed] = {
+            "suite": self.suite,
+            "rl2_run": str(self.run_dirs["rl2", seed]),
+            "out": str(self.families[seed]),
+            "budget": self.budget,
+            "task_model": self.task_model,
+            "resume": (self.families[seed] / "run.json").is_file(),
+            "rejection_sampling": self.rejection_sampling,
+            # a variant copies the structured family's epsilon = 0 member: the same training
+            "reuse_from": str(self.runs / f"diametr-{self.suite}-seed{seed}") if self.tag else None,
+        }
+        label = f"diametr{self.tag}_task_model_seed{seed}"
+        self._submit("family", seed, label, _family_stage, self.family_args[seed])
+
     def _members(self, seed: int, jobs: list[MemberJob]) -> None:
         """Submit ``jobs`` of seed's family; once none is left in flight, finish the family and score it."""
         self.left[seed] += len(jobs)
-        self.bar.grow(len(jobs))
         for job in jobs:
             self._submit("member", seed, f"diametr{self.tag}_member_seed{seed}_eps{job.epsilon:g}", _member_stage, job)
         if self.left[seed] == 0:
             self.builds[seed].finish()
-            self._score(seed)
+            self._score_family(seed)
 
-    def _score(self, seed: int) -> None:
-        job = (self.suite, str(self.rl2_runs[seed]), str(self.families[seed]), seed, str(self.results))
-        self._submit("score", seed, f"scoring_seed{seed}", _score_stage, job)
+    def _score_family(self, seed: int) -> None:
+        job = (self.suite, str(self.families[seed]), seed, str(self.results))
+        self._submit("score", seed, f"diametr{self.tag}_scoring_seed{seed}", _score_family_stage, job)
 
 
 def reproduce(
@@ -233,6 +264,7 @@ def reproduce(
     progress: bool = True,
     task_model: str | None = None,
     rejection_sampling: bool = False,
+    methods: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Run (or resume) the whole comparison on ``suite``; returns the stage wall times and the table's path.
 
@@ -243,6 +275,8 @@ def reproduce(
             references already in ``OUT``); in support none (the adversary reweights train tasks).
         rejection_sampling: the Adapt-RS families of appendix I (``OUT/runs/diametr-rs-SUITE-seedN``), also next
             to the runs already in ``OUT``.
+        methods: what to train and score, from :data:`METHODS` (``diametr`` needs ``rl2``); default all, and for a
+            DiAMetR variant (``task_model`` vanilla, ``rejection_sampling``) RL2 and DiAMetR.
     """
     from baselines.checkpoint import Interrupted
     from baselines.runs import check_run_seed
@@ -252,6 +286,7 @@ def reproduce(
     s = shiftbench.suite(suite)
     resolve_variant(s.name, task_model, rejection_sampling)  # refuse a variant that does not apply before training
     seeds = [check_run_seed(v, "each seed") for v in seeds]
+    methods = _check_methods(methods, variant=bool(variant_tag(task_model, rejection_sampling)))
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct integers, got {list(seeds)}")
     out = pathlib.Path(out)
@@ -260,18 +295,33 @@ def reproduce(
     tag = variant_tag(task_model, rejection_sampling)
     timings = _Timings(out / f"reproduce{tag}.json", progress)
     began = time.perf_counter()
-    pipeline = _Pipeline(s.name, out, budget, seeds, task_model, rejection_sampling, timings, progress)
+    pipeline = _Pipeline(s.name, out, budget, seeds, methods, task_model, rejection_sampling, timings, progress)
     if pipeline.run(workers):
         raise Interrupted(
             f"reproduce {s.name} stopped: finished stages, records and checkpoints are kept in {out}; "
             "run the same command again to resume"
         )
     _score_references(s, out / "results", timings)
-    table = _publish(s, out, pipeline.families[seeds[0]], seeds[0], reps, task_model, rejection_sampling, timings)
+    family = pipeline.families[seeds[0]] if "diametr" in methods else None
+    table = _publish(s, out, family, seeds[0], reps, task_model, rejection_sampling, timings)
     timings.record("total_this_call", time.perf_counter() - began)
     if progress:
         print(table)
     return {"timings": timings.values, "table": out / "table.md", "site": out / "site" / "index.html"}
+
+
+def _check_methods(methods: Sequence[str] | None, variant: bool) -> tuple[str, ...]:
+    """``methods`` in :data:`METHODS` order, checked (a ValueError names what is allowed)."""
+    if methods is None:
+        return ("rl2", "diametr") if variant else METHODS
+    unknown = [m for m in methods if m not in METHODS]
+    if unknown or not methods:
+        raise ValueError(f"methods must be a non-empty list of {', '.join(METHODS)}, got {list(methods)}")
+    if "diametr" in methods and "rl2" not in methods:
+        raise ValueError("methods: diametr needs rl2 (a family starts from the RL2 run); add rl2")
+    if variant and set(methods) != {"rl2", "diametr"}:
+        raise ValueError("methods: a DiAMetR variant (--task-model, --rejection-sampling) trains rl2,diametr only")
+    return tuple(m for m in METHODS if m in methods)
 
 
 def _score_references(s, results: pathlib.Path, timings: _Timings) -> None:
@@ -299,7 +349,7 @@ def _publish(s, out, family_dir, seed, reps, task_model, rejection_sampling, tim
     results = out / "results"
     records = [r for r in read_store(results) if r["suite"] == s.name]
     extra = []
-    if s.family.name in figures.NAV_FAMILIES:
+    if s.family.name in figures.NAV_FAMILIES and family_dir is not None:
         family = load_family(family_dir, s.name)
         members = {f"eps = {e:g}": agent for e, agent in zip(family.epsilons, family.agents, strict=True)}
         tag = variant_tag(task_model, rejection_sampling)

@@ -15,16 +15,20 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     result = reproduce("PointNav-OOS", out, budget="smoke", seeds=[0], workers=1, reps=50, progress=False)
     records = read_store(out / "results")
     methods = {r["method"] for r in records}
-    assert methods == {"rl2-sac", "diametr-adapt", "diametr-mid", "diametr-conservative", "oracle", "scripted-searcher"}
-    assert len(records) == 6 * 6  # every method on every split
+    assert methods == {
+        "rl2-sac", "diametr-adapt", "diametr-mid", "diametr-conservative", "varibad", "hyperx", "oracle",
+        "scripted-searcher",
+    }  # fmt: skip
+    assert len(records) == 8 * 6  # every method on every split
     adapt = [r for r in records if r["method"] == "diametr-adapt"]
     assert all(r["selection"]["epsilons"] == [0.0, 0.4] for r in adapt)
     table = result["table"].read_text()
-    assert "| diametr-adapt | 1 |" in table and "| rl2-sac | 1 |" in table
+    assert "| diametr-adapt | 1 |" in table and "| rl2-sac | 1 |" in table and "| hyperx | 1 |" in table
     page = result["site"].read_text()
     assert "PointNav-OOS-epsilon.png" in page and "family-visitation" in page
     timings = json.loads((out / "reproduce.json").read_text())
-    stages = {"rl2_training_seed0", "diametr_task_model_seed0", "diametr_member_seed0_eps0.4", "scoring_seed0"}
+    stages = {"rl2_training_seed0", "diametr_task_model_seed0", "diametr_member_seed0_eps0.4", "rl2_scoring_seed0"}
+    stages |= {"diametr_scoring_seed0", "varibad_training_seed0", "hyperx_training_seed0", "hyperx_scoring_seed0"}
     assert stages | {"publishing", "total_this_call"} <= set(timings)
 
     stamps = {p.name: p.stat().st_mtime_ns for p in (out / "results").iterdir()}
@@ -52,6 +56,21 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     zero = out / "runs" / "diametr-rs-PointNav-OOS-seed0" / "members" / "eps-0"
     assert json.loads((zero / "member.json").read_text())["copied_from"] == str(family_dir.resolve())
     assert (zero / "actor.json").read_bytes() == (family_dir / "members" / "eps-0" / "actor.json").read_bytes()
+
+
+def test_reproduce_trains_and_scores_only_the_methods_asked_for(tmp_path, capsys):
+    out = tmp_path / "repro"
+    argv = ["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0", "--out", str(out), "--methods"]
+    assert main([*argv, "varibad"]) == 0
+    assert sorted(p.name for p in (out / "runs").iterdir()) == ["varibad-PointNav-OOS-seed0"]
+    assert {r["method"] for r in read_store(out / "results")} == {"varibad", "oracle", "scripted-searcher"}
+    assert main([*argv, "diametr"]) == 2
+    assert "diametr needs rl2" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*argv, "varibad,maml"])
+    assert (
+        "methods must be distinct names of rl2, diametr, varibad, hyperx, got 'varibad,maml'" in capsys.readouterr().err
+    )
 
 
 def test_reproduce_refuses_bad_seeds(capsys):
