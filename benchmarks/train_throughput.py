@@ -1,12 +1,13 @@
-"""Env steps per second of RL2 training: our two backbones against a plain sb3 set-up, side by side.
+"""Env steps per second of training: our learners against a plain sb3 set-up, side by side.
 
     python benchmarks/train_throughput.py [--suite PointNav-OOS] [--repeats 3]
 
 * plain sb3: sb3-contrib RecurrentPPO with its defaults on the meta-episode env as 8 copies in a DummyVecEnv;
-* ours, RecurrentPPO: the default budget's PPOConfig (256 native copies through the sb3 adapter);
-* ours, recurrent SAC: the default budget's SACConfig (collection and updates, as in training).
+* ours, RL2 RecurrentPPO: the default budget's PPOConfig (256 native copies through the sb3 adapter);
+* ours, RL2 recurrent SAC: the default budget's SACConfig (collection and updates, as in training);
+* ours, VariBAD and HyperX: their default budgets (collection, PPO, VAE and, HyperX, novelty updates).
 
-Each repeat times all three back to back (so machine noise hits them alike); the table gives medians over the
+Each repeat times all of them back to back (so machine noise hits them alike); the table gives medians over the
 repeats and the median of the per-repeat ratios to plain sb3.
 """
 
@@ -22,8 +23,8 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import shiftbench
-from baselines.learner import make_learner
-from baselines.rl2.config import ppo_config, sac_config
+from baselines.learner import learner_config, make_learner
+from baselines.rl2.config import sac_config
 
 
 def plain_sb3(suite: str, steps: int) -> float:
@@ -35,10 +36,11 @@ def plain_sb3(suite: str, steps: int) -> float:
     return model.num_timesteps / (time.perf_counter() - start)
 
 
-def ours_ppo(suite: str, rollouts: int) -> float:
-    learner = make_learner("ppo", suite, ppo_config(suite, "default"), seed=0)
+def ours(name: str, suite: str, iterations: int) -> float:
+    """A learner whose every iteration costs the same from the first on: RecurrentPPO, VariBAD, HyperX."""
+    learner = make_learner(name, suite, learner_config(name, suite, "default"), seed=0)
     start = time.perf_counter()
-    for _ in range(rollouts):
+    for _ in range(iterations):
         learner.train_iteration()
     return learner.env_steps / (time.perf_counter() - start)
 
@@ -59,17 +61,22 @@ def main() -> None:
     parser.add_argument("--plain-steps", type=int, default=4096, help="env steps of the plain sb3 set-up per repeat")
     parser.add_argument("--ppo-rollouts", type=int, default=2)
     parser.add_argument("--sac-iterations", type=int, default=5)
+    parser.add_argument("--varibad-iterations", type=int, default=3, help="VariBAD's and HyperX's, per repeat")
     args = parser.parse_args()
     rates: dict[str, list[float]] = {
         "plain sb3 RecurrentPPO (8 x DummyVecEnv)": [],
-        "ours: RecurrentPPO": [],
-        "ours: recurrent SAC": [],
+        "ours: RL2 RecurrentPPO": [],
+        "ours: RL2 recurrent SAC": [],
+        "ours: VariBAD": [],
+        "ours: HyperX": [],
     }
     for _ in range(args.repeats):
-        plain, ppo, sac = rates.values()
+        plain, ppo, sac, varibad, hyperx = rates.values()
         plain.append(plain_sb3(args.suite, args.plain_steps))
-        ppo.append(ours_ppo(args.suite, args.ppo_rollouts))
+        ppo.append(ours("ppo", args.suite, args.ppo_rollouts))
         sac.append(ours_sac(args.suite, args.sac_iterations))
+        varibad.append(ours("varibad", args.suite, args.varibad_iterations))
+        hyperx.append(ours("hyperx", args.suite, args.varibad_iterations))
     base = rates["plain sb3 RecurrentPPO (8 x DummyVecEnv)"]
     print(f"{args.suite}, {args.repeats} repeats, torch threads 1")
     print("| set-up | env steps/s (median) | ratio to plain sb3 (median) |\n|---|---|---|")
