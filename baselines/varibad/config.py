@@ -5,8 +5,9 @@ The structure and defaults follow the authors' sparse point-robot configuration 
 action and reward, a [64, 32] reward decoder, the ELBO over the whole meta-episode with the previous posterior
 as each step's prior, PPO (lr 7e-4, 2 epochs, clip 0.1, entropy 1e-3, GAE lambda 0.9) on the state and the
 belief's mean and log-variance, the RL loss kept out of the encoder. ``default`` plays one whole meta-episode
-per copy per iteration (256 copies) and subsamples the ELBO's terms (docs/measurements.md#varibad);
-``paper`` is the authors' frame count (5e7) on their 16 processes.
+per copy per iteration (256 copies), so it takes as many PPO minibatch steps and VAE steps per iteration as the
+few iterations allow (64 and 10, not the authors' 8 and 3: docs/measurements.md#varibad), and subsamples the
+ELBO's terms; ``paper`` is the authors' frame count (5e7) on their 16 processes.
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ class VariBADConfig:
     """Hyperparameters of VariBAD (per-suite defaults: :func:`varibad_config`)."""
 
     num_envs: int = 256  # copies collecting, one meta-episode each per iteration
-    iterations: int = 200
+    iterations: int = 300
     # the belief: encoder q(m | tau_:t) and decoders
     latent_dim: int = 5
     state_embed: int = 32
@@ -36,7 +37,7 @@ class VariBADConfig:
     decoder_layers: tuple[int, ...] = (64, 32)
     decode_state: bool = False  # also decode s' (tasks that change the dynamics: WindNav)
     vae_lr: float = 1e-3
-    vae_updates: int = 3  # per iteration, after the PPO update
+    vae_updates: int = 10  # per iteration, after the PPO update
     vae_batch: int = 32  # meta-episodes per VAE update
     vae_buffer: int = 8192  # meta-episodes kept for the VAE (the newest)
     elbo_subsample: int | None = 40  # ELBO steps t per update (None: all T + 1)
@@ -47,7 +48,7 @@ class VariBADConfig:
     policy_layers: tuple[int, ...] = (128, 128, 128)
     lr: float = 7e-4
     ppo_epochs: int = 2
-    minibatches: int = 4
+    minibatches: int = 64  # per epoch: 480 steps each at 256 copies x 120 steps
     clip: float = 0.1
     entropy_coef: float = 1e-3
     value_coef: float = 0.5
@@ -83,7 +84,13 @@ _TABLE: dict[tuple[str, str], VariBADConfig] = {
     ("*", "smoke"): _SMOKE,
     ("*", "default"): VariBADConfig(),
     ("*", "paper"): VariBADConfig(
-        num_envs=16, minibatches=8, vae_batch=15, vae_buffer=10_000, elbo_subsample=None, decode_subsample=None
+        num_envs=16,
+        minibatches=8,
+        vae_updates=3,
+        vae_batch=15,
+        vae_buffer=10_000,
+        elbo_subsample=None,
+        decode_subsample=None,
     ),
 }
 
