@@ -17,10 +17,20 @@ import numpy as np
 import torch
 
 import shiftbench
-from baselines.agent import Agent
+from baselines.agent import Agent, MetaEpisodeResults, rollout
 from baselines.rl2 import BACKBONES
 
-__all__ = ["LEARNERS", "Learner", "learner_class", "learner_config", "make_envs", "make_learner", "policy_agent"]
+__all__ = [
+    "LEARNERS",
+    "Learner",
+    "MetaEpisodeLearner",
+    "SequenceReplayBuffer",
+    "learner_class",
+    "learner_config",
+    "make_envs",
+    "make_learner",
+    "policy_agent",
+]
 
 #: Every learner by name: RL2's backbones, then the methods that have one learner each.
 LEARNERS = (*BACKBONES, "varibad", "hyperx")
@@ -147,6 +157,143 @@ class Learner(ABC):
     def close(self) -> None:
         """Close :attr:`envs`."""
         self.envs.close()
+
+
+class SequenceReplayBuffer:
+    """Whole meta-episodes, FIFO: observations ``(T+1, obs_dim)``, actions ``(T, A)``, rewards, terminals, mask.
+
+    ``mask`` marks the valid steps of a meta-episode shorter than ``T``; ``terminal`` marks a last step that
+    terminated (no bootstrap); a truncated end bootstraps from the final observation.
+    """
+
+    FIELDS = ("obs", "actions", "rewards", "terminals", "mask")
+
+    def __init__(self, capacity: int, horizon: int, obs_dim: int, action_dim: int) -> None:
+        self.capacity, self.size, self.pos = capacity, 0, 0
+        shapes = {
+            "obs": (horizon + 1, obs_dim),
+            "actions": (horizon, action_dim),
+            "rewards": (horizon,),
+            "terminals": (horizon,),
+            "mask": (horizon,),
+        }
+        self.data = {name: np.zeros((capacity, *shapes[name]), dtype=np.float32) for name in self.FIELDS}
+
+    def add(self, **episodes: np.ndarray) -> None:
+        """Store ``n`` meta-episodes: one array per field, each with a leading dimension ``n``."""
+        n = len(episodes["obs"])
+        rows = (self.pos + np.arange(n)) % self.capacity
+        for name in self.FIELDS:
+            self.data[name][rows] = episodes[name]
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = min(self.size + n, self.capacity)
+
+    def sample(self, rng: np.random.Generator, batch: int, window: int | None = None) -> dict[str, torch.Tensor]:
+        """``batch`` meta-episodes drawn uniformly from the newest ``window`` stored (all stored if None)."""
+        if window is None or window >= self.size:
+            rows = rng.integers(self.size, size=batch)
+        else:
+            rows = (self.pos - 1 - rng.integers(window, size=batch)) % self.capacity
+        return {name: torch.from_numpy(self.data[name][rows]) for name in self.FIELDS}
+
+    def newest(self, n: int) -> dict[str, np.ndarray]:
+        """Copies of the newest ``min(n, size)`` meta-episodes, oldest first: one array per field."""
+        n = min(n, self.size)
+        rows = (self.pos - n + np.arange(n)) % self.capacity  # pos is one past the newest (pos = size until full)
+        return {name: self.data[name][rows].copy() for name in self.FIELDS}
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"size": self.size, "pos": self.pos, **{n: self.data[n][: self.size].copy() for n in self.FIELDS}}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.size, self.pos = int(state["size"]), int(state["pos"])
+        for name in self.FIELDS:
+            self.data[name][: self.size] = np.asarray(state[name])
+
+
+class MetaEpisodeLearner(Learner):
+    """A learner that plays one whole meta-episode per copy per iteration and keeps them in :attr:`buffer`
+    (recurrent SAC, VariBAD, HyperX): its own generators, its iteration count, its collection, its checkpoints'
+    RNG states.
+
+    Attributes:
+        rng: NumPy generator (env seeds, buffer sampling); ``torch_rng``: torch generator (sampled actions).
+        horizon: steps of one meta-episode, ``k * H``.
+        iteration: iterations done (:attr:`progress`); the budget is ``config.iterations``.
+        buffer: a :class:`SequenceReplayBuffer` the subclass makes.
+    """
+
+    buffer: SequenceReplayBuffer
+
+    def __init__(self, suite: str, envs: gym.vector.VectorEnv, config: Any, seed: int) -> None:
+        super().__init__(suite, envs, config, seed)
+        torch.set_num_threads(config.torch_threads)
+        torch.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self.torch_rng = torch.Generator().manual_seed(seed)
+        family = self.suite.family
+        self.horizon = family.k * family.horizon
+        self.iteration = 0
+        self.env_steps = 0
+
+    @property
+    def progress(self) -> int:
+        return self.iteration
+
+    @property
+    def total(self) -> int:
+        return self.config.iterations
+
+    def collect_episodes(self, agent: Agent) -> tuple[dict[str, np.ndarray], MetaEpisodeResults]:
+        """One meta-episode of ``agent`` on every copy, padded to :attr:`horizon` and added to the buffer.
+
+        Every call reseeds the copies from :attr:`rng`: a checkpoint of it then fixes the next tasks and start
+        states exactly, also for subprocess (MuJoCo) copies."""
+        obs, _ = self.envs.reset(seed=int(self.rng.integers(2**31)))
+        result = rollout(agent, self.envs, obs, record=True)
+        episodes = result.transitions
+        pad = self.horizon - episodes["mask"].shape[1]
+        if pad:  # every copy's meta-episode ended early: pad to the buffer's length
+            episodes = {k: np.pad(v, [(0, 0), (0, pad)] + [(0, 0)] * (v.ndim - 2)) for k, v in episodes.items()}
+        self.buffer.add(**episodes)
+        self.env_steps += int(episodes["mask"].sum())
+        return episodes, result
+
+    @abstractmethod
+    def fine_tune_config(self, iterations: int, meta_episodes: int) -> Any:
+        """The hyperparameters of a fine-tuned copy: ``meta_episodes`` copies, a buffer of what it collects."""
+
+    def fine_tune(self, split: str, iterations: int, meta_episodes: int, seed: int) -> tuple[Learner, list[float]]:
+        """Test-time fine-tuning with the method's own learner (appendix G): a copy of this learner
+        (:meth:`warm_start`, :meth:`fine_tune_config`) trained ``iterations`` times on ``meta_episodes`` fresh
+        meta-episodes of ``split``; this learner is left unchanged.
+
+        Returns:
+            ``(tuned, curve)``: the fine-tuned learner and the mean score of each iteration's meta-episodes.
+        """
+        config = self.fine_tune_config(iterations, meta_episodes)
+        tuned = type(self)(self.suite.name, make_envs(self.suite.name, meta_episodes, split), config, seed=seed)
+        tuned.warm_start(self)
+        curve = [tuned.train_iteration()["rollout/score"] for _ in range(iterations)]
+        return tuned, curve
+
+    def dataset(self, n: int) -> dict[str, np.ndarray]:
+        """The newest ``n`` meta-episodes of the buffer (appendix L: DiAMetR's trajectories come from RL2's)."""
+        newest = self.buffer.newest(n)
+        return {name: newest[name] for name in ("obs", "actions", "rewards", "mask")}
+
+    def rng_state(self) -> dict[str, Any]:
+        """The generators' states, for :meth:`state_dict`."""
+        return {
+            "rng": self.rng.bit_generator.state,
+            "torch_rng": self.torch_rng.get_state(),
+            "torch_global_rng": torch.get_rng_state(),
+        }
+
+    def load_rng_state(self, state: dict[str, Any]) -> None:
+        self.rng.bit_generator.state = state["rng"]
+        self.torch_rng.set_state(state["torch_rng"])
+        torch.set_rng_state(state["torch_global_rng"])
 
 
 def learner_class(name: str) -> type[Learner]:

@@ -19,9 +19,9 @@ import torch
 from stable_baselines3.common.utils import polyak_update
 
 import shiftbench
-from baselines.agent import Agent, rollout
+from baselines.agent import Agent
 from baselines.fields import check_fields
-from baselines.learner import Learner, make_envs
+from baselines.learner import MetaEpisodeLearner, SequenceReplayBuffer
 from baselines.rl2.networks import RecurrentActor, RecurrentCritic
 
 __all__ = ["RL2Agent", "RecurrentSAC", "SACConfig", "SequenceReplayBuffer"]
@@ -50,58 +50,6 @@ class SACConfig:
 
     def __post_init__(self) -> None:
         check_fields(self)
-
-
-class SequenceReplayBuffer:
-    """Whole meta-episodes, FIFO: observations ``(T+1, obs_dim)``, actions ``(T, A)``, rewards, terminals, mask.
-
-    ``mask`` marks the valid steps of a meta-episode shorter than ``T``; ``terminal`` marks a last step that
-    terminated (no bootstrap); a truncated end bootstraps from the final observation.
-    """
-
-    FIELDS = ("obs", "actions", "rewards", "terminals", "mask")
-
-    def __init__(self, capacity: int, horizon: int, obs_dim: int, action_dim: int) -> None:
-        self.capacity, self.size, self.pos = capacity, 0, 0
-        shapes = {
-            "obs": (horizon + 1, obs_dim),
-            "actions": (horizon, action_dim),
-            "rewards": (horizon,),
-            "terminals": (horizon,),
-            "mask": (horizon,),
-        }
-        self.data = {name: np.zeros((capacity, *shapes[name]), dtype=np.float32) for name in self.FIELDS}
-
-    def add(self, **episodes: np.ndarray) -> None:
-        """Store ``n`` meta-episodes: one array per field, each with a leading dimension ``n``."""
-        n = len(episodes["obs"])
-        rows = (self.pos + np.arange(n)) % self.capacity
-        for name in self.FIELDS:
-            self.data[name][rows] = episodes[name]
-        self.pos = int((self.pos + n) % self.capacity)
-        self.size = min(self.size + n, self.capacity)
-
-    def sample(self, rng: np.random.Generator, batch: int, window: int | None = None) -> dict[str, torch.Tensor]:
-        """``batch`` meta-episodes drawn uniformly from the newest ``window`` stored (all stored if None)."""
-        if window is None or window >= self.size:
-            rows = rng.integers(self.size, size=batch)
-        else:
-            rows = (self.pos - 1 - rng.integers(window, size=batch)) % self.capacity
-        return {name: torch.from_numpy(self.data[name][rows]) for name in self.FIELDS}
-
-    def newest(self, n: int) -> dict[str, np.ndarray]:
-        """Copies of the newest ``min(n, size)`` meta-episodes, oldest first: one array per field."""
-        n = min(n, self.size)
-        rows = (self.pos - n + np.arange(n)) % self.capacity  # pos is one past the newest (pos = size until full)
-        return {name: self.data[name][rows].copy() for name in self.FIELDS}
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"size": self.size, "pos": self.pos, **{n: self.data[n][: self.size].copy() for n in self.FIELDS}}
-
-    def load_state_dict(self, state: dict[str, Any]) -> None:
-        self.size, self.pos = int(state["size"]), int(state["pos"])
-        for name in self.FIELDS:
-            self.data[name][: self.size] = np.asarray(state[name])
 
 
 class RL2Agent(Agent):
@@ -143,7 +91,7 @@ class _UniformAgent(Agent):
         return self.rng.uniform(-1, 1, (len(obs), self.action_dim)).astype(np.float32)
 
 
-class RecurrentSAC(Learner):
+class RecurrentSAC(MetaEpisodeLearner):
     """Off-policy RL2 on the copies of ``envs`` (a :class:`~baselines.learner.Learner`).
 
     Args:
@@ -160,12 +108,7 @@ class RecurrentSAC(Learner):
 
     def __init__(self, suite: str, envs: gym.vector.VectorEnv, config: SACConfig, seed: int = 0) -> None:
         super().__init__(suite, envs, config, seed)
-        torch.set_num_threads(config.torch_threads)
-        torch.manual_seed(seed)
-        self.rng = np.random.default_rng(seed)
-        self.torch_rng = torch.Generator().manual_seed(seed)
         family = self.suite.family
-        self.horizon = family.k * family.horizon  # steps of one meta-episode
         obs_dim, action_dim = family.meta_obs_dim, family.action_dim
         self.actor = RecurrentActor(*self._net_args(self.suite, config))
         self.critic = RecurrentCritic(*self._net_args(self.suite, config))
@@ -178,40 +121,20 @@ class RecurrentSAC(Learner):
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=config.lr)
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=config.lr)
         self.buffer = SequenceReplayBuffer(config.buffer_episodes, self.horizon, obs_dim, action_dim)
-        self.iteration = 0
-        self.env_steps = 0
 
     @staticmethod
     def _net_args(suite, config: SACConfig) -> tuple:
         family = suite.family
         return family.meta_obs_dim, family.action_dim, config.hidden, tuple(config.layers), config.cell
 
-    @property
-    def progress(self) -> int:
-        return self.iteration
-
-    @property
-    def total(self) -> int:
-        return self.config.iterations
-
     # ----------------------------------------------------------------------------------------------- collect
     def collect(self) -> dict[str, float]:
         """One meta-episode per copy with the current actor (uniform actions during warm-up); fills the buffer."""
-        # every iteration reseeds the copies from the learner's own generator: a checkpoint of ``self.rng``
-        # then fixes the next tasks and start states exactly, also for subprocess (MuJoCo) copies
-        obs, _ = self.envs.reset(seed=int(self.rng.integers(2**31)))
         if self.iteration < self.config.warmup_iterations:
             agent: Agent = _UniformAgent(self.rng, self.buffer.data["actions"].shape[-1])
         else:
             agent = RL2Agent(self.actor, deterministic=False, generator=self.torch_rng)
-        result = rollout(agent, self.envs, obs, record=True)
-        episodes = result.transitions
-        steps = episodes["mask"].shape[1]
-        if steps < self.horizon:  # every copy's meta-episode ended early: pad to the buffer's length
-            pad = self.horizon - steps
-            episodes = {k: np.pad(v, [(0, 0), (0, pad)] + [(0, 0)] * (v.ndim - 2)) for k, v in episodes.items()}
-        self.buffer.add(**episodes)
-        self.env_steps += int(episodes["mask"].sum())
+        _, result = self.collect_episodes(agent)
         return {"rollout/score": float(result.scores.mean())}
 
     # -------------------------------------------------------------------------------------------------- update
@@ -262,26 +185,16 @@ class RecurrentSAC(Learner):
         self.iteration += 1
         return logs
 
-    def fine_tune(self, split: str, iterations: int, meta_episodes: int, seed: int) -> tuple:
-        """Test-time fine-tuning of RL2 with its own learner (appendix G): ``iterations`` x (``meta_episodes``
-        collected on fresh tasks of ``split``, then ``updates_per_iteration`` SAC steps on them).
-
-        The trained networks, temperature and optimiser states are copied; the replay buffer holds only the
-        split's meta-episodes. This learner is left unchanged.
-
-        Returns:
-            ``(tuned, curve)``: the fine-tuned learner and the mean score of each iteration's meta-episodes.
-        """
-        config = replace(
+    def fine_tune_config(self, iterations: int, meta_episodes: int) -> SACConfig:
+        """Test-time fine-tuning (appendix G) keeps the trained networks, temperature and optimiser states; its
+        replay buffer holds only the split's meta-episodes, ``updates_per_iteration`` SAC steps after each
+        iteration's collection."""
+        return replace(
             self.config,
             num_envs=meta_episodes,
             buffer_episodes=iterations * meta_episodes,
             batch_size=min(self.config.batch_size, meta_episodes),
         )
-        tuned = RecurrentSAC(self.suite.name, make_envs(self.suite.name, meta_episodes, split), config, seed=seed)
-        tuned.warm_start(self)
-        curve = [tuned.train_iteration()["rollout/score"] for _ in range(iterations)]
-        return tuned, curve
 
     def warm_start(self, source: RecurrentSAC) -> None:
         """Continue from ``source``'s networks, temperature and optimiser states, with this learner's own (empty)
@@ -312,11 +225,6 @@ class RecurrentSAC(Learner):
         actor.load_state_dict(state)
         return RL2Agent(actor.eval(), deterministic=True)
 
-    def dataset(self, n: int) -> dict[str, np.ndarray]:
-        """The newest ``n`` meta-episodes of the replay buffer (appendix L: DiAMetR's trajectories come from it)."""
-        newest = self.buffer.newest(n)
-        return {name: newest[name] for name in ("obs", "actions", "rewards", "mask")}
-
     # ------------------------------------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict[str, Any]:
         """Everything a resumed run needs to continue exactly: networks, optimisers, buffer, RNGs, counters."""
@@ -334,9 +242,7 @@ class RecurrentSAC(Learner):
             "critic_opt": self.critic_opt.state_dict(),
             "alpha_opt": self.alpha_opt.state_dict(),
             "buffer": self.buffer.state_dict(),
-            "rng": self.rng.bit_generator.state,
-            "torch_rng": self.torch_rng.get_state(),
-            "torch_global_rng": torch.get_rng_state(),
+            **self.rng_state(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -350,6 +256,4 @@ class RecurrentSAC(Learner):
         self.critic_opt.load_state_dict(state["critic_opt"])
         self.alpha_opt.load_state_dict(state["alpha_opt"])
         self.buffer.load_state_dict(state["buffer"])
-        self.rng.bit_generator.state = state["rng"]
-        self.torch_rng.set_state(state["torch_rng"])
-        torch.set_rng_state(state["torch_global_rng"])
+        self.load_rng_state(state)

@@ -19,9 +19,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from baselines.agent import Agent, rollout
-from baselines.learner import Learner, make_envs
-from baselines.rl2.recurrent_sac import SequenceReplayBuffer
+from baselines.agent import Agent
+from baselines.learner import MetaEpisodeLearner, SequenceReplayBuffer
 from baselines.varibad.config import VariBADConfig
 from baselines.varibad.networks import BeliefEncoder, BeliefPolicy, Decoder, Normalizer, split_meta_obs
 from baselines.varibad.vae import elbo_loss
@@ -70,7 +69,7 @@ def discounted_scale(rewards: torch.Tensor, mask: torch.Tensor, gamma: float, no
     return rewards / norm.std()
 
 
-class VariBADLearner(Learner):
+class VariBADLearner(MetaEpisodeLearner):
     """VariBAD on the copies of ``envs`` (a :class:`~baselines.learner.Learner`).
 
     Args:
@@ -86,12 +85,7 @@ class VariBADLearner(Learner):
 
     def __init__(self, suite: str, envs: gym.vector.VectorEnv, config: VariBADConfig, seed: int = 0) -> None:
         super().__init__(suite, envs, config, seed)
-        torch.set_num_threads(config.torch_threads)
-        torch.manual_seed(seed)
-        self.rng = np.random.default_rng(seed)
-        self.torch_rng = torch.Generator().manual_seed(seed)
         family = self.suite.family
-        self.horizon = family.k * family.horizon
         self.encoder, self.policy = self._policy_nets(self.suite, config)
         s, a, latent = family.obs_dim + 1, family.action_dim, config.latent_dim
         self.reward_decoder = Decoder(latent + 2 * s + a, config.decoder_layers, 1)
@@ -105,8 +99,6 @@ class VariBADLearner(Learner):
         self.policy_opt = torch.optim.Adam(self.policy.parameters(), lr=config.lr, eps=1e-8)
         self.return_norm = Normalizer(1)
         self.buffer = SequenceReplayBuffer(config.vae_buffer, self.horizon, family.meta_obs_dim, a)
-        self.iteration = 0
-        self.env_steps = 0
 
     @staticmethod
     def _policy_nets(suite, config: VariBADConfig) -> tuple[BeliefEncoder, BeliefPolicy]:
@@ -131,26 +123,11 @@ class VariBADLearner(Learner):
             modules["state_decoder"] = self.state_decoder
         return modules
 
-    @property
-    def progress(self) -> int:
-        return self.iteration
-
-    @property
-    def total(self) -> int:
-        return self.config.iterations
-
     # ----------------------------------------------------------------------------------------------- collect
     def collect(self) -> tuple[dict[str, np.ndarray], dict[str, float]]:
-        """One meta-episode per copy with the stochastic policy; the buffer keeps them. Every iteration reseeds
-        the copies from the learner's generator, so a checkpoint fixes the next tasks exactly."""
-        obs, _ = self.envs.reset(seed=int(self.rng.integers(2**31)))
-        result = rollout(self.agent(deterministic=False), self.envs, obs, record=True)
-        episodes = result.transitions
-        pad = self.horizon - episodes["mask"].shape[1]
-        if pad:  # every copy's meta-episode ended early
-            episodes = {k: np.pad(v, [(0, 0), (0, pad)] + [(0, 0)] * (v.ndim - 2)) for k, v in episodes.items()}
-        self.buffer.add(**episodes)
-        self.env_steps += int(episodes["mask"].sum())
+        """One meta-episode per copy with the stochastic policy (:meth:`collect_episodes`); the buffer keeps
+        them."""
+        episodes, result = self.collect_episodes(self.agent(deterministic=False))
         logs = {"rollout/score": float(result.scores.mean())}
         for i, value in enumerate(result.inner_returns.mean(axis=0)):
             logs[f"rollout/inner_return_{i + 1}"] = float(value)
@@ -300,31 +277,16 @@ class VariBADLearner(Learner):
             module.load_state_dict(copy.deepcopy(theirs[name].state_dict()))
         self.iteration = source.iteration
 
-    def fine_tune(self, split: str, iterations: int, meta_episodes: int, seed: int) -> tuple:
-        """Test-time fine-tuning with the method's own learner (the protocol of appendix G): ``iterations`` x
-        (``meta_episodes`` on fresh tasks of ``split``, PPO and VAE updates on them), from a copy of this
-        learner's state, which it leaves unchanged; the copy's VAE buffer holds only the split's meta-episodes.
-
-        Returns:
-            ``(tuned, curve)``: the fine-tuned learner and the mean score of each iteration's meta-episodes.
-        """
-        config = replace(
+    def fine_tune_config(self, iterations: int, meta_episodes: int) -> VariBADConfig:
+        """Test-time fine-tuning (the protocol of appendix G) trains PPO and the VAE on the split's meta-episodes
+        alone (its VAE buffer holds only them)."""
+        return replace(
             self.config,
             num_envs=meta_episodes,
             vae_buffer=iterations * meta_episodes,
             vae_batch=min(self.config.vae_batch, meta_episodes),
             minibatches=min(self.config.minibatches, meta_episodes),
         )
-        envs = make_envs(self.suite.name, meta_episodes, split)
-        tuned = type(self)(self.suite.name, envs, config, seed=seed)
-        tuned.warm_start(self)
-        curve = [tuned.train_iteration()["rollout/score"] for _ in range(iterations)]
-        return tuned, curve
-
-    def dataset(self, n: int) -> dict[str, np.ndarray]:
-        """The newest ``n`` meta-episodes of the VAE's buffer."""
-        newest = self.buffer.newest(n)
-        return {name: newest[name] for name in ("obs", "actions", "rewards", "mask")}
 
     # ------------------------------------------------------------------------------------------- checkpoint
     def state_dict(self) -> dict[str, Any]:
@@ -338,9 +300,7 @@ class VariBADLearner(Learner):
             "env_steps": self.env_steps,
             **{name: module.state_dict() for name, module in self._modules().items()},
             "buffer": self.buffer.state_dict(),
-            "rng": self.rng.bit_generator.state,
-            "torch_rng": self.torch_rng.get_state(),
-            "torch_global_rng": torch.get_rng_state(),
+            **self.rng_state(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -348,6 +308,4 @@ class VariBADLearner(Learner):
         for name, module in self._modules().items():
             module.load_state_dict(state[name])
         self.buffer.load_state_dict(state["buffer"])
-        self.rng.bit_generator.state = state["rng"]
-        self.torch_rng.set_state(state["torch_rng"])
-        torch.set_rng_state(state["torch_global_rng"])
+        self.load_rng_state(state)

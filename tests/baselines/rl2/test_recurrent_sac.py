@@ -5,9 +5,8 @@ import pytest
 import torch
 
 from baselines.checkpoint import load_checkpoint, save_checkpoint
-from baselines.learner import make_learner
+from baselines.learner import SequenceReplayBuffer, make_learner
 from baselines.rl2.config import sac_config
-from baselines.rl2.recurrent_sac import SequenceReplayBuffer
 from baselines.runs import load_learner, load_run, train_run
 
 SUITE = "PointNav-OOS"
