@@ -48,14 +48,14 @@ def curves(args, config: SingleTaskSACConfig, out: pathlib.Path) -> dict[str, li
     return result
 
 
-def reference_scores(results: pathlib.Path, suite: str, split: str) -> dict[str, float]:
-    """The mean score over seeds of DiAMetR (Adapt) and RL2 on ``split``."""
+def reference_scores(results: pathlib.Path, suite: str, split: str) -> dict[str, tuple[float, int]]:
+    """``(mean score over seeds, seeds)`` of DiAMetR (Adapt) and RL2 on ``split``."""
     records = [r for r in read_store(results) if r["suite"] == suite and r["split"] == split]
     scores = {}
     for method in ("diametr-adapt", "rl2-sac"):
         means = [r["summary"]["score_mean"] for r in records if r["method"] == method]
         if means:
-            scores[method] = float(np.mean(means))
+            scores[method] = (float(np.mean(means)), len(means))
     return scores
 
 
@@ -69,8 +69,8 @@ def figure(found, references: dict[str, float], budget: int, title: str, stem: p
         for row in values:
             ax.plot(steps, row, color=color, alpha=0.25, lw=0.8)
         ax.plot(steps, values.mean(0), color=color, lw=2, label=f"SAC {variant} (mean of {len(values)} tasks)")
-    for (method, value), style in zip(references.items(), ("-", ":"), strict=False):
-        ax.axhline(value, color="tab:red", ls=style, lw=1.2, label=f"{method} (mean over seeds)")
+    for (method, (value, seeds)), style in zip(references.items(), ("-", ":"), strict=False):
+        ax.axhline(value, color="tab:red", ls=style, lw=1.2, label=f"{method} (mean over {seeds} seeds)")
     ax.axvline(budget, color="black", ls="--", lw=1, label=f"DiAMetR's test-time budget ({budget:,} steps)")
     ax.set(xlabel="env steps on the task", ylabel="score (eq. 14)", title=title)
     ax.legend(fontsize=7, loc="best")
@@ -97,7 +97,8 @@ def main() -> None:
     budget = ADAPT_ITERATIONS * ADAPT_META_EPISODES * s.family.k * s.family.horizon
     references = reference_scores(pathlib.Path(args.results), s.name, args.split)
     figure(found, references, budget, f"{s.name} {args.split}: SAC per task", out / f"sac-{args.split}")
-    target = references.get("diametr-adapt")
+    target = references["diametr-adapt"][0] if "diametr-adapt" in references else None
+    said = {m: f"{v:.1f} ({n} seeds)" for m, (v, n) in references.items()}
     lines = [
         f"# SAC on single tasks of {s.name} {args.split} (Fig. 16)",
         "",
@@ -107,12 +108,12 @@ def main() -> None:
         f"sb3 SAC, {config.num_envs} copies, one gradient step per vector step, nets {list(config.net_arch)}; "
         f"finetune: pre-trained {config.pretrain_steps:,} steps on the train split. DiAMetR's test-time budget: "
         f"{budget:,} steps. DiAMetR (Adapt)'s mean score on {args.split}: "
-        + (f"{target:.1f}" if target is not None else "no records")
+        + said.get("diametr-adapt", "no records")
         + "; RL2's: "
-        + (f"{references['rl2-sac']:.1f}" if "rl2-sac" in references else "no records")
+        + said.get("rl2-sac", "no records")
         + ".",
         "",
-        "| variant | task | score at 0 | at DiAMetR's budget | at the end | steps to DiAMetR's score |",
+        "| variant | task | score at 0 | best by DiAMetR's budget | at the end | steps to DiAMetR's score |",
         "|---|---|---|---|---|---|",
     ]
     for variant in VARIANTS:
@@ -120,9 +121,7 @@ def main() -> None:
             at_budget = max((v for st, v in curve if st <= budget), default=float("nan"))
             reached = steps_to(curve, target) if target is not None else None
             text = f"{reached:,}" if reached is not None else f"not within {curve[-1][0]:,}"
-            lines.append(
-                f"| {variant} | {i} | {curve[0][1]:.1f} | {at_budget:.1f} (best so far) | {curve[-1][1]:.1f} | {text} |"
-            )
+            lines.append(f"| {variant} | {i} | {curve[0][1]:.1f} | {at_budget:.1f} | {curve[-1][1]:.1f} | {text} |")
     atomic_write(out / "README.md", lambda f: f.write(("\n".join(lines) + "\n").encode()))
     print("\n".join(lines))
 
