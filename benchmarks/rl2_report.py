@@ -1,4 +1,4 @@
-"""Summarise RL2 runs and their result records: the figures of the RL2 issue's note.
+"""Summarise training runs (RL2, VariBAD, HyperX) and their result records.
 
     python benchmarks/rl2_report.py --runs runs/rl2-sac-PointNav-OOS-seed* --results results
 
@@ -33,7 +33,7 @@ def run_times(run_dir: pathlib.Path, threshold: float) -> tuple[float, float | N
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--runs", nargs="*", default=[], help="run directories (SAC backbone) to time")
+    parser.add_argument("--runs", nargs="*", default=[], help="run directories to time")
     parser.add_argument("--results", required=True, help="results directory with the records")
     parser.add_argument("--threshold", type=float, default=40.0)
     args = parser.parse_args()
@@ -73,7 +73,7 @@ def main() -> None:
         first_text = f"{first / 60:.1f} min" if first is not None else "never"
         print(
             f"{run.name}: trained {wall / 60:.1f} min; train eval first >= {args.threshold:g} at {first_text}; "
-            f"last train eval {last:.1f} ({config['backbone']}, budget {config['budget']})"
+            f"last train eval {last:.1f} ({config.get('backbone', config['method'])}, budget {config['budget']})"
         )
 
 
