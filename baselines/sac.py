@@ -41,8 +41,9 @@ class FixedTask(gym.Wrapper):
 
 @dataclass(frozen=True)
 class SingleTaskSACConfig:
-    """sb3 SAC's settings for Fig. 16: ``num_envs`` copies per step and one gradient step per vector step, so a
-    curve of ``steps`` fits a 2-core machine (sb3's default of one gradient step per env step is 8 times slower)."""
+    """sb3 SAC's settings for Fig. 16: ``num_envs`` copies per step and one gradient step per vector step (one per
+    ``num_envs`` env steps, where sb3's default takes one per env step), so that a curve of ``steps`` fits a
+    2-core machine."""
 
     num_envs: int = 8
     steps: int = 60_000  # env steps per task

@@ -27,7 +27,7 @@ class HyperXConfig(VariBADConfig):
     rnd_target_scale: float = 10.0  # the random target network's weights times this
     rnd_lr: float = 1e-4
     rnd_batch: int = 128
-    rnd_updates: int = 8  # per iteration
+    rnd_updates: int = 8  # per iteration (the authors' 1: docs/measurements.md#varibad)
 
     def __post_init__(self) -> None:
         check_fields(self)
