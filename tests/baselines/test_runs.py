@@ -136,6 +136,14 @@ def test_cli_trains_and_reports_errors(tmp_path, capsys):
         }  # fmt: skip
     assert main(["train", "varibad", SUITE, "--backbone", "ppo", "--out", str(tmp_path / "v")]) == 2
     assert "--backbone and --cell apply to rl2 and diametr, not varibad" in capsys.readouterr().err
+    family = ["train", "diametr", SUITE, "--budget", "smoke", "--rl2", str(tmp_path / "hyperx"), "--out", str(tmp_path)]
+    assert main(family) == 2  # a family starts from an RL2 run only
+    assert "is a hyperx run: a family starts from an RL2 run" in capsys.readouterr().err
+    from diametr.build import train_family
+    from diametr.family import FamilyError
+
+    with pytest.raises(FamilyError, match="is a varibad run: a family starts from an RL2 run"):
+        train_family(SUITE, tmp_path / "varibad", tmp_path / "family", progress=False, budget="smoke")
 
 
 @pytest.mark.slow
