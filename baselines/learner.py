@@ -3,8 +3,8 @@ backbones (recurrent SAC, RecurrentPPO), VariBAD and HyperX.
 
 A :class:`Learner` takes the vector env it collects on, as stable-baselines3's algorithms do, so that a caller
 decides where its tasks come from (the train split, a test split when fine-tuning, a DiAMetR member's imagined
-tasks). :func:`make_learner` builds one by name (:data:`LEARNERS`); :func:`make_envs` builds the envs it collects
-on by default; :func:`policy_agent` rebuilds a saved policy (a family member) as a scoring agent without a learner.
+tasks); :func:`make_envs` builds the envs it collects on by default. :class:`MetaEpisodeLearner` is what the
+learners that keep whole meta-episodes share. :mod:`baselines.registry` builds a learner by name.
 """
 
 from __future__ import annotations
@@ -18,22 +18,8 @@ import torch
 
 import shiftbench
 from baselines.agent import Agent, MetaEpisodeResults, rollout
-from baselines.rl2 import BACKBONES
 
-__all__ = [
-    "LEARNERS",
-    "Learner",
-    "MetaEpisodeLearner",
-    "SequenceReplayBuffer",
-    "learner_class",
-    "learner_config",
-    "make_envs",
-    "make_learner",
-    "policy_agent",
-]
-
-#: Every learner by name: RL2's backbones, then the methods that have one learner each.
-LEARNERS = (*BACKBONES, "varibad", "hyperx")
+__all__ = ["Learner", "MetaEpisodeLearner", "SequenceReplayBuffer", "make_envs"]
 
 
 def make_envs(
@@ -60,7 +46,8 @@ class Learner(ABC):
     """A meta-RL learner on the copies of ``envs``.
 
     Attributes:
-        name: its name in :data:`LEARNERS`, the key of its hyperparameters in a run's ``config.json``.
+        name: its name in :data:`baselines.registry.LEARNERS`, the key of its hyperparameters in a run's
+            ``config.json``.
         title: how progress bars and messages name it (``RL2 (sac)``, ``VariBAD``).
         config_class: the dataclass of its hyperparameters.
         autoreset_mode: the autoreset mode its envs must use (Gymnasium's ``NextStep``; sb3's ``SameStep``).
@@ -294,63 +281,3 @@ class MetaEpisodeLearner(Learner):
         self.rng.bit_generator.state = state["rng"]
         self.torch_rng.set_state(state["torch_rng"])
         torch.set_rng_state(state["torch_global_rng"])
-
-
-def learner_class(name: str) -> type[Learner]:
-    """The :class:`Learner` named ``name`` (a ValueError naming :data:`LEARNERS` otherwise)."""
-    if name == "sac":
-        from baselines.rl2.recurrent_sac import RecurrentSAC
-
-        return RecurrentSAC
-    if name == "ppo":
-        from baselines.rl2.ppo import RecurrentPPOLearner
-
-        return RecurrentPPOLearner
-    if name == "varibad":
-        from baselines.varibad.learner import VariBADLearner
-
-        return VariBADLearner
-    if name == "hyperx":
-        from baselines.hyperx.learner import HyperXLearner
-
-        return HyperXLearner
-    raise ValueError(f"learner must be one of {', '.join(LEARNERS)}, got {name!r}")
-
-
-def learner_config(name: str, suite: str, budget: str, **overrides) -> Any:
-    """The hyperparameters of learner ``name`` on ``suite`` at ``budget`` (its method's budget table), with
-    ``overrides`` applied."""
-    if name in BACKBONES:
-        from baselines.rl2.config import backbone_config
-
-        return backbone_config(name, suite, budget, **overrides)
-    if name == "varibad":
-        from baselines.varibad.config import varibad_config
-
-        return varibad_config(suite, budget, **overrides)
-    if name == "hyperx":
-        from baselines.hyperx.config import hyperx_config
-
-        return hyperx_config(suite, budget, **overrides)
-    learner_class(name)  # a ValueError naming the learners
-
-
-def make_learner(
-    name: str,
-    suite: str,
-    config: Any,
-    seed: int,
-    split: str = "train",
-    envs: gym.vector.VectorEnv | None = None,
-) -> Learner:
-    """A fresh learner ``name`` on ``envs`` (default: ``config.num_envs`` copies of ``split``)."""
-    cls = learner_class(name)
-    if envs is None:
-        envs = make_envs(suite, config.num_envs, split, cls.autoreset_mode)
-    return cls(suite, envs, config, seed)
-
-
-def policy_agent(backbone: str, suite: str, config: Any, state: dict[str, torch.Tensor]) -> Agent:
-    """A deterministic scoring agent of a saved policy (:meth:`Learner.policy_state`) of ``backbone`` with
-    hyperparameters ``config``, built without envs or a learner."""
-    return learner_class(backbone).policy_agent(suite, config, state)

@@ -38,8 +38,9 @@ from baselines.checkpoint import (
     load_checkpoint,
     save_checkpoint,
 )
-from baselines.learner import Learner, learner_class, learner_config, make_learner
+from baselines.learner import Learner
 from baselines.progress import Progress
+from baselines.registry import learner_class, learner_config, make_learner
 from baselines.rl2 import BACKBONES
 from shiftbench.io import FileFormatError, atomic_write, read_json, writable_dir
 
@@ -76,7 +77,7 @@ def evaluate(agent: Agent, suite: str, split: str = "train") -> dict[str, float]
 
 
 def learner_name(config: dict[str, Any]) -> str:
-    """The name of a run's learner (:func:`~baselines.learner.learner_class`), under which ``config.json`` holds
+    """The name of a run's learner (:func:`~baselines.registry.learner_class`), under which ``config.json`` holds
     its hyperparameters: RL2's backbone (``sac``, ``ppo``), else the method (``varibad``, ``hyperx``)."""
     return config["backbone"] if config.get("method", "rl2") == "rl2" else config["method"]
 

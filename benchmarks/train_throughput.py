@@ -23,7 +23,7 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import shiftbench
-from baselines.learner import learner_config, make_learner
+from baselines.registry import learner_config, make_learner
 from baselines.rl2.config import sac_config
 
 

@@ -25,7 +25,8 @@ import numpy as np
 import shiftbench
 from baselines.agent import Agent
 from baselines.checkpoint import CheckpointError, load_checkpoint
-from baselines.learner import Learner, policy_agent
+from baselines.learner import Learner
+from baselines.registry import policy_agent
 from baselines.rl2 import BACKBONES
 from diametr import SELECTORS, rejection
 from diametr.config import check_epsilons

@@ -22,7 +22,8 @@ import torch
 
 from baselines.agent import Agent, rollout
 from baselines.checkpoint import Interrupted, StopRequest, save_checkpoint
-from baselines.learner import Learner, make_envs, make_learner
+from baselines.learner import Learner, make_envs
+from baselines.registry import make_learner
 from baselines.rl2.ppo import PPOConfig
 from baselines.rl2.recurrent_sac import SACConfig
 from diametr.adversary import GaussianAdversary, ReweightingAdversary

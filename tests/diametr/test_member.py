@@ -60,7 +60,7 @@ def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl
     import gymnasium as gym
 
     import shiftbench
-    from baselines.learner import make_learner
+    from baselines.registry import make_learner
     from baselines.runs import hyperparameters, load_run
     from diametr.member import _keep_best_snapshot, _scores
 

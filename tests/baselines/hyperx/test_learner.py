@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from baselines.learner import learner_config, make_learner
+from baselines.registry import learner_config, make_learner
 
 SUITE = "PointNav-OOS"
 

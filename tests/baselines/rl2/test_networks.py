@@ -6,7 +6,7 @@ import pytest
 import torch
 
 import shiftbench
-from baselines.learner import make_learner
+from baselines.registry import make_learner
 from baselines.rl2.config import sac_config
 
 SUITE = "PointNav-OOS"

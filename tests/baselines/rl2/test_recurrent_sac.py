@@ -5,7 +5,8 @@ import pytest
 import torch
 
 from baselines.checkpoint import load_checkpoint, save_checkpoint
-from baselines.learner import SequenceReplayBuffer, make_learner
+from baselines.learner import SequenceReplayBuffer
+from baselines.registry import make_learner
 from baselines.rl2.config import sac_config
 from baselines.runs import load_learner, load_run, train_run
 

@@ -7,7 +7,8 @@ import numpy as np
 import torch
 
 import shiftbench
-from baselines.learner import learner_config, make_envs, make_learner
+from baselines.learner import make_envs
+from baselines.registry import learner_config, make_learner
 from baselines.runs import train_run
 
 SUITE = "PointNav-OOS"
