@@ -1,0 +1,98 @@
+"""How much room each split of a suite leaves a robust method, and how much RL2 loses there: the gap audit.
+
+    python benchmarks/suite_gaps.py PointNav-OOS --results docs/results/pointnav-oos-2026-12-13-snapshots \
+        [--methods rl2-sac,diametr-adapt]
+
+Per split, on its 100 held-out tasks (eq. 14's score): the oracle (told the task); the best scripted agent told
+the split's distribution but not the task (PointNav: the searcher circling at the radius that scores best on 100
+fresh draws of the split, radii 0.1-0.9; WindNav: a controller that infers the wind from its last step's
+displacement and cancels it, which needs no distribution); then every method's mean over seeds in ``--results``.
+``room`` is the oracle's score minus the scripted agent's (what no search of the split can close without
+adapting to the task), ``RL2 loss`` the oracle's minus RL2's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.envs.registration import load_env_creator
+
+import shiftbench
+from baselines.agent import Agent, run_heldout, run_meta_episodes
+from baselines.scripted import Oracle, ScriptedSearcher
+from leaderboard.records import read_store
+
+RADII = np.round(np.arange(0.1, 0.95, 0.05), 2)
+
+
+class WindInference(Agent):
+    """WindNav's controller that is not told the wind: ``w = s_t - s_{t-1} - step_size * a_{t-1}`` from the last
+    step (0 before the first), then the oracle's action for that wind."""
+
+    def __init__(self, suite: str) -> None:
+        family = shiftbench.suite(suite).family
+        self.physics = load_env_creator(family.physics_entry_point)()
+        self.obs_dim, self.action_dim = family.obs_dim, family.action_dim
+
+    def reset(self, n: int) -> None:
+        self.previous = None
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        position = obs[:, : self.obs_dim].astype(np.float64)
+        wind = np.zeros_like(position)
+        if self.previous is not None:
+            applied = obs[:, self.obs_dim : self.obs_dim + self.action_dim].astype(np.float64)
+            wind = position - self.previous - self.physics.step_size * applied
+        self.previous = position
+        return self.physics.oracle_action(position, wind).astype(np.float32)
+
+
+def best_searcher(s: shiftbench.Suite, split: str, seed: int = 0) -> tuple[float, float]:
+    """``(radius, held-out score)`` of the searcher whose radius scores best on 100 fresh draws of ``split``."""
+    tasks = s.split(split).sample(np.random.default_rng(seed), 100)
+    envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode="vector_entry_point", split=split)
+    try:
+        fresh = [run_meta_episodes(ScriptedSearcher(r), envs, tasks, seed=seed).scores.mean() for r in RADII]
+    finally:
+        envs.close()
+    radius = float(RADII[int(np.argmax(fresh))])
+    return radius, float(run_heldout(ScriptedSearcher(radius), s.name, split).scores.mean())
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("suite")
+    parser.add_argument("--results", nargs="*", default=[], help="results directories (records of the methods)")
+    parser.add_argument("--methods", help="comma-separated methods to list (default: every one with records)")
+    args = parser.parse_args()
+    s = shiftbench.suite(args.suite)
+    if s.family.name not in ("PointNav", "WindNav"):
+        raise SystemExit(f"suite must be a PointNav or WindNav suite (scripted agents exist for them), got {s.name}")
+    records = [r for d in args.results for r in read_store(pathlib.Path(d)) if r["suite"] == s.name]
+    methods = sorted({r["method"] for r in records} - {"oracle", "scripted-searcher"})
+    if args.methods:
+        methods = [m for m in args.methods.split(",") if m in methods]
+    scripted = "searcher told the split (radius)" if s.family.name == "PointNav" else "wind-inferring controller"
+    head = ["split", "oracle", scripted, "room", *methods, "RL2 loss"]
+    print(f"### {s.name}: score per split (eq. 14), methods' means over seeds\n")
+    print("| " + " | ".join(head) + " |\n|" + "---|" * len(head))
+    for split in s.split_names:
+        oracle = float(run_heldout(Oracle(s.name), s.name, split).scores.mean())
+        if s.family.name == "PointNav":
+            radius, score = best_searcher(s, split)
+            told = f"{score:.1f} ({radius:g})"
+        else:
+            score = float(run_heldout(WindInference(s.name), s.name, split).scores.mean())
+            told = f"{score:.1f}"
+        here = [r for r in records if r["split"] == split]
+        means = {m: [r["summary"]["score_mean"] for r in here if r["method"] == m] for m in methods}
+        cells = [f"{np.mean(v):.1f} ({len(v)})" if v else "-" for v in means.values()]
+        loss = f"{oracle - np.mean(means['rl2-sac']):.1f}" if means.get("rl2-sac") else "-"
+        print(f"| {split} | {oracle:.1f} | {told} | {oracle - score:.1f} | " + " | ".join(cells) + f" | {loss} |")
+
+
+if __name__ == "__main__":
+    main()
