@@ -206,9 +206,8 @@ class _Pipeline:
         from diametr.build import FamilyBuild
 
         if kind in self.trained:
-            if kind in self.methods:
-                job = (self.suite, str(self.run_dirs[kind, seed]), seed, str(self.results))
-                self._submit("score", seed, f"{kind}_scoring_seed{seed}", _score_run_stage, job)
+            job = (self.suite, str(self.run_dirs[kind, seed]), seed, str(self.results))
+            self._submit("score", seed, f"{kind}_scoring_seed{seed}", _score_run_stage, job)
             if kind == "rl2" and "diametr" in self.methods:
                 self._family(seed)
         elif kind == "family":  # its stages are on disk now: this build reuses them and hands out members

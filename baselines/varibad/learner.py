@@ -69,6 +69,12 @@ def discounted_scale(rewards: torch.Tensor, mask: torch.Tensor, gamma: float, no
     return rewards / norm.std()
 
 
+def _load_policy(state: dict[str, torch.Tensor], encoder: BeliefEncoder, policy: BeliefPolicy) -> None:
+    """Set ``encoder`` and ``policy`` to a :meth:`VariBADLearner.policy_state` (``encoder.*``, ``policy.*``)."""
+    for prefix, module in (("encoder.", encoder), ("policy.", policy)):
+        module.load_state_dict({k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)})
+
+
 class VariBADLearner(MetaEpisodeLearner):
     """VariBAD on the copies of ``envs`` (a :class:`~baselines.learner.Learner`).
 
@@ -253,16 +259,14 @@ class VariBADLearner(MetaEpisodeLearner):
         return state
 
     def load_policy_state(self, state: dict[str, torch.Tensor]) -> None:
-        for prefix, module in (("encoder.", self.encoder), ("policy.", self.policy)):
-            module.load_state_dict({k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)})
+        _load_policy(state, self.encoder, self.policy)
 
     @classmethod
     def policy_agent(cls, suite: str, config: VariBADConfig, state: dict[str, torch.Tensor]) -> VariBADAgent:
         import shiftbench
 
         encoder, policy = cls._policy_nets(shiftbench.suite(suite), config)
-        for prefix, module in (("encoder.", encoder), ("policy.", policy)):
-            module.load_state_dict({k[len(prefix) :]: v for k, v in state.items() if k.startswith(prefix)})
+        _load_policy(state, encoder, policy)
         return VariBADAgent(encoder.eval(), policy.eval(), deterministic=True)
 
     def warm_start(self, source: VariBADLearner) -> None:
