@@ -3,7 +3,8 @@
     python benchmarks/rl2_report.py --runs runs/rl2-sac-PointNav-OOS-seed* --results results
 
 For each method in ``--results``: score and success per split (mean and spread over seeds), the inner-episode
-returns on the train split (does episode 2 exploit what episode 1 found?), and, from each run's logs, the wall time
+returns on the train split (does episode 2 exploit what episode 1 found? the last episode's gain over the first,
+with its 95% bootstrap interval over seeds), and, from each run's logs, the wall time
 of training and the wall time at which the train-split evaluation first reached ``--threshold``.
 """
 
@@ -64,8 +65,16 @@ def main() -> None:
         for method in methods:
             records = by.get((suite, method, "train"), [])
             if records:
-                inner = np.mean([np.mean(r["inner_returns"], axis=0) for r in records], axis=0)
-                print(f"  {method}: " + ", ".join(f"episode {i + 1}: {v:.1f}" for i, v in enumerate(inner)))
+                per_seed = np.array([np.mean(r["inner_returns"], axis=0) for r in records])
+                inner = per_seed.mean(axis=0)
+                line = f"  {method}: " + ", ".join(f"episode {i + 1}: {v:.1f}" for i, v in enumerate(inner))
+                if per_seed.shape[1] > 1 and len(records) > 1:  # the last episode's gain, run-bootstrap interval
+                    gain = per_seed[:, -1] - per_seed[:, 0]
+                    rng = np.random.default_rng(0)
+                    means = [rng.choice(gain, len(gain)).mean() for _ in range(5000)]
+                    low, high = np.percentile(means, [2.5, 97.5])
+                    line += f"; gain {gain.mean():+.1f} [{low:+.1f}, {high:+.1f}] over {len(gain)} seeds"
+                print(line)
     for run in args.runs:
         run = pathlib.Path(run)
         config = json.loads((run / "config.json").read_text())
