@@ -259,7 +259,9 @@ class MetaEpisodeLearner(Learner):
             ``(tuned, curve)``: the fine-tuned learner and the mean score of each iteration's meta-episodes.
         """
         config = self.fine_tune_config(iterations, meta_episodes)
-        tuned = type(self)(self.suite.name, make_envs(self.suite.name, meta_episodes, split), config, seed=seed)
+        tuned = type(self)(
+            self.suite.versioned_name, make_envs(self.suite.versioned_name, meta_episodes, split), config, seed=seed
+        )
         tuned.warm_start(self)
         curve = [tuned.train_iteration()["rollout/score"] for _ in range(iterations)]
         return tuned, curve

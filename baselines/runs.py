@@ -43,6 +43,7 @@ from baselines.progress import Progress
 from baselines.registry import learner_class, learner_config, make_learner
 from baselines.rl2 import BACKBONES
 from shiftbench.io import FileFormatError, atomic_write, read_json, writable_dir
+from shiftbench.suites import stored_suite
 
 __all__ = [
     "MAX_SEED",
@@ -128,7 +129,7 @@ def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> dict[str, 
         if field not in config:
             raise RunError(f"{path}: field {field!r} is missing")
     try:
-        name = shiftbench.suite(config["suite"]).name
+        name = config["suite"] = stored_suite(config["suite"]).versioned_name  # configs before versions: v0
         if config["method"] not in METHODS:
             raise ValueError(f"method must be one of {', '.join(METHODS)}, got {config['method']!r}")
         if config["method"] == "rl2" and config["backbone"] not in BACKBONES:
@@ -140,8 +141,8 @@ def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> dict[str, 
         hyperparameters(config)
     except (TypeError, ValueError) as e:
         raise RunError(f"{path}: {e}") from None
-    if suite is not None and name != shiftbench.suite(suite).name:
-        raise RunError(f"{run_dir} is a run of {name}, not of {shiftbench.suite(suite).name}")
+    if suite is not None and name != shiftbench.suite(suite).versioned_name:
+        raise RunError(f"{run_dir} is a run of {name}, not of {shiftbench.suite(suite).versioned_name}")
     return config
 
 
@@ -224,14 +225,14 @@ def _train(learner: Learner, config: dict[str, Any], run_dir: pathlib.Path, log_
     start = time.perf_counter() - getattr(learner, "wall_time", 0.0)
     last_checkpoint = time.perf_counter()
     eval_every = getattr(learner.config, "eval_every", 0)
-    desc = f"{learner.title} {learner.suite.name} seed {learner.seed}"
+    desc = f"{learner.title} {learner.suite.versioned_name} seed {learner.seed}"
     bar = Progress(learner.total, desc, learner.unit, initial=learner.progress, enabled=progress, every_s=0)
     with StopRequest() as stop:
         while not learner.finished:
             before = learner.progress
             logs = learner.train_iteration()
             if eval_every and (learner.progress % eval_every == 0 or learner.finished):
-                logs.update(evaluate(learner.agent(), learner.suite.name))
+                logs.update(evaluate(learner.agent(), learner.suite.versioned_name))
             elapsed = time.perf_counter() - start
             logs.update(
                 {
@@ -290,7 +291,7 @@ def train_run(
         The trained :class:`~baselines.learner.Learner`.
     """
     run_dir = pathlib.Path(run_dir)
-    name = shiftbench.suite(suite).name
+    name = shiftbench.suite(suite).versioned_name
     if resume:
         if not (run_dir / CONFIG).is_file():
             raise RunError(f"{run_dir} holds no run (no {CONFIG}) to resume; drop --resume to start one")

@@ -118,7 +118,15 @@ class Oracle(Agent):
     def reset(self, n: int) -> None:
         if len(self.tasks) != n:
             raise ValueError(f"the Oracle must be told the {n} tasks before reset(n), got {len(self.tasks)}")
+        self._previous: np.ndarray | None = None
 
     def act(self, obs: np.ndarray) -> np.ndarray:
+        # The physics' state from the last two positions (a velocity, where the physics has one); an inner
+        # episode starts at rest, so a set flag (the first step of the next inner episode) forgets the last one.
         position = obs[:, : self.obs_dim].astype(np.float64)
-        return self.physics.oracle_action(position, self.tasks).astype(np.float32)
+        previous = self._previous
+        if previous is not None:
+            previous = np.where(obs[:, -1:] > 0.5, position, previous)
+        self._previous = position
+        state = self.physics.observed_state(position, previous)
+        return self.physics.oracle_action(state, self.tasks).astype(np.float32)

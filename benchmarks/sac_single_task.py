@@ -50,7 +50,8 @@ def curves(args, config: SingleTaskSACConfig, out: pathlib.Path) -> dict[str, li
 
 def reference_scores(results: pathlib.Path, suite: str, split: str) -> dict[str, tuple[float, int]]:
     """``(mean score over seeds, seeds)`` of DiAMetR (Adapt) and RL2 on ``split``."""
-    records = [r for r in read_store(results) if r["suite"] == suite and r["split"] == split]
+    name = shiftbench.suite(suite).versioned_name
+    records = [r for r in read_store(results) if r["suite"] == name and r["split"] == split]
     scores = {}
     for method in ("diametr-adapt", "rl2-sac"):
         means = [r["summary"]["score_mean"] for r in records if r["method"] == method]
@@ -95,14 +96,14 @@ def main() -> None:
     found = curves(args, config, out)
     s = shiftbench.suite(args.suite)
     budget = ADAPT_ITERATIONS * ADAPT_META_EPISODES * s.family.k * s.family.horizon
-    references = reference_scores(pathlib.Path(args.results), s.name, args.split)
-    figure(found, references, budget, f"{s.name} {args.split}: SAC per task", out / f"sac-{args.split}")
+    references = reference_scores(pathlib.Path(args.results), s.versioned_name, args.split)
+    figure(found, references, budget, f"{s.versioned_name} {args.split}: SAC per task", out / f"sac-{args.split}")
     target = references["diametr-adapt"][0] if "diametr-adapt" in references else None
     said = {m: f"{v:.1f} ({n} seeds)" for m, (v, n) in references.items()}
     lines = [
-        f"# SAC on single tasks of {s.name} {args.split} (Fig. 16)",
+        f"# SAC on single tasks of {s.versioned_name} {args.split} (Fig. 16)",
         "",
-        f"`python benchmarks/sac_single_task.py --results {args.results} --out {args.out} --suite {s.name} "
+        f"`python benchmarks/sac_single_task.py --results {args.results} --out {args.out} --suite {s.versioned_name} "
         f"--split {args.split} --tasks {args.tasks} --seed {args.seed}`",
         "",
         f"sb3 SAC, {config.num_envs} copies, one gradient step per vector step, nets {list(config.net_arch)}; "

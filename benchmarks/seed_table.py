@@ -28,14 +28,14 @@ def main() -> None:
     parser.add_argument("--reps", type=int, default=2000)
     args = parser.parse_args()
     suite = shiftbench.suite(args.suite)
-    records = [r for r in read_store(args.results) if r["suite"] == suite.name]
+    records = [r for r in read_store(args.results) if r["suite"] == suite.versioned_name]
     frame = aggregate(records, reps=args.reps, baseline=args.baseline).set_index(["method", "split"])
     per_seed = defaultdict(dict)
     for r in records:
         per_seed[(r["method"], r["split"])][r["seed"]] = r["summary"]["score_mean"]
     methods = sorted({m for m, _ in frame.index}, key=lambda m: (m in REFERENCES, m))
     splits = list(suite.split_names)
-    print(f"### {suite.name}: mean score over seeds [95% run-bootstrap interval] (seeds)\n")
+    print(f"### {suite.versioned_name}: mean score over seeds [95% run-bootstrap interval] (seeds)\n")
     print("| method | " + " | ".join(splits) + " |\n|---|" + "---|" * len(splits))
     for m in methods:
         cells = []

@@ -56,16 +56,18 @@ def main() -> None:
     args = parser.parse_args()
     suite = shiftbench.suite(args.suite)
     if suite.family.name != "PointNav":
-        parser.error(f"--suite must be a PointNav suite (the scripted searcher is 2-D point control), got {suite.name}")
+        parser.error(
+            f"--suite must be a PointNav suite (the scripted searcher is 2-D point control), got {suite.versioned_name}"
+        )
     start, stop, step = (float(v) for v in args.radii.split(":"))
-    table = ceilings(suite.name, np.arange(start, stop + 1e-9, step))
+    table = ceilings(suite.versioned_name, np.arange(start, stop + 1e-9, step))
     records = {record_key(r): r for results in args.results for r in read_store(results)}  # a record once
     means: dict[tuple[str, str], list[float]] = defaultdict(list)
     for record in records.values():
-        if record["suite"] == suite.name and (not args.methods or record["method"] in args.methods):
+        if record["suite"] == suite.versioned_name and (not args.methods or record["method"] in args.methods):
             means[(record["method"], record["split"])].append(record["summary"]["score_mean"])
     methods = sorted({m for m, _ in means})
-    print(f"### {suite.name}: score per meta-episode (eq. 14), mean over seeds\n")
+    print(f"### {suite.versioned_name}: score per meta-episode (eq. 14), mean over seeds\n")
     header = ["split", "searcher told the split (radius)", "oracle", *methods]
     if args.baseline in methods:
         header.append(f"ceiling / {args.baseline}")
@@ -85,11 +87,11 @@ def main() -> None:
         except ValueError as error:
             parser.error(f"--rings {text!r}: {error}")
     if rings:
-        print(f"\n### {suite.name}: one searcher on every split (circles searched inside out)\n")
+        print(f"\n### {suite.versioned_name}: one searcher on every split (circles searched inside out)\n")
         print("| circles | " + " | ".join(suite.split_names) + " |")
         print("|---" * (len(suite.split_names) + 1) + "|")
         for agent in rings:
-            row = [run_heldout(agent, suite.name, split).scores.mean() for split in suite.split_names]
+            row = [run_heldout(agent, suite.versioned_name, split).scores.mean() for split in suite.split_names]
             circles = ", ".join(f"{r:g}" for r in agent.radii)
             print(f"| {circles} | " + " | ".join(f"{v:.1f}" for v in row) + " |")
 

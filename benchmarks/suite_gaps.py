@@ -59,7 +59,7 @@ def best_searcher(s: shiftbench.Suite, split: str, seed: int = 0) -> tuple[float
     finally:
         envs.close()
     radius = float(RADII[int(np.argmax(fresh))])
-    return radius, float(run_heldout(ScriptedSearcher(radius), s.name, split).scores.mean())
+    return radius, float(run_heldout(ScriptedSearcher(radius), s.versioned_name, split).scores.mean())
 
 
 def main() -> None:
@@ -70,22 +70,24 @@ def main() -> None:
     args = parser.parse_args()
     s = shiftbench.suite(args.suite)
     if s.family.name not in ("PointNav", "WindNav"):
-        raise SystemExit(f"suite must be a PointNav or WindNav suite (scripted agents exist for them), got {s.name}")
-    records = [r for d in args.results for r in read_store(pathlib.Path(d)) if r["suite"] == s.name]
+        raise SystemExit(
+            f"suite must be a PointNav or WindNav suite (scripted agents exist for them), got {s.versioned_name}"
+        )
+    records = [r for d in args.results for r in read_store(pathlib.Path(d)) if r["suite"] == s.versioned_name]
     methods = sorted({r["method"] for r in records} - {"oracle", "scripted-searcher"})
     if args.methods:
         methods = [m for m in args.methods.split(",") if m in methods]
     scripted = "searcher told the split (radius)" if s.family.name == "PointNav" else "wind-inferring controller"
     head = ["split", "oracle", scripted, "room", *methods, "RL2 loss"]
-    print(f"### {s.name}: score per split (eq. 14), methods' means over seeds\n")
+    print(f"### {s.versioned_name}: score per split (eq. 14), methods' means over seeds\n")
     print("| " + " | ".join(head) + " |\n|" + "---|" * len(head))
     for split in s.split_names:
-        oracle = float(run_heldout(Oracle(s.name), s.name, split).scores.mean())
+        oracle = float(run_heldout(Oracle(s.versioned_name), s.versioned_name, split).scores.mean())
         if s.family.name == "PointNav":
             radius, score = best_searcher(s, split)
             told = f"{score:.1f} ({radius:g})"
         else:
-            score = float(run_heldout(WindInference(s.name), s.name, split).scores.mean())
+            score = float(run_heldout(WindInference(s.versioned_name), s.versioned_name, split).scores.mean())
             told = f"{score:.1f}"
         here = [r for r in records if r["split"] == split]
         means = {m: [r["summary"]["score_mean"] for r in here if r["method"] == m] for m in methods}

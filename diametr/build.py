@@ -53,6 +53,7 @@ from diametr.family import (
 from diametr.member import MemberJob, train_member
 from diametr.task_fit import extract_dataset, resolve_variant, task_model_state, train_task_model
 from shiftbench.io import atomic_write, writable_dir
+from shiftbench.suites import stored_suite
 
 __all__ = ["FamilyBuild", "train_family"]
 
@@ -155,7 +156,7 @@ class FamilyBuild:
         reuse_from: str | os.PathLike | None = None,
         **overrides,
     ) -> None:
-        name = shiftbench.suite(suite).name
+        name = shiftbench.suite(suite).versioned_name
         self.in_support = shiftbench.suite(name).support == "IS"
         task_model = resolve_variant(name, task_model, rejection_sampling)
         self.suite, self.rl2_run, self.out = name, pathlib.Path(rl2_run), pathlib.Path(out)
@@ -200,6 +201,8 @@ class FamilyBuild:
                     f"{out} already holds a family run; pass --resume to continue it or choose another --out"
                 )
             saved = read_family_file(meta_path)
+            if isinstance(saved.get("suite"), str):  # families started before versions: version 0
+                saved["suite"] = stored_suite(saved["suite"]).versioned_name
             if saved.get("suite") != self.suite:
                 raise FamilyError(f"{out} holds a family of {saved.get('suite')!r}, not of {self.suite}")
             if _settings(saved) != _settings(self.meta):
@@ -220,7 +223,9 @@ class FamilyBuild:
             return
 
         def shared(meta: dict[str, Any]) -> dict[str, Any]:  # what the epsilon = 0 member's training depends on
-            return {k: v for k, v in _settings(meta).items() if k not in ("task_model", "rejection_sampling")}
+            settings = _settings(meta)
+            settings["suite"] = stored_suite(settings["suite"]).versioned_name  # started before versions: v0
+            return {k: v for k, v in settings.items() if k not in ("task_model", "rejection_sampling")}
 
         if shared(read_family_file(source / RUN)) != shared(self.meta):
             return

@@ -32,6 +32,7 @@ from diametr import SELECTORS, rejection
 from diametr.config import check_epsilons
 from diametr.selection import fixed_arm, select_member
 from shiftbench.io import FileFormatError, read_json
+from shiftbench.suites import stored_suite
 
 __all__ = [
     "FAMILY",
@@ -127,8 +128,7 @@ def _check_family_meta(meta: dict[str, Any]) -> tuple[float, ...]:
     ]
     if missing:
         raise ValueError(f"field {missing[0]!r} is missing")
-    if shiftbench.suite(meta["suite"]).name != meta["suite"]:
-        raise ValueError(f"field 'suite' must be a suite's name, got {meta['suite']!r}")
+    meta["suite"] = stored_suite(meta["suite"]).versioned_name  # families made before versions: version 0
     check_run_seed(meta["seed"], "field 'seed'")
     for field in ("budget", "task_model", "rl2_run"):
         if not isinstance(meta[field], str):
@@ -167,8 +167,10 @@ def load_family(directory: str | os.PathLike, suite: str | None = None) -> Polic
         epsilons = _check_family_meta(meta)
     except (KeyError, TypeError, ValueError) as e:
         raise FamilyError(f"{path} is not a valid family file: {e}") from None
-    if suite is not None and meta["suite"] != shiftbench.suite(suite).name:
-        raise FamilyError(f"{directory} is a family of {meta['suite']}, not of {shiftbench.suite(suite).name}")
+    if suite is not None and meta["suite"] != shiftbench.suite(suite).versioned_name:
+        raise FamilyError(
+            f"{directory} is a family of {meta['suite']}, not of {shiftbench.suite(suite).versioned_name}"
+        )
     backbone, config = _member_config(meta)
     agents = []
     for epsilon in epsilons:

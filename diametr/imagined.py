@@ -99,7 +99,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         self.success_threshold, self.binary_reward = float(success_threshold), bool(binary_reward)
         self.latents = np.zeros((self.num_envs, model.latent_dim), dtype=np.float32)
         self.moves = hasattr(model, "W") and hasattr(model, "dynamics")  # imagined dynamics, real reward
-        self._shift = np.zeros((self.num_envs, 2))  # W z of a dynamics model's imagined copies
+        self._shift = np.zeros((self.num_envs, self.physics.state_dim))  # W z of a dynamics model's imagined copies
         self._goals = np.zeros((self.num_envs, self.physics.observation_space().shape[0]), dtype=np.float32)
         self._latent_rng = np.random.default_rng(seed)
 
@@ -120,7 +120,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
             if self.moves:  # the imagined additive term W z (a wind, on WindNav), computed once per meta-episode
                 with torch.no_grad():
                     self._shift[rows] = self.model.W(torch.from_numpy(z)).double().numpy()
-                self.tasks[rows] = self._shift[rows]
+                self.tasks[rows] = self._shift[rows, :2]  # its push on the position: the imagined wind
                 return
             goal = getattr(self.model, "latent_goal", None)
             if goal is not None:  # the imagined target, for infos and plots (and decoded once per meta-episode)
@@ -139,7 +139,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
             with torch.no_grad():
                 sa = torch.as_tensor(np.concatenate([state[mine], action[mine]], axis=1), dtype=torch.float32)
                 moved = self.model.dynamics(sa).double().numpy() + self._shift[rows[mine]]
-            next_state[mine] = self.physics.clip(moved)
+            next_state[mine] = self.physics.settle(state[mine], moved)
             reward[mine], success[mine] = self.physics.reward(next_state[mine], self.tasks[rows[mine]])
             return next_state, reward, success
         obs = torch.as_tensor(self.physics.observation(next_state[mine]), dtype=torch.float32)

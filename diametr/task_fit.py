@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from gymnasium.envs.registration import load_env_creator
 
 import shiftbench
 from diametr import TASK_MODELS, rejection
@@ -22,6 +23,7 @@ from diametr.config import DiAMetRConfig
 from diametr.family import TASK_MODEL, FamilyError, load_family_checkpoint, load_rl2_learner
 from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE, active_dims
 from shiftbench.io import atomic_write
+from shiftbench.suites import stored_suite
 
 __all__ = [
     "REWEIGHTING",
@@ -62,6 +64,21 @@ def _state_dim(suite: str) -> int:
     return shiftbench.suite(suite).family.obs_dim
 
 
+def _physics(suite: str):
+    """The suite's batched physics with its defaults (:class:`shiftbench.envs.base.NavPhysics`)."""
+    return load_env_creator(shiftbench.suite(suite).family.physics_entry_point)()
+
+
+def observed_states(suite: str, positions: np.ndarray) -> np.ndarray:
+    """The physics' state at every step of trajectories of positions ``(N, T+1, 2)``, as an observer of them
+    reconstructs it (:meth:`~shiftbench.envs.base.NavPhysics.observed_state`: the position, and on WindNav v1 the
+    velocity, the last displacement), ``(N, T+1, state_dim)`` float32. Each trajectory starts at rest."""
+    n, steps, _ = positions.shape
+    previous = np.concatenate([positions[:, :1], positions[:, :-1]], axis=1)  # at rest at t = 0
+    flat = _physics(suite).observed_state(positions.reshape(-1, 2), previous.reshape(-1, 2))
+    return np.ascontiguousarray(flat.reshape(n, steps, -1), dtype=np.float32)
+
+
 def task_models_of(suite: str) -> tuple[str, ...]:
     """The task models an out-of-support family of ``suite`` can learn, the default first: the structured
     reward VAE (A.1) or its vanilla ablation where tasks differ in reward, the dynamics VAE (A.2) where they
@@ -76,25 +93,24 @@ def resolve_variant(suite: str, task_model: str | None, rejection_sampling: bool
     if s.family.physics_entry_point is None:
         raise FamilyError(
             f"DiAMetR families are built for the suites with a native vector env (PointNav, WindNav; OOS and IS); "
-            f"{s.name} has none to train members on yet"
+            f"{s.versioned_name} has none to train members on yet"
         )
-    if rejection_sampling and not rejection.applies_to(s.name):
+    if rejection_sampling and not rejection.applies_to(s.versioned_name):
         raise FamilyError(
-            f"Adapt-RS (rejection sampling, appendix I) is built for {rejection.APPLIES_TO}; not {s.name}"
+            f"Adapt-RS (rejection sampling, appendix I) is built for {rejection.APPLIES_TO}; not {s.versioned_name}"
         )
     if s.support == "IS":
         if task_model not in (None, REWEIGHTING):
             raise FamilyError(
-                f"{s.name} is an in-support suite: its adversary reweights train tasks and learns no task model "
-                f"(appendix B), so task model {task_model!r} does not apply"
+                f"{s.versioned_name} is an in-support suite: its adversary reweights train tasks and learns no task "
+                f"model (appendix B), so task model {task_model!r} does not apply"
             )
         return REWEIGHTING
+    models = task_models_of(s.versioned_name)
     if task_model is None:
-        return task_models_of(s.name)[0]
-    if task_model not in task_models_of(s.name):
-        raise FamilyError(
-            f"task model for {s.name} must be one of {', '.join(task_models_of(s.name))}, got {task_model!r}"
-        )
+        return models[0]
+    if task_model not in models:
+        raise FamilyError(f"task model for {s.versioned_name} must be one of {', '.join(models)}, got {task_model!r}")
     return task_model
 
 
@@ -103,7 +119,11 @@ def make_task_model(kind: str, suite: str, config: DiAMetRConfig) -> TaskModel:
     if kind == "dynamics":
         family = shiftbench.suite(suite).family
         return StructuredDynamicsVAE(
-            family.obs_dim, family.action_dim, config.latent_dim, config.vae_hidden, config.dynamics_noise_std
+            _physics(suite).state_dim,
+            family.action_dim,
+            config.latent_dim,
+            config.vae_hidden,
+            config.dynamics_noise_std,
         )
     if kind == "structured":
         return StructuredRewardVAE(
@@ -121,7 +141,7 @@ def _model_inputs(data: dict[str, np.ndarray], suite: str, kind: str) -> tuple[t
         if shiftbench.suite(suite).family.k != 1:
             raise FamilyError(f"the dynamics VAE needs one inner episode per meta-episode; {suite} has more")
         full = data["mask"].all(1)  # whole trajectories only
-        states = torch.from_numpy(np.ascontiguousarray(data["obs"][full, :, :d]))
+        states = torch.from_numpy(observed_states(suite, data["obs"][full, :, :d]))
         actions = torch.from_numpy(data["actions"][full])
         return states, torch.cat([actions, torch.zeros_like(actions[:, :1])], dim=1)
     states = torch.from_numpy(np.ascontiguousarray(data["obs"][:, 1:, :d]))
@@ -139,9 +159,10 @@ def train_task_model(
     ``dynamics``) with Adam, ``config.vae_steps`` minibatches of ``config.vae_batch``.
 
     A reward model sees the observations after each step (``obs[:, 1:, :obs_dim]``, where the reward was earned)
-    and the rewards; the dynamics model sees every state ``obs[:, :, :obs_dim]`` ``(N, T+1, d)`` and the action
-    taken in it (the last state's is a zero pad that no transition uses). Its suites have one inner episode per
-    meta-episode, so no transition crosses an inner reset.
+    and the rewards; the dynamics model sees every state as :func:`observed_states` reconstructs it from the
+    positions ``obs[:, :, :obs_dim]`` (``(N, T+1, state_dim)``: eq. 12's ``s`` must be Markov, which on WindNav
+    v1 needs the velocity) and the action taken in it (the last state's is a zero pad that no transition uses).
+    Its suites have one inner episode per meta-episode, so no transition crosses an inner reset.
 
     Returns:
         The trained model (eval mode), its loss every :data:`LOSS_EVERY` steps (and the last), and its active
@@ -192,6 +213,6 @@ def load_task_model(family_dir: pathlib.Path) -> tuple[torch.nn.Module, dict[str
     """A family's fitted task model (eval mode) and what ``task_model.json`` holds beside it (``active_dims`` ...)."""
     saved = load_family_checkpoint(pathlib.Path(family_dir) / TASK_MODEL)
     config = DiAMetRConfig(**{**saved["config"], "adversary": AdversaryConfig(**saved["config"]["adversary"])})
-    model = make_task_model(saved["kind"], saved["suite"], config)
+    model = make_task_model(saved["kind"], stored_suite(saved["suite"]).versioned_name, config)
     model.load_state_dict(saved["state"])
     return model.eval(), saved

@@ -97,6 +97,7 @@ def score_vs_shift(
         title: default ``"<suite>: score under task-distribution shift"``.
         palette: styles of (at least) the drawn methods; default :func:`leaderboard.styles.palette` of them.
     """
+    suite = shiftbench.suite(suite).versioned_name
     rows = frame[frame["suite"] == suite]
     if methods is not None:
         rows = rows[rows["method"].isin(list(methods))]
@@ -149,6 +150,7 @@ def adaptation_curves(
     meta-episodes on tasks of the split), its band the 95% bootstrap interval over seeds. One legend for the
     figure, right of the panels.
     """
+    suite = shiftbench.suite(suite).versioned_name
     groups = {k: g for k, g in grouped(records).items() if k[0] == suite and g[0]["adaptation"] is not None}
     if not groups:
         raise ValueError(f"no record of suite {suite!r} has an adaptation curve")
@@ -197,6 +199,7 @@ def chosen_epsilon(
     records: Iterable[Mapping[str, Any]], suite: str, palette: Mapping[str, styles.Style] | None = None
 ) -> Figure:
     """The epsilon of the member each selector chose, per shift level: a dot per seed, the median joined."""
+    suite = shiftbench.suite(suite).versioned_name
     chosen = [
         (r["split"], r["method"], r["seed"], r["selection"]["epsilons"][r["selection"]["chosen"]])
         for r in records

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 import shiftbench
 from baselines.agent import ADAPT_ITERATIONS, ADAPT_META_EPISODES, Agent, run_heldout
 from baselines.progress import Progress
-from leaderboard.records import RecordError, make_record, record_name, write_record
+from leaderboard.records import RecordError, make_record, record_path, write_record
 from shiftbench.io import writable_dir
 
 __all__ = [
@@ -77,17 +77,19 @@ def score_splits(
     s = shiftbench.suite(suite)
     chosen = _splits(s, splits)
     results_dir = pathlib.Path(results_dir)
-    names = [record_name(s.name, split, method, seed) for split in chosen]
+    names = [record_path(results_dir, s.versioned_name, split, method, seed).name for split in chosen]
     _check_free(results_dir, names, force)
     writable_dir(results_dir, "the results directory")
     paths = []
-    bar = Progress(len(chosen), f"score {method} seed {seed} on {s.name}", "split", enabled=progress, every_s=0)
+    bar = Progress(
+        len(chosen), f"score {method} seed {seed} on {s.versioned_name}", "split", enabled=progress, every_s=0
+    )
     for split, name in zip(chosen, names, strict=True):
-        adapted = agent.adapt(s.name, split, adapt_iterations, adapt_meta_episodes, seed) if adapt else None
+        adapted = agent.adapt(s.versioned_name, split, adapt_iterations, adapt_meta_episodes, seed) if adapt else None
         player, curve, *chosen = (agent, None) if adapted is None else adapted
-        result = run_heldout(player, s.name, split)
+        result = run_heldout(player, s.versioned_name, split)
         record = make_record(
-            suite=s.name,
+            suite=s.versioned_name,
             split=split,
             method=method,
             seed=seed,
@@ -199,10 +201,10 @@ def reference_agent(name: str, suite: str) -> Agent:
     s = shiftbench.suite(suite)
     if name == "scripted-searcher":
         if s.family.name != "PointNav":
-            raise ValueError(f"the scripted searcher plays PointNav suites only, got suite {s.name!r}")
+            raise ValueError(f"the scripted searcher plays PointNav suites only, got suite {s.versioned_name!r}")
         return ScriptedSearcher()
     if name == "oracle":
-        return Oracle(s.name)
+        return Oracle(s.versioned_name)
     raise ValueError(f"reference must be one of scripted-searcher, oracle, got {name!r}")
 
 
@@ -213,7 +215,7 @@ def load_agent(spec: str, suite: str) -> tuple[str, Agent]:
     from baselines.runs import TrainedRun, load_run, method_name
 
     config = load_run(spec)
-    if config["suite"] != shiftbench.suite(suite).name:
+    if config["suite"] != shiftbench.suite(suite).versioned_name:
         raise RecordError(f"{spec} is a run of {config['suite']}, not of {suite}")
     learner = _finished_learner(spec, config)
     return f"{method_name(config)} seed {config['seed']}", TrainedRun(learner, config)
@@ -229,5 +231,5 @@ def score_reference(
 ) -> list[pathlib.Path]:
     """Score a reference agent (``"scripted-searcher"`` or ``"oracle"``) by the same protocol (they do not adapt)."""
     agent = reference_agent(name, suite)
-    s = shiftbench.suite(suite).name
+    s = shiftbench.suite(suite).versioned_name
     return score_splits(agent, s, name, results_dir, splits=splits, force=force, progress=progress)

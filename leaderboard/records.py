@@ -7,9 +7,11 @@ time, run). Summaries are recomputed from the raw scores whenever a record is re
 
 Schema history: 1; 2 adds ``selection``; 3 adds ``code_commit`` and ``code_dirty`` (the git commit of the code
 that made the record and whether its tracked files had changes); 4 adds ``suite_fingerprint``
-(:attr:`shiftbench.suites.Suite.fingerprint`). Records of earlier schemas are read and upgraded (``selection``,
-``code_commit``, ``code_dirty``: null; ``suite_fingerprint``: that of version 0 of their suite, the only version
-there was before schema 4); new records are always written in the current schema.
+(:attr:`shiftbench.suites.Suite.fingerprint`); 5 names the suite version in ``suite`` (``"WindNav-OOS-v1"``,
+:attr:`~shiftbench.suites.Suite.versioned_name`). Records of earlier schemas are read and upgraded (``selection``,
+``code_commit``, ``code_dirty``: null; ``suite_fingerprint``: that of version 0 of their suite; ``suite``: version
+0's name: before schema 5 every suite had that one version); new records are always written in the current
+schema.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 
 import shiftbench
 from shiftbench.io import FileFormatError, atomic_write, read_json
-from shiftbench.suites import PINNED_FINGERPRINTS
+from shiftbench.suites import PINNED_FINGERPRINTS, stored_suite
 
 __all__ = [
     "FIELDS",
@@ -45,15 +47,16 @@ __all__ = [
     "read_store",
     "record_key",
     "record_name",
+    "record_path",
     "score_bounds",
     "validate_files",
     "validate_record",
     "write_record",
 ]
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 #: Every schema version this reader knows.
-READABLE_VERSIONS = (1, 2, 3, 4)
+READABLE_VERSIONS = (1, 2, 3, 4, 5)
 #: The packages whose versions a record keeps (provenance).
 PACKAGES = (
     "shiftbench",
@@ -81,6 +84,17 @@ def record_name(suite: str, split: str, method: str, seed: int) -> str:
     if not isinstance(method, str) or not 0 < len(method) <= _MAX_METHOD or not method.isprintable():
         raise RecordError(f"method must be 1 to {_MAX_METHOD} printable characters, got {method!r}")
     return f"{suite}__{split}__{urllib.parse.quote(method, safe='')}__seed{seed}.json"
+
+
+def record_path(results_dir: str | os.PathLike, suite: str, split: str, method: str, seed: int) -> pathlib.Path:
+    """Where the record of ``(suite, split, method, seed)`` lives in ``results_dir``: the file named after the
+    suite version (:func:`record_name` of its versioned name), or, for a version 0 suite, the file such a record
+    had before suites had versions (``PointNav-OOS__...``) when that is the one there."""
+    s = shiftbench.suite(suite)
+    results_dir = pathlib.Path(results_dir)
+    path = results_dir / record_name(s.versioned_name, split, method, seed)
+    legacy = results_dir / record_name(s.name, split, method, seed)
+    return legacy if s.version == 0 and legacy.exists() and not path.exists() else path
 
 
 @functools.cache
@@ -154,7 +168,7 @@ def make_record(
     scores = np.asarray(scores, dtype=np.float64)
     record = {
         "schema_version": SCHEMA_VERSION,
-        "suite": s.name,
+        "suite": s.versioned_name,
         "suite_fingerprint": s.fingerprint,
         "split": split,
         "method": method,
@@ -187,7 +201,7 @@ def write_record(record: dict[str, Any], results_dir: str | os.PathLike, force: 
     """Write ``record`` into ``results_dir`` atomically; an existing record is replaced only when ``force``."""
     results_dir = pathlib.Path(results_dir)
     results_dir.mkdir(parents=True, exist_ok=True)
-    path = results_dir / record_name(record["suite"], record["split"], record["method"], record["seed"])
+    path = record_path(results_dir, *record_key(record))
     try:
         atomic_write(path, lambda f: f.write(json.dumps(record, indent=1).encode()), overwrite=force)
     except FileExistsError:
@@ -200,10 +214,10 @@ def write_record(record: dict[str, Any], results_dir: str | os.PathLike, force: 
 _STR, _INT, _NUM, _BOOL = "a string", "an integer", "a number", "a boolean"
 _HEX = "0123456789abcdef"
 
-#: Schema 4: field -> what it must be. ``None`` allowed where the description says "or null".
+#: Schema 5: field -> what it must be. ``None`` allowed where the description says "or null".
 FIELDS: dict[str, str] = {
     "schema_version": _INT,
-    "suite": _STR,
+    "suite": "a string, the suite's versioned name (NAME-vN; NAME before schema 5, meaning version 0)",
     "suite_fingerprint": "16 hexadecimal digits, the fingerprint of the suite version it was measured on",
     "split": _STR,
     "method": _STR,
@@ -231,6 +245,7 @@ _FIELDS_OF = {
     2: [f for f in FIELDS if f not in _ADDED_IN_3 + _ADDED_IN_4],
     3: [f for f in FIELDS if f not in _ADDED_IN_4],
     4: list(FIELDS),
+    5: list(FIELDS),
 }
 
 
@@ -267,7 +282,7 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
         known = ", ".join(map(str, READABLE_VERSIONS))
         raise fail("schema_version", f"must be one of {known} (the versions this reader knows), got {version!r}")
     _check_fields(record, version, fail)
-    suite = _check_suite(record, fail)
+    suite = _check_suite(record, version, fail)
     bounds = _check_scores(record, suite, fail)
     _check_summary(record, fail)
     _check_adaptation(record["adaptation"], bounds, fail)
@@ -275,7 +290,9 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
     if version < 3:
         upgraded.update(dict.fromkeys(_ADDED_IN_3))
     if version < 4:  # measured before suites had versions: on version 0
-        upgraded["suite_fingerprint"] = PINNED_FINGERPRINTS[f"ShiftBench/{suite.name}-v0"]
+        upgraded["suite_fingerprint"] = PINNED_FINGERPRINTS[suite.env_id]
+    if version < 5:
+        upgraded["suite"] = suite.versioned_name
     selection = record.get("selection")
     if isinstance(selection, dict) and selection.get("selector") == "thompson":
         upgraded["selection"] = {**selection, "selector": "adapt"}  # the rule's name before it took the method's
@@ -321,20 +338,24 @@ def _check_fields(record: dict[str, Any], version: int, fail) -> None:
         raise fail("created", f"must be {FIELDS['created']}, got {record['created']!r}") from None
 
 
-def _check_suite(record: dict[str, Any], fail):
-    """The record's suite (by its canonical name), with its split and a method name a file can carry."""
+def _check_suite(record: dict[str, Any], version: int, fail):
+    """The record's suite version (schema 5 names it, ``NAME-vN``; earlier schemas name the suite, whose version 0
+    they were measured on), with its split and a method name a file can carry."""
     try:
-        suite = shiftbench.suite(record["suite"])
+        suite = stored_suite(record["suite"])
     except ValueError as e:
         raise fail("suite", str(e)) from None
-    if record["suite"] != suite.name:
-        raise fail("suite", f"must be the suite's name {suite.name!r}, got {record['suite']!r}")
+    expected = suite.versioned_name if version >= 5 else suite.name
+    if record["suite"] != expected:
+        what = "suite version's name" if version >= 5 else "suite's name (before schema 5, without a version)"
+        raise fail("suite", f"must be the {what} {expected!r}, got {record['suite']!r}")
     if record["split"] not in suite.split_names:
         raise fail(
-            "split", f"must be a split of {suite.name} ({', '.join(suite.split_names)}), got {record['split']!r}"
+            "split",
+            f"must be a split of {suite.versioned_name} ({', '.join(suite.split_names)}), got {record['split']!r}",
         )
     try:
-        record_name(suite.name, record["split"], record["method"], record["seed"])
+        record_name(suite.versioned_name, record["split"], record["method"], record["seed"])
     except RecordError as e:
         raise fail("method", str(e)) from None
     return suite
@@ -362,14 +383,15 @@ def _check_scores(record: dict[str, Any], suite, fail) -> tuple[float, float]:
         )
     k = suite.family.k
     if any(len(row) != k for row in inner):
-        raise fail("inner_returns", f"rows must have k = {k} inner-episode returns ({suite.name})")
-    low, high = score_bounds(suite.name)
+        raise fail("inner_returns", f"rows must have k = {k} inner-episode returns ({suite.versioned_name})")
+    low, high = score_bounds(suite.versioned_name)
     for field, values in (("scores", scores), ("inner_returns", [v for row in inner for v in row])):
         outside = [v for v in values if not low <= v <= high]
         if outside:
             raise fail(
                 field,
-                f"must lie in [{low:g}, {high:g}] on {suite.name} (H x the step reward's bounds), got {outside[0]!r}",
+                f"must lie in [{low:g}, {high:g}] on {suite.versioned_name} (H x the step reward's bounds), got "
+                f"{outside[0]!r}",
             )
     return low, high
 

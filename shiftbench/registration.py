@@ -1,8 +1,9 @@
-"""Gymnasium registration of every suite with an env: ``ShiftBench/<Family>-<OOS|IS>-v0``.
+"""Gymnasium registration of every version of every suite with an env: ``ShiftBench/<Family>-<OOS|IS>-v<N>``.
 
 ``gym.make(id)`` gives the meta-episode env on the train split; ``split=``, ``k=``, ``task_distribution=``,
 ``meta_episode=`` and the env's physical parameters are keyword arguments. The suite belongs to the ID: each ID's
-entry point is a :class:`RegisteredEntryPoint` of this module that refuses a ``suite_name`` naming another suite.
+entry point is a :class:`RegisteredEntryPoint` of this module that refuses a ``suite_name`` naming another suite
+(or another version of it); superseded versions stay registered, so records measured on them can be reproduced.
 Entry points are strings, so nothing heavy is imported until ``make``.
 """
 
@@ -121,15 +122,16 @@ def make_vector_env(
 @dataclass(frozen=True)
 class RegisteredEntryPoint:
     """The entry point of one registered ID: :func:`make_env` (:func:`make_vector_env` when ``vector``) for the
-    ID's suite. Gymnasium lets ``make``'s keywords override the registered ones; this refuses a ``suite_name``
-    other than the ID's, which would build another suite's env under this ID's spec."""
+    ID's suite version (``suite_name`` is its versioned name, ``"WindNav-OOS-v1"``). Gymnasium lets ``make``'s
+    keywords override the registered ones; this refuses a ``suite_name`` other than the ID's, which would build
+    another suite's env under this ID's spec."""
 
     suite_name: str
     vector: bool = False
 
     def __call__(self, **kwargs: Any) -> gym.Env | gym.vector.VectorEnv:
         given = kwargs.pop("suite_name", self.suite_name)
-        if not (isinstance(given, str) and given == self.suite_name):
+        if not (isinstance(given, str) and _names(given, self.suite_name)):
             raise ValueError(
                 f"suite_name is fixed by the ID {suite(self.suite_name).env_id} (it is {self.suite_name!r}), got "
                 f"{describe(given)}: make that suite's own ID instead"
@@ -142,27 +144,37 @@ class RegisteredEntryPoint:
         return f"{'make_vector' if self.vector else 'make'}_{self.suite_name.replace('-', '_')}"
 
 
+def _names(given: str, versioned_name: str) -> bool:
+    """Whether ``given`` names the suite version ``versioned_name`` (``"PointNav-OOS"`` does while v0 is current)."""
+    try:
+        return suite(given) is suite(versioned_name)
+    except ValueError:
+        return False
+
+
 def _entry_points() -> dict[str, RegisteredEntryPoint]:
-    points = [RegisteredEntryPoint(s.name) for s in suites() if s.has_env]
-    points += [RegisteredEntryPoint(s.name, vector=True) for s in suites() if s.family.physics_entry_point]
+    every = suites(all_versions=True)
+    points = [RegisteredEntryPoint(s.versioned_name) for s in every if s.has_env]
+    points += [RegisteredEntryPoint(s.versioned_name, vector=True) for s in every if s.family.physics_entry_point]
     return {p.attribute: p for p in points}
 
 
-#: ``make_PointNav_OOS``, ``make_vector_PointNav_OOS``, ...: the registered IDs' entry points, module attributes
-#: so that Gymnasium's ``"module:attribute"`` strings (and processes of ``AsyncVectorEnv``) find them.
+#: ``make_PointNav_OOS_v0``, ``make_vector_PointNav_OOS_v0``, ...: the registered IDs' entry points, module
+#: attributes so that Gymnasium's ``"module:attribute"`` strings (and processes of ``AsyncVectorEnv``) find them.
 ENTRY_POINTS: dict[str, RegisteredEntryPoint] = _entry_points()
 globals().update(ENTRY_POINTS)
 
 
 def register_all() -> None:
-    """Register every suite whose family has an env (idempotent)."""
-    for s in suites():
+    """Register every version of every suite whose family has an env (idempotent)."""
+    for s in suites(all_versions=True):
         if not s.has_env or s.env_id in gym.registry:
             continue
-        vector = RegisteredEntryPoint(s.name, vector=True).attribute if s.family.physics_entry_point else None
+        point = RegisteredEntryPoint(s.versioned_name)
+        vector = RegisteredEntryPoint(s.versioned_name, vector=True).attribute if s.family.physics_entry_point else None
         gym.register(
             id=s.env_id,
-            entry_point=f"{__name__}:{RegisteredEntryPoint(s.name).attribute}",
+            entry_point=f"{__name__}:{point.attribute}",
             vector_entry_point=None if vector is None else f"{__name__}:{vector}",
-            kwargs={"suite_name": s.name},
+            kwargs={"suite_name": s.versioned_name},
         )

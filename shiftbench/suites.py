@@ -20,7 +20,7 @@ import numpy as np
 
 from shiftbench.distributions import Exponential, MagnitudeLaw, TaskDistribution, Uniform, describe
 
-__all__ = ["FAMILIES", "PINNED_FINGERPRINTS", "Family", "Suite", "suite", "suites"]
+__all__ = ["FAMILIES", "PINNED_FINGERPRINTS", "Family", "Suite", "stored_suite", "suite", "suites"]
 
 #: Number of held-out tasks per split used for scoring, and of empirical train tasks ``n_tr`` (appendix B).
 N_HELDOUT = 100
@@ -77,14 +77,27 @@ class Suite:
     train: TaskDistribution
     tests: tuple[TaskDistribution, ...]
     version: int = 0
+    #: What changed from the previous version and why (empty for version 0).
+    changes: str = ""
 
     @property
     def name(self) -> str:
+        """The suite's name without its version, as Table 2 calls it (``"WindNav-OOS"``)."""
         return f"{self.family.name}-{self.support}"
 
     @property
+    def versioned_name(self) -> str:
+        """The name of this version (``"WindNav-OOS-v1"``): what run directories, configs and records store."""
+        return f"{self.name}-v{self.version}"
+
+    @property
     def env_id(self) -> str:
-        return f"ShiftBench/{self.name}-v{self.version}"
+        return f"ShiftBench/{self.versioned_name}"
+
+    @property
+    def superseded(self) -> bool:
+        """Whether a later version of this suite exists (it stays registered and scoreable)."""
+        return self.version < suite(self.name).version
 
     @functools.cached_property
     def fingerprint(self) -> str:
@@ -176,8 +189,23 @@ def _families() -> dict[str, Family]:
     return {f.name: f for f in rows}
 
 
-#: Table 1, by family name.
-FAMILIES: dict[str, Family] = _families()
+#: Table 1 as the families' first versions were built, by family name.
+_FIRST_FAMILIES: dict[str, Family] = _families()
+
+#: WindNav v1: the same Table 1 row on the inertial physics.
+_WINDNAV_V1 = dataclasses.replace(
+    _FIRST_FAMILIES["WindNav"],
+    entry_point="shiftbench.envs.wind_nav:WindNavV1Env",
+    physics_entry_point="shiftbench.envs.wind_nav:WindNavV1Physics",
+)
+_WINDNAV_V1_CHANGES = (
+    "the wind is a force on a point mass whose velocity is not observed, with less thrust and a smaller success "
+    "radius: in v0 the action overcame the strongest test wind from any direction, so plain position feedback "
+    "cancelled any wind and no method fell short of the oracle"
+)
+
+#: Table 1, by family name: each family as its suites' current versions build it.
+FAMILIES: dict[str, Family] = {**_FIRST_FAMILIES, "WindNav": _WINDNAV_V1}
 
 
 def _uniforms(edges: list[float]) -> list[Uniform]:
@@ -186,7 +214,7 @@ def _uniforms(edges: list[float]) -> list[Uniform]:
     return [Uniform(lo, hi) for lo, hi in zip(lows, edges, strict=True)]
 
 
-def _suites() -> dict[str, Suite]:
+def _suites() -> dict[str, tuple[Suite, ...]]:
     nav_tests = _uniforms([0.5, 0.55, 0.6, 0.65, 0.7])
     wind_tests = _uniforms([0.05, 0.06, 0.07, 0.08, 0.09])
     push_tests = _uniforms([0.5, 0.6, 0.7, 0.8, 0.9, 1.0])
@@ -209,16 +237,21 @@ def _suites() -> dict[str, Suite]:
     out = {}
     for family, support, train, tests, theta_max in rows:
         s = Suite(
-            family=FAMILIES[family],
+            family=_FIRST_FAMILIES[family],
             support=support,
             train=TaskDistribution(train, theta_max),
             tests=tuple(TaskDistribution(law, theta_max) for law in tests),
         )
-        out[s.name] = s
+        out[s.name] = (s,)
+    for name in ("WindNav-OOS", "WindNav-IS"):
+        (v0,) = out[name]
+        v1 = dataclasses.replace(v0, family=_WINDNAV_V1, version=1, changes=_WINDNAV_V1_CHANGES)
+        out[name] = (v0, v1)
     return out
 
 
-_SUITES: dict[str, Suite] = _suites()
+#: Every version of every suite, by name, oldest first.
+_SUITES: dict[str, tuple[Suite, ...]] = _suites()
 
 #: The fingerprint of every suite version ever released, by env ID. A change to a suite's laws, physics defaults
 #: or tasks changes its fingerprint, and ``tests/shiftbench/test_suites.py`` fails until the suite's version is
@@ -240,18 +273,48 @@ PINNED_FINGERPRINTS: dict[str, str] = {
 }
 
 
-def suites() -> tuple[Suite, ...]:
-    """Every suite of Table 2, MuJoCo ones included, in Table 2's order."""
-    return tuple(_SUITES.values())
+def suites(all_versions: bool = False) -> tuple[Suite, ...]:
+    """Every suite of Table 2, MuJoCo ones included, in Table 2's order: the current version of each, or with
+    ``all_versions`` every version (oldest first within a suite; the superseded ones stay registered)."""
+    if all_versions:
+        return tuple(s for versions in _SUITES.values() for s in versions)
+    return tuple(versions[-1] for versions in _SUITES.values())
 
 
 def suite(name: str) -> Suite:
-    """The suite called ``name`` (``"PointNav-OOS"``; its env ID ``"ShiftBench/PointNav-OOS-v0"`` works too)."""
-    key = name
-    if isinstance(key, str) and key.startswith("ShiftBench/"):
-        stem, _, version = key[len("ShiftBench/") :].rpartition("-v")
-        if stem in _SUITES and version == str(_SUITES[stem].version):
-            key = stem
-    if not (isinstance(key, str) and key in _SUITES):
-        raise ValueError(f"suite must be one of {', '.join(_SUITES)}, got {describe(name)}")
-    return _SUITES[key]
+    """The suite called ``name``: ``"WindNav-OOS"`` is its current version; ``"WindNav-OOS-v0"`` and the env ID
+    ``"ShiftBench/WindNav-OOS-v0"`` name one version."""
+    stem, version = _parse(name)
+    if stem is None:
+        names = ", ".join(f"{n} (versions {', '.join(str(s.version) for s in v)})" for n, v in _SUITES.items())
+        raise ValueError(
+            f"suite must be one of {names}, optionally as NAME-vN or ShiftBench/NAME-vN, got {describe(name)}"
+        )
+    versions = _SUITES[stem]
+    if version is None:
+        return versions[-1]
+    for s in versions:
+        if s.version == version:
+            return s
+    raise ValueError(f"suite {stem} has versions {', '.join(f'v{s.version}' for s in versions)}, got {describe(name)}")
+
+
+def stored_suite(name: str) -> Suite:
+    """The suite a stored file (a run's ``config.json``, a record, a family's metadata) names: a versioned name
+    is that version; a name without a version was written before suites had versions, so it is version 0."""
+    stem, version = _parse(name)
+    return suite(name if stem is None or version is not None else f"{stem}-v0")
+
+
+def _parse(name: object) -> tuple[str | None, int | None]:
+    """``(suite name, version or None)`` of ``"NAME"``, ``"NAME-vN"`` or ``"ShiftBench/NAME-vN"``; ``(None, None)``
+    when it names no suite."""
+    if not isinstance(name, str):
+        return None, None
+    key = name[len("ShiftBench/") :] if name.startswith("ShiftBench/") else name
+    if key in _SUITES and not name.startswith("ShiftBench/"):
+        return key, None
+    stem, dash, version = key.rpartition("-v")
+    if dash and stem in _SUITES and version.isdigit() and version == str(int(version)):
+        return stem, int(version)
+    return None, None

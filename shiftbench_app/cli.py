@@ -267,7 +267,7 @@ def _suite_name(value: str) -> str:
     import shiftbench
 
     try:
-        return shiftbench.suite(value).name
+        return shiftbench.suite(value).versioned_name
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from e
 

@@ -34,8 +34,8 @@ INTERRUPTED = 128 + signal.SIGINT
 
 
 def suites_table(markdown: bool = False) -> str:
-    """Every suite of the registry as a text (or Markdown) table: ID, dims, H, k, train law, test laws, and the
-    fingerprint that records measured on it carry."""
+    """Every version of every suite of the registry as a text (or Markdown) table: ID, dims, H, k, train law,
+    test laws, the fingerprint that records measured on it carry, and whether a later version supersedes it."""
     import shiftbench
 
     header = [
@@ -50,9 +50,10 @@ def suites_table(markdown: bool = False) -> str:
         "train",
         "tests (test-0, test-1, ...)",
         "fingerprint",
+        "status",
     ]
     rows = []
-    for s in shiftbench.suites():
+    for s in shiftbench.suites(all_versions=True):
         f = s.family
         rows.append(
             [
@@ -67,6 +68,7 @@ def suites_table(markdown: bool = False) -> str:
                 str(s.train),
                 ", ".join(str(t.magnitude) for t in s.tests),
                 s.fingerprint,
+                f"superseded by v{shiftbench.suite(s.name).version}" if s.superseded else "current",
             ]
         )
     if markdown:
@@ -74,7 +76,11 @@ def suites_table(markdown: bool = False) -> str:
         return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in rows])
     widths = [max(len(r[i]) for r in [header, *rows]) for i in range(len(header))]
     fmt = "  ".join(f"{{:<{w}}}" for w in widths)
-    notes = "meta obs = [obs, prev_action, prev_reward, flag]; a meta-episode is k inner episodes of H steps."
+    notes = (
+        "meta obs = [obs, prev_action, prev_reward, flag]; a meta-episode is k inner episodes of H steps.\n"
+        "A suite's name without a version (PointNav-OOS) is its current version; superseded versions stay "
+        "registered and scoreable, so the records measured on them can be reproduced."
+    )
     return "\n".join([fmt.format(*r).rstrip() for r in [header, *rows]] + ["", notes])
 
 

@@ -65,10 +65,10 @@ def _train_stage(job: tuple[str, str, str, int, str]) -> float:
 
 
 def _missing(results: pathlib.Path, suite: str, method: str, seed: int) -> list[str]:
-    from leaderboard.records import record_name
+    from leaderboard.records import record_path
 
     s = shiftbench.suite(suite)
-    return [sp for sp in s.split_names if not (results / record_name(s.name, sp, method, seed)).exists()]
+    return [sp for sp in s.split_names if not record_path(results, s.versioned_name, sp, method, seed).exists()]
 
 
 def _score_run_stage(job: tuple[str, str, int, str]) -> float:
@@ -153,13 +153,19 @@ class _Pipeline:
         self.runs, self.results = out / "runs", out / "results"
         self.trained = [m for m in ("rl2", "varibad", "hyperx") if m in methods]
         names = {"rl2": "rl2-sac", "varibad": "varibad", "hyperx": "hyperx"}
-        self.run_dirs = {
-            (m, seed): self.runs / f"{names[m]}-{suite}-seed{seed}" for m in self.trained for seed in seeds
-        }
-        self.families = {seed: self.runs / f"diametr{self.tag}-{suite}-seed{seed}" for seed in seeds}
+        self.run_dirs = {(m, seed): self._run_dir(names[m], seed) for m in self.trained for seed in seeds}
+        self.families = {seed: self._run_dir(f"diametr{self.tag}", seed) for seed in seeds}
         self.builds, self.family_args, self.left, self.futures = {}, {}, {}, {}
         self.queued: collections.deque = collections.deque()  # (kind, seed, label, func, arg) not yet in the pool
         self.bar = Progress(0, f"reproduce {suite}", "job", enabled=progress, every_s=0)
+
+    def _run_dir(self, stem: str, seed: int) -> pathlib.Path:
+        """``runs/<stem>-<suite>-v<N>-seed<seed>``; for a version 0 suite, the directory a reproduce made before
+        suites had versions (``runs/<stem>-<suite>-seed<seed>``) when that is the one on disk, so it resumes."""
+        s = shiftbench.suite(self.suite)
+        path = self.runs / f"{stem}-{s.versioned_name}-seed{seed}"
+        legacy = self.runs / f"{stem}-{s.name}-seed{seed}"
+        return legacy if s.version == 0 and legacy.exists() and not path.exists() else path
 
     def run(self, workers: int) -> bool:
         """Run every job in ``workers`` processes; whether Ctrl-C stopped them (trainings at their checkpoints)."""
@@ -234,7 +240,7 @@ class _Pipeline:
             "resume": (self.families[seed] / "run.json").is_file(),
             "rejection_sampling": self.rejection_sampling,
             # a variant copies the structured family's epsilon = 0 member: the same training
-            "reuse_from": str(self.runs / f"diametr-{self.suite}-seed{seed}") if self.tag else None,
+            "reuse_from": str(self._run_dir("diametr", seed)) if self.tag else None,
         }
         label = f"diametr{self.tag}_task_model_seed{seed}"
         self._submit("family", seed, label, _family_stage, self.family_args[seed])
@@ -283,7 +289,9 @@ def reproduce(
     from diametr.task_fit import resolve_variant
 
     s = shiftbench.suite(suite)
-    resolve_variant(s.name, task_model, rejection_sampling)  # refuse a variant that does not apply before training
+    resolve_variant(
+        s.versioned_name, task_model, rejection_sampling
+    )  # refuse a variant that does not apply before training
     seeds = [check_run_seed(v, "each seed") for v in seeds]
     methods = _check_methods(methods, variant=bool(variant_tag(task_model, rejection_sampling)))
     if not seeds or len(set(seeds)) != len(seeds):
@@ -294,10 +302,12 @@ def reproduce(
     tag = variant_tag(task_model, rejection_sampling)
     timings = _Timings(out / f"reproduce{tag}.json", progress)
     began = time.perf_counter()
-    pipeline = _Pipeline(s.name, out, budget, seeds, methods, task_model, rejection_sampling, timings, progress)
+    pipeline = _Pipeline(
+        s.versioned_name, out, budget, seeds, methods, task_model, rejection_sampling, timings, progress
+    )
     if pipeline.run(workers):
         raise Interrupted(
-            f"reproduce {s.name} stopped: finished stages, records and checkpoints are kept in {out}; "
+            f"reproduce {s.versioned_name} stopped: finished stages, records and checkpoints are kept in {out}; "
             "run the same command again to resume"
         )
     _score_references(s, out / "results", timings)
@@ -330,9 +340,9 @@ def _score_references(s, results: pathlib.Path, timings: _Timings) -> None:
     start = time.perf_counter()
     references = ["oracle"] + (["scripted-searcher"] if s.family.name == "PointNav" else [])
     for name in references:
-        missing = _missing(results, s.name, name, 0)
+        missing = _missing(results, s.versioned_name, name, 0)
         if missing:
-            score_reference(name, s.name, results, splits=missing)
+            score_reference(name, s.versioned_name, results, splits=missing)
     timings.record("scoring_references", time.perf_counter() - start)
 
 
@@ -346,20 +356,20 @@ def _publish(s, out, family_dir, seed, reps, task_model, rejection_sampling, tim
 
     start = time.perf_counter()
     results = out / "results"
-    records = [r for r in read_store(results) if r["suite"] == s.name]
+    records = [r for r in read_store(results) if r["suite"] == s.versioned_name]
     extra = []
     if s.family.name in figures.NAV_FAMILIES and family_dir is not None:
-        family = load_family(family_dir, s.name)
+        family = load_family(family_dir, s.versioned_name)
         members = {f"eps = {e:g}": agent for e, agent in zip(family.epsilons, family.agents, strict=True)}
         tag = variant_tag(task_model, rejection_sampling)
         for split in (s.split_names[0], s.split_names[-2]):
-            stem = out / "figures" / f"{s.name}-{split}-family{tag}-visitation"
+            stem = out / "figures" / f"{s.versioned_name}-{split}-family{tag}-visitation"
             variant = ("vanilla-VAE " if task_model == "vanilla" else "") + ("Adapt-RS " if rejection_sampling else "")
             caption = f"{variant}family members on {split} (seed {seed})"
-            extra.append((figures.visitation(members, s.name, split, stem)[0], caption))
-    title = f"ShiftBench: {s.name}"
+            extra.append((figures.visitation(members, s.versioned_name, split, stem)[0], caption))
+    title = f"ShiftBench: {s.versioned_name}"
     publish(records, out / "site", reps=reps, title=title, source=str(results), extra_figures=extra, progress=True)
-    table = (out / "site" / "tables" / f"{s.name}.md").read_text()
+    table = (out / "site" / "tables" / f"{s.versioned_name}.md").read_text()
     atomic_write(out / "table.md", lambda f: f.write(table.encode()))
     timings.record("publishing", time.perf_counter() - start)
     return table

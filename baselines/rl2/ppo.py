@@ -190,8 +190,8 @@ class RecurrentPPOLearner(Learner):
             ``(tuned, curve)``: the fine-tuned learner and the mean score of each iteration's meta-episodes.
         """
         config = replace(self.config, num_envs=meta_episodes, batch_size=meta_episodes * self.config.n_steps)
-        envs = make_envs(self.suite.name, meta_episodes, split, self.autoreset_mode)
-        tuned = RecurrentPPOLearner(self.suite.name, envs, config, seed=seed)
+        envs = make_envs(self.suite.versioned_name, meta_episodes, split, self.autoreset_mode)
+        tuned = RecurrentPPOLearner(self.suite.versioned_name, envs, config, seed=seed)
         tuned.warm_start(self)
         curve = [tuned.train_iteration()["rollout/score"] for _ in range(iterations)]
         return tuned, curve
@@ -199,7 +199,7 @@ class RecurrentPPOLearner(Learner):
     def dataset(self, n: int) -> dict[str, np.ndarray]:
         """``n`` meta-episodes of the stochastic policy on fresh train tasks (RecurrentPPO keeps no replay
         buffer), played ``config.num_envs`` at a time."""
-        envs = make_envs(self.suite.name, self.config.num_envs, "train")
+        envs = make_envs(self.suite.versioned_name, self.config.num_envs, "train")
         rng, parts = np.random.default_rng(self.seed), []
         try:
             while sum(len(p["mask"]) for p in parts) < n:

@@ -229,7 +229,7 @@ class RecurrentSAC(MetaEpisodeLearner):
     def state_dict(self) -> dict[str, Any]:
         """Everything a resumed run needs to continue exactly: networks, optimisers, buffer, RNGs, counters."""
         return {
-            "suite": self.suite.name,
+            "suite": self.suite.versioned_name,
             "config": asdict(self.config),
             "seed": self.seed,
             "iteration": self.iteration,

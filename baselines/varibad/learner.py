@@ -297,7 +297,7 @@ class VariBADLearner(MetaEpisodeLearner):
         """Everything a resumed run needs to continue exactly: networks, statistics, optimisers, buffer, RNGs,
         counters."""
         return {
-            "suite": self.suite.name,
+            "suite": self.suite.versioned_name,
             "config": asdict(self.config),
             "seed": self.seed,
             "iteration": self.iteration,

@@ -196,20 +196,23 @@ class TaskEnv(gym.Env):
 class NavPhysics(ABC):
     """Batched physics of a 2-D navigation family: ``n`` copies stepped in a few numpy operations.
 
-    The state is the position, shape ``(n, 2)``, kept in the square ``|x|, |y| <= arena_half_width``; the task
-    is a vector per copy, shape ``(n, 2)``. Rewards are sparse, in ``reward_bounds``.
+    The state has shape ``(n, state_dim)``; its first two columns are the position, kept in the square
+    ``|x|, |y| <= arena_half_width``, and the observation is the position alone. The task is a vector per
+    copy, shape ``(n, 2)``. Rewards are sparse, in ``reward_bounds``.
     """
 
     obs_dim = 2
     action_dim = 2
+    #: Columns of the state: the position (2), then whatever else the physics keeps (a velocity, say).
+    state_dim = 2
     reward_bounds = (0.0, 1.0)
     arena_half_width: float
     #: Largest arena half-width accepted (world units): keeps the observation bounds well inside float32.
     MAX_ARENA_HALF_WIDTH = MAX_LENGTH
 
     def initial_state(self, n: int) -> np.ndarray:
-        """Start positions ``(0, 0)``, shape ``(n, 2)``."""
-        return np.zeros((n, 2))
+        """Start states: at ``(0, 0)`` and at rest, shape ``(n, state_dim)``."""
+        return np.zeros((n, self.state_dim))
 
     def observation_space(self) -> gym.spaces.Box:
         """The single-copy observation space: positions within the arena, float32."""
@@ -219,17 +222,22 @@ class NavPhysics(ABC):
     @staticmethod
     def observation(state: np.ndarray) -> np.ndarray:
         """The observation of each copy (its position), shape ``(n, 2)``, float32."""
-        return state.astype(np.float32)
+        return state[:, :2].astype(np.float32)
+
+    def observed_state(self, position: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+        """The state, ``(n, state_dim)``, as an observer of the last two positions (``(n, 2)`` each; ``previous``
+        ``None`` on an inner episode's first step) reconstructs it: here the position itself."""
+        return position
 
     goal_radius: float
 
     @abstractmethod
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
-        """``(next_state (n, 2), reward (n,), success (n,) bool)`` for sanitised actions ``(n, 2)``."""
+        """``(next_state (n, state_dim), reward (n,), success (n,) bool)`` for sanitised actions ``(n, 2)``."""
 
     def reward(self, state: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(reward (n,), success (n,) bool)`` of arriving at ``state`` ``(n, 2)``: 1 within ``goal_radius`` of
-        the task's goal, else 0."""
+        """``(reward (n,), success (n,) bool)`` of arriving at ``state`` ``(n, state_dim)``: 1 when its position is
+        within ``goal_radius`` of the task's goal, else 0."""
         goal = self.goal(task)
         success = np.hypot(state[:, 0] - goal[:, 0], state[:, 1] - goal[:, 1]) <= self.goal_radius
         return success.astype(np.float64), success
@@ -238,13 +246,19 @@ class NavPhysics(ABC):
         """Positions ``(n, 2)`` clipped to the arena."""
         return np.clip(state, -self.arena_half_width, self.arena_half_width)
 
+    def settle(self, state: np.ndarray, next_state: np.ndarray) -> np.ndarray:
+        """``next_state`` ``(n, state_dim)`` as the physics keeps it after a step from ``state``: its position
+        clipped to the arena (so a model's predicted step, DiAMetR's imagined dynamics, obeys the walls too)."""
+        return self.clip(next_state)
+
     @abstractmethod
     def goal(self, task: np.ndarray) -> np.ndarray:
         """Where the reward is, per copy, shape ``(n, 2)``."""
 
     @abstractmethod
     def oracle_action(self, state: np.ndarray, task: np.ndarray) -> np.ndarray:
-        """The action of a controller told the task: it reaches the goal and stays there, shape ``(n, 2)``."""
+        """The action of a controller told the task in ``state`` ``(n, state_dim)``: it reaches the goal and stays
+        there, shape ``(n, 2)``."""
 
 
 class NavEnv(TaskEnv):
@@ -293,7 +307,7 @@ class NavEnv(TaskEnv):
         for radius in self._rings():
             canvas.ring((0.0, 0.0), radius, (190, 190, 190))
         canvas.disc(self.physics.goal(self.task[None])[0], self.physics.goal_radius, (120, 200, 120))
-        canvas.disc(self._state[0], 0.03, (40, 80, 220))
+        canvas.disc(self._state[0, :2], 0.03, (40, 80, 220))
         return canvas.image
 
     def _rings(self) -> tuple[float, ...]:

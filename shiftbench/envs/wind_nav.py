@@ -9,7 +9,7 @@ import numpy as np
 from shiftbench.distributions import Distribution
 from shiftbench.envs.base import MAX_LENGTH, NavEnv, NavPhysics, positive, task_vector
 
-__all__ = ["WindNavEnv", "WindNavPhysics"]
+__all__ = ["WindNavEnv", "WindNavPhysics", "WindNavV1Env", "WindNavV1Physics"]
 
 DEFAULT_TARGET = (1.0 / math.sqrt(2.0), 1.0 / math.sqrt(2.0))
 
@@ -145,6 +145,105 @@ class WindNavEnv(NavEnv):
             task_distribution,
             render_mode,
             step_size=step_size,
+            goal_radius=goal_radius,
+            target=target,
+            arena_half_width=arena_half_width,
+        )
+
+
+class WindNavV1Physics(NavPhysics):
+    """A point mass pushed by the wind (WindNav v1): velocity in the state, not in the observation.
+
+    ``v' = (1 - drag) * v + thrust * a + w_T``, ``s' = clip(s + v')``, and then ``v' = s' - s`` (a wall stops
+    the motion into it, so the velocity is always the last displacement); reward 1 when
+    ``||s' - target|| <= goal_radius``. The state is ``[x, y, v_x, v_y]``, ``(n, 4)``; the observation the
+    position. The wind is an acceleration (world units per step squared): it builds up a drift the agent
+    only sees in how its position responds over several steps.
+
+    Args:
+        thrust: acceleration per unit action per step (world units / step^2), default 0.15.
+        drag: fraction of the velocity lost per step, in ``(0, 1]``, default 0.2.
+        goal_radius: success radius around the target (world units), default 0.05.
+        target: the fixed target (world units), default ``(1/sqrt 2, 1/sqrt 2)``.
+        arena_half_width: positions are clipped to ``|x|, |y| <=`` this (world units), default 2.0.
+    """
+
+    state_dim = 4
+
+    def __init__(
+        self,
+        thrust: float = 0.15,
+        drag: float = 0.2,
+        goal_radius: float = 0.05,
+        target: tuple[float, float] = DEFAULT_TARGET,
+        arena_half_width: float = 2.0,
+    ) -> None:
+        self.thrust = positive("thrust", thrust, MAX_LENGTH)
+        self.drag = positive("drag", drag, 1.0)
+        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
+        self.target = task_vector(target, "target", at_most=MAX_LENGTH)
+        self.arena_half_width = positive("arena_half_width", arena_half_width, self.MAX_ARENA_HALF_WIDTH)
+        if np.any(np.abs(self.target) + self.goal_radius > self.arena_half_width):
+            raise ValueError(
+                f"target must lie inside the arena with its goal radius (|target| + goal_radius <= arena_half_width="
+                f"{self.arena_half_width}), got target={tuple(self.target)}"
+            )
+
+    def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
+        velocity = (1.0 - self.drag) * state[:, 2:] + self.thrust * action + task
+        next_state = self.settle(state, np.concatenate([state[:, :2] + velocity, velocity], axis=1))
+        return (next_state, *self.reward(next_state, task))
+
+    def settle(self, state: np.ndarray, next_state: np.ndarray) -> np.ndarray:
+        """The position clipped to the arena, and the velocity the displacement that made it."""
+        moved = self.clip(next_state[:, :2])
+        return np.concatenate([moved, moved - state[:, :2]], axis=1)
+
+    def observed_state(self, position: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+        """``[position, position - previous]``: the velocity is the last displacement (0 at an episode's start)."""
+        velocity = np.zeros_like(position) if previous is None else position - previous
+        return np.concatenate([position, velocity], axis=1)
+
+    def goal(self, task: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self.target, task.shape)
+
+    def oracle_action(self, state: np.ndarray, task: np.ndarray) -> np.ndarray:
+        # Pick the next velocity: toward the target, no faster than braking at 70% of the thrust can stop within
+        # the remaining distance, and at most the distance itself; then the action that gives it against the drag
+        # and the (known) wind.
+        error = self.target - state[:, :2]
+        distance = np.linalg.norm(error, axis=1, keepdims=True)
+        braking = np.sqrt(2.0 * 0.7 * self.thrust * np.maximum(distance - 0.3 * self.goal_radius, 0.0))
+        wanted = error / np.maximum(distance, 1e-12) * np.minimum(braking, distance)
+        return np.clip((wanted - (1.0 - self.drag) * state[:, 2:] - task) / self.thrust, -1.0, 1.0)
+
+
+class WindNavV1Env(NavEnv):
+    """WindNav v1 (docstring below is completed once the physics is chosen)."""
+
+    physics_cls = WindNavV1Physics
+    view_half_width = 0.85
+    view_centre = (0.35, 0.35)
+
+    def __init__(
+        self,
+        task_distribution: Distribution | None = None,
+        render_mode: str | None = None,
+        thrust: float = 0.15,
+        drag: float = 0.2,
+        goal_radius: float = 0.05,
+        target: tuple[float, float] = DEFAULT_TARGET,
+        arena_half_width: float = 2.0,
+    ) -> None:
+        if task_distribution is None:
+            from shiftbench.suites import suite
+
+            task_distribution = suite("WindNav-OOS").train
+        super().__init__(
+            task_distribution,
+            render_mode,
+            thrust=thrust,
+            drag=drag,
             goal_radius=goal_radius,
             target=target,
             arena_half_width=arena_half_width,

@@ -9,7 +9,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 import shiftbench
 from baselines.vec_env import SB3VecEnv
 
-NATIVE = [s for s in shiftbench.suites() if s.family.physics_entry_point is not None]
+NATIVE = [s for s in shiftbench.suites(all_versions=True) if s.family.physics_entry_point is not None]
 
 
 def native(s, num_envs, **kwargs):

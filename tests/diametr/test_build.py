@@ -19,7 +19,7 @@ from shiftbench_app.cli import main
 
 def test_the_family_is_one_artifact_with_its_metadata(family_dir):
     meta = json.loads((family_dir / "family.json").read_text())
-    assert meta["suite"] == "PointNav-OOS" and meta["epsilons"] == [0.0, 0.4]
+    assert meta["suite"] == "PointNav-OOS-v0" and meta["epsilons"] == [0.0, 0.4]
     zero, robust = meta["members"]
     budget = diametr_config("PointNav-OOS", "smoke").member_iterations
     # every member has the same budget; epsilon 0 is RL2 continued on the real train tasks, q_phi = p_train
@@ -93,10 +93,10 @@ def test_cli_train_diametr_refuses_bad_input(rl2_run, tmp_path, capsys):
     assert main(["train", "diametr", "WindNav-OOS", "--rl2", str(rl2_run), "--out", str(tmp_path / "w")]) == 2
     assert "is a run of PointNav-OOS" in capsys.readouterr().err
     assert main(["train", "diametr", "ObjectLoc-OOS", "--rl2", str(rl2_run), "--out", str(tmp_path / "o")]) == 2
-    assert "ObjectLoc-OOS has none to train members on yet" in capsys.readouterr().err
+    assert "ObjectLoc-OOS-v0 has none to train members on yet" in capsys.readouterr().err
     args = ["train", "diametr", "PointNav-OOS", "--rl2", str(rl2_run), "--task-model", "dynamics"]
     assert main([*args, "--out", str(tmp_path / "d")]) == 2
-    assert "task model for PointNav-OOS must be one of structured, vanilla, got 'dynamics'" in capsys.readouterr().err
+    assert "task model for PointNav-OOS-v0 must be one of structured, vanilla, got 'dynamics'" in capsys.readouterr().err
     assert main(["train", "rl2", "PointNav-OOS", "--epsilons", "0,0.2", "--out", str(tmp_path / "r")]) == 2
 
 
@@ -124,7 +124,7 @@ def test_an_in_support_family_reweights_the_empirical_train_tasks(rl2_run, tmp_p
     assert {"adversary/kl", "adversary/lambda"} <= set(header)
     results = tmp_path / "results"
     assert main(["adapt", str(out), "--split", "test-4", "--selector", "mid", "--results", str(results)]) == 0
-    assert read_record(results / "PointNav-IS__test-4__diametr-mid__seed0.json")["suite"] == "PointNav-IS"
+    assert read_record(results / "PointNav-IS-v0__test-4__diametr-mid__seed0.json")["suite"] == "PointNav-IS-v0"
 
 
 def test_a_dynamics_family_imagines_winds_with_the_dynamics_vae(tmp_path):

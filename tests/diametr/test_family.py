@@ -9,7 +9,7 @@ from shiftbench_app.cli import main
 
 
 def test_loading_refusals_name_what_is_wrong(family_dir, tmp_path):
-    with pytest.raises(FamilyError, match="is a family of PointNav-OOS, not of WindNav-OOS"):
+    with pytest.raises(FamilyError, match="is a family of PointNav-OOS-v0, not of WindNav-OOS-v1"):
         load_family(family_dir, "WindNav-OOS")
     broken = tmp_path / "broken"
     broken.mkdir()
@@ -34,7 +34,7 @@ def test_test_time_rules_write_records_with_the_selection(family_dir, tmp_path, 
         main(["adapt", str(family_dir), "--split", "test-3", "--selector", "conservative", "--results", str(results)])
         == 0
     )
-    conservative = read_record(results / "PointNav-OOS__test-3__diametr-conservative__seed0.json")
+    conservative = read_record(results / "PointNav-OOS-v0__test-3__diametr-conservative__seed0.json")
     assert conservative["selection"] is None and conservative["adaptation"] is None
     assert main(["adapt", str(family_dir), "--split", "test-3", "--results", str(results)]) == 2
     assert "already exist" in capsys.readouterr().err  # never overwritten

@@ -1,5 +1,6 @@
 """The tasks members train on (Algorithm 3, step 7): imagined by a task model, or train tasks drawn from q_phi."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
 import torch
@@ -119,10 +120,44 @@ class KnownDynamics(torch.nn.Module):
         return sa[:, :2] + 0.2 * sa[:, 2:]
 
 
+class KnownInertialDynamics(torch.nn.Module):
+    """WindNav v1's own dynamics as a model: ``p_dyn([p, v], a) = [p + 0.8 v + 0.15 a, 0.8 v + 0.15 a]`` and
+    ``W z = [z[:2], z[:2]] / 10`` (the wind pushes the velocity, and so the position)."""
+
+    latent_dim = 16
+
+    def __init__(self):
+        super().__init__()
+        self.W = torch.nn.Linear(16, 4, bias=False)
+        with torch.no_grad():
+            self.W.weight.zero_()
+            self.W.weight[0, 0] = self.W.weight[1, 1] = self.W.weight[2, 0] = self.W.weight[3, 1] = 0.1
+
+    def dynamics(self, sa):
+        velocity = 0.8 * sa[:, 2:4] + 0.15 * sa[:, 4:]
+        return torch.cat([sa[:, :2] + velocity, velocity], dim=1)
+
+
+def test_imagined_inertial_copies_keep_the_velocity_the_model_gives_and_match_the_real_physics():
+    z = np.zeros((2, 16), dtype=np.float32)
+    z[:, :2] = [0.5, -0.3]  # the imagined wind (0.05, -0.03)
+    envs = make_imagined_envs("WindNav-OOS-v1", 4, KnownInertialDynamics(), lambda n, rng: z[:n], 0.5, seed=0)
+    real = gym.make_vec("ShiftBench/WindNav-OOS-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    envs.reset(seed=0)
+    real.reset(seed=0, options={"task": np.tile([0.05, -0.03], (2, 1))})
+    rng = np.random.default_rng(0)
+    for _ in range(8):  # the model is the physics: imagined copies move as real ones in the imagined wind
+        action = rng.uniform(-1, 1, (2, 2)).astype(np.float32)
+        obs, *_ = envs.step(np.vstack([action, action]))
+        expected, *_ = real.step(action)
+        assert obs[:2, :2] == pytest.approx(expected[:, :2], abs=1e-5)
+    assert envs.unwrapped._state[:2, 2:] == pytest.approx(real.unwrapped._state[:, 2:], abs=1e-5)
+
+
 def test_imagined_dynamics_copies_move_by_the_model_and_earn_the_real_reward():
     z = np.zeros((2, 16), dtype=np.float32)
     z[:, :2] = [0.5, -0.3]  # the imagined wind W z = (0.05, -0.03)
-    envs = make_imagined_envs("WindNav-OOS", 4, KnownDynamics(), lambda n, rng: z[:n], 0.5, seed=0)
+    envs = make_imagined_envs("WindNav-OOS-v0", 4, KnownDynamics(), lambda n, rng: z[:n], 0.5, seed=0)
     assert envs.moves
     _, info = envs.reset(seed=0)
     assert info["task"][:2] == pytest.approx(np.tile([0.05, -0.03], (2, 1)), abs=1e-6)  # the imagined wind

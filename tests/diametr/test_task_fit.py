@@ -23,11 +23,11 @@ def test_each_suite_resolves_to_its_task_model_and_refuses_the_others():
     assert resolve_variant("PointNav-OOS", "vanilla", rejection_sampling=True) == "vanilla"
     assert resolve_variant("WindNav-OOS", None) == "dynamics"  # tasks differ in dynamics: appendix A.2
     assert resolve_variant("PointNav-IS", None) == resolve_variant("PointNav-IS", REWEIGHTING) == REWEIGHTING
-    with pytest.raises(FamilyError, match="task model for PointNav-OOS must be one of structured, vanilla"):
+    with pytest.raises(FamilyError, match="task model for PointNav-OOS-v0 must be one of structured, vanilla"):
         resolve_variant("PointNav-OOS", "dynamics")
     with pytest.raises(FamilyError, match="Adapt-RS .* reward-shift OOS suites; not WindNav-OOS"):
         resolve_variant("WindNav-OOS", None, rejection_sampling=True)
-    with pytest.raises(FamilyError, match="ObjectLoc-OOS has none to train members on yet"):
+    with pytest.raises(FamilyError, match="ObjectLoc-OOS-v0 has none to train members on yet"):
         resolve_variant("ObjectLoc-OOS", None)
 
 

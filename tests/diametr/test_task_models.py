@@ -77,28 +77,35 @@ def test_vae_refuses_bad_input():
         StructuredRewardVAE(hidden=(8,)).loss(torch.zeros(2, 5, 2), torch.zeros(2, 5))
 
 
-def wind_trajectories(n=64, steps=25, seed=0):
-    """WindNav positions under random actions: ``s' = s + 0.2 a + w`` with winds of the train split."""
-    s = shiftbench.suite("WindNav-OOS")
+def wind_trajectories(suite="WindNav-OOS-v0", n=64, steps=25, seed=0, scale=1.0):
+    """WindNav states under random actions, winds of the train split: v0's positions (``s' = s + 0.2 a + w``),
+    or v1's positions and velocities as an observer reconstructs them (:func:`diametr.task_fit.observed_states`)."""
+    from diametr.task_fit import observed_states
+
+    s = shiftbench.suite(suite)
     rng = np.random.default_rng(seed)
     winds = s.train.sample(rng, n)
-    actions = rng.uniform(-1, 1, (n, steps, 2)).astype(np.float32)
+    actions = rng.uniform(-scale, scale, (n, steps, 2)).astype(np.float32)
     envs = gym.make_vec(s.env_id, num_envs=n, vectorization_mode="vector_entry_point", meta_episode=False)
     obs, _ = envs.reset(seed=seed, options={"task": winds})
-    states = np.zeros((n, steps, 2), np.float32)
+    positions = np.zeros((n, steps, 2), np.float32)
     for t in range(steps):
-        states[:, t] = obs
+        positions[:, t] = obs
         obs, *_ = envs.step(actions[:, t])
-    return torch.from_numpy(states), torch.from_numpy(actions), winds
+    assert np.abs(positions).max() < 2.0  # no wall in the way: the dynamics stay those of the formula
+    return torch.from_numpy(observed_states(s.versioned_name, positions)), torch.from_numpy(actions), winds
 
 
-def test_dynamics_vae_uses_its_latent_for_the_wind():
-    """The loss falls below what any wind-agnostic model can reach (``sum_t ||w - E w||^2``): only a latent that
-    carries each trajectory's wind gets there."""
+@pytest.mark.parametrize(("suite", "steps", "scale"), [("WindNav-OOS-v0", 25, 1.0), ("WindNav-OOS-v1", 10, 0.3)])
+def test_dynamics_vae_uses_its_latent_for_the_wind(suite, steps, scale):
+    """The loss falls below what any wind-agnostic model can reach (``sum_t ||w - E w||^2`` per state component
+    the wind pushes: v0's position; v1's position and velocity): only a latent that carries each trajectory's
+    wind gets there."""
     torch.manual_seed(0)
-    states, actions, winds = wind_trajectories()
-    wind_agnostic = (states.shape[1] - 1) * float(((winds - winds.mean(axis=0)) ** 2).sum(-1).mean())
-    vae = StructuredDynamicsVAE(hidden=(64, 64), noise_std=0.01)  # see the class docstring
+    states, actions, winds = wind_trajectories(suite, steps=steps, scale=scale)
+    pushed = states.shape[-1] // 2
+    wind_agnostic = pushed * (steps - 1) * float(((winds - winds.mean(axis=0)) ** 2).sum(-1).mean())
+    vae = StructuredDynamicsVAE(states.shape[-1], hidden=(64, 64), noise_std=0.01)  # see the class docstring
     last = fit(vae, lambda m: m.loss(states, actions), 1000)
     assert last["dynamics"] < 0.5 * wind_agnostic
     with pytest.raises(ValueError, match="noise_std must be > 0"):

@@ -116,7 +116,7 @@ def test_overall_normalises_by_the_oracle_and_keeps_methods_scored_on_every_suit
     overall = aggregate_overall(store, reps=50)
     assert overall["method"].tolist() == ["a"]
     a = overall.iloc[0]
-    assert a["suites"] == "PointNav-OOS,WindNav-OOS" and a["n_seeds"] == 1
+    assert a["suites"] == "PointNav-OOS-v0,WindNav-OOS-v1" and a["n_seeds"] == 1
     assert a["mean"] == pytest.approx(0.625)  # (0.5 + 1 + 1 + 0) / 4
     assert a["iqm"] == pytest.approx(0.75)  # trim one of four from each end: (0.5 + 1) / 2
 
@@ -144,19 +144,19 @@ def test_normalized_summary_pools_every_split_with_an_oracle_by_hand(rec):
     ]
     summary = aggregate_normalized(store, reps=50)
     assert sorted(zip(summary["scope"], summary["method"], strict=True)) == [
-        ("PointNav-OOS", "a"),
-        ("WindNav-OOS", "a"),
-        ("WindNav-OOS", "b"),
+        ("PointNav-OOS-v0", "a"),
+        ("WindNav-OOS-v1", "a"),
+        ("WindNav-OOS-v1", "b"),
         ("overall", "a"),
     ]
-    a = row(summary, scope="PointNav-OOS", method="a")
+    a = row(summary, scope="PointNav-OOS-v0", method="a")
     assert a["n_tasks"] == 200 and a["mean"] == pytest.approx(0.625)  # (0.5 + 1 + 1 + 0) / 4
     assert a["iqm"] == pytest.approx(0.75) and np.isnan(a["iqm_low"])  # trim a quarter each end; one seed
     # overall: 300 tasks, 50 at 0, 50 at 0.5, 200 at 1; mean 225 / 300; the IQM drops 75 from each end, keeping
     # 25 at 0.5 and 125 at 1: 137.5 / 150
     a = row(summary, scope="overall", method="a")
     assert a["mean"] == pytest.approx(0.75) and a["iqm"] == pytest.approx(137.5 / 150)
-    assert row(summary, scope="WindNav-OOS", method="b")["iqm"] == pytest.approx(0.5)
+    assert row(summary, scope="WindNav-OOS-v1", method="b")["iqm"] == pytest.approx(0.5)
 
 
 def test_improvement_pools_the_splits_of_the_baseline_by_hand(rec):
@@ -165,7 +165,7 @@ def test_improvement_pools_the_splits_of_the_baseline_by_hand(rec):
     store += [rec("b", s, [1, 1]) for s in (0, 1)] + [rec("b", s, [1, 0], split="test-0") for s in (0, 1)]
     store.append(rec("c", 0, [1, 1]))  # no test-0 record: left out
     gains = aggregate_improvement(store, reps=200)
-    assert sorted(zip(gains["scope"], gains["method"], strict=True)) == [("PointNav-OOS", "b"), ("overall", "b")]
+    assert sorted(zip(gains["scope"], gains["method"], strict=True)) == [("PointNav-OOS-v0", "b"), ("overall", "b")]
     b = row(gains, scope="overall", method="b")
     assert b["p_improve"] == pytest.approx(0.75) and b["n_tasks"] == 200 and b["n_baseline_seeds"] == 2
     assert b["p_improve_low"] == b["p_improve_high"] == pytest.approx(0.75)

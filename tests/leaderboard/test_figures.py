@@ -31,7 +31,7 @@ def test_each_figure_writes_png_and_svg_with_its_labels(store, tmp_path):
     svg_text = (out / "score.svg").read_text()
     assert "IQM score per meta-episode (eq. 14)" in svg_text or "IQM" in _svg_text(out / "score.svg")
     assert not list(out.glob(".*.tmp"))  # nothing half-written left behind
-    with pytest.raises(ValueError, match="no record of suite 'WindNav-OOS' has a selection"):
+    with pytest.raises(ValueError, match="no record of suite 'WindNav-OOS-v1' has a selection"):
         figures.chosen_epsilon(records, "WindNav-OOS")
 
 
@@ -104,7 +104,7 @@ def test_no_two_methods_of_a_figure_share_colour_and_line_style_and_each_keeps_i
     frame = aggregate(records, reps=20)
     methods = sorted({r["method"] for r in records})
     palette = styles.palette(methods)
-    headline, variants = styles.split_methods(frame.query("suite == 'PointNav-OOS'")["method"])
+    headline, variants = styles.split_methods(frame.query("suite == 'PointNav-OOS-v0'")["method"])
     drawn = {
         "headline": figures.score_vs_shift(frame, "PointNav-OOS", headline, palette=palette),
         "variants": figures.score_vs_shift(frame, "PointNav-OOS", variants, palette=palette),

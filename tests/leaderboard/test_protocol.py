@@ -31,7 +31,7 @@ def test_references_anchor_the_table(tmp_path):
 
 def test_scoring_twice_refuses_unless_forced(tmp_path):
     score_reference("oracle", SUITE, tmp_path, splits=["test-1"])
-    name = "PointNav-OOS__test-1__oracle__seed0.json"
+    name = "PointNav-OOS-v0__test-1__oracle__seed0.json"
     with pytest.raises(RecordError, match=f"records already exist .*{name}; pass --force NAME"):
         score_reference("oracle", SUITE, tmp_path, splits=["test-1"])
     with pytest.raises(RecordError, match="--force names records this scoring does not write"):

@@ -80,18 +80,25 @@ def test_a_family_record_keeps_what_the_selector_did(tmp_path):
     assert read_record(write_record(rec, tmp_path))["selection"]["chosen"] == 1
 
 
-@pytest.mark.parametrize("version", [1, 2, 3])
+@pytest.mark.parametrize("version", [1, 2, 3, 4])
 def test_an_older_schema_record_is_read_and_upgraded(record, tmp_path, version):
-    dropped = {"suite_fingerprint"} | ({"code_commit", "code_dirty"} if version < 3 else set())
+    dropped = {"suite_fingerprint"} if version < 4 else set()
+    dropped |= {"code_commit", "code_dirty"} if version < 3 else set()
     dropped |= {"selection"} if version == 1 else set()
-    old = {k: v for k, v in record.items() if k not in dropped} | {"schema_version": version}
+    # before schema 5 the suite was named without its version
+    old = {k: v for k, v in record.items() if k not in dropped} | {"schema_version": version, "suite": "PointNav-OOS"}
     path = tmp_path / "old.json"
     path.write_text(json.dumps(old))
     upgraded = read_record(path)
-    assert upgraded["schema_version"] == 4 and upgraded["selection"] == record["selection"]
+    assert upgraded["schema_version"] == 5 and upgraded["selection"] == record["selection"]
     assert upgraded["scores"] == record["scores"]
-    # measured before suites had versions, on version 0: its fingerprint is the pinned one of v0
+    # measured before suites had versions, on version 0: its name and fingerprint are those of v0
+    assert upgraded["suite"] == "PointNav-OOS-v0"
     assert upgraded["suite_fingerprint"] == PINNED_FINGERPRINTS["ShiftBench/PointNav-OOS-v0"]
+    with pytest.raises(RecordError, match="field 'suite' must be the suite's name .*'PointNav-OOS', got 'Po"):
+        validate_record(old | {"suite": "PointNav-OOS-v0"})  # a versioned name in a schema that had none
+    if version == 4:
+        return
     with pytest.raises(RecordError, match=f"field 'suite_fingerprint' is not a field of schema {version}"):
         validate_record(old | {"suite_fingerprint": record["suite_fingerprint"]})
     if version == 3:
@@ -122,9 +129,9 @@ def mutated(record, change):
     ("change", "message"),
     [
         (lambda r: r.pop("scores"), "field 'scores' is missing"),
-        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 4"),
-        (lambda r: r.update(schema_version=5), "field 'schema_version' must be one of 1, 2, 3, 4 .* got 5"),
-        (lambda r: r.update(schema_version="2"), "field 'schema_version' must be one of 1, 2, 3, 4 .* got '2'"),
+        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 5"),
+        (lambda r: r.update(schema_version=6), "field 'schema_version' must be one of 1, 2, 3, 4, 5 .* got 6"),
+        (lambda r: r.update(schema_version="2"), "field 'schema_version' must be one of 1, 2, 3, 4, 5 .* got '2'"),
         (lambda r: r.update(code_commit="abc"), "field 'code_commit' must be a 40-digit hexadecimal git commit"),
         (lambda r: r.update(code_dirty="no"), "field 'code_dirty' must be a boolean or null"),
         (lambda r: r.pop("selection"), "field 'selection' is missing"),
@@ -150,8 +157,10 @@ def mutated(record, change):
         (lambda r: r["adaptation"].update(iterations=-2), "field 'adaptation' iterations .* must be integers >= 1"),
         (
             lambda r: r.update(suite="ShiftBench/PointNav-OOS-v0"),
-            "field 'suite' must be the suite's name 'PointNav-OOS'",
+            "field 'suite' must be the suite version's name 'PointNav-OOS-v0'",
         ),
+        (lambda r: r.update(suite="PointNav-OOS"), "field 'suite' must be the suite version's name 'PointNav-OOS-v0'"),
+        (lambda r: r.update(suite="PointNav-OOS-v3"), "field 'suite' suite PointNav-OOS has versions v0"),
         (lambda r: r["scores"].__setitem__(0, 1e300), r"field 'scores' must lie in \[0, 60\] on PointNav-OOS"),
         (lambda r: r["scores"].__setitem__(0, -1.0), r"field 'scores' must lie in \[0, 60\]"),
         (lambda r: r["inner_returns"][0].__setitem__(1, 61.0), r"field 'inner_returns' must lie in \[0, 60\]"),
@@ -190,7 +199,7 @@ def test_files_that_are_not_records_and_duplicates_are_refused(record, tmp_path)
     (incoming / "broken.json").write_text("{not json")
     (incoming / "list.json").write_text("[1, 2]")
     problems = validate_files([path, incoming / "broken.json", incoming / "list.json"], store=store)
-    assert "is already in the store (PointNav-OOS__test-2__my-agent__seed1.json)" in problems[0]
+    assert "is already in the store (PointNav-OOS-v0__test-2__my-agent__seed1.json)" in problems[0]
     renamed = incoming / "renamed.json"  # a duplicate is found by what it records, not by its file name
     renamed.write_text(path.read_text())
     assert "already in the store" in validate_files([renamed], store=store)[0]

@@ -34,20 +34,20 @@ def test_the_site_is_complete_escaped_and_rebuilt_in_place(store, tmp_path):
     assert "&lt;script&gt;window.pwned=1&lt;/script&gt;" in page
     assert page.count("<script>") == 1  # the page's own sorting script only
     for name in (
-        "PointNav-OOS-score.png",
-        "PointNav-OOS-variants.png",  # the method named like a script is not in the main comparison
-        "PointNav-OOS-adaptation.svg",
-        "PointNav-OOS-epsilon.png",
+        "PointNav-OOS-v0-score.png",
+        "PointNav-OOS-v0-variants.png",  # the method named like a script is not in the main comparison
+        "PointNav-OOS-v0-adaptation.svg",
+        "PointNav-OOS-v0-epsilon.png",
         "normalized-iqm.png",  # rliable's plots
         "performance-profiles.png",
         "improvement.png",
     ):
         assert (site / "figures" / name).is_file() and f"figures/{name}" in page
-    assert not (site / "figures" / "WindNav-OOS-variants.png").exists()  # rl2-sac and the oracle only
-    for name in ("PointNav-OOS.md", "PointNav-OOS.csv", "WindNav-OOS.csv", "overall.md"):
+    assert not (site / "figures" / "WindNav-OOS-v1-variants.png").exists()  # rl2-sac and the oracle only
+    for name in ("PointNav-OOS-v0.md", "PointNav-OOS-v0.csv", "WindNav-OOS-v1.csv", "overall.md"):
         assert (site / "tables" / name).is_file()
     normalized = pd.read_csv(site / "normalized.csv")
-    assert set(normalized["scope"]) == {"PointNav-OOS", "WindNav-OOS", "overall"}
+    assert set(normalized["scope"]) == {"PointNav-OOS-v0", "WindNav-OOS-v1", "overall"}
     assert set(pd.read_csv(site / "improvement.csv")["method"]) >= {"diametr-adapt", "oracle"}
     info = json.loads((site / MARKER).read_text())
     assert info["records"] == len(read_store(store)) and info["reps"] == 50
@@ -87,10 +87,10 @@ def test_a_site_of_several_stores_refuses_a_record_in_two(store, tmp_path, rec):
     write_record(rec("my-agent", 0, [10.0, 20.0]), other)
     index = build([store, other], tmp_path / "both", reps=20)
     assert "my-agent" in index.read_text()
-    twin = next(store.glob("PointNav-OOS__train__rl2-sac__seed0.json"))
+    twin = next(store.glob("PointNav-OOS-v0__train__rl2-sac__seed0.json"))
     (other / twin.name).write_text(twin.read_text())
     with pytest.raises(
-        SiteError, match=r"\(PointNav-OOS, train, rl2-sac, seed 0\) has a record in both .*results and .*other"
+        SiteError, match=r"\(PointNav-OOS-v0, train, rl2-sac, seed 0\) has a record in both .*results and .*other"
     ):
         build([store, other], tmp_path / "again", reps=20)
     assert not (tmp_path / "again").exists()
@@ -152,16 +152,16 @@ def test_a_hostile_method_name_renders_literally_in_every_output(rec, tmp_path):
 
     with matplotlib.rc_context({"svg.fonttype": "none"}):  # SVG text as text, to read the legend back
         site = build(store, tmp_path / "site", reps=20)  # math text in a label would stop matplotlib here
-    md = (tmp_path / "site" / "tables" / "PointNav-OOS.md").read_text()
+    md = (tmp_path / "site" / "tables" / "PointNav-OOS-v0.md").read_text()
     (row,) = [line for line in md.splitlines() if "HYPERLINK" in line]
     cells = re.split(r"(?<!\\)\|", row)
     assert _markdown_literal(cells[1].strip()) == HOSTILE
-    with open(tmp_path / "site" / "tables" / "PointNav-OOS.csv", newline="") as f:
+    with open(tmp_path / "site" / "tables" / "PointNav-OOS-v0.csv", newline="") as f:
         methods = [r["method"] for r in csv.DictReader(f)]
     assert "'" + HOSTILE in methods  # a spreadsheet shows it as text
     aggregates = (tmp_path / "site" / "aggregates.csv").read_text()
     assert "'=HYPERLINK" in aggregates and ",=HYPERLINK" not in aggregates
-    legend = _svg_text(tmp_path / "site" / "figures" / "PointNav-OOS-score.svg")
+    legend = _svg_text(tmp_path / "site" / "figures" / "PointNav-OOS-v0-score.svg")
     assert f"{HOSTILE} (n=2)" in legend and "_hidden (n=2)" in legend  # a leading _ is not dropped
     assert html.escape(HOSTILE) in site.read_text()
 
@@ -203,7 +203,7 @@ def test_records_of_one_suite_measured_on_two_definitions_of_it_are_refused(stor
     write_record(changed, other)
     assert main(["leaderboard", "build", str(store), str(other), "--out", str(tmp_path / "site"), "--reps", "20"]) == 2
     err = capsys.readouterr().err
-    assert "records of PointNav-OOS were measured on two definitions of it" in err
+    assert "records of PointNav-OOS-v0 were measured on two definitions of it" in err
     assert "0123456789abcdef (my-agent seed 0 on train)" in err
     assert shiftbench.suite("PointNav-OOS").fingerprint in err
     assert not (tmp_path / "site").exists()

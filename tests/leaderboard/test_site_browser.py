@@ -45,8 +45,8 @@ def test_the_page_renders_sorts_loads_its_figures_and_shows_scripts_as_text(stor
 
     script = "<script>window.pwned=1</script>"
     # one table per suite (+ overall + P(improve)), a row per method
-    assert page.locator("#table-PointNav-OOS tbody tr").count() == 4  # rl2-sac, diametr-adapt, <script>, oracle
-    assert page.locator("#table-WindNav-OOS tbody tr").count() == 2
+    assert page.locator("#table-PointNav-OOS-v0 tbody tr").count() == 4  # rl2-sac, diametr-adapt, <script>, oracle
+    assert page.locator("#table-WindNav-OOS-v1 tbody tr").count() == 2
     # overall: train and test-0 have an oracle on both suites, and only rl2-sac is on both; test-1.. on one suite
     overall = dict(
         page.eval_on_selector_all(
@@ -56,28 +56,28 @@ def test_the_page_renders_sorts_loads_its_figures_and_shows_scripts_as_text(stor
     assert set(overall) == {"rl2-sac", "diametr-adapt", script}
     assert overall["diametr-adapt"] == overall[script] == "" and overall["rl2-sac"].startswith("0.")
     # rank, method, seeds, 6 splits, overall, provenance
-    assert page.locator("#table-PointNav-OOS thead th").count() == 3 + 6 + 1 + 1
+    assert page.locator("#table-PointNav-OOS-v0 thead th").count() == 3 + 6 + 1 + 1
 
     # a method named like a script is text, and it did not run
-    assert script in methods(page, "table-PointNav-OOS")
+    assert script in methods(page, "table-PointNav-OOS-v0")
     assert page.evaluate("typeof window.pwned") == "undefined"
 
     # sorting by a column reorders the rows by that column's values, a second click reverses them, and the
     # references stay last either way
-    column = page.locator("#table-PointNav-OOS thead th", has_text="test-4")
+    column = page.locator("#table-PointNav-OOS-v0 thead th", has_text="test-4")
     column.click()
     values = page.eval_on_selector_all(
-        "#table-PointNav-OOS tbody tr", "rows => rows.map(r => parseFloat(r.cells[8].dataset.value))"
+        "#table-PointNav-OOS-v0 tbody tr", "rows => rows.map(r => parseFloat(r.cells[8].dataset.value))"
     )
-    assert values[:-1] == sorted(values[:-1], reverse=True) and methods(page, "table-PointNav-OOS")[-1] == "oracle"
+    assert values[:-1] == sorted(values[:-1], reverse=True) and methods(page, "table-PointNav-OOS-v0")[-1] == "oracle"
     assert column.get_attribute("aria-sort") == "descending"
     column.click()
     values = page.eval_on_selector_all(
-        "#table-PointNav-OOS tbody tr", "rows => rows.map(r => parseFloat(r.cells[8].dataset.value))"
+        "#table-PointNav-OOS-v0 tbody tr", "rows => rows.map(r => parseFloat(r.cells[8].dataset.value))"
     )
-    assert values[:-1] == sorted(values[:-1]) and methods(page, "table-PointNav-OOS")[-1] == "oracle"
-    page.locator("#table-PointNav-OOS thead th", has_text="method").click()
-    competing = methods(page, "table-PointNav-OOS")[:-1]
+    assert values[:-1] == sorted(values[:-1]) and methods(page, "table-PointNav-OOS-v0")[-1] == "oracle"
+    page.locator("#table-PointNav-OOS-v0 thead th", has_text="method").click()
+    competing = methods(page, "table-PointNav-OOS-v0")[:-1]
     assert competing == sorted(competing, reverse=True)
 
     # every figure loads
@@ -97,7 +97,7 @@ def test_every_sort_of_every_table_keeps_the_references_last(board_store, tmp_pa
     page = browser.new_page()
     page.goto(index.as_uri())
     tables = page.eval_on_selector_all("table.board", "ts => ts.map(t => t.id)")
-    assert {"table-overall", "table-PointNav-OOS", "table-WindNav-OOS", "improve-PointNav-OOS"} <= set(tables)
+    assert {"table-overall", "table-PointNav-OOS-v0", "table-WindNav-OOS-v1", "improve-PointNav-OOS-v0"} <= set(tables)
     for table in tables:
         before = methods(page, table)
         refs = [m for m in before if m in REFERENCES]

@@ -17,7 +17,7 @@ def test_tables_rank_mark_the_best_and_list_the_references_last(rec):
     ]
     frame = aggregate(store, reps=20)
     # overall: scores over the oracle's mean on train (the one split with an oracle): a 10/60, b 20/60
-    summary = aggregate_normalized(store, reps=20).query("scope == 'PointNav-OOS'")
+    summary = aggregate_normalized(store, reps=20).query("scope == 'PointNav-OOS-v0'")
     t = cells(frame, summary=summary)
     assert list(t.text.index) == ["b", "a", "oracle"] and t.columns == ["train", "test-0", "overall"]
     assert t.rank == {"b": 1, "a": 2}

@@ -1,10 +1,12 @@
 """Every registered env and split: both env checkers, determinism, solvability, bad input, rendering."""
 
+import inspect
 import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.envs.registration import load_env_creator
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -14,7 +16,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import shiftbench
 from shiftbench import Distribution, TaskDistribution, Uniform
 
-SUITES = [s for s in shiftbench.suites() if s.has_env]
+SUITES = [s for s in shiftbench.suites(all_versions=True) if s.has_env]
 SPLITS = [(s, split) for s in SUITES for split in s.split_names]
 #: The 2-D navigation families (numpy physics, a scripted oracle, a drawn frame); the rest run on MuJoCo.
 NAV = [s for s in SUITES if s.family.physics_entry_point is not None]
@@ -214,17 +216,26 @@ def test_bad_keywords_raise_value_errors_naming_them(s, kwargs, message):
         gym.make(s.env_id, **kwargs)
 
 
-@pytest.mark.parametrize(
-    ("kwargs", "message"),
-    [
-        ({"step_size": -0.1}, "step_size must be a finite number > 0"),
-        ({"arena_half_width": 0}, r"arena_half_width must be a finite number > 0 and at most 1e\+06"),
-    ],
-)
+def _first_physics_keyword(s) -> str:
+    """The env's first physical keyword (``step_size``; WindNav v1's ``thrust``)."""
+    parameters = inspect.signature(load_env_creator(s.family.entry_point)).parameters
+    return [p for p in parameters if p not in ("task_distribution", "render_mode")][0]
+
+
 @pytest.mark.parametrize("s", NAV, ids=ids)
-def test_bad_physics_keywords_raise_value_errors_naming_them(s, kwargs, message):
-    with pytest.raises(ValueError, match=message):
-        gym.make(s.env_id, **kwargs)
+def test_bad_physics_keywords_raise_value_errors_naming_them(s):
+    first = _first_physics_keyword(s)
+    with pytest.raises(ValueError, match=f"{first} must be a finite number > 0"):
+        gym.make(s.env_id, **{first: -0.1})
+    with pytest.raises(ValueError, match=r"arena_half_width must be a finite number > 0 and at most 1e\+06"):
+        gym.make(s.env_id, arena_half_width=0)
+
+
+@pytest.mark.parametrize("s", [s for s in NAV if s.family.name == "WindNav" and s.version >= 1], ids=ids)
+@pytest.mark.parametrize("value", [0.0, 1.5, float("nan")])
+def test_windnav_v1_refuses_a_drag_outside_0_1(s, value):
+    with pytest.raises(ValueError, match="drag must be a finite number > 0 and at most 1"):
+        gym.make(s.env_id, drag=value)
 
 
 @pytest.mark.parametrize("s", [s for s in SUITES if s.family.name != "ObjectLoc"], ids=ids)  # its reward is contact

@@ -26,7 +26,7 @@ from shiftbench.distributions import MAX_TASK_NORM
 from shiftbench.meta_episode import MAX_K
 from shiftbench.vector import MAX_NUM_ENVS
 
-SUITES = [s for s in shiftbench.suites() if s.has_env]
+SUITES = [s for s in shiftbench.suites(all_versions=True) if s.has_env]
 IDS = [s.env_id for s in SUITES]
 NATIVE = [s.env_id for s in SUITES if s.family.physics_entry_point is not None]
 BY_ID = {s.env_id: s for s in SUITES}

@@ -54,7 +54,30 @@ def test_registry_is_table_2():
         assert str(s.train.magnitude) == train
         assert [str(t.magnitude) for t in s.tests] == tests
         assert all(d.theta_max == pytest.approx(theta_max) for d in (s.train, *s.tests))
-        assert s.env_id == f"ShiftBench/{s.name}-v0"
+        assert s.env_id == f"ShiftBench/{s.name}-v{1 if s.family.name == 'WindNav' else 0}"
+        assert not s.superseded
+
+
+def test_windnav_has_two_versions_and_names_resolve_to_the_current_one():
+    from shiftbench.suites import stored_suite
+
+    every = shiftbench.suites(all_versions=True)
+    assert len(every) == len(shiftbench.suites()) + 2
+    for name in ("WindNav-OOS", "WindNav-IS"):
+        v0, v1 = (s for s in every if s.name == name)
+        assert (v0.version, v1.version) == (0, 1) and v0.superseded and not v1.superseded
+        assert shiftbench.suite(name) is v1 is shiftbench.suite(f"{name}-v1") is shiftbench.suite(v1.env_id)
+        assert shiftbench.suite(f"{name}-v0") is v0 is shiftbench.suite(v0.env_id)
+        assert stored_suite(name) is v0  # a stored name without a version was written before versions existed
+        assert stored_suite(f"{name}-v1") is v1
+        assert v1.versioned_name == f"{name}-v1" and v1.changes and not v0.changes
+        assert v0.family.entry_point.endswith(":WindNavEnv") and v1.family.entry_point.endswith(":WindNavV1Env")
+        assert all((a.magnitude, a.theta_max) == (b.magnitude, b.theta_max) for a, b in zip(v0.tests, v1.tests))
+        assert np.array_equal(v0.heldout_tasks("test-4"), v1.heldout_tasks("test-4"))  # Table 2 and its tasks kept
+    assert shiftbench.FAMILIES["WindNav"] is shiftbench.suite("WindNav-OOS").family
+    for bad in ("WindNav-OOS-v2", "WindNav-OOS-v01", "WindNav-OOS-v", "ShiftBench/WindNav-OOS"):
+        with pytest.raises(ValueError, match="WindNav-OOS"):
+            shiftbench.suite(bad)
 
 
 def test_families_are_table_1():
@@ -73,7 +96,7 @@ def test_families_are_table_1():
 
 def test_suite_lookup_by_name_or_id_and_bad_names():
     assert shiftbench.suite("ShiftBench/PointNav-IS-v0") is shiftbench.suite("PointNav-IS")
-    with pytest.raises(ValueError, match="suite must be one of PointNav-OOS, PointNav-IS"):
+    with pytest.raises(ValueError, match=r"suite must be one of PointNav-OOS \(versions 0\), PointNav-IS"):
         shiftbench.suite("PointNav")
     s = shiftbench.suite("PointNav-OOS")
     assert s.split_names == ("train", "test-0", "test-1", "test-2", "test-3", "test-4")
@@ -132,10 +155,11 @@ def test_every_suite_version_has_its_pinned_fingerprint():
     """A change to a suite's laws, physics defaults or tasks fails here until its version is bumped on purpose."""
     from shiftbench.suites import PINNED_FINGERPRINTS
 
-    for s in shiftbench.suites():
+    every = shiftbench.suites(all_versions=True)
+    for s in every:
         assert len(s.fingerprint) == 16 and int(s.fingerprint, 16) >= 0
         assert PINNED_FINGERPRINTS.get(s.env_id) == s.fingerprint, f"{s.env_id}: bump its version"
-    assert len({s.fingerprint for s in shiftbench.suites()}) == len(shiftbench.suites())
+    assert len({s.fingerprint for s in every}) == len(every) == len(PINNED_FINGERPRINTS)
 
 
 def test_the_fingerprint_changes_with_a_physics_default_a_law_or_the_version(monkeypatch):
@@ -162,5 +186,5 @@ def test_the_fingerprint_changes_with_a_physics_default_a_law_or_the_version(mon
     assert len(prints) == 4
     assert bumped.env_id == "ShiftBench/PointNav-OOS-v1"
     assert shiftbench.suite("ShiftBench/PointNav-OOS-v0") is s
-    with pytest.raises(ValueError, match="suite must be one of"):
+    with pytest.raises(ValueError, match="suite PointNav-OOS has versions v0"):
         shiftbench.suite("ShiftBench/PointNav-OOS-v1")  # no such version registered

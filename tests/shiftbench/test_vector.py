@@ -7,7 +7,7 @@ from gymnasium.vector import AutoresetMode
 
 import shiftbench
 
-NATIVE = [s for s in shiftbench.suites() if s.family.physics_entry_point is not None]
+NATIVE = [s for s in shiftbench.suites(all_versions=True) if s.family.physics_entry_point is not None]
 MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP]
 
 

@@ -26,19 +26,22 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 def test_list_prints_every_suite_of_the_registry(capsys):
     assert main(["list"]) == 0
     lines = capsys.readouterr().out.splitlines()
-    for s in shiftbench.suites():
+    for s in shiftbench.suites(all_versions=True):
         (row,) = [line for line in lines if line.startswith(s.env_id + " ")]
         f = s.family
         cells = row.split()
         assert cells[1:6] == [str(f.obs_dim), str(f.meta_obs_dim), str(f.action_dim), str(f.horizon), str(f.k)]
         assert str(s.train.magnitude) in row
         assert ", ".join(str(t.magnitude) for t in s.tests) in row
+        assert s.fingerprint in row
+        assert row.endswith("superseded by v1" if s.superseded else "current")
+    assert shiftbench.suite("WindNav-OOS-v0").superseded
 
 
 def test_list_markdown_has_one_row_per_suite(capsys):
     main(["list", "--markdown"])
     rows = [line for line in capsys.readouterr().out.splitlines() if line.startswith("| ShiftBench/")]
-    assert len(rows) == len(shiftbench.suites())
+    assert len(rows) == len(shiftbench.suites(all_versions=True))
 
 
 def test_unknown_command_exits_with_usage(capsys):
@@ -296,7 +299,7 @@ def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process
         text=True,
         start_new_session=True,  # its own process group, as a terminal gives a command
     )
-    logs = [out / "runs" / f"rl2-sac-PointNav-OOS-seed{seed}" / "logs" / "0" / "progress.csv" for seed in (0, 1)]
+    logs = [out / "runs" / f"rl2-sac-PointNav-OOS-v0-seed{seed}" / "logs" / "0" / "progress.csv" for seed in (0, 1)]
     deadline = time.time() + 600
     while not all(log.exists() for log in logs) and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
@@ -304,15 +307,15 @@ def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130 and "Traceback" not in err, err
     assert err.strip().splitlines()[-1] == (
-        f"shiftbench reproduce: reproduce PointNav-OOS stopped: finished stages, records and checkpoints are kept "
+        f"shiftbench reproduce: reproduce PointNav-OOS-v0 stopped: finished stages, records and checkpoints are kept "
         f"in {out}; run the same command again to resume"
     )
     from baselines.runs import run_status
 
     for seed in (0, 1):  # each training stopped at a checkpoint of its own
-        status = run_status(out / "runs" / f"rl2-sac-PointNav-OOS-seed{seed}")
+        status = run_status(out / "runs" / f"rl2-sac-PointNav-OOS-v0-seed{seed}")
         assert status is not None and 0 < status["progress"] < 300 and not status["finished"]
-    assert not (out / "runs" / "rl2-sac-PointNav-OOS-seed2").exists()  # queued behind them: never started
+    assert not (out / "runs" / "rl2-sac-PointNav-OOS-v0-seed2").exists()  # queued behind them: never started
     deadline = time.time() + 30
     while _running_in_group(proc.pid) and time.time() < deadline:
         time.sleep(0.1)
@@ -336,11 +339,11 @@ def _running_in_group(pgid: int) -> list[int]:
 def test_a_scoring_command_shows_each_split_and_ends_with_a_table_of_the_scores(tmp_path, capsys):
     assert main(["reference", "oracle", "PointNav-OOS", "--splits", "train,test-3", "--results", str(tmp_path)]) == 0
     out, err = capsys.readouterr()
-    assert out.split() == [str(tmp_path / f"PointNav-OOS__{s}__oracle__seed0.json") for s in ("train", "test-3")]
+    assert out.split() == [str(tmp_path / f"PointNav-OOS-v0__{s}__oracle__seed0.json") for s in ("train", "test-3")]
     lines = err.splitlines()  # not a terminal: one progress line per split, then the table
-    assert lines[0].startswith("score oracle seed 0 on PointNav-OOS: 1/2 split") and "split=train" in lines[0]
+    assert lines[0].startswith("score oracle seed 0 on PointNav-OOS-v0: 1/2 split") and "split=train" in lines[0]
     assert lines[2].split() == ["suite", "split", "method", "seed", "score", "success"]
-    assert lines[3].split()[:4] == ["PointNav-OOS", "train", "oracle", "0"] and float(lines[3].split()[4]) > 50
+    assert lines[3].split()[:4] == ["PointNav-OOS-v0", "train", "oracle", "0"] and float(lines[3].split()[4]) > 50
 
 
 def test_the_command_runs_as_a_module_too():

@@ -38,8 +38,8 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     assert all(again[stage] == timings[stage] for stage in stages)  # reused stages keep the time they took
 
     # a variant next to it reuses the RL2 run and adds its own rows: Adapt-RS, members one after another
-    rl2 = out / "runs" / "rl2-sac-PointNav-OOS-seed0"
-    family_dir = out / "runs" / "diametr-PointNav-OOS-seed0"
+    rl2 = out / "runs" / "rl2-sac-PointNav-OOS-v0-seed0"
+    family_dir = out / "runs" / "diametr-PointNav-OOS-v0-seed0"
     stamp = (rl2 / "checkpoints" / "latest.json").stat().st_mtime_ns
     reproduce(
         "PointNav-OOS", out, budget="smoke", seeds=[0], workers=2, reps=50, progress=False, rejection_sampling=True
@@ -47,13 +47,13 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     assert (rl2 / "checkpoints" / "latest.json").stat().st_mtime_ns == stamp  # not retrained
     methods = {r["method"] for r in read_store(out / "results")}
     assert {"diametr-adapt-rs", "diametr-mid-rs", "diametr-conservative-rs"} <= methods and "rl2-sac" in methods
-    family = json.loads((out / "runs" / "diametr-rs-PointNav-OOS-seed0" / "family.json").read_text())
+    family = json.loads((out / "runs" / "diametr-rs-PointNav-OOS-v0-seed0" / "family.json").read_text())
     assert family["rejection_sampling"] and family["members"][1]["iterations"] > 0
     rs_timings = json.loads((out / "reproduce-rs.json").read_text())
     assert "diametr-rs_member_seed0_eps0.4" in rs_timings
     # its epsilon = 0 member is the structured family's, copied: it never sees a task model or an adversary
     assert "diametr-rs_member_seed0_eps0" not in rs_timings
-    zero = out / "runs" / "diametr-rs-PointNav-OOS-seed0" / "members" / "eps-0"
+    zero = out / "runs" / "diametr-rs-PointNav-OOS-v0-seed0" / "members" / "eps-0"
     assert json.loads((zero / "member.json").read_text())["copied_from"] == str(family_dir.resolve())
     assert (zero / "actor.json").read_bytes() == (family_dir / "members" / "eps-0" / "actor.json").read_bytes()
 
@@ -62,7 +62,7 @@ def test_reproduce_trains_and_scores_only_the_methods_asked_for(tmp_path, capsys
     out = tmp_path / "repro"
     argv = ["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0", "--out", str(out), "--methods"]
     assert main([*argv, "varibad"]) == 0
-    assert sorted(p.name for p in (out / "runs").iterdir()) == ["varibad-PointNav-OOS-seed0"]
+    assert sorted(p.name for p in (out / "runs").iterdir()) == ["varibad-PointNav-OOS-v0-seed0"]
     assert {r["method"] for r in read_store(out / "results")} == {"varibad", "oracle", "scripted-searcher"}
     assert main([*argv, "diametr"]) == 2
     assert "diametr needs rl2" in capsys.readouterr().err
@@ -84,7 +84,7 @@ def test_reproduce_refuses_bad_seeds(capsys):
 def test_reproduce_refuses_a_variant_that_does_not_apply_before_training(tmp_path, capsys):
     out = tmp_path / "repro"
     assert main(["reproduce", "WindNav-OOS", "--task-model", "vanilla", "--out", str(out)]) == 2
-    assert "task model for WindNav-OOS must be one of dynamics, got 'vanilla'" in capsys.readouterr().err
+    assert "task model for WindNav-OOS-v1 must be one of dynamics, got 'vanilla'" in capsys.readouterr().err
     assert main(["reproduce", "PointNav-IS", "--rejection-sampling", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "Adapt-RS" in err and "not PointNav-IS" in err
