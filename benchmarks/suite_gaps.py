@@ -6,7 +6,8 @@
 Per split, on its 100 held-out tasks (eq. 14's score): the oracle (told the task); the best scripted agent told
 the split's distribution but not the task (PointNav: the searcher circling at the radius that scores best on 100
 fresh draws of the split, radii 0.1-0.9; WindNav: a controller that infers the wind from its last step's
-displacement and cancels it, which needs no distribution); then every method's mean over seeds in ``--results``.
+displacement (v1: its velocity's response) and cancels it, which needs no distribution, and beside it the
+controller that ignores the wind); then every method's mean over seeds in ``--results``.
 ``room`` is the oracle's score minus the scripted agent's (what no search of the split can close without
 adapting to the task), ``RL2 loss`` the oracle's minus RL2's.
 """
@@ -28,9 +29,29 @@ from leaderboard.records import read_store
 RADII = np.round(np.arange(0.1, 0.95, 0.05), 2)
 
 
+class WindBlind(Agent):
+    """WindNav's controller that ignores the wind: the oracle's action for no wind, on the state reconstructed
+    from the last two positions. Where it ties the oracle, the suite asks for no adaptation."""
+
+    def __init__(self, suite: str) -> None:
+        family = shiftbench.suite(suite).family
+        self.physics = load_env_creator(family.physics_entry_point)()
+        self.obs_dim = family.obs_dim
+
+    def reset(self, n: int) -> None:
+        self.position = None
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        position = obs[:, : self.obs_dim].astype(np.float64)
+        state = self.physics.observed_state(position, self.position)
+        self.position = position
+        return self.physics.oracle_action(state, np.zeros_like(position)).astype(np.float32)
+
+
 class WindInference(Agent):
-    """WindNav's controller that is not told the wind: ``w = s_t - s_{t-1} - step_size * a_{t-1}`` from the last
-    step (0 before the first), then the oracle's action for that wind."""
+    """WindNav's controller that is not told the wind: the wind that explains the last step (``physics.wind`` of
+    the states reconstructed from the last positions; 0 before the first step), then the oracle's action for it.
+    On v0 one step shows the wind; on v1 the first step's response does too, with the velocity recovered."""
 
     def __init__(self, suite: str) -> None:
         family = shiftbench.suite(suite).family
@@ -38,16 +59,17 @@ class WindInference(Agent):
         self.obs_dim, self.action_dim = family.obs_dim, family.action_dim
 
     def reset(self, n: int) -> None:
-        self.previous = None
+        self.position = self.state = None
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         position = obs[:, : self.obs_dim].astype(np.float64)
+        state = self.physics.observed_state(position, self.position)
         wind = np.zeros_like(position)
-        if self.previous is not None:
+        if self.state is not None:
             applied = obs[:, self.obs_dim : self.obs_dim + self.action_dim].astype(np.float64)
-            wind = position - self.previous - self.physics.step_size * applied
-        self.previous = position
-        return self.physics.oracle_action(position, wind).astype(np.float32)
+            wind = self.physics.wind(self.state, applied, state)
+        self.position, self.state = position, state
+        return self.physics.oracle_action(state, wind).astype(np.float32)
 
 
 def best_searcher(s: shiftbench.Suite, split: str, seed: int = 0) -> tuple[float, float]:
@@ -77,23 +99,26 @@ def main() -> None:
     methods = sorted({r["method"] for r in records} - {"oracle", "scripted-searcher"})
     if args.methods:
         methods = [m for m in args.methods.split(",") if m in methods]
-    scripted = "searcher told the split (radius)" if s.family.name == "PointNav" else "wind-inferring controller"
-    head = ["split", "oracle", scripted, "room", *methods, "RL2 loss"]
+    wind = s.family.name == "WindNav"
+    scripted = "wind-inferring controller" if wind else "searcher told the split (radius)"
+    head = ["split", "oracle", *(["wind-blind controller"] if wind else []), scripted, "room", *methods, "RL2 loss"]
     print(f"### {s.versioned_name}: score per split (eq. 14), methods' means over seeds\n")
     print("| " + " | ".join(head) + " |\n|" + "---|" * len(head))
     for split in s.split_names:
         oracle = float(run_heldout(Oracle(s.versioned_name), s.versioned_name, split).scores.mean())
-        if s.family.name == "PointNav":
+        if wind:
+            blind = float(run_heldout(WindBlind(s.versioned_name), s.versioned_name, split).scores.mean())
+            score = float(run_heldout(WindInference(s.versioned_name), s.versioned_name, split).scores.mean())
+            told = f"{blind:.1f} | {score:.1f}"
+        else:
             radius, score = best_searcher(s, split)
             told = f"{score:.1f} ({radius:g})"
-        else:
-            score = float(run_heldout(WindInference(s.versioned_name), s.versioned_name, split).scores.mean())
-            told = f"{score:.1f}"
         here = [r for r in records if r["split"] == split]
         means = {m: [r["summary"]["score_mean"] for r in here if r["method"] == m] for m in methods}
         cells = [f"{np.mean(v):.1f} ({len(v)})" if v else "-" for v in means.values()]
         loss = f"{oracle - np.mean(means['rl2-sac']):.1f}" if means.get("rl2-sac") else "-"
-        print(f"| {split} | {oracle:.1f} | {told} | {oracle - score:.1f} | " + " | ".join(cells) + f" | {loss} |")
+        row = [split, f"{oracle:.1f}", told, f"{oracle - score:.1f}", *cells, loss]
+        print("| " + " | ".join(row) + " |")
 
 
 if __name__ == "__main__":

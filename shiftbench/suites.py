@@ -266,6 +266,8 @@ PINNED_FINGERPRINTS: dict[str, str] = {
     "ShiftBench/DenseAntNav-IS-v0": "718c2bf96d2e1b91",
     "ShiftBench/WindNav-OOS-v0": "816a015bea9f9929",
     "ShiftBench/WindNav-IS-v0": "d86d205225e28c47",
+    "ShiftBench/WindNav-OOS-v1": "e5a9e06ed0f7526f",
+    "ShiftBench/WindNav-IS-v1": "c08a88bb0fa7224e",
     "ShiftBench/ObjectLoc-OOS-v0": "b4509a60893486fe",
     "ShiftBench/ObjectLoc-IS-v0": "084728485febb895",
     "ShiftBench/BlockPush-OOS-v0": "bef91119f44d43bb",

@@ -28,7 +28,8 @@ _SMOKE = SACConfig(
 )
 _PAPER = SACConfig(num_envs=25, iterations=1500, updates_per_iteration=200, batch_size=32, buffer_episodes=37_500)
 
-#: (family, budget) -> hyperparameters; families not listed use the "*" row.
+#: (family, budget) -> hyperparameters; a row "<family>-v<N>" is for suites of version N only (their physics
+#: changed), and families not listed use the "*" row.
 _TABLE: dict[tuple[str, str], SACConfig] = {
     ("*", "smoke"): _SMOKE,
     ("*", "paper"): _PAPER,
@@ -37,6 +38,9 @@ _TABLE: dict[tuple[str, str], SACConfig] = {
     # second inner episode gains on the first (docs/measurements.md#rl2-replay-window)
     ("PointNav", "default"): SACConfig(iterations=400, replay_window=1_600),
     ("WindNav", "default"): SACConfig(iterations=300),
+    # WindNav v1: RL2 needs about four times v0's iterations to hover on the train winds within the smaller
+    # radius (docs/measurements.md#windnav-v1)
+    ("WindNav-v1", "default"): SACConfig(iterations=1200),
 }
 
 
@@ -44,8 +48,9 @@ def sac_config(suite: str, budget: str, **overrides) -> SACConfig:
     """The recurrent-SAC hyperparameters of ``suite`` at ``budget``, with ``overrides`` applied."""
     if budget not in BUDGETS:
         raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
-    family = shiftbench.suite(suite).family.name
-    config = _TABLE.get((family, budget), _TABLE[("*", budget)])
+    s = shiftbench.suite(suite)
+    keys = [(f"{s.family.name}-v{s.version}", budget), (s.family.name, budget), ("*", budget)]
+    config = next(_TABLE[key] for key in keys if key in _TABLE)
     return replace(config, **overrides)
 
 

@@ -1,4 +1,8 @@
-"""WindNav: a linear-system robot reaches a fixed target against an unobserved wind (appendix D, Tables 1 and 2)."""
+"""WindNav: a robot reaches a fixed target against an unobserved wind (appendix D, Tables 1 and 2).
+
+v0 (:class:`WindNavEnv`) is the linear system ``s' = s + 0.2 a + w_T``; v1 (:class:`WindNavV1Env`), the current
+version, a point mass pushed by the wind whose velocity is not observed.
+"""
 
 from __future__ import annotations
 
@@ -49,6 +53,10 @@ class WindNavPhysics(NavPhysics):
 
     def goal(self, task: np.ndarray) -> np.ndarray:
         return np.broadcast_to(self.target, task.shape)
+
+    def wind(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> np.ndarray:
+        """The wind ``(n, 2)`` that took ``state`` to ``next_state`` under ``action`` (away from the walls)."""
+        return next_state - state - self.step_size * action
 
     def oracle_action(self, state: np.ndarray, task: np.ndarray) -> np.ndarray:
         # Cancel the wind and head for the target; lands on it exactly once within one step's reach.
@@ -121,7 +129,8 @@ class WindNavEnv(NavEnv):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version; superseded by v1 (:class:`WindNavV1Env`): plain position feedback cancelled every
+      wind, so no method fell short of the oracle. It stays registered so that its records can be reproduced.
     """
 
     physics_cls = WindNavPhysics
@@ -163,7 +172,7 @@ class WindNavV1Physics(NavPhysics):
     Args:
         thrust: acceleration per unit action per step (world units / step^2), default 0.15.
         drag: fraction of the velocity lost per step, in ``(0, 1]``, default 0.2.
-        goal_radius: success radius around the target (world units), default 0.05.
+        goal_radius: success radius around the target (world units), default 0.03.
         target: the fixed target (world units), default ``(1/sqrt 2, 1/sqrt 2)``.
         arena_half_width: positions are clipped to ``|x|, |y| <=`` this (world units), default 2.0.
     """
@@ -174,7 +183,7 @@ class WindNavV1Physics(NavPhysics):
         self,
         thrust: float = 0.15,
         drag: float = 0.2,
-        goal_radius: float = 0.05,
+        goal_radius: float = 0.03,
         target: tuple[float, float] = DEFAULT_TARGET,
         arena_half_width: float = 2.0,
     ) -> None:
@@ -207,6 +216,10 @@ class WindNavV1Physics(NavPhysics):
     def goal(self, task: np.ndarray) -> np.ndarray:
         return np.broadcast_to(self.target, task.shape)
 
+    def wind(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> np.ndarray:
+        """The wind ``(n, 2)`` that took ``state`` to ``next_state`` under ``action`` (away from the walls)."""
+        return next_state[:, 2:] - (1.0 - self.drag) * state[:, 2:] - self.thrust * action
+
     def oracle_action(self, state: np.ndarray, task: np.ndarray) -> np.ndarray:
         # Pick the next velocity: toward the target, no faster than braking at 70% of the thrust can stop within
         # the remaining distance, and at most the distance itself; then the action that gives it against the drag
@@ -219,7 +232,83 @@ class WindNavV1Physics(NavPhysics):
 
 
 class WindNavV1Env(NavEnv):
-    """WindNav v1 (docstring below is completed once the physics is chosen)."""
+    """
+    ## Description
+
+    A point mass starts at rest at the origin and must reach the fixed target ``(1/sqrt 2, 1/sqrt 2)`` and hover
+    there, while an unobserved wind ``w_T`` accelerates it every step. With one episode per meta-episode
+    (``k = 1``) the agent must infer the wind from how its position responds over the first steps and cancel it.
+
+    Why this physics (v0 did not separate methods): in v0 the action moved the robot 0.2 per step against a wind
+    of at most 0.09, so plain position feedback cancelled any wind, seen in training or not. Here the wind is a
+    force on a mass whose velocity the agent does not observe, so a wind builds up a drift that shows only in
+    the response over several steps; the thrust (0.15 per axis per step squared) is little more than the
+    strongest wind it must hold against (0.09 on the test rings, 0.137 on the in-support train split's held-out
+    tasks); and the success radius (0.03) is small enough that hovering on the target needs the wind cancelled
+    accurately, not roughly. A controller told the wind still reaches every held-out task of every split, in
+    about 4 steps in still air (the oracle's score is 22 of the 25 steps there).
+
+    ## Action Space
+
+    ``Box(-1, 1, (2,), float32)``: the thrust command per axis; the velocity changes by ``thrust * a`` per step.
+    Actions are clipped to ``[-1, 1]`` and NaN entries are treated as 0.
+
+    ## Observation Space
+
+    ``Box(-2, 2, (2,), float32)``: the position, in the arena ``|x|, |y| <= arena_half_width``; neither the
+    velocity nor the wind is observed (the velocity is the last displacement, so a memory recovers it).
+
+    | Num | Observation | Min  | Max |
+    |-----|-------------|------|-----|
+    | 0   | x position  | -2.0 | 2.0 |
+    | 1   | y position  | -2.0 | 2.0 |
+
+    ## Rewards
+
+    1 on every step whose next position is within ``goal_radius`` of the target, else 0 (sparse).
+    ``info["is_success"]`` is that same test.
+
+    ## Starting State
+
+    At rest at ``(0, 0)``. The wind is drawn from ``task_distribution`` with ``self.np_random`` at every
+    ``reset()``, unless ``reset(options={"task": w_T})`` fixes it; ``info["task"]`` reports it.
+
+    ## Episode End
+
+    The env never terminates. Registered IDs add the time limit ``H = 25`` (``meta_episode=False``), or the
+    meta-episode of ``k = 1`` inner episode (the default).
+
+    ## Arguments
+
+    ```python
+    import gymnasium as gym
+    import shiftbench
+
+    env = gym.make("ShiftBench/WindNav-OOS-v1", split="test-4")
+    plain = gym.make("ShiftBench/WindNav-IS-v1", meta_episode=False, thrust=0.15, drag=0.2, goal_radius=0.03)
+    ```
+
+    * ``task_distribution``: a :class:`shiftbench.Distribution` of winds (world units per step squared).
+    * ``thrust`` = 0.15: the velocity change per step per unit action (world units per step squared).
+    * ``drag`` = 0.2: the fraction of the velocity lost per step, in ``(0, 1]``.
+    * ``goal_radius`` = 0.03: success radius in world units.
+    * ``target`` = ``(1/sqrt 2, 1/sqrt 2)``: the fixed target in world units.
+    * ``arena_half_width`` = 2.0: positions are clipped to ``|x|, |y| <=`` this (world units); a wall stops the
+      motion into it.
+    * ``render_mode``: ``None`` or ``"rgb_array"``.
+
+    ## Shift
+
+    The wind ``w_T = (D cos t, D sin t)``, ``t ~ U(0, 2 pi)``, a dynamics shift, with Table 2's laws as in v0.
+    Train: ``D ~ U(0, 0.05)`` (OOS) or ``D ~ Exp(40)`` (IS); test splits: ``D ~ U(0, 0.05), U(0.05, 0.06),
+    U(0.06, 0.07), U(0.07, 0.08), U(0.08, 0.09)``.
+
+    ## Version History
+
+    * v1: the wind a force on a point mass with unobserved velocity, thrust 0.15, drag 0.2, success radius 0.03.
+    * v0: ``s' = s + 0.2 a + w_T``, success radius 0.1 (:class:`WindNavEnv`); superseded: it did not separate
+      methods.
+    """
 
     physics_cls = WindNavV1Physics
     view_half_width = 0.85
@@ -231,7 +320,7 @@ class WindNavV1Env(NavEnv):
         render_mode: str | None = None,
         thrust: float = 0.15,
         drag: float = 0.2,
-        goal_radius: float = 0.05,
+        goal_radius: float = 0.03,
         target: tuple[float, float] = DEFAULT_TARGET,
         arena_half_width: float = 2.0,
     ) -> None:

@@ -12,7 +12,7 @@ import pytest
 import torch
 
 from baselines.checkpoint import load_checkpoint
-from baselines.runs import CHECKPOINT, RunError, evaluate, run_status, train_run
+from baselines.runs import CHECKPOINT, RunError, evaluate, load_run, run_status, train_run
 from shiftbench_app.cli import main
 
 SUITE = "PointNav-OOS"
@@ -33,16 +33,32 @@ def test_same_seed_same_training(tmp_path):
 def test_a_run_directory_has_config_checkpoint_and_logs(tmp_path):
     algo = train_run(SUITE, tmp_path / "run", seed=0, budget="smoke", progress=False)
     config = json.loads((tmp_path / "run" / "config.json").read_text())
-    assert config["suite"] == SUITE and config["budget"] == "smoke" and config["seed"] == 0
+    assert config["suite"] == "PointNav-OOS-v0" and config["budget"] == "smoke" and config["seed"] == 0
     assert algo.iteration == config["sac"]["iterations"] == 3
     assert algo.env_steps == 3 * config["sac"]["num_envs"] * 120
     checkpoint = load_checkpoint(tmp_path / "run" / CHECKPOINT)
     assert checkpoint["iteration"] == 3 and checkpoint["env_steps"] == algo.env_steps
     status = run_status(tmp_path / "run")  # read from the manifest, without building a learner
-    assert status == {"suite": SUITE, "method": "rl2", "backbone": "sac", "progress": 3, "total": 3, "finished": True}
+    assert status == {"suite": "PointNav-OOS-v0", "method": "rl2", "backbone": "sac", "progress": 3, "total": 3, "finished": True}
     progress = (tmp_path / "run" / "logs" / "0" / "progress.csv").read_text().splitlines()
     assert "eval/score" in progress[0] and len(progress) == 4
     assert list((tmp_path / "run" / "logs" / "0").glob("events.out.tfevents.*"))
+
+
+def test_a_run_made_before_suites_had_versions_loads_as_version_0(tmp_path):
+    """A ``config.json`` naming its suite without a version predates versions: it is version 0, not the current
+    one (WindNav-OOS is v1 now), and resuming or scoring it builds v0's envs."""
+    train_run("WindNav-OOS-v0", tmp_path / "run", seed=0, budget="smoke", progress=False)
+    path = tmp_path / "run" / "config.json"
+    config = json.loads(path.read_text())
+    assert config["suite"] == "WindNav-OOS-v0"
+    path.write_text(json.dumps({**config, "suite": "WindNav-OOS"}))  # as runs were written before versions
+    assert load_run(tmp_path / "run")["suite"] == "WindNav-OOS-v0"
+    assert load_run(tmp_path / "run", "WindNav-OOS-v0")["suite"] == "WindNav-OOS-v0"
+    with pytest.raises(RunError, match="is a run of WindNav-OOS-v0, not of WindNav-OOS-v1"):
+        load_run(tmp_path / "run", "WindNav-OOS")
+    learner = train_run("WindNav-OOS-v0", tmp_path / "run", resume=True, progress=False)
+    assert learner.suite.versioned_name == "WindNav-OOS-v0" and learner.finished
 
 
 ITERATIONS = 20
@@ -97,7 +113,7 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path):
     with pytest.raises(RunError, match="holds no run"):
         train_run(SUITE, tmp_path / "empty", resume=True, progress=False)
     train_run(SUITE, tmp_path / "run", budget="smoke", progress=False)
-    with pytest.raises(RunError, match="is a run of PointNav-OOS, not of WindNav-OOS"):
+    with pytest.raises(RunError, match="is a run of PointNav-OOS-v0, not of WindNav-OOS-v1"):
         train_run("WindNav-OOS", tmp_path / "run", resume=True, progress=False)
     with pytest.raises(RunError, match="already holds a run; pass --resume"):
         train_run(SUITE, tmp_path / "run", budget="smoke", progress=False)
@@ -132,7 +148,7 @@ def test_cli_trains_and_reports_errors(tmp_path, capsys):
         config = json.loads((tmp_path / method / "config.json").read_text())
         assert config["method"] == method and "backbone" not in config and config[method]["latent_dim"] == 5
         assert run_status(tmp_path / method) == {
-            "suite": SUITE, "method": method, "backbone": None, "progress": 3, "total": 3, "finished": True,
+            "suite": "PointNav-OOS-v0", "method": method, "backbone": None, "progress": 3, "total": 3, "finished": True,
         }  # fmt: skip
     assert main(["train", "varibad", SUITE, "--backbone", "ppo", "--out", str(tmp_path / "v")]) == 2
     assert "--backbone and --cell apply to rl2 and diametr, not varibad" in capsys.readouterr().err
@@ -148,10 +164,10 @@ def test_cli_trains_and_reports_errors(tmp_path, capsys):
 
 @pytest.mark.slow
 def test_rl2_learns_to_reach_the_target_against_the_wind(tmp_path):
-    """A learning test (about a minute): on WindNav-OOS recurrent SAC goes from a score of 0 to near the oracle's
-    22 within 200 iterations (measured: 21.9 at 180, 0 before 60)."""
-    algo = train_run("WindNav-OOS", tmp_path / "run", seed=0, iterations=200, eval_every=0, progress=False)
-    assert evaluate(algo.agent(), "WindNav-OOS")["eval/score"] >= 18.0
+    """A learning test (about a minute): on WindNav-OOS v0 recurrent SAC goes from a score of 0 to near the
+    oracle's 22 within 200 iterations (measured: 21.9 at 180, 0 before 60)."""
+    algo = train_run("WindNav-OOS-v0", tmp_path / "run", seed=0, iterations=200, eval_every=0, progress=False)
+    assert evaluate(algo.agent(), "WindNav-OOS-v0")["eval/score"] >= 18.0
 
 
 INTERRUPT_SCRIPT = """
@@ -178,8 +194,8 @@ def test_ctrl_c_checkpoints_says_how_to_resume_and_the_resumed_run_is_exact(tmp_
     assert proc.returncode == 130, err
     assert "Traceback" not in err
     last = err.strip().splitlines()[-1]
-    assert last.startswith("shiftbench train: RL2 (sac) on PointNav-OOS stopped at iteration ")
-    assert last.endswith(f"checkpoint saved; resume with: shiftbench train rl2 PointNav-OOS --out {run} --resume")
+    assert last.startswith("shiftbench train: RL2 (sac) on PointNav-OOS-v0 stopped at iteration ")
+    assert last.endswith(f"checkpoint saved; resume with: shiftbench train rl2 PointNav-OOS-v0 --out {run} --resume")
     stopped = int(last.split("stopped at iteration ")[1].split()[0])
     assert run_status(run)["progress"] == stopped < 100  # the checkpoint is of the iteration it stopped after
     resumed = train_run(SUITE, run, resume=True, progress=False)

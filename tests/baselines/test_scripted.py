@@ -2,7 +2,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import shiftbench  # noqa: F401 - registers the envs
+import shiftbench
 from baselines.agent import run_meta_episodes
 from baselines.scripted import ScriptedSearcher
 
@@ -44,3 +44,18 @@ def test_the_second_ring_is_searched_after_one_full_turn_of_the_first():
 def test_bad_radii_are_refused_by_name(radius):
     with pytest.raises(ValueError, match="radius"):
         ScriptedSearcher(radius)
+
+
+@pytest.mark.parametrize("suite", ["WindNav-OOS-v0", "WindNav-OOS-v1", "WindNav-IS-v1"])
+def test_the_oracle_agent_hovers_on_the_target_from_observations_alone(suite):
+    """The Oracle acts on the meta-episode observations: on v1 it recovers the velocity it does not observe from
+    the last two positions, and still scores within 10% of its still-air score on every split."""
+    from baselines.agent import run_heldout
+    from baselines.scripted import Oracle
+
+    s = shiftbench.suite(suite)
+    scores = {split: run_heldout(Oracle(suite), suite, split).scores for split in s.split_names}
+    best = max(float(v.mean()) for v in scores.values())
+    assert best >= 20.0  # at most 5 of the 25 steps spent reaching the target
+    for split, values in scores.items():
+        assert values.mean() >= 0.9 * best, split

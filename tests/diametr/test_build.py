@@ -96,7 +96,9 @@ def test_cli_train_diametr_refuses_bad_input(rl2_run, tmp_path, capsys):
     assert "ObjectLoc-OOS-v0 has none to train members on yet" in capsys.readouterr().err
     args = ["train", "diametr", "PointNav-OOS", "--rl2", str(rl2_run), "--task-model", "dynamics"]
     assert main([*args, "--out", str(tmp_path / "d")]) == 2
-    assert "task model for PointNav-OOS-v0 must be one of structured, vanilla, got 'dynamics'" in capsys.readouterr().err
+    assert (
+        "task model for PointNav-OOS-v0 must be one of structured, vanilla, got 'dynamics'" in capsys.readouterr().err
+    )
     assert main(["train", "rl2", "PointNav-OOS", "--epsilons", "0,0.2", "--out", str(tmp_path / "r")]) == 2
 
 

@@ -42,6 +42,19 @@ def test_scoring_twice_refuses_unless_forced(tmp_path):
     assert not list(tmp_path.glob(".*.tmp"))
 
 
+def test_a_record_file_from_before_versions_is_found_and_replaced_in_place(tmp_path):
+    """A store made before suites had versions names version 0's records ``PointNav-OOS__...``: scoring again
+    finds that file (and refuses, or with --force replaces it), never writing a second record of the same key."""
+    score_reference("oracle", SUITE, tmp_path, splits=["test-1"])
+    legacy = "PointNav-OOS__test-1__oracle__seed0.json"
+    (tmp_path / "PointNav-OOS-v0__test-1__oracle__seed0.json").rename(tmp_path / legacy)
+    with pytest.raises(RecordError, match=f"records already exist .*{legacy}"):
+        score_reference("oracle", SUITE, tmp_path, splits=["test-1"])
+    score_reference("oracle", SUITE, tmp_path, splits=["test-1"], force=[legacy])
+    assert sorted(p.name for p in tmp_path.glob("*.json")) == [legacy]
+    assert read_record(tmp_path / legacy)["suite"] == "PointNav-OOS-v0"
+
+
 def test_a_trained_run_is_scored_with_and_without_adaptation(tmp_path):
     run = tmp_path / "run"
     train_run(SUITE, run, seed=0, budget="smoke", progress=False)

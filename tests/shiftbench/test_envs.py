@@ -219,7 +219,7 @@ def test_bad_keywords_raise_value_errors_naming_them(s, kwargs, message):
 def _first_physics_keyword(s) -> str:
     """The env's first physical keyword (``step_size``; WindNav v1's ``thrust``)."""
     parameters = inspect.signature(load_env_creator(s.family.entry_point)).parameters
-    return [p for p in parameters if p not in ("task_distribution", "render_mode")][0]
+    return next(p for p in parameters if p not in ("task_distribution", "render_mode"))
 
 
 @pytest.mark.parametrize("s", NAV, ids=ids)

@@ -8,7 +8,9 @@ import pytest
 import shiftbench
 
 ANT = ["ShiftBench/AntNav-OOS-v0", "ShiftBench/AntNav-IS-v0", "ShiftBench/DenseAntNav-IS-v0"]
-MUJOCO = [s.env_id for s in shiftbench.suites(all_versions=True) if s.family.physics_entry_point is None]  # every MuJoCo suite
+MUJOCO = [
+    s.env_id for s in shiftbench.suites(all_versions=True) if s.family.physics_entry_point is None
+]  # every MuJoCo suite
 
 
 def place(env, xy, upside_down=False):

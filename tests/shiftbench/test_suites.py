@@ -72,7 +72,9 @@ def test_windnav_has_two_versions_and_names_resolve_to_the_current_one():
         assert stored_suite(f"{name}-v1") is v1
         assert v1.versioned_name == f"{name}-v1" and v1.changes and not v0.changes
         assert v0.family.entry_point.endswith(":WindNavEnv") and v1.family.entry_point.endswith(":WindNavV1Env")
-        assert all((a.magnitude, a.theta_max) == (b.magnitude, b.theta_max) for a, b in zip(v0.tests, v1.tests))
+        assert all(
+            (a.magnitude, a.theta_max) == (b.magnitude, b.theta_max) for a, b in zip(v0.tests, v1.tests, strict=True)
+        )
         assert np.array_equal(v0.heldout_tasks("test-4"), v1.heldout_tasks("test-4"))  # Table 2 and its tasks kept
     assert shiftbench.FAMILIES["WindNav"] is shiftbench.suite("WindNav-OOS").family
     for bad in ("WindNav-OOS-v2", "WindNav-OOS-v01", "WindNav-OOS-v", "ShiftBench/WindNav-OOS"):

@@ -21,7 +21,7 @@ def test_the_recurrent_ppo_backbone_trains_resumes_and_scores(tmp_path):
     run = tmp_path / "ppo"
     model = train_run(SUITE, run, seed=0, budget="smoke", backbone="ppo", progress=False)
     assert model.progress == 960 and run_status(run) == {
-        "suite": SUITE,
+        "suite": "PointNav-OOS-v0",
         "method": "rl2",
         "backbone": "ppo",
         "progress": 960,
