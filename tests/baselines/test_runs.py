@@ -39,7 +39,8 @@ def test_a_run_directory_has_config_checkpoint_and_logs(tmp_path):
     checkpoint = load_checkpoint(tmp_path / "run" / CHECKPOINT)
     assert checkpoint["iteration"] == 3 and checkpoint["env_steps"] == algo.env_steps
     status = run_status(tmp_path / "run")  # read from the manifest, without building a learner
-    assert status == {"suite": "PointNav-OOS-v0", "method": "rl2", "backbone": "sac", "progress": 3, "total": 3, "finished": True}
+    expected = {"suite": "PointNav-OOS-v0", "method": "rl2", "backbone": "sac", "progress": 3, "total": 3}
+    assert status == {**expected, "finished": True}
     progress = (tmp_path / "run" / "logs" / "0" / "progress.csv").read_text().splitlines()
     assert "eval/score" in progress[0] and len(progress) == 4
     assert list((tmp_path / "run" / "logs" / "0").glob("events.out.tfevents.*"))
