@@ -9,6 +9,7 @@ learners that keep whole meta-episodes share. :mod:`baselines.registry` builds a
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from typing import Any, ClassVar
 
@@ -19,7 +20,18 @@ import torch
 import shiftbench
 from baselines.agent import Agent, MetaEpisodeResults, rollout
 
-__all__ = ["Learner", "MetaEpisodeLearner", "SequenceReplayBuffer", "make_envs"]
+__all__ = ["Learner", "MetaEpisodeLearner", "SequenceReplayBuffer", "make_envs", "meta_spaces"]
+
+
+@functools.cache
+def meta_spaces(suite: str) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    """``(observation_space, action_space)`` of ``suite``'s meta-episode env, read once per process from one env
+    (a policy rebuilt from a saved state needs them; a MuJoCo env is slow to make)."""
+    env = gym.make(shiftbench.suite(suite).env_id)
+    try:
+        return env.observation_space, env.action_space
+    finally:
+        env.close()
 
 
 def make_envs(

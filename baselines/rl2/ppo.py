@@ -23,7 +23,7 @@ from stable_baselines3.common.vec_env import VecMonitor
 import shiftbench
 from baselines.agent import Agent, rollout
 from baselines.fields import check_fields
-from baselines.learner import Learner, make_envs
+from baselines.learner import Learner, make_envs, meta_spaces
 from baselines.vec_env import SB3VecEnv
 
 __all__ = ["PPOConfig", "RL2PPOAgent", "RecurrentPPOLearner"]
@@ -165,11 +165,7 @@ class RecurrentPPOLearner(Learner):
 
     @classmethod
     def policy_agent(cls, suite: str, config: PPOConfig, state: dict[str, torch.Tensor]) -> RL2PPOAgent:
-        env = gym.make(shiftbench.suite(suite).env_id)
-        try:
-            spaces = env.observation_space, env.action_space
-        finally:
-            env.close()
+        spaces = meta_spaces(shiftbench.suite(suite).versioned_name)
         policy = RecurrentActorCriticPolicy(*spaces, lambda _: config.learning_rate, **cls._policy_kwargs(config))
         policy.load_state_dict(state)
         return RL2PPOAgent(policy.eval(), deterministic=True)

@@ -89,3 +89,25 @@ def test_reproduce_refuses_a_variant_that_does_not_apply_before_training(tmp_pat
     err = capsys.readouterr().err
     assert "Adapt-RS" in err and "not PointNav-IS" in err
     assert not (out / "runs").exists()  # nothing trained
+
+
+def test_a_reproduce_directory_from_before_versions_resumes_its_version_0_runs(tmp_path):
+    """Runs a reproduce wrote before suites had versions (``runs/rl2-sac-PointNav-OOS-seed0``) are the version 0
+    runs it resumes; a suite whose current version is not 0 never picks up those of its v0."""
+    from shiftbench_app.reproduce import _Pipeline, _Timings
+
+    def dirs(suite):
+        timings = _Timings(tmp_path / "reproduce.json", progress=False)
+        p = _Pipeline(suite, tmp_path, "smoke", [0, 1], ("rl2", "diametr"), None, False, timings, progress=False)
+        return {key: path.name for key, path in p.run_dirs.items()}, {s: path.name for s, path in p.families.items()}
+
+    (tmp_path / "runs" / "rl2-sac-PointNav-OOS-seed0").mkdir(parents=True)
+    (tmp_path / "runs" / "rl2-sac-WindNav-OOS-seed0").mkdir()
+    (tmp_path / "runs" / "diametr-PointNav-OOS-seed1").mkdir()
+    runs, families = dirs("PointNav-OOS-v0")
+    assert runs == {("rl2", 0): "rl2-sac-PointNav-OOS-seed0", ("rl2", 1): "rl2-sac-PointNav-OOS-v0-seed1"}
+    assert families == {0: "diametr-PointNav-OOS-v0-seed0", 1: "diametr-PointNav-OOS-seed1"}
+    runs, _ = dirs("WindNav-OOS-v1")
+    assert runs[("rl2", 0)] == "rl2-sac-WindNav-OOS-v1-seed0"
+    runs, _ = dirs("WindNav-OOS-v0")
+    assert runs[("rl2", 0)] == "rl2-sac-WindNav-OOS-seed0"
