@@ -18,7 +18,38 @@ __all__ = ["WindNavEnv", "WindNavPhysics", "WindNavV1Env", "WindNavV1Physics"]
 DEFAULT_TARGET = (1.0 / math.sqrt(2.0), 1.0 / math.sqrt(2.0))
 
 
-class WindNavPhysics(NavPhysics):
+class _TargetPhysics(NavPhysics):
+    """What every WindNav physics shares: one fixed target, inside the arena with its success radius."""
+
+    def _place_target(self, goal_radius: float, target: tuple[float, float], arena_half_width: float) -> None:
+        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
+        self.target = task_vector(target, "target", at_most=MAX_LENGTH)
+        self.arena_half_width = positive("arena_half_width", arena_half_width, self.MAX_ARENA_HALF_WIDTH)
+        if np.any(np.abs(self.target) + self.goal_radius > self.arena_half_width):
+            raise ValueError(
+                f"target must lie inside the arena with its goal radius (|target| + goal_radius <= arena_half_width="
+                f"{self.arena_half_width}), got target={tuple(self.target)}"
+            )
+
+    def goal(self, task: np.ndarray) -> np.ndarray:
+        return np.broadcast_to(self.target, task.shape)
+
+
+class _WindNavEnv(NavEnv):
+    """What every WindNav env shares: the view of its frames and, by default, WindNav-OOS's train winds."""
+
+    view_half_width = 0.85
+    view_centre = (0.35, 0.35)
+
+    def __init__(self, task_distribution: Distribution | None, render_mode: str | None, **physics) -> None:
+        if task_distribution is None:
+            from shiftbench.suites import suite
+
+            task_distribution = suite("WindNav-OOS").train
+        super().__init__(task_distribution, render_mode, **physics)
+
+
+class WindNavPhysics(_TargetPhysics):
     """``s' = s + step_size * a + w_T``; reward 1 when ``||s' - target|| <= goal_radius``.
 
     Args:
@@ -38,21 +69,11 @@ class WindNavPhysics(NavPhysics):
         arena_half_width: float = 2.0,
     ) -> None:
         self.step_size = positive("step_size", step_size, MAX_LENGTH)
-        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
-        self.target = task_vector(target, "target", at_most=MAX_LENGTH)
-        self.arena_half_width = positive("arena_half_width", arena_half_width, self.MAX_ARENA_HALF_WIDTH)
-        if np.any(np.abs(self.target) + self.goal_radius > self.arena_half_width):
-            raise ValueError(
-                f"target must lie inside the arena with its goal radius (|target| + goal_radius <= arena_half_width="
-                f"{self.arena_half_width}), got target={tuple(self.target)}"
-            )
+        self._place_target(goal_radius, target, arena_half_width)
 
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
         next_state = self.clip(state + self.step_size * action + task)
         return (next_state, *self.reward(next_state, task))
-
-    def goal(self, task: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(self.target, task.shape)
 
     def wind(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> np.ndarray:
         """The wind ``(n, 2)`` that took ``state`` to ``next_state`` under ``action`` (away from the walls)."""
@@ -63,7 +84,7 @@ class WindNavPhysics(NavPhysics):
         return np.clip((self.target - state - task) / self.step_size, -1.0, 1.0)
 
 
-class WindNavEnv(NavEnv):
+class WindNavEnv(_WindNavEnv):
     """
     ## Description
 
@@ -134,8 +155,6 @@ class WindNavEnv(NavEnv):
     """
 
     physics_cls = WindNavPhysics
-    view_half_width = 0.85
-    view_centre = (0.35, 0.35)
 
     def __init__(
         self,
@@ -146,10 +165,6 @@ class WindNavEnv(NavEnv):
         target: tuple[float, float] = DEFAULT_TARGET,
         arena_half_width: float = 2.0,
     ) -> None:
-        if task_distribution is None:
-            from shiftbench.suites import suite
-
-            task_distribution = suite("WindNav-OOS").train
         super().__init__(
             task_distribution,
             render_mode,
@@ -160,7 +175,7 @@ class WindNavEnv(NavEnv):
         )
 
 
-class WindNavV1Physics(NavPhysics):
+class WindNavV1Physics(_TargetPhysics):
     """A point mass pushed by the wind (WindNav v1): velocity in the state, not in the observation.
 
     ``v' = (1 - drag) * v + thrust * a + w_T``, ``s' = clip(s + v')``, and then ``v' = s' - s`` (a wall stops
@@ -189,14 +204,7 @@ class WindNavV1Physics(NavPhysics):
     ) -> None:
         self.thrust = positive("thrust", thrust, MAX_LENGTH)
         self.drag = positive("drag", drag, 1.0)
-        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
-        self.target = task_vector(target, "target", at_most=MAX_LENGTH)
-        self.arena_half_width = positive("arena_half_width", arena_half_width, self.MAX_ARENA_HALF_WIDTH)
-        if np.any(np.abs(self.target) + self.goal_radius > self.arena_half_width):
-            raise ValueError(
-                f"target must lie inside the arena with its goal radius (|target| + goal_radius <= arena_half_width="
-                f"{self.arena_half_width}), got target={tuple(self.target)}"
-            )
+        self._place_target(goal_radius, target, arena_half_width)
 
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
         velocity = (1.0 - self.drag) * state[:, 2:] + self.thrust * action + task
@@ -213,9 +221,6 @@ class WindNavV1Physics(NavPhysics):
         velocity = np.zeros_like(position) if previous is None else position - previous
         return np.concatenate([position, velocity], axis=1)
 
-    def goal(self, task: np.ndarray) -> np.ndarray:
-        return np.broadcast_to(self.target, task.shape)
-
     def wind(self, state: np.ndarray, action: np.ndarray, next_state: np.ndarray) -> np.ndarray:
         """The wind ``(n, 2)`` that took ``state`` to ``next_state`` under ``action`` (away from the walls)."""
         return next_state[:, 2:] - (1.0 - self.drag) * state[:, 2:] - self.thrust * action
@@ -231,7 +236,7 @@ class WindNavV1Physics(NavPhysics):
         return np.clip((wanted - (1.0 - self.drag) * state[:, 2:] - task) / self.thrust, -1.0, 1.0)
 
 
-class WindNavV1Env(NavEnv):
+class WindNavV1Env(_WindNavEnv):
     """
     ## Description
 
@@ -311,8 +316,6 @@ class WindNavV1Env(NavEnv):
     """
 
     physics_cls = WindNavV1Physics
-    view_half_width = 0.85
-    view_centre = (0.35, 0.35)
 
     def __init__(
         self,
@@ -324,10 +327,6 @@ class WindNavV1Env(NavEnv):
         target: tuple[float, float] = DEFAULT_TARGET,
         arena_half_width: float = 2.0,
     ) -> None:
-        if task_distribution is None:
-            from shiftbench.suites import suite
-
-            task_distribution = suite("WindNav-OOS").train
         super().__init__(
             task_distribution,
             render_mode,
