@@ -260,12 +260,16 @@ class MetaEpisodeLearner(Learner):
 
     @abstractmethod
     def fine_tune_config(self, iterations: int, meta_episodes: int) -> Any:
-        """The hyperparameters of a fine-tuned copy: ``meta_episodes`` copies, a buffer of what it collects."""
+        """The hyperparameters of a fine-tuned copy: ``meta_episodes`` copies, and the data it learns from."""
+
+    def fine_tune_start(self, source: MetaEpisodeLearner) -> None:
+        """How a fine-tuned copy starts from ``source``: its weights and optimiser states (:meth:`warm_start`)."""
+        self.warm_start(source)
 
     def fine_tune(self, split: str, iterations: int, meta_episodes: int, seed: int) -> tuple[Learner, list[float]]:
         """Test-time fine-tuning with the method's own learner (appendix G): a copy of this learner
-        (:meth:`warm_start`, :meth:`fine_tune_config`) trained ``iterations`` times on ``meta_episodes`` fresh
-        meta-episodes of ``split``; this learner is left unchanged.
+        (:meth:`fine_tune_start`, :meth:`fine_tune_config`) trained ``iterations`` times on ``meta_episodes``
+        fresh meta-episodes of ``split``; this learner is left unchanged.
 
         Returns:
             ``(tuned, curve)``: the fine-tuned learner and the mean score of each iteration's meta-episodes.
@@ -274,7 +278,7 @@ class MetaEpisodeLearner(Learner):
         tuned = type(self)(
             self.suite.versioned_name, make_envs(self.suite.versioned_name, meta_episodes, split), config, seed=seed
         )
-        tuned.warm_start(self)
+        tuned.fine_tune_start(self)
         curve = [tuned.train_iteration()["rollout/score"] for _ in range(iterations)]
         return tuned, curve
 

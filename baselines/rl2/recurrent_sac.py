@@ -186,15 +186,17 @@ class RecurrentSAC(MetaEpisodeLearner):
         return logs
 
     def fine_tune_config(self, iterations: int, meta_episodes: int) -> SACConfig:
-        """Test-time fine-tuning (appendix G) keeps the trained networks, temperature and optimiser states; its
-        replay buffer holds only the split's meta-episodes, ``updates_per_iteration`` SAC steps after each
-        iteration's collection."""
-        return replace(
-            self.config,
-            num_envs=meta_episodes,
-            buffer_episodes=iterations * meta_episodes,
-            batch_size=min(self.config.batch_size, meta_episodes),
-        )
+        """Test-time fine-tuning (appendix G): ``meta_episodes`` copies of the split, ``updates_per_iteration``
+        SAC steps after each iteration's collection, on the trained replay buffer with the split's meta-episodes
+        added (:meth:`fine_tune_start`)."""
+        return replace(self.config, num_envs=meta_episodes)
+
+    def fine_tune_start(self, source: RecurrentSAC) -> None:
+        """The trained networks, temperature and optimiser states (:meth:`warm_start`) and a copy of the trained
+        replay buffer: updates on the split's 25 to 250 meta-episodes alone overfit the critic, and on WindNav v1
+        the fine-tuned policy then loses the target on some splits (docs/measurements.md#rl2-fine-tuning)."""
+        self.warm_start(source)
+        self.buffer.load_state_dict(source.buffer.state_dict())  # copies of its arrays
 
     def warm_start(self, source: RecurrentSAC) -> None:
         """Continue from ``source``'s networks, temperature and optimiser states, with this learner's own (empty)

@@ -60,3 +60,20 @@ def test_a_mujoco_run_resumes_exactly_from_its_checkpoint(tmp_path):
     assert finished and torch.equal(params(loaded), params(straight))
     for learner in (resumed, straight, loaded):
         learner.close()
+
+
+def test_fine_tuning_continues_on_the_trained_replay_buffer_and_leaves_the_run_unchanged(tmp_path):
+    """The fine-tuned copy starts with the trained meta-episodes and adds the split's to them (appendix G's 10 x
+    25 here 2 x 3); the trained learner's weights and buffer stay as they were."""
+    learner = train_run(SUITE, tmp_path / "run", seed=0, budget="smoke", progress=False)
+    before, stored = params(learner), learner.buffer.state_dict()
+    tuned, curve = learner.fine_tune("test-3", iterations=2, meta_episodes=3, seed=5)
+    assert len(curve) == 2 and tuned.config.num_envs == 3
+    assert tuned.buffer.capacity == learner.buffer.capacity == 64 and stored["size"] == 12  # smoke: 3 x 4
+    assert tuned.buffer.size == 12 + 2 * 3
+    for name in SequenceReplayBuffer.FIELDS:  # the trained meta-episodes first, then the split's
+        assert np.array_equal(tuned.buffer.data[name][:12], stored[name])
+    assert torch.equal(params(learner), before) and not torch.equal(params(tuned), before)
+    for name in SequenceReplayBuffer.FIELDS:  # the trained run's buffer is untouched
+        assert np.array_equal(learner.buffer.state_dict()[name], stored[name])
+    tuned.close()
