@@ -49,6 +49,7 @@ __all__ = [
     "MAX_SEED",
     "RunError",
     "check_run_seed",
+    "default_run_dir",
     "evaluate",
     "fine_tune",
     "hyperparameters",
@@ -144,6 +145,16 @@ def load_run(run_dir: str | os.PathLike, suite: str | None = None) -> dict[str, 
     if suite is not None and name != shiftbench.suite(suite).versioned_name:
         raise RunError(f"{run_dir} is a run of {name}, not of {shiftbench.suite(suite).versioned_name}")
     return config
+
+
+def default_run_dir(parent: str | os.PathLike, stem: str, suite: str, seed: int) -> pathlib.Path:
+    """``parent/<stem>-<suite>-v<N>-seed<seed>`` (``runs/rl2-sac-WindNav-OOS-v1-seed0``); for a version 0 suite,
+    the directory named before suites had versions (``runs/rl2-sac-PointNav-OOS-seed0``) when that is the one on
+    disk, so that it resumes and scores."""
+    s = shiftbench.suite(suite)
+    path = pathlib.Path(parent) / f"{stem}-{s.versioned_name}-seed{seed}"
+    legacy = pathlib.Path(parent) / f"{stem}-{s.name}-seed{seed}"
+    return legacy if s.version == 0 and legacy.exists() and not path.exists() else path
 
 
 def run_status(run_dir: str | os.PathLike) -> dict[str, Any] | None:

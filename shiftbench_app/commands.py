@@ -92,7 +92,7 @@ def list_suites(args: argparse.Namespace) -> int:
 def train(args: argparse.Namespace) -> int:
     if args.method == "diametr":
         return train_diametr(args)
-    from baselines.runs import RunError, train_run
+    from baselines.runs import RunError, default_run_dir, train_run
 
     for flag in ("rl2", "task_model", "epsilons", "rejection_sampling"):
         if getattr(args, flag) not in (None, False):
@@ -106,7 +106,7 @@ def train(args: argparse.Namespace) -> int:
         tag = args.method
     else:
         tag = "sac-memoryless" if args.cell == "none" else f"rl2-{backbone}"
-    out = args.out or f"runs/{tag}-{args.suite}-seed{args.seed}"
+    out = args.out or str(default_run_dir("runs", tag, args.suite, args.seed))
     overrides = {} if args.cell is None else {"cell": None if args.cell == "none" else args.cell}
 
     def work() -> str:
@@ -147,12 +147,12 @@ def run_work(command: str, work) -> int:
 
 
 def train_diametr(args: argparse.Namespace) -> int:
-    from baselines.runs import load_run
+    from baselines.runs import default_run_dir, load_run
     from diametr.build import train_family
     from diametr.family import variant_tag
 
     backbone = args.backbone or "sac"
-    rl2 = args.rl2 or f"runs/rl2-{backbone}-{args.suite}-seed{args.seed}"
+    rl2 = args.rl2 or str(default_run_dir("runs", f"rl2-{backbone}", args.suite, args.seed))
     overrides = {} if args.epsilons is None else {"epsilons": args.epsilons}
 
     def work() -> str:
@@ -166,7 +166,7 @@ def train_diametr(args: argparse.Namespace) -> int:
                 f"{rl2} is an RL2 run of the {run['backbone']} backbone: pass --backbone {run['backbone']}"
             )
         tag = variant_tag(args.task_model, args.rejection_sampling, backbone)
-        out = args.out or f"runs/diametr{tag}-{args.suite}-seed{args.seed}"
+        out = args.out or str(default_run_dir("runs", f"diametr{tag}", args.suite, args.seed))
         path = train_family(
             args.suite,
             rl2,

@@ -160,12 +160,9 @@ class _Pipeline:
         self.bar = Progress(0, f"reproduce {suite}", "job", enabled=progress, every_s=0)
 
     def _run_dir(self, stem: str, seed: int) -> pathlib.Path:
-        """``runs/<stem>-<suite>-v<N>-seed<seed>``; for a version 0 suite, the directory a reproduce made before
-        suites had versions (``runs/<stem>-<suite>-seed<seed>``) when that is the one on disk, so it resumes."""
-        s = shiftbench.suite(self.suite)
-        path = self.runs / f"{stem}-{s.versioned_name}-seed{seed}"
-        legacy = self.runs / f"{stem}-{s.name}-seed{seed}"
-        return legacy if s.version == 0 and legacy.exists() and not path.exists() else path
+        from baselines.runs import default_run_dir
+
+        return default_run_dir(self.runs, stem, self.suite, seed)
 
     def run(self, workers: int) -> bool:
         """Run every job in ``workers`` processes; whether Ctrl-C stopped them (trainings at their checkpoints)."""

@@ -204,3 +204,16 @@ def test_ctrl_c_checkpoints_says_how_to_resume_and_the_resumed_run_is_exact(tmp_
         SUITE, tmp_path / "straight", seed=1, budget="smoke", iterations=100, eval_every=0, progress=False
     )
     assert resumed.iteration == 100 and torch.equal(params(resumed), params(straight))
+
+
+def test_the_cli_resumes_a_run_directory_named_before_versions(tmp_path, monkeypatch):
+    """``shiftbench train rl2 PointNav-OOS --resume`` finds ``runs/rl2-sac-PointNav-OOS-seed0`` (the default name
+    before suites had versions) and continues it, making no second run directory."""
+    monkeypatch.chdir(tmp_path)
+    legacy = tmp_path / "runs" / "rl2-sac-PointNav-OOS-seed0"
+    train_run(SUITE, legacy, seed=0, budget="smoke", iterations=2, progress=False)
+    config = json.loads((legacy / "config.json").read_text())
+    (legacy / "config.json").write_text(json.dumps({**config, "suite": "PointNav-OOS"}))
+    assert main(["train", "rl2", "PointNav-OOS", "--resume"]) == 0
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["rl2-sac-PointNav-OOS-seed0"]
+    assert run_status(legacy)["progress"] == 2 and run_status(legacy)["finished"]
