@@ -25,7 +25,7 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     table = result["table"].read_text()
     assert "| diametr-adapt | 1 |" in table and "| rl2-sac | 1 |" in table and "| hyperx | 1 |" in table
     page = result["site"].read_text()
-    assert "PointNav-OOS-epsilon.png" in page and "family-visitation" in page
+    assert "PointNav-OOS-v0-epsilon.png" in page and "family-visitation" in page
     timings = json.loads((out / "reproduce.json").read_text())
     stages = {"rl2_training_seed0", "diametr_task_model_seed0", "diametr_member_seed0_eps0.4", "rl2_scoring_seed0"}
     stages |= {"diametr_scoring_seed0", "varibad_training_seed0", "hyperx_training_seed0", "hyperx_scoring_seed0"}
