@@ -19,7 +19,7 @@ from collections import defaultdict
 
 import numpy as np
 
-from leaderboard.records import read_store
+from leaderboard.store import read_store
 
 
 def ratios(records: list[dict], baseline: str = "rl2-sac") -> None:

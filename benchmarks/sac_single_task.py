@@ -22,7 +22,7 @@ import shiftbench
 from baselines.agent import ADAPT_ITERATIONS, ADAPT_META_EPISODES
 from baselines.sac import SingleTaskSACConfig, learning_curve, pretrain
 from leaderboard import figures
-from leaderboard.records import read_store
+from leaderboard.store import read_store
 from shiftbench.io import atomic_write
 
 VARIANTS = ("scratch", "finetune")

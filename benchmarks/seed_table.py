@@ -16,7 +16,7 @@ from collections import defaultdict
 
 import shiftbench
 from leaderboard.aggregate import aggregate
-from leaderboard.records import read_store
+from leaderboard.store import read_store
 from leaderboard.tables import REFERENCES
 
 

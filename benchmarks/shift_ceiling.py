@@ -23,7 +23,7 @@ import numpy as np
 import shiftbench
 from baselines.agent import run_heldout
 from baselines.scripted import Oracle, ScriptedSearcher
-from leaderboard.records import read_store, record_key
+from leaderboard.store import read_store, record_key
 
 
 def ceilings(suite: str, radii: np.ndarray) -> dict[str, tuple[float, float, float]]:

@@ -24,7 +24,7 @@ from gymnasium.envs.registration import load_env_creator
 import shiftbench
 from baselines.agent import Agent, run_heldout, run_meta_episodes
 from baselines.scripted import Oracle, ScriptedSearcher
-from leaderboard.records import read_store
+from leaderboard.store import read_store
 
 RADII = np.round(np.arange(0.1, 0.95, 0.05), 2)
 

@@ -217,7 +217,7 @@ def aggregate(
     """Mean, IQM, P(improve over ``baseline``) and the ratio of means to it, per (suite, split, method).
 
     Args:
-        records: validated records (e.g. :func:`leaderboard.records.read_store`).
+        records: validated records (e.g. :func:`leaderboard.store.read_store`).
         reps: bootstrap replications per interval.
         seed: seeds every bootstrap (see the module docstring).
         baseline: the method ``p_improve`` and ``ratio`` compare with; NaN where the split has no record of it.

@@ -15,7 +15,8 @@ from collections.abc import Sequence
 import shiftbench
 from baselines.agent import ADAPT_ITERATIONS, ADAPT_META_EPISODES, Agent, run_heldout
 from baselines.progress import Progress
-from leaderboard.records import RecordError, make_record, record_path, write_record
+from leaderboard.records import RecordError, make_record
+from leaderboard.store import record_path, write_record
 from shiftbench.io import writable_dir
 
 __all__ = [

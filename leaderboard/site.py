@@ -42,7 +42,8 @@ from leaderboard.aggregate import (
     aggregate_overall,
 )
 from leaderboard.html import board, escape, figure, improvement, page
-from leaderboard.records import RecordError, check_fingerprints, read_store, record_key
+from leaderboard.records import RecordError
+from leaderboard.store import check_fingerprints, read_store, record_key
 from shiftbench.io import writable_dir
 
 __all__ = ["MARKER", "SiteError", "build", "publish"]

@@ -267,7 +267,7 @@ def reference(args: argparse.Namespace) -> int:
 
 
 def validate(args: argparse.Namespace) -> int:
-    from leaderboard.records import validate_files
+    from leaderboard.store import validate_files
 
     problems = validate_files(args.files, store=args.store)
     for line in problems:

@@ -65,7 +65,7 @@ def _train_stage(job: tuple[str, str, str, int, str]) -> float:
 
 
 def _missing(results: pathlib.Path, suite: str, method: str, seed: int) -> list[str]:
-    from leaderboard.records import record_path
+    from leaderboard.store import record_path
 
     s = shiftbench.suite(suite)
     return [sp for sp in s.split_names if not record_path(results, s.versioned_name, sp, method, seed).exists()]
@@ -348,8 +348,8 @@ def _publish(s, out, family_dir, seed, reps, task_model, rejection_sampling, tim
     returns the suite's table (Markdown), also written to ``OUT/table.md``."""
     from diametr.family import load_family, variant_tag
     from leaderboard import figures
-    from leaderboard.records import read_store
     from leaderboard.site import publish
+    from leaderboard.store import read_store
 
     start = time.perf_counter()
     results = out / "results"

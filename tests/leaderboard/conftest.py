@@ -38,7 +38,7 @@ def rec():
 def store(tmp_path):
     """A results directory: PointNav-OOS (rl2-sac x 2 seeds with adaptation curves, a DiAMetR family with
     selections, a method named like a script, the oracle) on every split, WindNav-OOS (rl2-sac, oracle) on two."""
-    from leaderboard.records import write_record
+    from leaderboard.store import write_record
 
     rng = np.random.default_rng(0)
     out = tmp_path / "results"
@@ -99,7 +99,7 @@ def board_store(tmp_path):
     """A full board: every known method, users' agents and both references on PointNav-OOS's six splits (3 seeds,
     the users' agents 1), rl2-sac and diametr-adapt adapting, diametr-adapt selecting; WindNav-OOS (scores near
     22) with the main comparison and the oracle on train and test-0."""
-    from leaderboard.records import write_record
+    from leaderboard.store import write_record
 
     rng = np.random.default_rng(1)
     out = tmp_path / "board"

@@ -7,7 +7,7 @@ import pytest
 
 from leaderboard import figures, styles
 from leaderboard.aggregate import aggregate, aggregate_normalized, performance_profile
-from leaderboard.records import read_store
+from leaderboard.store import read_store
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -7,15 +7,8 @@ import pathlib
 import numpy as np
 import pytest
 
-from leaderboard.records import (
-    PACKAGES,
-    RecordError,
-    make_record,
-    read_record,
-    validate_files,
-    validate_record,
-    write_record,
-)
+from leaderboard.records import PACKAGES, RecordError, make_record, read_record, validate_record
+from leaderboard.store import validate_files, write_record
 from shiftbench.suites import PINNED_FINGERPRINTS
 from shiftbench_app.cli import main
 

@@ -15,8 +15,8 @@ import pandas as pd
 import pytest
 
 import shiftbench
-from leaderboard.records import read_store, write_record
 from leaderboard.site import MARKER, SiteError, build
+from leaderboard.store import read_store, write_record
 from shiftbench_app.cli import main
 
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -81,7 +81,7 @@ def test_the_site_refuses_what_it_must_not_touch_or_trust(store, tmp_path):
 
 
 def test_a_site_of_several_stores_refuses_a_record_in_two(store, tmp_path, rec):
-    from leaderboard.records import write_record
+    from leaderboard.store import write_record
 
     other = tmp_path / "other"
     write_record(rec("my-agent", 0, [10.0, 20.0]), other)
@@ -196,7 +196,7 @@ def test_a_killed_builds_temporary_directory_is_removed_by_the_next_build(store,
 
 def test_records_of_one_suite_measured_on_two_definitions_of_it_are_refused(store, tmp_path, rec, capsys):
     """A record whose suite fingerprint differs from the others' of its suite stops the build, naming both."""
-    from leaderboard.records import write_record
+    from leaderboard.store import write_record
 
     other = tmp_path / "other"
     changed = rec("my-agent", 0, [10.0, 20.0]) | {"suite_fingerprint": "0123456789abcdef"}

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from leaderboard.records import read_store
+from leaderboard.store import read_store
 from shiftbench_app.cli import main
 from shiftbench_app.reproduce import reproduce
 
