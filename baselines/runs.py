@@ -43,7 +43,7 @@ from baselines.progress import Progress
 from baselines.registry import learner_class, learner_config, make_learner
 from baselines.rl2 import BACKBONES
 from shiftbench.io import FileFormatError, atomic_write, read_json, writable_dir
-from shiftbench.suites import stored_suite
+from shiftbench.suites import stored_path, stored_suite
 
 __all__ = [
     "MAX_SEED",
@@ -151,10 +151,7 @@ def default_run_dir(parent: str | os.PathLike, stem: str, suite: str, seed: int)
     """``parent/<stem>-<suite>-v<N>-seed<seed>`` (``runs/rl2-sac-WindNav-OOS-v1-seed0``); for a version 0 suite,
     the directory named before suites had versions (``runs/rl2-sac-PointNav-OOS-seed0``) when that is the one on
     disk, so that it resumes and scores."""
-    s = shiftbench.suite(suite)
-    path = pathlib.Path(parent) / f"{stem}-{s.versioned_name}-seed{seed}"
-    legacy = pathlib.Path(parent) / f"{stem}-{s.name}-seed{seed}"
-    return legacy if s.version == 0 and legacy.exists() and not path.exists() else path
+    return stored_path(parent, suite, lambda name: f"{stem}-{name}-seed{seed}")
 
 
 def run_status(run_dir: str | os.PathLike) -> dict[str, Any] | None:

@@ -120,13 +120,16 @@ class Oracle(Agent):
             raise ValueError(f"the Oracle must be told the {n} tasks before reset(n), got {len(self.tasks)}")
         self._previous: np.ndarray | None = None
 
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        # The physics' state from the last two positions (a velocity, where the physics has one); an inner
-        # episode starts at rest, so a set flag (the first step of the next inner episode) forgets the last one.
+    def observe(self, obs: np.ndarray) -> np.ndarray:
+        """The physics' state ``(n, state_dim)`` from this step's and the last step's positions (a velocity,
+        where the physics has one); call it once per step. An inner episode starts at rest, so a set flag (the
+        first step of the next inner episode) forgets the last position."""
         position = obs[:, : self.obs_dim].astype(np.float64)
         previous = self._previous
         if previous is not None:
             previous = np.where(obs[:, -1:] > 0.5, position, previous)
         self._previous = position
-        state = self.physics.observed_state(position, previous)
-        return self.physics.oracle_action(state, self.tasks).astype(np.float32)
+        return self.physics.observed_state(position, previous)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        return self.physics.oracle_action(self.observe(obs), self.tasks).astype(np.float32)

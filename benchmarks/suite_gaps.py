@@ -19,57 +19,44 @@ import pathlib
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.envs.registration import load_env_creator
 
 import shiftbench
-from baselines.agent import Agent, run_heldout, run_meta_episodes
+from baselines.agent import run_heldout, run_meta_episodes
 from baselines.scripted import Oracle, ScriptedSearcher
 from leaderboard.store import read_store
 
 RADII = np.round(np.arange(0.1, 0.95, 0.05), 2)
 
 
-class WindBlind(Agent):
+class WindBlind(Oracle):
     """WindNav's controller that ignores the wind: the oracle's action for no wind, on the state reconstructed
     from the last two positions. Where it ties the oracle, the suite asks for no adaptation."""
 
-    def __init__(self, suite: str) -> None:
-        family = shiftbench.suite(suite).family
-        self.physics = load_env_creator(family.physics_entry_point)()
-        self.obs_dim = family.obs_dim
+    told_task = False
 
     def reset(self, n: int) -> None:
-        self.position = None
-
-    def act(self, obs: np.ndarray) -> np.ndarray:
-        position = obs[:, : self.obs_dim].astype(np.float64)
-        state = self.physics.observed_state(position, self.position)
-        self.position = position
-        return self.physics.oracle_action(state, np.zeros_like(position)).astype(np.float32)
+        self.tasks = np.zeros((n, 2))
+        super().reset(n)
 
 
-class WindInference(Agent):
+class WindInference(Oracle):
     """WindNav's controller that is not told the wind: the wind that explains the last step (``physics.wind`` of
     the states reconstructed from the last positions; 0 before the first step), then the oracle's action for it.
     On v0 one step shows the wind; on v1 the first step's response does too, with the velocity recovered."""
 
-    def __init__(self, suite: str) -> None:
-        family = shiftbench.suite(suite).family
-        self.physics = load_env_creator(family.physics_entry_point)()
-        self.obs_dim, self.action_dim = family.obs_dim, family.action_dim
+    told_task = False
 
     def reset(self, n: int) -> None:
-        self.position = self.state = None
+        self.tasks, self.state = np.zeros((n, 2)), None
+        super().reset(n)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
-        position = obs[:, : self.obs_dim].astype(np.float64)
-        state = self.physics.observed_state(position, self.position)
-        wind = np.zeros_like(position)
+        state = self.observe(obs)
         if self.state is not None:
-            applied = obs[:, self.obs_dim : self.obs_dim + self.action_dim].astype(np.float64)
-            wind = self.physics.wind(self.state, applied, state)
-        self.position, self.state = position, state
-        return self.physics.oracle_action(state, wind).astype(np.float32)
+            applied = obs[:, self.obs_dim : self.obs_dim + self.physics.action_dim].astype(np.float64)
+            self.tasks = self.physics.wind(self.state, applied, state)
+        self.state = state
+        return self.physics.oracle_action(state, self.tasks).astype(np.float32)
 
 
 def best_searcher(s: shiftbench.Suite, split: str, seed: int = 0) -> tuple[float, float]:

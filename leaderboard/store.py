@@ -12,9 +12,9 @@ import pathlib
 from collections.abc import Iterable
 from typing import Any
 
-import shiftbench
 from leaderboard.records import RecordError, read_record, record_name
 from shiftbench.io import atomic_write
+from shiftbench.suites import stored_path
 
 __all__ = ["check_fingerprints", "read_store", "record_key", "record_path", "validate_files", "write_record"]
 
@@ -23,11 +23,7 @@ def record_path(results_dir: str | os.PathLike, suite: str, split: str, method: 
     """Where the record of ``(suite, split, method, seed)`` lives in ``results_dir``: the file named after the
     suite version (:func:`record_name` of its versioned name), or, for a version 0 suite, the file such a record
     had before suites had versions (``PointNav-OOS__...``) when that is the one there."""
-    s = shiftbench.suite(suite)
-    results_dir = pathlib.Path(results_dir)
-    path = results_dir / record_name(s.versioned_name, split, method, seed)
-    legacy = results_dir / record_name(s.name, split, method, seed)
-    return legacy if s.version == 0 and legacy.exists() and not path.exists() else path
+    return stored_path(results_dir, suite, lambda name: record_name(name, split, method, seed))
 
 
 def write_record(record: dict[str, Any], results_dir: str | os.PathLike, force: bool = False) -> pathlib.Path:

@@ -13,14 +13,17 @@ import inspect
 import json
 import math
 import numbers
+import os
+import pathlib
 import zlib
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from shiftbench.distributions import Exponential, MagnitudeLaw, TaskDistribution, Uniform, describe
 
-__all__ = ["FAMILIES", "PINNED_FINGERPRINTS", "Family", "Suite", "stored_suite", "suite", "suites"]
+__all__ = ["FAMILIES", "PINNED_FINGERPRINTS", "Family", "Suite", "stored_path", "stored_suite", "suite", "suites"]
 
 #: Number of held-out tasks per split used for scoring, and of empirical train tasks ``n_tr`` (appendix B).
 N_HELDOUT = 100
@@ -299,6 +302,16 @@ def suite(name: str) -> Suite:
         if s.version == version:
             return s
     raise ValueError(f"suite {stem} has versions {', '.join(f'v{s.version}' for s in versions)}, got {describe(name)}")
+
+
+def stored_path(parent: str | os.PathLike, suite_name: str, name: Callable[[str], str]) -> pathlib.Path:
+    """Where a file or directory of suite ``suite_name`` lives under ``parent``: ``parent / name(versioned
+    name)``, or, for a version 0 suite, ``parent / name(suite name)`` (what such files were called before suites
+    had versions) when that one is there and the versioned one is not, so that it is found, resumed or replaced
+    in place."""
+    s = suite(suite_name)
+    path, legacy = pathlib.Path(parent) / name(s.versioned_name), pathlib.Path(parent) / name(s.name)
+    return legacy if s.version == 0 and legacy.exists() and not path.exists() else path
 
 
 def stored_suite(name: str) -> Suite:
