@@ -37,7 +37,6 @@ __all__ = [
     "Interrupted",
     "StopRequest",
     "checkpoint_status",
-    "defer_sigint",
     "load_checkpoint",
     "save_checkpoint",
 ]
@@ -171,22 +170,18 @@ class Interrupted(RuntimeError):
     """Training stopped at a checkpoint on request (Ctrl-C); the message says how to resume."""
 
 
-#: A Ctrl-C that reached a pool worker while no training of it was listening (see :func:`defer_sigint`).
-_PENDING = {"stop": False}
-
-
 class StopRequest:
     """Ctrl-C (SIGINT) as a request to stop at the next checkpoint instead of an exception wherever the code is.
 
     Inside ``with StopRequest() as stop:`` the first SIGINT only sets ``stop.requested``; a training loop checks it
     after each iteration, saves a checkpoint there (so a resumed run continues exactly) and raises
-    :class:`Interrupted`. A second SIGINT interrupts at once (``KeyboardInterrupt``). In a pool worker (see
-    :func:`defer_sigint`) a Ctrl-C that came before the request existed counts as made. Outside the main thread
+    :class:`Interrupted`. A second SIGINT interrupts at once (``KeyboardInterrupt``). In a Ray worker the
+    scheduler's cancel of the task arrives as this SIGINT (:mod:`baselines.scheduler`). Outside the main thread
     the handler cannot be installed and ``requested`` stays false.
     """
 
     def __init__(self) -> None:
-        self.requested = _PENDING["stop"]
+        self.requested = False
         self._previous = None
 
     def _handle(self, signum, frame) -> None:
@@ -203,14 +198,3 @@ class StopRequest:
     def __exit__(self, *exc) -> None:
         if self._previous is not None:
             signal.signal(signal.SIGINT, self._previous)
-
-
-def _remember(signum, frame) -> None:
-    _PENDING["stop"] = True
-
-
-def defer_sigint() -> None:
-    """A pool worker's initializer: Ctrl-C reaches every process of the terminal's group, so a worker only notes
-    it; a training (its :class:`StopRequest`) then stops at its next checkpoint, even one that starts after the
-    Ctrl-C, and other jobs (scoring) finish."""
-    signal.signal(signal.SIGINT, _remember)

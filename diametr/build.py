@@ -21,20 +21,21 @@ from __future__ import annotations
 import dataclasses
 import datetime as dt
 import json
-import multiprocessing as mp
 import os
 import pathlib
 import shutil
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
 import shiftbench
-from baselines.checkpoint import Interrupted, StopRequest, defer_sigint, save_checkpoint
+from baselines.checkpoint import Interrupted, save_checkpoint
 from baselines.rl2.ppo import PPOConfig
 from baselines.rl2.recurrent_sac import SACConfig
 from baselines.runs import hyperparameters
+from baselines.scheduler import Scheduler
 from diametr import rejection
 from diametr.config import diametr_config
 from diametr.family import (
@@ -55,7 +56,7 @@ from diametr.task_fit import extract_dataset, resolve_variant, task_model_state,
 from shiftbench.io import atomic_write, writable_dir
 from shiftbench.suites import stored_suite
 
-__all__ = ["FamilyBuild", "train_family"]
+__all__ = ["FamilyBuild", "member_stage", "member_stages", "train_family"]
 
 
 def _settings(meta: dict[str, Any]) -> dict[str, Any]:
@@ -76,55 +77,75 @@ def _write_json(path: pathlib.Path, value: dict[str, Any]) -> None:
 def train_family(
     suite: str, rl2_run: str | os.PathLike, out: str | os.PathLike, progress: bool = True, **settings
 ) -> pathlib.Path:
-    """Train the DiAMetR family of ``suite`` from a finished RL2 run (either backbone) into ``out``.
+    """Train the DiAMetR family of ``suite`` from a finished RL2 run (either backbone) into ``out``; the members
+    train as tasks of one :class:`~baselines.scheduler.Scheduler` (``config.workers`` of them side by side).
 
     Args:
         rl2_run: the epsilon = 0 run (``shiftbench train rl2 SUITE``).
         progress: show the members as they finish.
         **settings: :class:`FamilyBuild`'s (``budget``, ``seed``, ``task_model``, ``resume``,
-            ``checkpoint_every_s``, ``rejection_sampling``, ``reuse_from``) and fields of :class:`DiAMetRConfig`
-            (e.g. ``epsilons``).
+            ``checkpoint_every_s``, ``rejection_sampling``, ``reuse_from``), fields of :class:`DiAMetRConfig`
+            (e.g. ``epsilons``) and ``address`` (a Ray cluster, :func:`baselines.scheduler.ray_address`).
 
     Returns:
         The path of ``family.json``.
     """
+    address = settings.pop("address", None)
     build = FamilyBuild(suite, rl2_run, out, **settings)
-    jobs = build.prepare()
+    build.prepare()
+    workers = build.config.workers
+    scheduler = Scheduler("DiAMetR members", workers, address, progress, unit="member", shared=build.out)
+    member_stages(scheduler, build.settings, after=None, label=lambda e: f"member_eps{e:g}")
     start = time.perf_counter()
-    try:
-        with StopRequest():  # Ctrl-C: the members stop at their next checkpoint, this process waits for them
-            while jobs:  # Adapt-RS hands out one member at a time: each needs its predecessor's q_phi
-                _run_jobs(jobs, build.config.workers, progress)
-                jobs = build.ready_jobs()
-    except Interrupted as e:
+    outcome = scheduler.run()
+    if outcome.interrupted:
         raise Interrupted(
-            f"the DiAMetR family in {build.out}: {e}; resume with: shiftbench train diametr {build.suite} "
-            f"--rl2 {build.rl2_run} --out {build.out} --resume"
-        ) from None
+            f"the DiAMetR family in {build.out}: members stopped at their checkpoints; resume with: shiftbench "
+            f"train diametr {build.suite} --rl2 {build.rl2_run} --out {build.out} --resume"
+        )
+    outcome.raise_failure()
     build.wall["members_s"] = time.perf_counter() - start
     return build.finish()
 
 
-def _run_jobs(jobs: list[MemberJob], workers: int, progress: bool) -> None:
-    """Train ``jobs``, in ``workers`` spawned processes (which leave Ctrl-C to the trainings) when more than one."""
-    from baselines.progress import Progress
+def member_stages(
+    scheduler: Scheduler, family: dict[str, Any], after: str | None, label: Callable[[float], str]
+) -> list[str]:
+    """Add to ``scheduler`` a stage per member of ``family`` (:attr:`FamilyBuild.settings`) that has not
+    finished, each after stage ``after`` (the family's first stages; ``None``: done); under Adapt-RS each member
+    also after its predecessor, whose final ``q_phi`` it samples against. Returns their labels."""
+    config = diametr_config(family["suite"], family.get("budget", "default"), **family.get("overrides", {}))
+    previous, labels = after, []
+    for epsilon in config.epsilons:
+        if _finished_member(pathlib.Path(family["out"]), epsilon) is not None:
+            previous = after  # its q_phi is on disk
+            continue
+        stage = scheduler.add(label(epsilon), member_stage, (family, epsilon), after=[previous])
+        # Adapt-RS: the next member samples against this one's final q_phi; after epsilon = 0 against the prior,
+        # so that one trains beside it (rejection.previous_q_phi)
+        previous = stage if family.get("rejection_sampling") and epsilon != 0 else after
+        labels.append(stage)
+    return labels
 
-    bar = Progress(len(jobs), "DiAMetR members", "member", enabled=progress and bool(jobs), every_s=0)
-    if workers <= 1 or len(jobs) <= 1:
-        for job in jobs:
-            train_member(job)
-            bar.update(1, epsilon=job.epsilon)
-    else:
-        with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=defer_sigint) as pool:
-            for summary in pool.imap_unordered(train_member, jobs):
-                bar.update(1, epsilon=summary["epsilon"])
-    bar.close()
+
+def member_stage(job: tuple[dict[str, Any], float]) -> bool:
+    """Train (or resume) one member of a family, in whichever process the scheduler gives it; whether it
+    trained (``False``: it had finished, or its first stages copied it from ``reuse_from``)."""
+    family, epsilon = job
+    if _finished_member(pathlib.Path(family["out"]), epsilon) is not None:
+        return False
+    member = FamilyBuild.from_settings(family, resume=True).member_job(epsilon)
+    if member is None:
+        raise FamilyError(f"{family['out']}: member {epsilon:g}'s predecessor has not finished")
+    train_member(member)
+    return True
 
 
 class FamilyBuild:
-    """The stages of :func:`train_family` for a caller that runs the member jobs itself (``shiftbench reproduce``
-    schedules every seed's members in one pool): :meth:`prepare` (checks, dataset, task model; returns the member
-    jobs still to run, each for :func:`diametr.member.train_member`), then :meth:`finish`.
+    """The stages of :func:`train_family`, each callable in its own process (``shiftbench reproduce`` schedules
+    every seed's as tasks of one scheduler): :meth:`prepare` (checks, dataset, task model), each member's
+    :meth:`member_job` for :func:`diametr.member.train_member` (:func:`member_stages` orders them), then
+    :meth:`finish`.
 
     Args:
         rl2_run: the epsilon = 0 run (``shiftbench train rl2 SUITE``).
@@ -157,6 +178,19 @@ class FamilyBuild:
         **overrides,
     ) -> None:
         name = shiftbench.suite(suite).versioned_name
+        #: the keywords that make this build again (a member's stage does, in its own process)
+        self.settings = {
+            "suite": name,
+            "rl2_run": str(rl2_run),
+            "out": str(out),
+            "budget": budget,
+            "seed": seed,
+            "task_model": task_model,
+            "checkpoint_every_s": checkpoint_every_s,
+            "rejection_sampling": bool(rejection_sampling),
+            "reuse_from": None if reuse_from is None else str(reuse_from),
+            "overrides": dict(overrides),
+        }
         self.in_support = shiftbench.suite(name).support == "IS"
         task_model = resolve_variant(name, task_model, rejection_sampling)
         self.suite, self.rl2_run, self.out = name, pathlib.Path(rl2_run), pathlib.Path(out)
@@ -164,7 +198,6 @@ class FamilyBuild:
         self.rejection_sampling = bool(rejection_sampling)
         self.config = diametr_config(name, budget, **overrides)
         self.task_model, self.resume, self.checkpoint_every_s = task_model, resume, checkpoint_every_s
-        self._issued: set[float] = set()
         self.reuse_from = None if reuse_from is None else pathlib.Path(reuse_from)
         self.seed = self.rl2["seed"] if seed is None else seed
         self.meta = {
@@ -178,9 +211,15 @@ class FamilyBuild:
         }
         self.wall: dict[str, float] = {}
 
-    def prepare(self) -> list[MemberJob]:
-        """Check or write ``run.json``, run stages 1-2 where missing, copy a reusable epsilon = 0 member; returns
-        the member jobs ready to run (:meth:`ready_jobs`)."""
+    @classmethod
+    def from_settings(cls, settings: dict[str, Any], resume: bool) -> FamilyBuild:
+        """The build of :attr:`settings` (``overrides`` holds the :class:`DiAMetRConfig` fields)."""
+        keywords = {k: v for k, v in settings.items() if k != "overrides"}
+        return cls(**keywords, **settings.get("overrides", {}), resume=resume)
+
+    def prepare(self) -> None:
+        """Check or write ``run.json``, run stages 1-2 where missing, copy a reusable epsilon = 0 member; then
+        each member's job is :meth:`member_job`'s."""
         self._check_run_json()
         if self.in_support:
             if not (self.out / TRAIN_TASKS).is_file():  # appendix B: the empirical train tasks q_phi reweights
@@ -190,7 +229,6 @@ class FamilyBuild:
             self._task_model()
         if self.reuse_from is not None:
             self._reuse_zero_member(self.reuse_from)
-        return self.ready_jobs()
 
     def _check_run_json(self) -> None:
         """A new family writes its settings to ``run.json``; a resumed one must have been started with the same."""
@@ -237,24 +275,19 @@ class FamilyBuild:
         shutil.rmtree(dest, ignore_errors=True)  # a start of our own on the same training, if any
         copying.rename(dest)
 
-    def ready_jobs(self) -> list[MemberJob]:
-        """The member jobs (for :func:`diametr.member.train_member`) not finished, not handed out before, and
-        ready: every one at once, or under Adapt-RS each once its predecessor has finished
-        (:func:`diametr.rejection.previous_q_phi`)."""
-        rl2 = hyperparameters(self.rl2)
-        epsilons, jobs = self.config.epsilons, []
-        for i, e in enumerate(epsilons):
-            if e in self._issued or _finished_member(self.out, e) is not None:
-                continue
-            previous: dict[str, Any] = {}
-            if self.rejection_sampling and i:
-                previous_q = rejection.previous_q_phi(epsilons[i - 1], self.config.latent_dim, self._finished_q_phi)
-                if previous_q is None:
-                    break  # the predecessor is still training
-                previous = {"previous_epsilon": epsilons[i - 1], "previous_q": previous_q}
-            jobs.append(self._job(e, rl2, **previous))
-            self._issued.add(e)
-        return jobs
+    def member_job(self, epsilon: float) -> MemberJob | None:
+        """The job of member ``epsilon`` (which may have started: it resumes from its checkpoint); ``None`` under
+        Adapt-RS while its predecessor has not finished."""
+        epsilons = self.config.epsilons
+        if epsilon not in epsilons:
+            raise ValueError(f"epsilon must be one of the family's {list(epsilons)}, got {epsilon!r}")
+        i, previous = epsilons.index(epsilon), {}
+        if self.rejection_sampling and i:
+            previous_q = rejection.previous_q_phi(epsilons[i - 1], self.config.latent_dim, self._finished_q_phi)
+            if previous_q is None:
+                return None
+            previous = {"previous_epsilon": epsilons[i - 1], "previous_q": previous_q}
+        return self._job(epsilon, hyperparameters(self.rl2), **previous)
 
     def _finished_q_phi(self, epsilon: float) -> dict[str, Any] | None:
         """The final ``q_phi`` of member ``epsilon``, or ``None`` while it has not finished."""

@@ -40,6 +40,7 @@ __all__ = [
     "FamilyError",
     "PolicyFamily",
     "epsilon_index",
+    "family_method",
     "load_family",
     "member_dir",
     "variant_tag",
@@ -77,6 +78,13 @@ def variant_tag(task_model: str | None, rejection_sampling: bool, backbone: str 
     ``-vanilla`` (Fig. 8), ``-rs`` (Adapt-RS), in that order, or nothing (``diametr{tag}-SUITE-seedN``)."""
     vanilla = VANILLA_TAG if task_model == VANILLA else ""
     return BACKBONE_TAGS[backbone] + vanilla + rejection.suffix(rejection_sampling)
+
+
+def family_method(selector: str, task_model: str | None, rejection_sampling: bool, backbone: str = "sac") -> str:
+    """The records' method name of a family scored with ``selector``: ``diametr[-ppo][-vanilla]-<rule>[-rs]``
+    (e.g. appendix I's ``diametr-adapt-rs``)."""
+    prefix = BACKBONE_TAGS[backbone] + (VANILLA_TAG if task_model == VANILLA else "")
+    return f"diametr{prefix}-{selector}{rejection.suffix(rejection_sampling)}"
 
 
 def read_family_file(path: pathlib.Path) -> dict[str, Any]:
@@ -215,9 +223,8 @@ class FamilyAgent(Agent):
         """The records' method name: ``diametr[-ppo][-vanilla]-<rule>[-rs]`` (e.g. appendix I's
         ``diametr-adapt-rs``)."""
         meta = self.family.meta
-        prefix = BACKBONE_TAGS[meta.get("backbone", "sac")] + (VANILLA_TAG if meta.get("task_model") == VANILLA else "")
-        rs = rejection.suffix(bool(meta.get("rejection_sampling")))
-        return f"diametr{prefix}-{self.selector}{rs}"
+        rs = bool(meta.get("rejection_sampling"))
+        return family_method(self.selector, meta.get("task_model"), rs, meta.get("backbone", "sac"))
 
     def _member(self) -> Agent:
         if self.fixed is None:

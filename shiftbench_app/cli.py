@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import os
 import signal
 import sys
@@ -22,6 +21,8 @@ EXTRAS = {
     "sb3_contrib": "train",
     "tensorboard": "train",
     "tqdm": "train",
+    "ray": "train",
+    "yaml": "train",
     "pandas": "leaderboard",
     "rliable": "leaderboard",
     "matplotlib": "leaderboard",
@@ -80,6 +81,16 @@ def _seed_list(value: str) -> list[int]:
     if len(set(seeds)) != len(seeds):
         raise argparse.ArgumentTypeError(f"seeds must be distinct, got {value!r}")
     return seeds
+
+
+def _seconds(value: str) -> float:
+    try:
+        seconds = float(value)
+    except ValueError:
+        seconds = -1.0
+    if not 0 <= seconds < float("inf"):
+        raise argparse.ArgumentTypeError(f"must be a number of seconds >= 0, got {value!r}")
+    return seconds
 
 
 def _positive_int(value: str) -> int:
@@ -214,7 +225,7 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--budget", choices=BUDGETS, default="default")
     p.add_argument("--seeds", type=_seed_list, default=[0, 1, 2], help="comma-separated seeds (default 0,1,2)")
     p.add_argument("--out", default="reproduce", help="the output directory (default reproduce/); resumes there")
-    p.add_argument("--workers", type=_positive_int, default=2, help="processes for per-seed stages (default 2)")
+    _add_cluster(p)
     p.add_argument(
         "--methods",
         type=_method_list,
@@ -231,7 +242,43 @@ def _add_reproduce(sub) -> None:
         action="store_true",
         help="DiAMetR (Adapt-RS, appendix I): members of different support, next to the runs in OUT",
     )
+    p.add_argument(
+        "--checkpoint-every",
+        type=_seconds,
+        default=120.0,
+        metavar="SECONDS",
+        help="a training's work between two of its checkpoints (default 120): what a killed task loses at most",
+    )
     p.set_defaults(func=commands.reproduce)
+    w = sub.add_parser(
+        "sweep",
+        help="a grid of suites x methods x seeds x budgets from a YAML file; what is done is skipped (resumes)",
+    )
+    w.add_argument("spec", help="the sweep's YAML file (keys: suites, methods, seeds, budgets, epsilons, out)")
+    w.add_argument("--out", help="the output directory (default: the file's out, else sweep/); resumes there")
+    _add_cluster(w)
+    w.set_defaults(func=commands.sweep)
+
+
+def _add_cluster(p) -> None:
+    p.add_argument(
+        "--workers", type=_positive_int, default=2, help="CPUs of the local Ray cluster (default 2; 1: no Ray)"
+    )
+    p.add_argument(
+        "--address",
+        type=_address,
+        help="a running Ray cluster (host:port or ray://host:port; default $RAY_ADDRESS, else a local one); every "
+        "node must mount --out at the same path",
+    )
+
+
+def _address(value: str) -> str:
+    from baselines.scheduler import check_address
+
+    try:
+        return check_address(value, "--address")
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _add_leaderboard(sub) -> None:
@@ -272,25 +319,23 @@ def _suite_name(value: str) -> str:
         raise argparse.ArgumentTypeError(str(e)) from e
 
 
-def _stop_with_workers(signum, frame) -> None:
-    """SIGTERM: stop the worker processes too (training members, scoring), then exit. Without this a killed
-    ``shiftbench reproduce`` leaves its pool workers finishing their jobs and writing into the run directories."""
-    for child in mp.active_children():
-        child.terminate()
+def _exit_on_sigterm(signum, frame) -> None:
+    """SIGTERM: exit through the Python stack, so a running scheduler kills its tasks and stops its Ray cluster
+    (:mod:`baselines.scheduler`) instead of leaving workers writing into the run directories."""
     raise SystemExit(128 + signum)
 
 
-def stop_workers_on_sigterm() -> None:
-    """Install :func:`_stop_with_workers` for SIGTERM (in the main thread of the command's own process)."""
-    if mp.parent_process() is None and threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _stop_with_workers)
+def exit_on_sigterm() -> None:
+    """Install :func:`_exit_on_sigterm` for SIGTERM (in the main thread only: signals are delivered there)."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _exit_on_sigterm)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run one ``shiftbench`` command; a refusal or a file that cannot be read or written is one line on stderr
     and exit status 2 (argparse's for a bad argument), never a traceback."""
     args = build_parser().parse_args(argv)
-    stop_workers_on_sigterm()
+    exit_on_sigterm()
     try:
         return args.func(args)
     except ModuleNotFoundError as e:

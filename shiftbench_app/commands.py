@@ -22,6 +22,7 @@ __all__ = [
     "score",
     "scores_table",
     "suites_table",
+    "sweep",
     "train",
     "train_diametr",
     "validate",
@@ -329,9 +330,20 @@ def reproduce(args: argparse.Namespace) -> int:
             budget=args.budget,
             seeds=args.seeds,
             workers=args.workers,
+            address=args.address,
+            checkpoint_every_s=args.checkpoint_every,
             task_model=args.task_model,
             rejection_sampling=args.rejection_sampling,
             methods=args.methods,
         )
 
     return run_work("reproduce", work)
+
+
+def sweep(args: argparse.Namespace) -> int:
+    from shiftbench_app.sweep import sweep as run_sweep
+
+    def work() -> None:
+        run_sweep(args.spec, args.out, workers=args.workers, address=args.address)
+
+    return run_work("sweep", work)

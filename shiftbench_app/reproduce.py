@@ -9,10 +9,11 @@ among ``rl2``, ``diametr``, ``varibad`` and ``hyperx`` (:data:`METHODS`; DiAMetR
 finished is reused when the command runs again; an unfinished training resumes from its checkpoint; a record
 that exists is not scored again.
 
-The stages of all seeds share one pool of ``workers`` processes, each job starting as soon as what it needs
-has finished (seed 0's members train while seed 2's RL2 still does), so both cores stay busy. Every job's wall
-time (measured in its process) and the whole run's go to ``OUT/reproduce.json`` (``reproduce-vanilla.json`` for
-the ablation).
+Every stage is a task of one :class:`baselines.scheduler.Scheduler` (Ray: local by default, a cluster with
+``address``), each starting as soon as the stages it needs have finished (seed 0's members train while seed 2's
+RL2 still does), so every CPU stays busy; what is done is not handed to it again, so a rerun of a finished
+reproduce starts nothing but the table. Every stage's wall time (measured in its process) and the node it ran on,
+and the whole call's time, go to ``OUT/reproduce.json`` (``reproduce-vanilla.json`` for the ablation).
 
 Layout::
 
@@ -26,42 +27,42 @@ Layout::
 
 from __future__ import annotations
 
-import collections
 import json
-import multiprocessing as mp
 import os
 import pathlib
 import time
 from collections.abc import Sequence
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import shiftbench
 from shiftbench.io import atomic_write, writable_dir
 
-if TYPE_CHECKING:
-    from diametr.member import MemberJob
-
-__all__ = ["METHODS", "reproduce"]
+__all__ = ["METHODS", "Plan", "Timings", "reproduce"]
 
 #: What ``reproduce`` can train and score: RL2, the DiAMetR family (from RL2's run), VariBAD, HyperX.
 METHODS = ("rl2", "diametr", "varibad", "hyperx")
+#: The run directory name of each trained method (RL2: its recurrent SAC backbone).
+_RUN_STEMS = {"rl2": "rl2-sac", "varibad": "varibad", "hyperx": "hyperx"}
+_SELECTORS = ("adapt", "mid", "conservative")
 
 
-def _train_stage(job: tuple[str, str, str, int, str]) -> float:
+# ---------------------------------------------------------------------------------------- the stages (tasks)
+# Each runs in a scheduler's worker, takes one picklable argument and returns whether it did any work (a stage
+# that found its work done returns False, and its earlier wall time is kept).
+def _train_stage(job: tuple[str, str, str, int, str, float]) -> bool:
     """Train (or resume, or reuse when finished) the run of ``method`` (``rl2``: its sac backbone)."""
     from baselines.runs import CONFIG, load_run, run_status, train_run
 
-    method, suite, run, seed, budget = job
-    start = time.perf_counter()
+    method, suite, run, seed, budget, every_s = job
     run_dir = pathlib.Path(run)
     if (run_dir / CONFIG).exists():
         load_run(run_dir, suite)
         if (run_status(run_dir) or {}).get("finished"):
-            return 0.0
-        train_run(suite, run_dir, resume=True, progress=False)
+            return False
+        train_run(suite, run_dir, resume=True, checkpoint_every_s=every_s, progress=False)
     else:
-        train_run(suite, run_dir, seed=seed, budget=budget, method=method, progress=False)
-    return time.perf_counter() - start
+        train_run(suite, run_dir, seed=seed, budget=budget, method=method, checkpoint_every_s=every_s, progress=False)
+    return True
 
 
 def _missing(results: pathlib.Path, suite: str, method: str, seed: int) -> list[str]:
@@ -71,189 +72,264 @@ def _missing(results: pathlib.Path, suite: str, method: str, seed: int) -> list[
     return [sp for sp in s.split_names if not record_path(results, s.versioned_name, sp, method, seed).exists()]
 
 
-def _score_run_stage(job: tuple[str, str, int, str]) -> float:
-    """Score one training run on every split it has no record of yet (0 s when none is missing)."""
+def _score_run_stage(job: tuple[str, str, int, str]) -> bool:
+    """Score one training run on every split it has no record of yet."""
     from baselines.runs import load_run, method_name
     from leaderboard.protocol import score_run
 
     suite, run, seed, results = job
-    start = time.perf_counter()
     missing = _missing(pathlib.Path(results), suite, method_name(load_run(run, suite)), seed)
-    if not missing:
-        return 0.0
-    score_run(run, results, splits=missing)
-    return time.perf_counter() - start
+    if missing:
+        score_run(run, results, splits=missing)
+    return bool(missing)
 
 
-def _score_family_stage(job: tuple[str, str, int, str]) -> float:
-    """Score one seed's family with each selector on every split it has no record of yet (0 s when none is)."""
+def _family_stage(settings: dict[str, Any]) -> bool:
+    """A family's first stages (checks, dataset, task model or train tasks): the vanilla VAE's GRU takes minutes,
+    and its members wait for it, not the other seeds."""
+    from diametr.build import FamilyBuild
+    from diametr.family import RUN
+
+    FamilyBuild.from_settings(settings, resume=(pathlib.Path(settings["out"]) / RUN).is_file()).prepare()
+    return True
+
+
+def _finish_family_stage(settings: dict[str, Any]) -> bool:
+    """Write ``family.json`` once every member has finished."""
+    from diametr.build import FamilyBuild
+
+    FamilyBuild.from_settings(settings, resume=True).finish()
+    return True
+
+
+def _score_family_stage(job: tuple[str, str, int, str]) -> bool:
+    """Score one seed's family with each selector on every split it has no record of yet."""
     from diametr.family import FamilyAgent, load_family
     from leaderboard.protocol import score_family
 
     suite, family_dir, seed, results = job
-    results_dir = pathlib.Path(results)
-    start, scored = time.perf_counter(), False
+    results_dir, scored = pathlib.Path(results), False
     family = load_family(family_dir, suite)
-    for selector in ("adapt", "mid", "conservative"):
+    for selector in _SELECTORS:
         missing = _missing(results_dir, suite, FamilyAgent(family, selector).method, seed)
         if missing:
             score_family(family_dir, results_dir, selector=selector, splits=missing)
             scored = True
-    return time.perf_counter() - start if scored else 0.0
+    return scored
 
 
-def _family_stage(kwargs: dict[str, Any]) -> float:
-    """A family's first stages (dataset, task model or train tasks), in a worker: the
-    vanilla VAE's GRU takes minutes, and the scheduler must not wait on it."""
-    from diametr.build import FamilyBuild
-
-    start = time.perf_counter()
-    FamilyBuild(**kwargs).prepare()
-    return time.perf_counter() - start
+def references(suite: str) -> list[str]:
+    """The reference agents scored beside the methods: the oracle, and on PointNav the scripted searcher."""
+    return ["oracle"] + (["scripted-searcher"] if shiftbench.suite(suite).family.name == "PointNav" else [])
 
 
-def _member_stage(job: MemberJob) -> float:
-    from diametr.member import train_member
+def _references_stage(job: tuple[str, str]) -> bool:
+    """The references' records on every split (once for every seed set: they are not trained)."""
+    from leaderboard.protocol import score_reference
 
-    start = time.perf_counter()
-    train_member(job)
-    return time.perf_counter() - start
+    suite, results = job
+    for name in references(suite):
+        missing = _missing(pathlib.Path(results), suite, name, 0)
+        if missing:
+            score_reference(name, suite, results, splits=missing)
+    return True
 
 
-class _Timings:
-    """Every job's wall time (seconds, measured in its process), kept in ``path`` across calls."""
+def _publish_stage(job: dict[str, Any]) -> str:
+    """Build the page of every record in ``OUT/results``, with the visitation maps of the families named
+    (navigation suites, Fig. 20); returns the tables (Markdown), also written to ``OUT/table.md``."""
+    from diametr.family import load_family
+    from leaderboard import figures
+    from leaderboard.site import publish
+    from leaderboard.store import read_store
 
-    def __init__(self, path: pathlib.Path, progress: bool) -> None:
-        self.path, self.progress = path, progress
-        self.values: dict[str, Any] = json.loads(path.read_text()) if path.exists() else {}
+    out = pathlib.Path(job["out"])
+    records = [r for r in read_store(out / "results") if r["suite"] in job["suites"]]
+    extra = []
+    for suite, family_dir, seed, tag, variant in job["visitation"]:
+        s = shiftbench.suite(suite)
+        if s.family.name not in figures.NAV_FAMILIES:
+            continue
+        family = load_family(family_dir, suite)
+        members = {f"eps = {e:g}": agent for e, agent in zip(family.epsilons, family.agents, strict=True)}
+        for split in (s.split_names[0], s.split_names[-2]):
+            stem = out / "figures" / f"{suite}-{split}-family{tag}-visitation"
+            caption = f"{variant}family members on {split} (seed {seed})"
+            extra.append((figures.visitation(members, suite, split, stem)[0], caption))
+    publish(
+        records,
+        out / "site",
+        reps=job["reps"],
+        title=job["title"],
+        source=str(out / "results"),
+        extra_figures=extra,
+        progress=False,
+    )
+    tables = "\n".join((out / "site" / "tables" / f"{suite}.md").read_text() for suite in job["suites"])
+    atomic_write(out / "table.md", lambda f: f.write(tables.encode()))
+    return tables
 
-    def record(self, stage: str, seconds: float) -> None:
-        from tqdm.auto import tqdm
 
-        if seconds > 0:  # a reused stage keeps the time it took when it ran
-            self.values[stage] = round(seconds, 1)
+# ------------------------------------------------------------------------------------------------- timings
+class Timings:
+    """Every stage's wall time (seconds, measured in its process) and the Ray node it ran on, kept in ``path``
+    across calls: ``{label: {"seconds": s, "node": id}}`` (files of older versions held the seconds alone)."""
+
+    def __init__(self, path: pathlib.Path) -> None:
+        self.path = path
+        saved = json.loads(path.read_text()) if path.exists() else {}
+        self.values: dict[str, dict[str, Any]] = {
+            k: v if isinstance(v, dict) else {"seconds": v} for k, v in saved.items()
+        }
+
+    def record(self, label: str, result: dict[str, Any]) -> None:
+        """Keep a finished stage's time, unless it found its work done (it keeps the time it took when it ran)."""
+        if result["value"] is False:
+            return
+        self.values[label] = {"seconds": round(result["seconds"], 1), "node": result["node"]}
+        self.save()
+
+    def total(self, seconds: float) -> None:
+        self.values["total_this_call"] = {"seconds": round(seconds, 1)}
+        self.save()
+
+    def save(self) -> None:
         atomic_write(self.path, lambda f: f.write(json.dumps(self.values, indent=1).encode()))
-        if self.progress:
-            tqdm.write(f"[reproduce] {stage}: {self.values.get(stage, 0):.0f} s")
 
 
-class _Pipeline:
-    """The jobs of every seed in one pool: the trainings (RL2, VariBAD, HyperX), then the family's first stages
-    from RL2's run, its members (each as soon as it is ready), and each run's and family's scoring; each job is
-    queued when what it needs has finished, and handed to the pool only when a worker is free, so that after
-    Ctrl-C no queued job starts."""
+# ---------------------------------------------------------------------------------------------------- plan
+class Plan:
+    """The stages of one suite in one output directory, added to a scheduler: the trainings (RL2, VariBAD,
+    HyperX), the family's first stages from RL2's run, its members, ``family.json``, each run's and family's
+    scoring, and the references. A stage whose work is on disk is not added (its dependents need not wait).
 
-    def __init__(self, suite, out, budget, seeds, methods, task_model, rejection_sampling, timings, progress):
-        from baselines.progress import Progress
+    Args:
+        epsilons: the families' members (default: the budget's).
+        checkpoint_every_s: seconds of a training's or a member's work between two of its checkpoints (what a
+            killed task loses at most).
+        prefix: put before every stage label (a sweep runs several suites and budgets in one scheduler).
+    """
+
+    def __init__(
+        self,
+        suite,
+        out,
+        budget,
+        seeds,
+        methods,
+        task_model=None,
+        rejection_sampling=False,
+        epsilons=None,
+        checkpoint_every_s=120.0,
+        prefix="",
+    ):
+        from baselines.registry import learner_config
+        from baselines.runs import learner_name
+        from diametr.config import diametr_config
         from diametr.family import variant_tag
+        from diametr.task_fit import resolve_variant
 
-        self.suite, self.budget, self.seeds, self.timings = suite, budget, seeds, timings
+        self.suite, self.out, self.budget, self.seeds = suite, pathlib.Path(out), budget, list(seeds)
         self.methods, self.task_model, self.rejection_sampling = methods, task_model, rejection_sampling
+        self.overrides = {} if epsilons is None else {"epsilons": tuple(epsilons)}
+        self.prefix = prefix
+        every = checkpoint_every_s
+        if isinstance(every, bool) or not isinstance(every, (int, float)) or not 0 <= every < float("inf"):
+            raise ValueError(f"checkpoint_every_s must be a number of seconds >= 0, got {every!r}")
+        self.checkpoint_every_s = float(every)
         self.tag = variant_tag(task_model, rejection_sampling)
-        self.runs, self.results = out / "runs", out / "results"
+        self.runs, self.results = self.out / "runs", self.out / "results"
         self.trained = [m for m in ("rl2", "varibad", "hyperx") if m in methods]
-        names = {"rl2": "rl2-sac", "varibad": "varibad", "hyperx": "hyperx"}
-        self.run_dirs = {(m, seed): self._run_dir(names[m], seed) for m in self.trained for seed in seeds}
-        self.families = {seed: self._run_dir(f"diametr{self.tag}", seed) for seed in seeds}
-        self.builds, self.family_args, self.left, self.futures = {}, {}, {}, {}
-        self.queued: collections.deque = collections.deque()  # (kind, seed, label, func, arg) not yet in the pool
-        self.bar = Progress(0, f"reproduce {suite}", "job", enabled=progress, every_s=0)
+        for m in self.trained:  # refuse a budget a method has no row for before anything runs
+            learner_config(learner_name({"method": m, "backbone": "sac"}), suite, budget)
+        if "diametr" in methods:
+            resolve_variant(suite, task_model, rejection_sampling)
+            diametr_config(suite, budget, **self.overrides)
+        self.run_dirs = {(m, seed): self._run_dir(_RUN_STEMS[m], seed) for m in self.trained for seed in self.seeds}
+        self.families = {seed: self._run_dir(f"diametr{self.tag}", seed) for seed in self.seeds}
+        self.scoring: list[str] = []  # the labels the page waits for
 
     def _run_dir(self, stem: str, seed: int) -> pathlib.Path:
         from baselines.runs import default_run_dir
 
         return default_run_dir(self.runs, stem, self.suite, seed)
 
-    def run(self, workers: int) -> bool:
-        """Run every job in ``workers`` processes; whether Ctrl-C stopped them (trainings at their checkpoints)."""
-        from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    def add_to(self, scheduler) -> list[str]:
+        """Add the stages still to run; returns the labels of its scoring stages (all it adds end in them)."""
+        for method in self.trained:
+            for seed in self.seeds:
+                self._run(scheduler, method, seed)
+        if "diametr" in self.methods:
+            for seed in self.seeds:
+                self._family(scheduler, seed)
+        if not self.tag and any(_missing(self.results, self.suite, r, 0) for r in references(self.suite)):
+            job = (self.suite, str(self.results))
+            self.scoring.append(scheduler.add(self.prefix + "scoring_references", _references_stage, job))
+        return self.scoring
 
-        from baselines.checkpoint import Interrupted, StopRequest, defer_sigint
+    def _run(self, scheduler, method: str, seed: int) -> None:
+        from baselines.runs import CONFIG, run_status
 
-        self.stop = StopRequest()  # Ctrl-C: no new job starts, trainings stop at their next checkpoint
-        context = mp.get_context("spawn")
-        with self.stop, ProcessPoolExecutor(workers, mp_context=context, initializer=defer_sigint) as self.pool:
-            self.workers = workers
-            for method in self.trained:
-                for seed in self.seeds:
-                    job = (method, self.suite, str(self.run_dirs[method, seed]), seed, self.budget)
-                    self._submit(method, seed, f"{method}_training_seed{seed}", _train_stage, job)
-            while self.futures:
-                done, _ = wait(self.futures, return_when=FIRST_COMPLETED)
-                for future in done:
-                    kind, seed, label = self.futures.pop(future)
-                    if self.stop.requested and isinstance(future.exception(), Interrupted):
-                        continue  # a training stopped at its checkpoint; the rerun resumes it
-                    self.timings.record(label, future.result())  # a failed job raises here, naming its error
-                    self.bar.update(1, done=label)
-                    self._finished(kind, seed)
-                self._fill()
-        self.bar.close()
-        return self.stop.requested
+        run = self.run_dirs[method, seed]
+        trained = None
+        if not ((run / CONFIG).is_file() and (run_status(run) or {}).get("finished")):
+            job = (method, self.suite, str(run), seed, self.budget, self.checkpoint_every_s)
+            trained = scheduler.add(f"{self.prefix}{method}_training_seed{seed}", _train_stage, job)
+        if trained or _missing(self.results, self.suite, _RUN_STEMS[method], seed):
+            job = (self.suite, str(run), seed, str(self.results))
+            label = f"{self.prefix}{method}_scoring_seed{seed}"
+            self.scoring.append(scheduler.add(label, _score_run_stage, job, after=[trained]))
 
-    def _submit(self, kind: str, seed: int, label: str, func, arg) -> None:
-        self.bar.grow(1)
-        self.queued.append((kind, seed, label, func, arg))
-        self._fill()
-
-    def _fill(self) -> None:
-        """Hand queued jobs to the pool while a worker is free; after Ctrl-C, drop them (a rerun resumes)."""
-        if self.stop.requested:
-            self.queued.clear()
-        while self.queued and len(self.futures) < self.workers:
-            kind, seed, label, func, arg = self.queued.popleft()
-            self.futures[self.pool.submit(func, arg)] = (kind, seed, label)
-
-    def _finished(self, kind: str, seed: int) -> None:
-        """Submit what a finished job of ``kind`` makes ready."""
-        from diametr.build import FamilyBuild
-
-        if kind in self.trained:
-            job = (self.suite, str(self.run_dirs[kind, seed]), seed, str(self.results))
-            self._submit("score", seed, f"{kind}_scoring_seed{seed}", _score_run_stage, job)
-            if kind == "rl2" and "diametr" in self.methods:
-                self._family(seed)
-        elif kind == "family":  # its stages are on disk now: this build reuses them and hands out members
-            self.builds[seed] = FamilyBuild(**{**self.family_args[seed], "resume": True})
-            self.left[seed] = 0
-            self._members(seed, self.builds[seed].prepare())
-        elif kind == "member":
-            self.left[seed] -= 1
-            self._members(seed, self.builds[seed].ready_jobs())  # Adapt-RS: the next member, now ready
-
-    def _family(self, seed: int) -> None:
-        """Score seed's family if it is built, else submit its first stages."""
-        from diametr.family import FAMILY
-
-        if (self.families[seed] / FAMILY).is_file():
-            self._score_family(seed)
-            return
-        self.family_args[seed] = {
+    def family_settings(self, seed: int) -> dict[str, Any]:
+        """The :class:`~diametr.build.FamilyBuild` keywords of seed's family."""
+        return {
             "suite": self.suite,
             "rl2_run": str(self.run_dirs["rl2", seed]),
             "out": str(self.families[seed]),
             "budget": self.budget,
+            "seed": None,
             "task_model": self.task_model,
-            "resume": (self.families[seed] / "run.json").is_file(),
+            "checkpoint_every_s": self.checkpoint_every_s,
             "rejection_sampling": self.rejection_sampling,
             # a variant copies the structured family's epsilon = 0 member: the same training
             "reuse_from": str(self._run_dir("diametr", seed)) if self.tag else None,
+            "overrides": self.overrides,
         }
-        label = f"diametr{self.tag}_task_model_seed{seed}"
-        self._submit("family", seed, label, _family_stage, self.family_args[seed])
 
-    def _members(self, seed: int, jobs: list[MemberJob]) -> None:
-        """Submit ``jobs`` of seed's family; once none is left in flight, finish the family and score it."""
-        self.left[seed] += len(jobs)
-        for job in jobs:
-            self._submit("member", seed, f"diametr{self.tag}_member_seed{seed}_eps{job.epsilon:g}", _member_stage, job)
-        if self.left[seed] == 0:
-            self.builds[seed].finish()
-            self._score_family(seed)
+    def _family(self, scheduler, seed: int) -> None:
+        from diametr.build import member_stages
+        from diametr.family import FAMILY, family_method
 
-    def _score_family(self, seed: int) -> None:
-        job = (self.suite, str(self.families[seed]), seed, str(self.results))
-        self._submit("score", seed, f"diametr{self.tag}_scoring_seed{seed}", _score_family_stage, job)
+        name = f"{self.prefix}diametr{self.tag}"
+        finished = None
+        if not (self.families[seed] / FAMILY).is_file():
+            settings = self.family_settings(seed)
+            rl2 = f"{self.prefix}rl2_training_seed{seed}"
+            first = scheduler.add(f"{name}_task_model_seed{seed}", _family_stage, settings, after=[rl2])
+            members = member_stages(scheduler, settings, first, label=lambda e: f"{name}_member_seed{seed}_eps{e:g}")
+            finished = scheduler.add(f"{name}_family_seed{seed}", _finish_family_stage, settings, after=members)
+        methods = [family_method(sel, self.task_model, self.rejection_sampling) for sel in _SELECTORS]
+        if finished or any(_missing(self.results, self.suite, m, seed) for m in methods):
+            job = (self.suite, str(self.families[seed]), seed, str(self.results))
+            label = f"{name}_scoring_seed{seed}"
+            self.scoring.append(scheduler.add(label, _score_family_stage, job, after=[finished]))
+
+    def visitation(self) -> list[tuple[str, str, int, str, str]]:
+        """What the page draws the family members' visitation maps of: the first seed's family."""
+        if "diametr" not in self.methods:
+            return []
+        variant = ("vanilla-VAE " if self.task_model == "vanilla" else "") + (
+            "Adapt-RS " if self.rejection_sampling else ""
+        )
+        return [(self.suite, str(self.families[self.seeds[0]]), self.seeds[0], self.tag, variant)]
+
+
+def publish_stage(scheduler, out: pathlib.Path, suites, after, visitation, reps: int, title: str, label: str):
+    """Add the page's stage for ``out`` when any stage before it runs or the page is missing; its label or None."""
+    if not after and (out / "site" / "index.html").is_file() and (out / "table.md").is_file():
+        return None
+    job = {"out": str(out), "suites": list(suites), "visitation": visitation, "reps": reps, "title": title}
+    return scheduler.add(label, _publish_stage, job, after=after)
 
 
 def reproduce(
@@ -267,11 +343,14 @@ def reproduce(
     task_model: str | None = None,
     rejection_sampling: bool = False,
     methods: Sequence[str] | None = None,
+    address: str | None = None,
+    checkpoint_every_s: float = 120.0,
 ) -> dict[str, Any]:
     """Run (or resume) the whole comparison on ``suite``; returns the stage wall times and the table's path.
 
     Args:
-        workers: processes that run the jobs (RL2 trainings, family members, scoring).
+        workers: CPUs of the local Ray cluster that runs the stages (1: in this process); on a cluster
+            (``address``) its own.
         task_model: out of support, the families' reward VAE (``structured``, the default, or ``vanilla``: the
             Fig. 8 ablation, whose families ``OUT/runs/diametr-vanilla-SUITE-seedN`` reuse the RL2 runs and
             references already in ``OUT``); in support none (the adversary reweights train tasks).
@@ -279,44 +358,56 @@ def reproduce(
             to the runs already in ``OUT``.
         methods: what to train and score, from :data:`METHODS` (``diametr`` needs ``rl2``); default all, and for a
             DiAMetR variant (``task_model`` vanilla, ``rejection_sampling``) RL2 and DiAMetR.
+        address: a Ray cluster (``"host:port"``, ``"ray://host:port"``; default ``RAY_ADDRESS``, else local),
+            whose nodes all mount ``out`` at the same path.
+        checkpoint_every_s: seconds of a training's work between two of its checkpoints.
     """
     from baselines.checkpoint import Interrupted
     from baselines.runs import check_run_seed
+    from baselines.scheduler import Scheduler
     from diametr.family import variant_tag
-    from diametr.task_fit import resolve_variant
 
     s = shiftbench.suite(suite)
-    resolve_variant(
-        s.versioned_name, task_model, rejection_sampling
-    )  # refuse a variant that does not apply before training
     seeds = [check_run_seed(v, "each seed") for v in seeds]
-    methods = _check_methods(methods, variant=bool(variant_tag(task_model, rejection_sampling)))
+    methods = check_methods(methods, variant=bool(variant_tag(task_model, rejection_sampling)))
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be distinct integers, got {list(seeds)}")
+    plan = Plan(  # refuses what does not apply before anything is written
+        s.versioned_name,
+        out,
+        budget,
+        seeds,
+        methods,
+        task_model,
+        rejection_sampling,
+        checkpoint_every_s=checkpoint_every_s,
+    )
     out = pathlib.Path(out)
     writable_dir(out / "runs", "the reproduce directory's runs/")
     writable_dir(out / "results", "the reproduce directory's results/")
-    tag = variant_tag(task_model, rejection_sampling)
-    timings = _Timings(out / f"reproduce{tag}.json", progress)
+    timings = Timings(out / f"reproduce{plan.tag}.json")
     began = time.perf_counter()
-    pipeline = _Pipeline(
-        s.versioned_name, out, budget, seeds, methods, task_model, rejection_sampling, timings, progress
+    scheduler = Scheduler(
+        f"reproduce {s.versioned_name}", workers, address, progress, unit="stage", on_done=timings.record, shared=out
     )
-    if pipeline.run(workers):
+    scoring = plan.add_to(scheduler)
+    title = f"ShiftBench: {s.versioned_name}"
+    page = publish_stage(scheduler, out, [s.versioned_name], scoring, plan.visitation(), reps, title, "publishing")
+    outcome = scheduler.run()
+    if outcome.interrupted:
         raise Interrupted(
             f"reproduce {s.versioned_name} stopped: finished stages, records and checkpoints are kept in {out}; "
             "run the same command again to resume"
         )
-    _score_references(s, out / "results", timings)
-    family = pipeline.families[seeds[0]] if "diametr" in methods else None
-    table = _publish(s, out, family, seeds[0], reps, task_model, rejection_sampling, timings)
-    timings.record("total_this_call", time.perf_counter() - began)
+    outcome.raise_failure()
+    timings.total(time.perf_counter() - began)
+    table = outcome.results[page]["value"] if page else (out / "table.md").read_text()
     if progress:
         print(table)
     return {"timings": timings.values, "table": out / "table.md", "site": out / "site" / "index.html"}
 
 
-def _check_methods(methods: Sequence[str] | None, variant: bool) -> tuple[str, ...]:
+def check_methods(methods: Sequence[str] | None, variant: bool = False) -> tuple[str, ...]:
     """``methods`` in :data:`METHODS` order, checked (a ValueError names what is allowed)."""
     if methods is None:
         return ("rl2", "diametr") if variant else METHODS
@@ -328,45 +419,3 @@ def _check_methods(methods: Sequence[str] | None, variant: bool) -> tuple[str, .
     if variant and set(methods) != {"rl2", "diametr"}:
         raise ValueError("methods: a DiAMetR variant (--task-model, --rejection-sampling) trains rl2,diametr only")
     return tuple(m for m in METHODS if m in methods)
-
-
-def _score_references(s, results: pathlib.Path, timings: _Timings) -> None:
-    """The references' records (the oracle; on PointNav the scripted searcher), once for every seed set."""
-    from leaderboard.protocol import score_reference
-
-    start = time.perf_counter()
-    references = ["oracle"] + (["scripted-searcher"] if s.family.name == "PointNav" else [])
-    for name in references:
-        missing = _missing(results, s.versioned_name, name, 0)
-        if missing:
-            score_reference(name, s.versioned_name, results, splits=missing)
-    timings.record("scoring_references", time.perf_counter() - start)
-
-
-def _publish(s, out, family_dir, seed, reps, task_model, rejection_sampling, timings: _Timings) -> str:
-    """Build the page from the suite's records, with the visitation maps of ``family_dir`` (navigation suites);
-    returns the suite's table (Markdown), also written to ``OUT/table.md``."""
-    from diametr.family import load_family, variant_tag
-    from leaderboard import figures
-    from leaderboard.site import publish
-    from leaderboard.store import read_store
-
-    start = time.perf_counter()
-    results = out / "results"
-    records = [r for r in read_store(results) if r["suite"] == s.versioned_name]
-    extra = []
-    if s.family.name in figures.NAV_FAMILIES and family_dir is not None:
-        family = load_family(family_dir, s.versioned_name)
-        members = {f"eps = {e:g}": agent for e, agent in zip(family.epsilons, family.agents, strict=True)}
-        tag = variant_tag(task_model, rejection_sampling)
-        for split in (s.split_names[0], s.split_names[-2]):
-            stem = out / "figures" / f"{s.versioned_name}-{split}-family{tag}-visitation"
-            variant = ("vanilla-VAE " if task_model == "vanilla" else "") + ("Adapt-RS " if rejection_sampling else "")
-            caption = f"{variant}family members on {split} (seed {seed})"
-            extra.append((figures.visitation(members, s.versioned_name, split, stem)[0], caption))
-    title = f"ShiftBench: {s.versioned_name}"
-    publish(records, out / "site", reps=reps, title=title, source=str(results), extra_figures=extra, progress=True)
-    table = (out / "site" / "tables" / f"{s.versioned_name}.md").read_text()
-    atomic_write(out / "table.md", lambda f: f.write(table.encode()))
-    timings.record("publishing", time.perf_counter() - start)
-    return table

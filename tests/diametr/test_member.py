@@ -98,7 +98,9 @@ def test_the_best_snapshot_is_chosen_on_paired_tasks_and_ties_go_to_the_later(rl
 
 def test_a_member_job_is_a_frozen_picklable_record_of_its_training(rl2_run, tmp_path):
     """It crosses to a worker process; its seed and its Adapt-RS switch follow from its fields."""
-    zero, robust = FamilyBuild("PointNav-OOS", rl2_run, tmp_path / "fam", "smoke", seed=3).prepare()
+    build = FamilyBuild("PointNav-OOS", rl2_run, tmp_path / "fam", "smoke", seed=3)
+    build.prepare()
+    zero, robust = build.member_job(0.0), build.member_job(0.4)
     assert isinstance(robust, MemberJob) and pickle.loads(pickle.dumps(robust)) == robust
     assert (zero.epsilon, robust.epsilon) == (0.0, 0.4) and robust.family_dir == str(tmp_path / "fam")
     assert zero.member_seed == 3000 and robust.member_seed == 3040  # 1000 seed + 100 epsilon

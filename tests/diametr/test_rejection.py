@@ -36,14 +36,15 @@ def test_adapt_rs_trains_members_one_after_another_with_the_previous_q_phi(rl2_r
     against member i-1's q_phi; the records are DiAMetR (Adapt-RS)."""
     out = tmp_path / "fam-rs"
     build = FamilyBuild("PointNav-OOS", rl2_run, out, "smoke", rejection_sampling=True, epsilons=(0.0, 0.2, 0.4))
-    zero, first = build.prepare()  # epsilon 0 and the member after it (it needs only the prior); not 0.4
+    build.prepare()
+    zero, first = build.member_job(0.0), build.member_job(0.2)  # 0.2 needs only the prior after epsilon 0
+    assert build.member_job(0.4) is None  # its predecessor has not finished
     assert zero.epsilon == 0.0 and zero.previous_q is None and zero.previous_epsilon is None
     assert first.epsilon == 0.2 and first.previous_epsilon == 0.0
     assert first.previous_q == {"mu": [0.0] * 16, "sigma": [1.0] * 16}  # after RL2: the prior
-    assert build.ready_jobs() == []  # handed out already, not finished
     summary = train_member(first)
     assert {"lambda_lower", "acceptance"} <= set(summary["trace"])
-    (second,) = build.ready_jobs()
+    second = build.member_job(0.4)
     assert second.epsilon == 0.4 and second.previous_epsilon == 0.2
     assert second.previous_q == summary["q_phi"]
     train_member(second)

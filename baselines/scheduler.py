@@ -1,0 +1,343 @@
+"""Ray, the one scheduler of long work: every stage (a training, a task model, a family member, a scoring job,
+publishing) is a Ray task, and a stage that needs others takes their object references, so Ray starts it once
+they have finished.
+
+Local by default: with no address (and no ``RAY_ADDRESS``) :class:`Scheduler` starts an embedded one-machine Ray
+cluster of ``workers`` CPUs and stops it at the end; ``address`` (``"host:port"``, ``"auto"`` or a Ray Client
+``"ray://host:port"``) sends the same stages to a running cluster, whose nodes must have this package installed.
+One worker and no address runs the stages in this process, in the order they were added, with no Ray start-up.
+
+Faults: a task whose worker process dies (killed, out of memory, its node lost) is retried up to ``retries``
+times; every stage resumes from what its earlier attempt left on disk (a training from its checkpoint, a scoring
+job from the records it wrote), and everything is written atomically, so a retry never sees a half-written file
+and never writes a record twice. An exception a stage raises is not retried: it is reported, the stages that
+need it are skipped and the others go on.
+
+Stopping: the first Ctrl-C (SIGINT) cancels every task: the running ones get Ray's interrupt, which a training
+takes as a request to stop at its next checkpoint (:class:`~baselines.checkpoint.StopRequest`), and the queued
+ones never start; a second Ctrl-C, an exception or SIGTERM (``SystemExit`` from the command's handler) kills the
+tasks at once. Either way the cluster this scheduler started is shut down, and no process of it is left.
+
+Where files live: every stage reads and writes the run directories and result records under its output
+directory itself, so on a cluster that directory must be on a filesystem that every node mounts at the same
+path (NFS, a cloud file share). Gathering records to the driver as JSON would not do: a retried training, maybe on
+another node, resumes from the checkpoint its first attempt left, and a member trains from its RL2 run's files.
+``shared`` names that directory, and before any stage starts a task on each node checks that it sees the
+driver's files there.
+
+The tasks ask for one CPU each and no GPU: the learners run small networks on the CPU
+(``torch.set_num_threads`` from their configs), where a GPU would sit idle.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import pathlib
+import secrets
+import sys
+import time
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from baselines.checkpoint import Interrupted, StopRequest
+from baselines.progress import Progress
+
+__all__ = ["RETRIES", "Outcome", "Scheduler", "check_address", "ray_address"]
+
+#: How many times a task is tried again after its worker process died (Ray's ``max_retries``).
+RETRIES = 3
+
+#: The object store a local cluster gets (bytes): stages pass paths and small dicts, never arrays.
+_OBJECT_STORE = 128 * 1024**2
+
+
+def ray_address(address: str | None) -> str | None:
+    """The cluster to use: ``address``, else the ``RAY_ADDRESS`` environment variable, else ``None`` (local)."""
+    return check_address(address) or check_address(os.environ.get("RAY_ADDRESS") or None, "RAY_ADDRESS")
+
+
+def check_address(address: str | None, name: str = "address") -> str | None:
+    """``address`` checked: ``None``, ``"auto"``, ``"host:port"`` or ``"ray://host:port"``."""
+    if address is None:
+        return None
+    if not isinstance(address, str) or not address.strip():
+        raise ValueError(f"{name} must be 'auto', 'host:port' or 'ray://host:port', got {address!r}")
+    if address == "auto":
+        return address
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    if not host or not port.isdigit() or not 0 < int(port) < 65536 or any(c.isspace() for c in host):
+        raise ValueError(f"{name} must be 'auto', 'host:port' or 'ray://host:port', got {address!r}")
+    return address
+
+
+@dataclasses.dataclass
+class _Stage:
+    label: str
+    func: Callable[[Any], Any]
+    arg: Any
+    after: tuple[str, ...]  # labels of the stages it needs, all added before it
+
+
+@dataclasses.dataclass
+class Outcome:
+    """What :meth:`Scheduler.run` did.
+
+    Attributes:
+        results: per finished stage, ``{"value": what it returned, "seconds": its wall time in its process,
+            "node": the Ray node id it ran on ("driver" when run in this process), "pid": its process}``.
+        failed: per failed stage, the exception it raised (or Ray's, when its worker died ``RETRIES + 1`` times).
+        skipped: stages not run because one they need failed.
+        interrupted: Ctrl-C stopped the run (trainings at their checkpoints).
+    """
+
+    results: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    failed: dict[str, BaseException] = dataclasses.field(default_factory=dict)
+    skipped: list[str] = dataclasses.field(default_factory=list)
+    interrupted: bool = False
+
+    def raise_failure(self) -> None:
+        """Raise the first failed stage's exception (a refusal stays a ``ValueError``), naming how many failed."""
+        if not self.failed:
+            return
+        label, error = next(iter(self.failed.items()))
+        if len(self.failed) > 1 or self.skipped:
+            others = ", ".join([*list(self.failed)[1:], *(f"{s} (skipped)" for s in self.skipped)])
+            print(f"also not done: {others}", file=sys.stderr)
+        if isinstance(error, Exception) and not _is_ray_error(error):
+            raise error
+        raise RuntimeError(f"stage {label} failed: {error}") from error
+
+
+def _is_ray_error(error: BaseException) -> bool:
+    return type(error).__module__.startswith("ray.")
+
+
+def _execute(func: Callable[[Any], Any], arg: Any, *after: Any) -> dict[str, Any]:
+    """One stage: ``func(arg)``, with its wall time and where it ran. ``after`` holds the results of the stages
+    it needs: Ray resolves them before the task starts, which is what makes it wait for them."""
+    start = time.perf_counter()
+    value = func(arg)
+    return {"value": value, "seconds": time.perf_counter() - start, "node": _node_id(), "pid": os.getpid()}
+
+
+def _node_id() -> str:
+    import ray
+
+    return ray.get_runtime_context().get_node_id() if ray.is_initialized() else "driver"
+
+
+def _sees(path: str, token: str) -> bool:
+    """On one node: whether the driver's token file under ``path`` is there, with its content."""
+    file = pathlib.Path(path) / ".shiftbench-shared"
+    try:
+        return file.read_text() == token
+    except OSError:
+        return False
+
+
+class Scheduler:
+    """The stages of one command, run as Ray tasks (see the module docstring).
+
+    Args:
+        desc: what the progress line says (``"reproduce PointNav-OOS"``).
+        workers: CPUs of the local cluster (ignored on a cluster given by ``address``); 1 with no address runs the
+            stages in this process.
+        address: a running cluster (:func:`ray_address`; default ``RAY_ADDRESS``, else local).
+        progress: show the stages done, running, failed and the ETA.
+        unit: what a stage is called in the progress line.
+        on_done: called in this process with ``(label, result)`` as each stage finishes.
+        shared: the output directory every node must see (checked on a cluster before any stage starts).
+        retries: Ray's ``max_retries`` per task (worker deaths only).
+    """
+
+    def __init__(
+        self,
+        desc: str,
+        workers: int = 2,
+        address: str | None = None,
+        progress: bool = True,
+        unit: str = "task",
+        on_done: Callable[[str, dict[str, Any]], None] | None = None,
+        shared: str | os.PathLike | None = None,
+        retries: int = RETRIES,
+    ) -> None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+            raise ValueError(f"retries must be an integer >= 0, got {retries!r}")
+        self.desc, self.workers, self.address = desc, workers, ray_address(address)
+        self.progress, self.unit, self.on_done, self.retries = progress, unit, on_done, retries
+        self.shared = None if shared is None else pathlib.Path(shared)
+        self.stages: dict[str, _Stage] = {}
+
+    def add(self, label: str, func: Callable[[Any], Any], arg: Any, after: Iterable[str | None] = ()) -> str:
+        """Add stage ``label``: ``func(arg)`` once the stages ``after`` have finished (labels not added, or
+        ``None``, are stages done before this run and need no waiting). ``func`` must be a module-level function
+        (Ray imports it by name in the worker) and ``arg`` picklable. Returns ``label``."""
+        if label in self.stages:
+            raise ValueError(f"stage {label!r} was added twice")
+        deps = tuple(a for a in after if a is not None and a in self.stages)
+        self.stages[label] = _Stage(label, func, arg, deps)
+        return label
+
+    @property
+    def inline(self) -> bool:
+        """Whether the stages run in this process (one worker, no cluster)."""
+        return self.workers == 1 and self.address is None
+
+    def run(self) -> Outcome:
+        """Run every stage added; with none, start nothing (no Ray)."""
+        outcome = Outcome()
+        if not self.stages:
+            return outcome
+        bar = Progress(len(self.stages), self.desc, self.unit, enabled=self.progress, every_s=0)
+        try:
+            if self.inline:
+                self._run_inline(outcome, bar)
+            else:
+                self._run_ray(outcome, bar)
+        finally:
+            bar.close()
+        self._reclassify(outcome)
+        return outcome
+
+    # ------------------------------------------------------------------------------------------- in process
+    def _run_inline(self, outcome: Outcome, bar: Progress) -> None:
+        with StopRequest() as stop:  # Ctrl-C between stages: the next one does not start
+            for stage in self.stages.values():
+                if stop.requested:
+                    outcome.interrupted = True
+                    return
+                if any(a in outcome.failed or a in outcome.skipped for a in stage.after):
+                    outcome.skipped.append(stage.label)
+                    continue
+                try:
+                    result = _execute(stage.func, stage.arg)
+                except Interrupted:  # a training stopped at its checkpoint
+                    outcome.interrupted = True
+                    return
+                except Exception as e:
+                    outcome.failed[stage.label] = e
+                    continue
+                self._finished(stage.label, result, outcome, bar, cpus=1)
+
+    # ------------------------------------------------------------------------------------------------- Ray
+    def _run_ray(self, outcome: Outcome, bar: Progress) -> None:
+        import ray
+
+        started = self._connect()
+        pending: dict[Any, str] = {}
+        cancelled = False
+        try:
+            if self.address is not None and self.shared is not None:
+                self._check_shared()
+            cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
+            remote = ray.remote(_execute)
+            refs: dict[str, Any] = {}
+            for stage in self.stages.values():  # in the order added: a stage's dependencies are already in refs
+                options = {"name": stage.label, "num_cpus": 1, "num_gpus": 0, "max_retries": self.retries}
+                refs[stage.label] = remote.options(**options, retry_exceptions=False).remote(
+                    stage.func, stage.arg, *(refs[a] for a in stage.after)
+                )
+            pending = {ref: label for label, ref in refs.items()}
+            with StopRequest() as stop:
+                while pending:
+                    done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+                    if stop.requested and not cancelled:
+                        for ref in pending:  # running trainings stop at their checkpoints; queued tasks never start
+                            ray.cancel(ref)
+                        cancelled = outcome.interrupted = True
+                    for ref in done:
+                        label = pending.pop(ref)
+                        self._collect(label, ref, outcome, bar, cpus, stop.requested)
+        finally:
+            if pending:  # an exception, a second Ctrl-C or SIGTERM: stop what is left at once
+                for ref in pending:
+                    ray.cancel(ref, force=True)
+            if started:
+                ray.shutdown()
+
+    def _connect(self) -> bool:
+        """Connect to the cluster or start a local one; whether this call started it (and so stops it)."""
+        import ray
+
+        if ray.is_initialized():
+            return False
+        if self.address is None:
+            ray.init(
+                num_cpus=self.workers,
+                include_dashboard=False,
+                object_store_memory=_OBJECT_STORE,
+                logging_level="warning",
+            )
+        else:
+            ray.init(address=self.address, logging_level="warning")
+        return True
+
+    def _check_shared(self) -> None:
+        """Refuse a cluster any of whose nodes does not see the output directory at the same path."""
+        import ray
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        token, file = secrets.token_hex(8), self.shared / ".shiftbench-shared"
+        file.write_text(token)
+        try:
+            nodes = [n["NodeID"] for n in ray.nodes() if n["Alive"] and n.get("Resources", {}).get("CPU")]
+            check = ray.remote(_sees)
+            sees = ray.get(
+                [
+                    check.options(scheduling_strategy=NodeAffinitySchedulingStrategy(node, soft=False)).remote(
+                        str(self.shared.resolve()), token
+                    )
+                    for node in nodes
+                ]
+            )
+        finally:
+            file.unlink(missing_ok=True)
+        blind = [node for node, ok in zip(nodes, sees, strict=True) if not ok]
+        if blind:
+            raise ValueError(
+                f"the output directory {self.shared.resolve()} must be on a filesystem every node of the cluster "
+                f"mounts at that path; nodes {', '.join(blind)} do not see it"
+            )
+
+    def _collect(self, label: str, ref, outcome: Outcome, bar: Progress, cpus: int, stopping: bool) -> None:
+        import ray
+        from ray.exceptions import RayTaskError, TaskCancelledError
+
+        try:
+            result = ray.get(ref)
+        except TaskCancelledError:
+            return  # queued when Ctrl-C came
+        except RayTaskError as e:
+            cause = e.cause if e.cause is not None else e
+            if stopping and isinstance(cause, (Interrupted, KeyboardInterrupt, TaskCancelledError)):
+                return  # stopped at its checkpoint (a training) or interrupted (a scoring job): a rerun goes on
+            outcome.failed[label] = cause
+            return
+        except ray.exceptions.RayError as e:  # its worker died more often than it was retried
+            if not stopping:
+                outcome.failed[label] = e
+            return
+        self._finished(label, result, outcome, bar, cpus)
+
+    # ------------------------------------------------------------------------------------------------ both
+    def _finished(self, label: str, result: dict[str, Any], outcome: Outcome, bar: Progress, cpus: int) -> None:
+        outcome.results[label] = result
+        if self.on_done is not None:
+            self.on_done(label, result)
+        ended = set(outcome.results) | set(outcome.failed)
+        ready = [s for s in self.stages.values() if s.label not in ended and all(a in ended for a in s.after)]
+        # the stages that can run now, as many as the cluster has CPUs for (each task takes one)
+        bar.update(1, done=label, running=min(len(ready), cpus), failed=len(outcome.failed))
+
+    def _reclassify(self, outcome: Outcome) -> None:
+        """A stage that failed because one it needs failed (Ray hands it that error) counts as skipped."""
+        lost = set(outcome.failed)
+        for stage in self.stages.values():  # in the order added, so a chain of dependents is followed
+            if stage.label in outcome.failed and any(a in lost for a in stage.after):
+                del outcome.failed[stage.label]
+                outcome.skipped.append(stage.label)
+            if stage.label in outcome.skipped:
+                lost.add(stage.label)
