@@ -35,7 +35,9 @@ import dataclasses
 import os
 import pathlib
 import secrets
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -134,6 +136,44 @@ def _sees(path: str, token: str) -> bool:
         return file.read_text() == token
     except OSError:
         return False
+
+
+class _Signals:
+    """Ctrl-C and SIGTERM while Ray waits, noted rather than raised: Ray turns an exception that a signal handler
+    raises inside its wait into ``SystemExit(1)``. The first Ctrl-C asks the tasks to stop (:attr:`interrupts`);
+    a second one or SIGTERM stops them at once (:attr:`now`), and :meth:`raise_now` then exits as the signal
+    would have (``KeyboardInterrupt``, ``SystemExit(128 + SIGTERM)``)."""
+
+    def __init__(self) -> None:
+        self.interrupts, self.terminated, self._previous = 0, False, {}
+
+    @property
+    def now(self) -> bool:
+        return self.terminated or self.interrupts > 1
+
+    def _interrupt(self, signum, frame) -> None:
+        self.interrupts += 1
+        if self.interrupts == 1:
+            print("stopping at the next checkpoint (Ctrl-C again to stop at once)", file=sys.stderr, flush=True)
+
+    def _terminate(self, signum, frame) -> None:
+        self.terminated = True
+
+    def __enter__(self) -> _Signals:
+        if threading.current_thread() is threading.main_thread():
+            for signum, handler in ((signal.SIGINT, self._interrupt), (signal.SIGTERM, self._terminate)):
+                self._previous[signum] = signal.signal(signum, handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+    def raise_now(self) -> None:
+        if self.terminated:
+            raise SystemExit(128 + signal.SIGTERM)
+        if self.interrupts > 1:
+            raise KeyboardInterrupt
 
 
 class Scheduler:
@@ -241,16 +281,17 @@ class Scheduler:
                     stage.func, stage.arg, *(refs[a] for a in stage.after)
                 )
             pending = {ref: label for label, ref in refs.items()}
-            with StopRequest() as stop:
-                while pending:
+            with _Signals() as signals:
+                while pending and not signals.now:
                     done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
-                    if stop.requested and not cancelled:
+                    if signals.interrupts and not cancelled:
                         for ref in pending:  # running trainings stop at their checkpoints; queued tasks never start
                             ray.cancel(ref)
                         cancelled = outcome.interrupted = True
                     for ref in done:
                         label = pending.pop(ref)
-                        self._collect(label, ref, outcome, bar, cpus, stop.requested)
+                        self._collect(label, ref, outcome, bar, cpus, stopping=cancelled)
+            signals.raise_now()
         finally:
             if pending:  # an exception, a second Ctrl-C or SIGTERM: stop what is left at once
                 for ref in pending:
@@ -264,6 +305,8 @@ class Scheduler:
 
         if ray.is_initialized():
             return False
+        main_thread = threading.current_thread() is threading.main_thread()
+        sigterm = signal.getsignal(signal.SIGTERM) if main_thread else None
         if self.address is None:
             ray.init(
                 num_cpus=self.workers,
@@ -273,6 +316,8 @@ class Scheduler:
             )
         else:
             ray.init(address=self.address, logging_level="warning")
+        if sigterm is not None:  # Ray's core installs its own (a stack dump, exit 1): the command's comes back
+            signal.signal(signal.SIGTERM, sigterm)
         return True
 
     def _check_shared(self) -> None:
@@ -303,6 +348,7 @@ class Scheduler:
             )
 
     def _collect(self, label: str, ref, outcome: Outcome, bar: Progress, cpus: int, stopping: bool) -> None:
+        """Take a finished task's result or error (one of a task cancelled while ``stopping`` is no failure)."""
         import ray
         from ray.exceptions import RayTaskError, TaskCancelledError
 

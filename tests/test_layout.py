@@ -259,3 +259,33 @@ def test_tests_mirror_the_modules(tmp_path):
     for name in ("test_member.py", "test_misc.py"):
         (tmp_path / "tests" / "diametr" / name).write_text("")
     assert unmirrored_tests(tmp_path) == ["tests/diametr/test_misc.py"]
+
+
+#: Schedulers of our own that Ray replaces (baselines.scheduler): no module of the packages imports them.
+HOME_MADE_SCHEDULERS = ("multiprocessing", "concurrent.futures")
+
+
+def home_made_schedulers(root: pathlib.Path = ROOT) -> dict[str, list[str]]:
+    """Per module of the packages, the process-pool modules it imports."""
+    report = {}
+    for package, path in _sources(root):
+        if package not in PACKAGES:
+            continue
+        imported = _bindings(ast.parse(path.read_text())).values()
+        found = sorted({m for m in HOME_MADE_SCHEDULERS for d in imported if d == m or d.startswith(m + ".")})
+        if found:
+            report[str(path.relative_to(root))] = found
+    return report
+
+
+def test_no_module_schedules_work_but_through_ray(tmp_path):
+    assert home_made_schedulers() == {}
+    for package in PACKAGES:
+        (tmp_path / package).mkdir()
+    (tmp_path / "benchmarks").mkdir()
+    (tmp_path / "diametr" / "pool.py").write_text("import multiprocessing as mp\n")
+    (tmp_path / "leaderboard" / "futures.py").write_text("from concurrent.futures import ProcessPoolExecutor\n")
+    assert home_made_schedulers(tmp_path) == {
+        "diametr/pool.py": ["multiprocessing"],
+        "leaderboard/futures.py": ["concurrent.futures"],
+    }

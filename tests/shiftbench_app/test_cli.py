@@ -65,42 +65,23 @@ def test_ci_runs_exactly_the_readme_test_command():
     assert ci[-1] == commands[1]
 
 
-STOPPED_POOL = """
-import multiprocessing as mp, time
-from concurrent.futures import ProcessPoolExecutor
-from shiftbench_app.cli import stop_workers_on_sigterm
-if __name__ == "__main__":
-    stop_workers_on_sigterm()
-    with ProcessPoolExecutor(1, mp_context=mp.get_context("spawn")) as pool:
-        pool.submit(time.sleep, 120)  # a member job that would go on writing after its command was killed
-        while not mp.active_children():
-            time.sleep(0.05)
-        time.sleep(1.0)
-        print(*[child.pid for child in mp.active_children()], flush=True)
-        time.sleep(120)
-"""
-
-
-def _alive(pid: int) -> bool:
-    status = pathlib.Path(f"/proc/{pid}/status")
-    try:
-        return "\tZ" not in next(line for line in status.read_text().splitlines() if line.startswith("State:"))
-    except FileNotFoundError:
-        return False
-
-
-def test_sigterm_stops_the_worker_processes_too(tmp_path):
-    script = tmp_path / "pool.py"
-    script.write_text(STOPPED_POOL)
-    proc = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
-    workers = [int(pid) for pid in proc.stdout.readline().split()]
-    assert workers and all(_alive(pid) for pid in workers)
-    proc.send_signal(signal.SIGTERM)
-    assert proc.wait(timeout=60) == 128 + signal.SIGTERM
-    deadline = time.time() + 10
-    while any(_alive(pid) for pid in workers) and time.time() < deadline:
+def test_sigterm_stops_reproduce_and_every_process_it_started(tmp_path, long_smoke, processes):
+    out = tmp_path / "reproduce"
+    argv = processes.command("reproduce", "PointNav-OOS", "--budget", "smoke", "--methods", "rl2", "--out", str(out))
+    proc = subprocess.Popen(argv, env=long_smoke(300), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    log = out / "runs" / "rl2-sac-PointNav-OOS-v0-seed0" / "logs" / "0" / "progress.csv"
+    deadline = time.time() + 300
+    while not log.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    assert not any(_alive(pid) for pid in workers)
+    started = processes.descendants(proc.pid)  # the Ray cluster: its services and the workers training
+    assert processes.task_process("rl2_training_seed0") in started
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM and "Traceback" not in err, err
+    deadline = time.time() + 30
+    while any(processes.alive(pid) for pid in started) and time.time() < deadline:
+        time.sleep(0.1)
+    assert not [pid for pid in started if processes.alive(pid)]  # no worker goes on writing into the runs
 
 
 # ------------------------------------------------------------------------------------------- bad input, fuzzed
@@ -278,22 +259,11 @@ def test_an_output_path_that_is_a_file_is_refused_before_any_work(tmp_path, flag
     assert code == 2 and one_line(err) and "is not a site built by shiftbench" in err and file.read_text() == "mine"
 
 
-LONG_SMOKE_REPRODUCE = """
-import dataclasses, sys
-from baselines.rl2 import config
-for key in [k for k in config._TABLE if k[1] == "smoke"]:  # smoke RL2 runs long enough to be interrupted
-    config._TABLE[key] = dataclasses.replace(config._TABLE[key], iterations=300, eval_every=0)
-if __name__ == "__main__":
-    from shiftbench_app.cli import main
-    sys.exit(main(["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0,1,2", "--out", sys.argv[1]]))
-"""
-
-
-def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process(tmp_path):
-    out, script = tmp_path / "reproduce", tmp_path / "long_smoke_reproduce.py"
-    script.write_text(LONG_SMOKE_REPRODUCE)  # a file: the spawned pool workers import it, and so its longer budget
+def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process(tmp_path, long_smoke, processes):
+    out = tmp_path / "reproduce"
     proc = subprocess.Popen(
-        [sys.executable, str(script), str(out)],
+        processes.command("reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0,1,2", "--out", str(out)),
+        env=long_smoke(300),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -303,7 +273,8 @@ def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process
     deadline = time.time() + 600
     while not all(log.exists() for log in logs) and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
-    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the whole group: the command and its workers
+    started = processes.descendants(proc.pid)  # the Ray cluster: its services and the workers training
+    os.killpg(proc.pid, signal.SIGINT)  # Ctrl-C reaches the group; the command cancels the Ray tasks
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 130 and "Traceback" not in err, err
     assert err.strip().splitlines()[-1] == (
@@ -317,9 +288,10 @@ def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process
         assert status is not None and 0 < status["progress"] < 300 and not status["finished"]
     assert not (out / "runs" / "rl2-sac-PointNav-OOS-v0-seed2").exists()  # queued behind them: never started
     deadline = time.time() + 30
-    while _running_in_group(proc.pid) and time.time() < deadline:
+    while (_running_in_group(proc.pid) or any(map(processes.alive, started))) and time.time() < deadline:
         time.sleep(0.1)
     assert not _running_in_group(proc.pid)  # nothing of the group is left running
+    assert not [pid for pid in started if processes.alive(pid)]  # nor of the cluster it started
 
 
 def _running_in_group(pgid: int) -> list[int]:
@@ -348,7 +320,6 @@ def test_a_scoring_command_shows_each_split_and_ends_with_a_table_of_the_scores(
 
 def test_the_command_runs_as_a_module_too():
     import subprocess
-    import sys
 
     done = subprocess.run([sys.executable, "-m", "shiftbench_app.cli", "list"], capture_output=True, text=True)
     assert done.returncode == 0 and "ShiftBench/PointNav-OOS-v0" in done.stdout

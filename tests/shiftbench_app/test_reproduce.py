@@ -29,7 +29,9 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     timings = json.loads((out / "reproduce.json").read_text())
     stages = {"rl2_training_seed0", "diametr_task_model_seed0", "diametr_member_seed0_eps0.4", "rl2_scoring_seed0"}
     stages |= {"diametr_scoring_seed0", "varibad_training_seed0", "hyperx_training_seed0", "hyperx_scoring_seed0"}
+    stages |= {"diametr_family_seed0", "scoring_references"}
     assert stages | {"publishing", "total_this_call"} <= set(timings)
+    assert all(timings[stage]["node"] == "driver" and timings[stage]["seconds"] >= 0 for stage in stages)
 
     stamps = {p.name: p.stat().st_mtime_ns for p in (out / "results").iterdir()}
     assert main(["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0", "--out", str(out)]) == 0
@@ -94,11 +96,10 @@ def test_reproduce_refuses_a_variant_that_does_not_apply_before_training(tmp_pat
 def test_a_reproduce_directory_from_before_versions_resumes_its_version_0_runs(tmp_path):
     """Runs a reproduce wrote before suites had versions (``runs/rl2-sac-PointNav-OOS-seed0``) are the version 0
     runs it resumes; a suite whose current version is not 0 never picks up those of its v0."""
-    from shiftbench_app.reproduce import _Pipeline, _Timings
+    from shiftbench_app.reproduce import Plan
 
     def dirs(suite):
-        timings = _Timings(tmp_path / "reproduce.json", progress=False)
-        p = _Pipeline(suite, tmp_path, "smoke", [0, 1], ("rl2", "diametr"), None, False, timings, progress=False)
+        p = Plan(suite, tmp_path, "smoke", [0, 1], ("rl2", "diametr"))
         return {key: path.name for key, path in p.run_dirs.items()}, {s: path.name for s, path in p.families.items()}
 
     (tmp_path / "runs" / "rl2-sac-PointNav-OOS-seed0").mkdir(parents=True)

@@ -1,0 +1,109 @@
+"""The scheduler: stages in the order their dependencies allow, in this process or as Ray tasks; a failure skips
+what needs it and nothing else; refusals name the argument."""
+
+import pathlib
+import sys
+
+import pytest
+
+from baselines.scheduler import Scheduler, check_address
+
+
+def _write(job: tuple[str, str]) -> bool:
+    """Write ``text`` to ``path`` (refusing to write a file twice)."""
+    path, text = job
+    with open(path, "x") as f:
+        f.write(text)
+    return True
+
+
+def _concat(job: tuple[str, str, str]) -> bool:
+    """Write ``a``'s and ``b``'s texts to ``out``: it can only run after the stages that write them."""
+    a, b, out = job
+    pathlib.Path(out).write_text(pathlib.Path(a).read_text() + pathlib.Path(b).read_text())
+    return True
+
+
+def _fail(message: str) -> None:
+    raise ValueError(message)
+
+
+def _dag(scheduler: Scheduler, tmp: pathlib.Path) -> None:
+    """a, b; c after a and b; f fails; g after f; h after g (both skipped); i after nothing."""
+    scheduler.add("a", _write, (str(tmp / "a"), "A"))
+    scheduler.add("b", _write, (str(tmp / "b"), "B"))
+    scheduler.add("c", _concat, (str(tmp / "a"), str(tmp / "b"), str(tmp / "c")), after=["a", "b"])
+    scheduler.add("f", _fail, "no such task model")
+    scheduler.add("g", _write, (str(tmp / "g"), "G"), after=["f"])
+    scheduler.add("h", _write, (str(tmp / "h"), "H"), after=["g", "done-before"])
+    scheduler.add("i", _write, (str(tmp / "i"), "I"))
+
+
+def _check(outcome, tmp: pathlib.Path, node: str | None) -> None:
+    assert (tmp / "c").read_text() == "AB" and (tmp / "i").read_text() == "I"
+    assert set(outcome.results) == {"a", "b", "c", "i"} and not outcome.interrupted
+    assert list(outcome.failed) == ["f"] and outcome.skipped == ["g", "h"]
+    assert not (tmp / "g").exists() and not (tmp / "h").exists()
+    assert all(r["value"] is True and r["seconds"] >= 0 for r in outcome.results.values())
+    nodes = {r["node"] for r in outcome.results.values()}
+    assert nodes == {"driver"} if node is None else len(nodes) == 1 and "driver" not in nodes
+    with pytest.raises(ValueError, match="no such task model"):  # the stage's own exception, not Ray's
+        outcome.raise_failure()
+
+
+def test_one_worker_runs_the_stages_in_this_process_in_order(tmp_path, capsys):
+    done = []
+    scheduler = Scheduler("test", workers=1, progress=False, on_done=lambda label, result: done.append(label))
+    _dag(scheduler, tmp_path)
+    assert scheduler.inline
+    _check(scheduler.run(), tmp_path, node=None)
+    assert done == ["a", "b", "c", "i"]
+
+
+@pytest.mark.slow
+def test_ray_runs_each_stage_after_those_it_needs_and_skips_what_a_failure_stops(tmp_path, capsys):
+    import ray.cloudpickle
+
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])  # the workers cannot import a test module
+    scheduler = Scheduler("test", workers=2, progress=True)
+    _dag(scheduler, tmp_path)
+    assert not scheduler.inline
+    _check(scheduler.run(), tmp_path, node="ray")
+    err = capsys.readouterr().err
+    assert "test: 4/7 task" in err and "failed=1" in err  # a line per stage off a terminal
+    import ray
+
+    assert not ray.is_initialized()  # the local cluster it started is stopped
+
+
+def test_nothing_to_run_starts_nothing():
+    outcome = Scheduler("test", workers=2, address="127.0.0.1:1").run()  # an address nobody listens on
+    assert outcome.results == {} and not outcome.failed and not outcome.interrupted
+
+
+def test_bad_arguments_are_refused_naming_them(monkeypatch):
+    with pytest.raises(ValueError, match="workers must be an integer >= 1, got 0"):
+        Scheduler("x", workers=0)
+    with pytest.raises(ValueError, match="retries must be an integer >= 0"):
+        Scheduler("x", retries=-1)
+    scheduler = Scheduler("x")
+    scheduler.add("a", _fail, "")
+    with pytest.raises(ValueError, match="stage 'a' was added twice"):
+        scheduler.add("a", _fail, "")
+    monkeypatch.setenv("RAY_ADDRESS", "no-port")
+    with pytest.raises(ValueError, match="RAY_ADDRESS must be 'auto', 'host:port' or 'ray://host:port'"):
+        Scheduler("x")
+    monkeypatch.setenv("RAY_ADDRESS", "10.0.0.1:6379")
+    assert Scheduler("x").address == "10.0.0.1:6379" and not Scheduler("x", workers=1).inline
+    assert Scheduler("x", address="auto").address == "auto"
+
+
+@pytest.mark.parametrize("address", ["", " ", "host", "host:", "host:0", "host:70000", ":6379", "ray://", "a b:1", 5])
+def test_a_bad_address_is_refused(address):
+    with pytest.raises(ValueError, match="address must be 'auto', 'host:port' or 'ray://host:port'"):
+        check_address(address)
+
+
+@pytest.mark.parametrize("address", ["auto", "127.0.0.1:6379", "ray://head:10001", "head.local:6379"])
+def test_a_good_address_is_kept(address):
+    assert check_address(address) == address
