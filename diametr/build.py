@@ -11,7 +11,8 @@ task model is learned (stages 1-2 are then ``train_tasks.npy``). The stages, eac
    ablation, or eq. 12's dynamics VAE) trained on the dataset, prior ``p_train(z) = N(0, I)``.
 3. ``members/eps-<e>/``: one meta-policy per epsilon (:func:`diametr.member.train_member`), each warm-started
    from the RL2 policy and trained ``member_iterations`` more, so that every member has the same budget; members
-   train in ``workers`` processes. Adapt-RS hands them out one after another (:mod:`diametr.rejection`).
+   train as tasks of one :class:`~baselines.scheduler.Scheduler`, ``workers`` at a time (Ray), each under
+   Adapt-RS after the member it samples against (:mod:`diametr.rejection`).
 4. ``family.json``, written last: suite, epsilons, per member the KL reached, the lambda and KL traces,
    ``q_phi`` and the snapshot kept; the RL2 run it came from; the budget and the code version.
 """

@@ -65,7 +65,7 @@ class DiAMetRConfig:
             ``EvalCallback`` keeps a best model; not in the paper: a member's last update can land in a trough
             that recurrent SAC climbs out of (see docs/results/pointnav-oos-2026-12-13-snapshots/README.md).
         snapshot_tasks: meta-episodes each snapshot plays.
-        workers: member trainings run side by side in this many processes.
+        workers: member trainings run side by side, each a Ray task (1: one after another in this process).
     """
 
     epsilons: tuple[float, ...]
