@@ -20,6 +20,7 @@ from collections import defaultdict
 import numpy as np
 
 from leaderboard.store import read_store
+from shiftbench_app.reproduce import Timings
 
 
 def ratios(records: list[dict], baseline: str = "rl2-sac") -> None:
@@ -72,11 +73,11 @@ def families(runs: pathlib.Path) -> None:
 
 def wall_times(out: pathlib.Path) -> None:
     for path in sorted(out.glob("reproduce*.json")):
-        timings = json.loads(path.read_text())
+        timings = Timings(path).values  # {stage: {"seconds", "node"}} (older files: the seconds alone)
         kinds = defaultdict(float)
-        for stage, seconds in timings.items():
-            kinds[re.sub(r"_seed\d+.*$", "", stage)] += seconds
-        total = timings.get("total_this_call")
+        for stage, entry in timings.items():
+            kinds[re.sub(r"_seed\d+.*$", "", stage)] += entry["seconds"]
+        total = timings.get("total_this_call", {}).get("seconds")
         stages = ", ".join(f"{k} {v / 60:.1f} min" for k, v in kinds.items() if k != "total_this_call")
         print(f"\n{path.name} (summed over seeds): {stages}")
         if total is not None:

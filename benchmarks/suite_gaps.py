@@ -1,6 +1,6 @@
 """How much room each split of a suite leaves a robust method, and how much RL2 loses there: the gap audit.
 
-    python benchmarks/suite_gaps.py PointNav-OOS --results docs/results/pointnav-oos-2026-12-13-snapshots \
+    python benchmarks/suite_gaps.py PointNav-OOS --results docs/results/pointnav-oos-ablations \
         [--methods rl2-sac,diametr-adapt]
 
 Per split, on its 100 held-out tasks (eq. 14's score): the oracle (told the task); the best scripted agent told

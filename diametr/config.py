@@ -4,7 +4,7 @@
 ``default`` is what a 2-core laptop runs: five OOS epsilons spanning Table 3's range (0, 0.2, 0.4, 0.6, 0.8; Mid
 is 0.4 as in the paper), 180 iterations per member (epsilon = 0 too) warm-started from the RL2 policy: as many as
 one ``shiftbench reproduce`` of PointNav-OOS fits in its 45 minutes (see
-docs/results/pointnav-oos-2026-12-13-snapshots/README.md). The RL2 hyperparameters of a member are its RL2 run's.
+docs/results/pointnav-oos-ablations/README.md). The RL2 hyperparameters of a member are its RL2 run's.
 Every budget trains the members with epsilon > 0 on imagined tasks only, paid 0/1, with an isotropic ``q_phi`` on
 the task model's active latent dims (the fields' notes say why).
 """
@@ -63,7 +63,7 @@ class DiAMetRConfig:
             each scored, deterministic, on the same ``snapshot_tasks`` fresh meta-episodes of the member's own
             training distribution (the real train split for epsilon = 0, ``q_phi`` otherwise), as sb3's
             ``EvalCallback`` keeps a best model; not in the paper: a member's last update can land in a trough
-            that recurrent SAC climbs out of (see docs/results/pointnav-oos-2026-12-13-snapshots/README.md).
+            that recurrent SAC climbs out of (see docs/results/pointnav-oos-ablations/README.md).
         snapshot_tasks: meta-episodes each snapshot plays.
         workers: member trainings run side by side, each a Ray task (1: one after another in this process).
     """
