@@ -51,8 +51,7 @@ def startup(workers: int, repeats: int) -> None:
         whole.append(time.perf_counter() - start)
     print(f"ray.init ({workers} CPUs): median {statistics.median(init):.2f} s over {repeats}: {_list(init)}")
     print(
-        f"scheduler, one trivial stage (start, run, shut down): median {statistics.median(whole):.2f} s: "
-        f"{_list(whole)}"
+        f"scheduler, one trivial stage (start, run, shut down): median {statistics.median(whole):.2f} s: {_list(whole)}"
     )
 
 

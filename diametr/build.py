@@ -179,17 +179,18 @@ class FamilyBuild:
         **overrides,
     ) -> None:
         name = shiftbench.suite(suite).versioned_name
-        #: the keywords that make this build again (a member's stage does, in its own process)
+        #: the keywords that make this build again (a member's stage does, in its own process: the paths are
+        #: absolute, as that process may run in another directory, on another node)
         self.settings = {
             "suite": name,
-            "rl2_run": str(rl2_run),
-            "out": str(out),
+            "rl2_run": os.path.abspath(rl2_run),
+            "out": os.path.abspath(out),
             "budget": budget,
             "seed": seed,
             "task_model": task_model,
             "checkpoint_every_s": checkpoint_every_s,
             "rejection_sampling": bool(rejection_sampling),
-            "reuse_from": None if reuse_from is None else str(reuse_from),
+            "reuse_from": None if reuse_from is None else os.path.abspath(reuse_from),
             "overrides": dict(overrides),
         }
         self.in_support = shiftbench.suite(name).support == "IS"

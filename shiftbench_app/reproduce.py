@@ -161,7 +161,7 @@ def _publish_stage(job: dict[str, Any]) -> str:
         out / "site",
         reps=job["reps"],
         title=job["title"],
-        source=str(out / "results"),
+        source=f"{out.name}/results",  # not the absolute path: the page is for others to read
         extra_figures=extra,
         progress=False,
     )
@@ -229,7 +229,8 @@ class Plan:
         from diametr.family import variant_tag
         from diametr.task_fit import resolve_variant
 
-        self.suite, self.out, self.budget, self.seeds = suite, pathlib.Path(out), budget, list(seeds)
+        # absolute: a task on another node (or in a worker whose directory is not ours) reads the same files
+        self.suite, self.out, self.budget, self.seeds = suite, pathlib.Path(out).absolute(), budget, list(seeds)
         self.methods, self.task_model, self.rejection_sampling = methods, task_model, rejection_sampling
         self.overrides = {} if epsilons is None else {"epsilons": tuple(epsilons)}
         self.prefix = prefix
@@ -382,7 +383,7 @@ def reproduce(
         rejection_sampling,
         checkpoint_every_s=checkpoint_every_s,
     )
-    out = pathlib.Path(out)
+    out = plan.out
     writable_dir(out / "runs", "the reproduce directory's runs/")
     writable_dir(out / "results", "the reproduce directory's results/")
     timings = Timings(out / f"reproduce{plan.tag}.json")

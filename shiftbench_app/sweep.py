@@ -155,7 +155,7 @@ def sweep(
     from shiftbench_app.reproduce import Plan, Timings, publish_stage
 
     spec = spec if isinstance(spec, SweepSpec) else load_spec(spec)
-    out = pathlib.Path(spec.out if out is None else out)
+    out = pathlib.Path(spec.out if out is None else out).absolute()  # every node's tasks read the same files
     plans = {
         (suite, budget): Plan(
             suite,

@@ -201,3 +201,22 @@ def test_a_family_trains_on_its_recurrent_ppo_run_and_scores(tmp_path, capsys):
     member = family.agents[-1]
     member.reset(1)
     assert member.act(np.zeros((1, member.policy.observation_space.shape[0]), dtype=np.float32)).shape == (1, 2)
+
+
+def test_a_build_rebuilds_from_settings_with_absolute_paths(rl2_run, tmp_path, monkeypatch):
+    """A member's task rebuilds its family from :attr:`FamilyBuild.settings` in another process, maybe in another
+    directory: the settings name every file absolutely, and the rebuilt family hands out the same member job."""
+    from diametr.build import FamilyBuild
+
+    monkeypatch.chdir(tmp_path)
+    relative = os.path.relpath(rl2_run, tmp_path)
+    build = FamilyBuild("PointNav-OOS", relative, "fam", "smoke", epsilons=(0.0, 0.4))
+    build.prepare()
+    settings = build.settings
+    assert all(os.path.isabs(settings[k]) for k in ("rl2_run", "out"))
+    assert settings["out"] == str(tmp_path / "fam") and settings["overrides"] == {"epsilons": (0.0, 0.4)}
+    monkeypatch.chdir("/")
+    again = FamilyBuild.from_settings(settings, resume=True)
+    assert again.member_job(0.4).epsilon == 0.4 and again.member_job(0.4).family_dir == str(tmp_path / "fam")
+    with pytest.raises(ValueError, match=r"epsilon must be one of the family's \[0.0, 0.4\], got 0.2"):
+        again.member_job(0.2)

@@ -1,6 +1,7 @@
 """``shiftbench reproduce`` on the smoke budget: every stage, every split, the table and the page; a rerun reuses."""
 
 import json
+import pathlib
 
 import pytest
 
@@ -112,3 +113,24 @@ def test_a_reproduce_directory_from_before_versions_resumes_its_version_0_runs(t
     assert runs[("rl2", 0)] == "rl2-sac-WindNav-OOS-v1-seed0"
     runs, _ = dirs("WindNav-OOS-v0")
     assert runs[("rl2", 0)] == "rl2-sac-WindNav-OOS-seed0"
+
+
+def test_every_stage_names_its_files_by_absolute_paths(tmp_path, monkeypatch):
+    """A task may run in another directory (a cluster node's worker): a relative --out must not reach it."""
+    from baselines.scheduler import Scheduler
+    from shiftbench_app.reproduce import Plan
+
+    monkeypatch.chdir(tmp_path)
+    scheduler = Scheduler("test", workers=2)
+    Plan("PointNav-OOS", "rel", "smoke", [0, 1], ("rl2", "diametr", "varibad")).add_to(scheduler)
+
+    def paths(value):
+        if isinstance(value, dict):
+            return [p for v in value.values() for p in paths(v)]
+        if isinstance(value, (tuple, list)):
+            return [p for v in value for p in paths(v)]
+        return [value] if isinstance(value, str) and ("/" in value or value.startswith("rel")) else []
+
+    found = [p for stage in scheduler.stages.values() for p in paths(stage.arg)]
+    assert found and all(pathlib.Path(p).is_absolute() and p.startswith(str(tmp_path / "rel")) for p in found)
+    assert {s.func.__name__ for s in scheduler.stages.values()} >= {"_train_stage", "member_stage", "_family_stage"}
