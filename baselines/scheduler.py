@@ -47,7 +47,8 @@ from baselines.progress import Progress
 
 __all__ = ["RETRIES", "Outcome", "Scheduler", "check_address", "ray_address"]
 
-#: How many times a task is tried again after its worker process died (Ray's ``max_retries``).
+#: How many times a task is tried again after its worker process died (Ray's ``max_retries``, its default for
+#: tasks); what Ray costs against the process pools it replaced: docs/measurements.md#ray-scheduler.
 RETRIES = 3
 
 #: The object store a local cluster gets (bytes): stages pass paths and small dicts, never arrays.

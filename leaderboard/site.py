@@ -359,7 +359,9 @@ def build(
         refused += left_out
     if not records:
         raise SiteError(f"{', '.join(map(str, dirs))} hold no valid records (*.json)")
-    source = ", ".join(pathlib.Path(d).name for d in dirs)
+    # each store by its name (a store called results/ by its folder's: windnav-oos/results)
+    names = [pathlib.Path(d).absolute() for d in dirs]
+    source = ", ".join(f"{d.parent.name}/{d.name}" if d.name == "results" else d.name for d in names)
     return publish(
         records,
         out_dir,

@@ -31,8 +31,10 @@ def test_the_committed_leaderboard_links_only_files_it_has():
     links = re.findall(r'(?:src|href)="([^"#:]+)"', page)
     assert len(links) > 10
     assert [link for link in links if not (site / link).is_file()] == []
-    for table in ("PointNav-OOS", "PointNav-IS", "WindNav-OOS", "overall"):
-        assert f"tables/{table}.md" in (ROOT / "README.md").read_text()
+    tables = sorted(path.name for path in (site / "tables").glob("*.md"))
+    assert len(tables) >= 5 and "overall.md" in tables
+    readme = (ROOT / "README.md").read_text()
+    assert [name for name in tables if f"(docs/leaderboard/tables/{name})" not in readme] == []  # each linked
 
 
 def test_every_name_the_readme_layout_points_to_exists():
