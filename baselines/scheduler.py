@@ -310,6 +310,7 @@ class Scheduler:
         sigterm = signal.getsignal(signal.SIGTERM) if main_thread else None
         if self.address is None:
             ray.init(
+                address="local",  # a cluster of our own, even where another runs here (ray start, a reproduce)
                 num_cpus=self.workers,
                 include_dashboard=False,
                 object_store_memory=_OBJECT_STORE,

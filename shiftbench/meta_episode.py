@@ -6,6 +6,7 @@ One batched bookkeeping class, :class:`MetaEpisodeTracker`, implements the seman
 
 from __future__ import annotations
 
+import copy
 from typing import Any
 
 import gymnasium as gym
@@ -193,8 +194,18 @@ class MetaEpisode(gym.Wrapper):
 
     @property
     def spec(self):
-        # The registered entry point applies this wrapper itself: the inner spec recreates it.
-        return self.env.spec
+        """The inner spec (the registered entry point applies this wrapper itself, so it recreates it) with
+        ``max_episode_steps = k * H``, where this env truncates, as Gymnasium's ``TimeLimit`` states its own.
+
+        The registered specs leave ``max_episode_steps`` unset: the length follows the ``k`` keyword, and the
+        ``TimeLimit`` that ``gym.make`` would add from a static value would cut a meta-episode of a larger ``k``
+        short (MiniGrid's ``max_steps`` keyword is handled the same way)."""
+        inner = self.env.spec
+        if inner is None:
+            return None
+        spec = copy.deepcopy(inner)
+        spec.max_episode_steps = self.k * self.horizon
+        return spec
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         obs, info = self.env.reset(seed=seed, options=options)  # the inner env checks seed and options

@@ -163,6 +163,22 @@ def test_k_is_a_keyword_and_sets_the_meta_episode_length(s):
     assert info["inner_returns"].shape == (3,)
 
 
+def test_a_made_env_states_its_episode_length_and_the_registry_leaves_it_to_k():
+    s = shiftbench.suite("PointNav-OOS")
+    h = s.family.horizon
+    assert gym.spec(s.env_id).max_episode_steps is None  # a static limit would cut k > the default short
+    assert gym.make(s.env_id).spec.max_episode_steps == s.family.k * h
+    assert gym.make(s.env_id, meta_episode=False).spec.max_episode_steps == h
+    longer = gym.make(s.env_id, k=s.family.k + 3)
+    assert longer.spec.max_episode_steps == (s.family.k + 3) * h
+    again = gym.make(longer.spec)  # the spec recreates the same env, with a TimeLimit at its true length
+    again.reset(seed=0)
+    steps = 1
+    while not any(again.step(again.action_space.sample())[2:4]):
+        steps += 1
+    assert steps == (s.family.k + 3) * h
+
+
 @pytest.mark.parametrize("s", SUITES, ids=ids)
 def test_the_task_is_hidden_fixed_by_options_and_reported(s):
     env = gym.make(s.env_id, meta_episode=False)

@@ -66,19 +66,21 @@ def _alive(pid: int) -> bool:
     return state != "Z"
 
 
-def _task_process(label: str) -> int | None:
-    """The Ray worker process running the task named ``label`` (Ray titles it ``ray::<name>``)."""
-    for cmdline in pathlib.Path("/proc").glob("[0-9]*/cmdline"):
+def _task_process(label: str, driver: int) -> int | None:
+    """The Ray worker process of ``driver``'s cluster running the task named ``label`` (Ray titles it
+    ``ray::<name>``; another cluster on the machine may run a task of the same name)."""
+    for pid in sorted(_descendants(driver)):
         try:
-            title = cmdline.read_bytes().split(b"\0")[0].decode(errors="replace").strip()
+            title = pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")[0].decode(errors="replace")
         except OSError:
             continue
-        if title == f"ray::{label}":
-            return int(cmdline.parent.name)
+        if title.strip() == f"ray::{label}":
+            return pid
     return None
 
 
 @pytest.fixture
 def processes():
-    """``command(*args)``, ``descendants(pid)``, ``alive(pid)``, ``task_process(label)`` (see their docstrings)."""
+    """``command(*args)``, ``descendants(pid)``, ``alive(pid)``, ``task_process(label, driver)`` (see their
+    docstrings)."""
     return types.SimpleNamespace(command=_command, descendants=_descendants, alive=_alive, task_process=_task_process)

@@ -74,7 +74,7 @@ def test_sigterm_stops_reproduce_and_every_process_it_started(tmp_path, long_smo
     while not log.exists() and time.time() < deadline and proc.poll() is None:
         time.sleep(0.05)
     started = processes.descendants(proc.pid)  # the Ray cluster: its services and the workers training
-    assert processes.task_process("rl2_training_seed0") in started
+    assert processes.task_process("rl2_training_seed0", proc.pid) is not None  # training, in a Ray worker
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signal.SIGTERM and "Traceback" not in err, err

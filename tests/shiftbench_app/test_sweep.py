@@ -119,8 +119,8 @@ def test_a_killed_worker_is_retried_and_its_training_resumes_from_its_checkpoint
         text=True,
     )
     killed_at = _wait_for_progress(out / RUN, proc, at_least=5)
-    worker = processes.task_process(LABEL)
-    assert worker is not None and worker in processes.descendants(proc.pid)
+    worker = processes.task_process(LABEL, proc.pid)
+    assert worker is not None
     os.kill(worker, signal.SIGKILL)  # the worker, not the driver: Ray retries the task
     _, err = proc.communicate(timeout=600)
     assert proc.returncode == 0, err
@@ -133,7 +133,7 @@ def test_a_killed_driver_leaves_a_sweep_that_a_rerun_finishes(tmp_path, long_smo
     argv = processes.command("sweep", str(spec), "--out", str(out), "--workers", "2")
     proc = subprocess.Popen(argv, env=long_smoke(ITERATIONS), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     killed_at = _wait_for_progress(out / RUN, proc, at_least=5)
-    worker = processes.task_process(LABEL)
+    worker = processes.task_process(LABEL, proc.pid)
     assert worker is not None
     proc.kill()
     proc.wait()
@@ -162,6 +162,12 @@ def test_a_sweep_sent_to_a_cluster_by_address_runs_on_every_node(tmp_path):
         nodes = {v["node"] for k, v in timings.items() if "node" in v}
         assert nodes == {node.node_id for node in cluster.list_all_nodes()}  # tasks ran on both nodes
         assert len(read_store(out / "smoke" / "results")) == POINTNAV_RECORDS
+        from baselines.scheduler import Scheduler
+
+        local = Scheduler("local", workers=2, progress=False)  # no address: a cluster of its own beside this one
+        local.add("one", str, 1)
+        result = local.run().results["one"]
+        assert result["value"] == "1" and result["node"] not in nodes
     finally:
         cluster.shutdown()
 
