@@ -220,3 +220,16 @@ def test_a_build_rebuilds_from_settings_with_absolute_paths(rl2_run, tmp_path, m
     assert again.member_job(0.4).epsilon == 0.4 and again.member_job(0.4).family_dir == str(tmp_path / "fam")
     with pytest.raises(ValueError, match=r"epsilon must be one of the family's \[0.0, 0.4\], got 0.2"):
         again.member_job(0.2)
+
+
+@pytest.mark.slow
+def test_members_train_as_ray_tasks_side_by_side(rl2_run, tmp_path, monkeypatch):
+    """With two workers the members are tasks of a local Ray cluster, started from a relative --out."""
+    import ray
+
+    monkeypatch.chdir(tmp_path)
+    path = train_family("PointNav-OOS", rl2_run, "fam", budget="smoke", workers=2, epsilons=(0.0, 0.4), progress=False)
+    family = load_family(path.parent)
+    assert list(family.epsilons) == [0.0, 0.4] and path.absolute() == tmp_path / "fam" / "family.json"
+    assert all((member_dir(tmp_path / "fam", e) / "member.json").is_file() for e in (0.0, 0.4))
+    assert not ray.is_initialized()  # the cluster it started is stopped
