@@ -119,8 +119,12 @@ def _score_family_stage(job: tuple[str, str, int, str]) -> bool:
 
 
 def references(suite: str) -> list[str]:
-    """The reference agents scored beside the methods: the oracle, and on PointNav the scripted searcher."""
-    return ["oracle"] + (["scripted-searcher"] if shiftbench.suite(suite).family.name == "PointNav" else [])
+    """The reference agents scored beside the methods: the oracle where the family has one (the navigation
+    families with a native physics, :class:`baselines.scripted.Oracle`), and on PointNav the scripted searcher."""
+    family = shiftbench.suite(suite).family
+    return (["oracle"] if family.physics_entry_point else []) + (
+        ["scripted-searcher"] if family.name == "PointNav" else []
+    )
 
 
 def _references_stage(job: tuple[str, str]) -> bool:

@@ -134,3 +134,15 @@ def test_every_stage_names_its_files_by_absolute_paths(tmp_path, monkeypatch):
     found = [p for stage in scheduler.stages.values() for p in paths(stage.arg)]
     assert found and all(pathlib.Path(p).is_absolute() and p.startswith(str(tmp_path / "rel")) for p in found)
     assert {s.func.__name__ for s in scheduler.stages.values()} >= {"_train_stage", "member_stage", "_family_stage"}
+
+
+def test_a_suite_without_references_plans_none(tmp_path):
+    """The MuJoCo families have no oracle agent yet: their plan trains and scores the methods alone."""
+    from baselines.scheduler import Scheduler
+    from shiftbench_app.reproduce import Plan, references
+
+    assert references("PointNav-OOS") == ["oracle", "scripted-searcher"] and references("WindNav-IS") == ["oracle"]
+    assert references("WheeledNav-OOS") == []
+    scheduler = Scheduler("test", workers=2)
+    Plan("WheeledNav-OOS", tmp_path, "smoke", [0], ("rl2",)).add_to(scheduler)
+    assert list(scheduler.stages) == ["rl2_training_seed0", "rl2_scoring_seed0"]
