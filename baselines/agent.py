@@ -39,9 +39,8 @@ ADAPT_ITERATIONS, ADAPT_META_EPISODES = 10, 25
 def split_seed(seed: int, suite: str, split: str) -> list[int]:
     """The entropy of a run's test-time work on one split, ``[seed, crc32("SUITE/SPLIT")]`` for NumPy's
     ``default_rng`` / ``SeedSequence``: every split gets its own stream, fixed by (run seed, suite, split) alone,
-    whatever else is scored in the same call. ``SUITE`` is the suite's name without its version (any spelling
-    of ``suite`` gives the same stream), as it was before suites had versions, so that records measured then are
-    reproduced exactly."""
+    whatever else is scored in the same call. ``SUITE`` is the suite's name without its version: every spelling
+    of ``suite`` gives the same stream, and a new version of a suite keeps the streams of the version before."""
     return [seed, zlib.crc32(f"{shiftbench.suite(suite).name}/{split}".encode())]
 
 

@@ -84,13 +84,12 @@ def _seed_list(value: str) -> list[int]:
 
 
 def _seconds(value: str) -> float:
+    from shiftbench_app.reproduce import check_checkpoint_every
+
     try:
-        seconds = float(value)
+        return check_checkpoint_every(float(value), "--checkpoint-every")
     except ValueError:
-        seconds = -1.0
-    if not 0 <= seconds < float("inf"):
-        raise argparse.ArgumentTypeError(f"must be a number of seconds >= 0, got {value!r}")
-    return seconds
+        raise argparse.ArgumentTypeError(f"must be a number of seconds >= 0, got {value!r}") from None
 
 
 def _positive_int(value: str) -> int:

@@ -37,7 +37,7 @@ from typing import Any
 import shiftbench
 from shiftbench.io import atomic_write, writable_dir
 
-__all__ = ["METHODS", "Plan", "Timings", "reproduce"]
+__all__ = ["METHODS", "Plan", "Timings", "check_checkpoint_every", "check_methods", "reproduce"]
 
 #: What ``reproduce`` can train and score: RL2, the DiAMetR family (from RL2's run), VariBAD, HyperX.
 METHODS = ("rl2", "diametr", "varibad", "hyperx")
@@ -238,10 +238,7 @@ class Plan:
         self.methods, self.task_model, self.rejection_sampling = methods, task_model, rejection_sampling
         self.overrides = {} if epsilons is None else {"epsilons": tuple(epsilons)}
         self.prefix = prefix
-        every = checkpoint_every_s
-        if isinstance(every, bool) or not isinstance(every, (int, float)) or not 0 <= every < float("inf"):
-            raise ValueError(f"checkpoint_every_s must be a number of seconds >= 0, got {every!r}")
-        self.checkpoint_every_s = float(every)
+        self.checkpoint_every_s = check_checkpoint_every(checkpoint_every_s)
         self.tag = variant_tag(task_model, rejection_sampling)
         self.runs, self.results = self.out / "runs", self.out / "results"
         self.trained = [m for m in ("rl2", "varibad", "hyperx") if m in methods]
@@ -410,6 +407,13 @@ def reproduce(
     if progress:
         print(table)
     return {"timings": timings.values, "table": out / "table.md", "site": out / "site" / "index.html"}
+
+
+def check_checkpoint_every(value: Any, name: str = "checkpoint_every_s") -> float:
+    """A training's seconds of work between two checkpoints, checked: a finite number >= 0."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < float("inf"):
+        raise ValueError(f"{name} must be a number of seconds >= 0, got {value!r}")
+    return float(value)
 
 
 def check_methods(methods: Sequence[str] | None, variant: bool = False) -> tuple[str, ...]:

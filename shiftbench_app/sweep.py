@@ -59,7 +59,7 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
     from baselines.rl2 import BUDGETS
     from baselines.runs import check_run_seed
     from diametr.config import check_epsilons
-    from shiftbench_app.reproduce import check_methods
+    from shiftbench_app.reproduce import check_checkpoint_every, check_methods
 
     path = pathlib.Path(path)
     try:
@@ -107,13 +107,14 @@ def load_spec(path: str | os.PathLike) -> SweepSpec:
             epsilons = check_epsilons([_number(v) for v in epsilons])
         except ValueError as e:
             raise ValueError(f"{path}: epsilons: {e}") from None
-    every = data.get("checkpoint_every_s", 120.0)
-    if isinstance(every, bool) or not isinstance(every, (int, float)) or not 0 <= every < float("inf"):
-        raise ValueError(f"{path}: checkpoint_every_s must be a number of seconds >= 0, got {every!r}")
+    try:
+        every = check_checkpoint_every(data.get("checkpoint_every_s", 120.0))
+    except ValueError as e:
+        raise ValueError(f"{path}: {e}") from None
     out = data.get("out", "sweep")
     if not isinstance(out, str) or not out.strip():
         raise ValueError(f"{path}: out must be a directory path, got {out!r}")
-    return SweepSpec(suites, methods, seeds, budgets, epsilons, float(every), out)
+    return SweepSpec(suites, methods, seeds, budgets, epsilons, every, out)
 
 
 def _text(value: Any, what: str) -> str:
