@@ -8,28 +8,48 @@ import types
 import pytest
 
 #: Imported by every Python process started with its directory on PYTHONPATH, the Ray workers too (they inherit
-#: the command's environment): smoke RL2 runs of SMOKE_ITERATIONS iterations with no evaluation pauses.
+#: the command's environment): smoke RL2 runs of SMOKE_ITERATIONS iterations with no evaluation pauses, each
+#: iteration at least SMOKE_ITERATION_SECONDS long (a kill then lands mid-run however fast the machine).
 LONG_SMOKE = """
-import dataclasses, os
+import dataclasses, functools, os, time
 if os.environ.get("SMOKE_ITERATIONS"):
     from baselines.rl2 import config
+    from baselines.rl2.recurrent_sac import RecurrentSAC
     for key in [k for k in config._TABLE if k[1] == "smoke"]:
         config._TABLE[key] = dataclasses.replace(
             config._TABLE[key], iterations=int(os.environ["SMOKE_ITERATIONS"]), eval_every=0
         )
+    seconds = float(os.environ.get("SMOKE_ITERATION_SECONDS", "0"))
+    if seconds > 0:
+        train_iteration = RecurrentSAC.train_iteration
+
+        @functools.wraps(train_iteration)
+        def slow_iteration(self):
+            start = time.monotonic()
+            logs = train_iteration(self)
+            time.sleep(max(0.0, seconds - (time.monotonic() - start)))
+            return logs
+
+        RecurrentSAC.train_iteration = slow_iteration
 """
 
 
 @pytest.fixture
 def long_smoke(tmp_path):
-    """``env(iterations)``: the environment of a command whose smoke RL2 runs train ``iterations`` iterations."""
+    """``env(iterations, seconds=0.0)``: the environment of a command whose smoke RL2 runs train ``iterations``
+    iterations of at least ``seconds`` each."""
     site = tmp_path / "site-long-smoke"
     site.mkdir()
     (site / "sitecustomize.py").write_text(LONG_SMOKE)
 
-    def env(iterations: int) -> dict[str, str]:
+    def env(iterations: int, seconds: float = 0.0) -> dict[str, str]:
         path = os.pathsep.join(p for p in (str(site), os.environ.get("PYTHONPATH", "")) if p)
-        return {**os.environ, "PYTHONPATH": path, "SMOKE_ITERATIONS": str(iterations)}
+        return {
+            **os.environ,
+            "PYTHONPATH": path,
+            "SMOKE_ITERATIONS": str(iterations),
+            "SMOKE_ITERATION_SECONDS": str(seconds),
+        }
 
     return env
 

@@ -69,6 +69,9 @@ budgets: [smoke]
 checkpoint_every_s: 0
 """
 ITERATIONS = 40
+#: Each of them at least this long: a run killed at iteration 5 is still training when its worker dies, however
+#: fast the machine (Ray's workers outlive a killed driver by a second or more).
+ITERATION_SECONDS = 0.3
 RUN = "smoke/runs/rl2-sac-PointNav-OOS-v0-seed0"
 LABEL = "PointNav-OOS-v0/smoke/rl2_training_seed0"
 
@@ -113,7 +116,7 @@ def test_a_killed_worker_is_retried_and_its_training_resumes_from_its_checkpoint
     out, spec = tmp_path / "out", _spec(tmp_path, KILL_GRID)
     proc = subprocess.Popen(
         processes.command("sweep", str(spec), "--out", str(out), "--workers", "2"),
-        env=long_smoke(ITERATIONS),
+        env=long_smoke(ITERATIONS, ITERATION_SECONDS),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.PIPE,
         text=True,
@@ -131,7 +134,9 @@ def test_a_killed_worker_is_retried_and_its_training_resumes_from_its_checkpoint
 def test_a_killed_driver_leaves_a_sweep_that_a_rerun_finishes(tmp_path, long_smoke, processes):
     out, spec = tmp_path / "out", _spec(tmp_path, KILL_GRID)
     argv = processes.command("sweep", str(spec), "--out", str(out), "--workers", "2")
-    proc = subprocess.Popen(argv, env=long_smoke(ITERATIONS), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        argv, env=long_smoke(ITERATIONS, ITERATION_SECONDS), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     killed_at = _wait_for_progress(out / RUN, proc, at_least=5)
     worker = processes.task_process(LABEL, proc.pid)
     assert worker is not None
@@ -142,7 +147,9 @@ def test_a_killed_driver_leaves_a_sweep_that_a_rerun_finishes(tmp_path, long_smo
         time.sleep(0.1)
     assert not processes.alive(worker)
     assert not run_status(out / RUN)["finished"]
-    again = subprocess.run(argv, env=long_smoke(ITERATIONS), capture_output=True, text=True, timeout=600)
+    again = subprocess.run(
+        argv, env=long_smoke(ITERATIONS, ITERATION_SECONDS), capture_output=True, text=True, timeout=600
+    )
     assert again.returncode == 0, again.stderr
     _complete(out, out / RUN, killed_at)
 
