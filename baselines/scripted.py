@@ -15,7 +15,18 @@ import numpy as np
 from baselines.agent import Agent
 from shiftbench.envs.base import positive
 
-__all__ = ["Oracle", "ScriptedSearcher"]
+__all__ = ["Oracle", "ScriptedSearcher", "has_oracle"]
+
+
+def has_oracle(suite: str) -> bool:
+    """Whether :class:`Oracle` plays ``suite``: its family's batched physics has a controller told the task (an
+    ``oracle_action``: PointNav, WindNav, WheeledNav; the Ant families have none, no gait being scripted)."""
+    from gymnasium.envs.registration import load_env_creator
+
+    import shiftbench
+
+    entry = shiftbench.suite(suite).family.physics_entry_point
+    return entry is not None and hasattr(load_env_creator(entry), "oracle_action")
 
 
 class ScriptedSearcher(Agent):
@@ -91,7 +102,7 @@ class Oracle(Agent):
     """Told the task: heads straight for the goal and stays (the ceiling of every table).
 
     The runner tells it each meta-episode's task (``told_task``); no other agent is told. Works for every family
-    with a native physics (PointNav, WindNav): the action is the physics' ``oracle_action``.
+    whose batched physics has an ``oracle_action`` (:func:`has_oracle`): the action is that controller's.
 
     Args:
         suite: the suite it plays (its default physics).
@@ -105,8 +116,11 @@ class Oracle(Agent):
         import shiftbench
 
         family = shiftbench.suite(suite).family
-        if family.physics_entry_point is None:
-            raise ValueError(f"suite must be a 2-D navigation suite for the Oracle, got {suite!r}")
+        if not has_oracle(suite):
+            raise ValueError(
+                f"suite must be one whose physics has an oracle controller (PointNav, WindNav, WheeledNav) for the "
+                f"Oracle, got {suite!r}"
+            )
         self.physics = load_env_creator(family.physics_entry_point)()
         self.obs_dim = family.obs_dim
         self.tasks = np.zeros((1, 2))

@@ -22,6 +22,7 @@ from diametr.adversary import AdversaryConfig
 from diametr.config import DiAMetRConfig
 from diametr.family import TASK_MODEL, FamilyError, load_family_checkpoint, load_rl2_learner
 from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE, active_dims
+from shiftbench.envs.base import NavPhysics
 from shiftbench.io import atomic_write
 from shiftbench.suites import stored_suite
 
@@ -90,10 +91,11 @@ def resolve_variant(suite: str, task_model: str | None, rejection_sampling: bool
     """The task model a family of ``suite`` learns (``None``: the suite's default), checked with the Adapt-RS
     switch; a :class:`FamilyError` names what does not apply (cheap: ``shiftbench reproduce`` calls it first)."""
     s = shiftbench.suite(suite)
-    if s.family.physics_entry_point is None:
+    entry = s.family.physics_entry_point
+    if entry is None or not issubclass(load_env_creator(entry), NavPhysics):
         raise FamilyError(
-            f"DiAMetR families are built for the suites with a native vector env (PointNav, WindNav; OOS and IS); "
-            f"{s.versioned_name} has none to train members on yet"
+            f"DiAMetR families are built for the 2-D navigation suites (PointNav, WindNav; OOS and IS), whose "
+            f"imagined tasks the numpy physics plays; {s.versioned_name} has none to train members on yet"
         )
     if rejection_sampling and not rejection.applies_to(s.versioned_name):
         raise FamilyError(

@@ -43,7 +43,9 @@ class Family:
         k: inner episodes per meta-episode.
         shifts: ``"reward"`` (the task is a target ``s_T``) or ``"dynamics"`` (the task is a wind ``w_T``).
         entry_point: ``"module:Class"`` of the plain env, ``None`` while the family has no env yet.
-        physics_entry_point: ``"module:Class"`` of its batched numpy physics (native vector env), if any.
+        physics_entry_point: ``"module:Class"`` of the batched physics its native vector env steps, if any (a
+            :class:`shiftbench.envs.base.BatchedPhysics`: numpy for PointNav and WindNav, ``mujoco.rollout`` for
+            WheeledNav and the Ant families).
     """
 
     name: str
@@ -157,8 +159,9 @@ class Suite:
         return self.train.sample(self._rng("empirical-train"), n)
 
 
-#: Keywords that change how an env is drawn, not what it does: left out of the fingerprint.
-_RENDERING = ("render_mode", "width", "height")
+#: Keywords that change how an env is drawn or computed (frames, threads), not what it does: left out of the
+#: fingerprint.
+_NOT_PHYSICS = ("render_mode", "width", "height", "num_threads")
 
 
 def _keyword_defaults(entry_point: str) -> dict[str, float | int | str | bool | None]:
@@ -169,7 +172,7 @@ def _keyword_defaults(entry_point: str) -> dict[str, float | int | str | bool | 
     return {
         k: p.default
         for k, p in parameters.items()
-        if p.default is not inspect.Parameter.empty and isinstance(p.default, plain) and k not in _RENDERING
+        if p.default is not inspect.Parameter.empty and isinstance(p.default, plain) and k not in _NOT_PHYSICS
     }
 
 
@@ -183,9 +186,9 @@ def _families() -> dict[str, Family]:
     rows = [
         Family("PointNav", 2, 2, 60, 1, 2, "reward", f"{point}:PointNavEnv", f"{point}:PointNavPhysics"),
         Family("WindNav", 2, 2, 25, 1, 1, "dynamics", f"{wind}:WindNavEnv", f"{wind}:WindNavPhysics"),
-        Family("WheeledNav", 12, 2, 60, 10, 2, "reward", f"{wheeled}:WheeledNavEnv"),
-        Family("AntNav", 29, 8, 200, 5, 2, "reward", f"{ant}:AntNavEnv"),
-        Family("DenseAntNav", 29, 8, 200, 5, 2, "reward", f"{ant}:DenseAntNavEnv"),
+        Family("WheeledNav", 12, 2, 60, 10, 2, "reward", f"{wheeled}:WheeledNavEnv", f"{wheeled}:WheeledNavPhysics"),
+        Family("AntNav", 29, 8, 200, 5, 2, "reward", f"{ant}:AntNavEnv", f"{ant}:AntNavPhysics"),
+        Family("DenseAntNav", 29, 8, 200, 5, 2, "reward", f"{ant}:DenseAntNavEnv", f"{ant}:DenseAntNavPhysics"),
         Family("ObjectLoc", 17, 6, 50, 10, 2, "reward", f"{loc}:ObjectLocEnv"),
         Family("BlockPush", 10, 4, 60, 10, 2, "reward", f"{push}:BlockPushEnv"),
     ]
@@ -262,11 +265,11 @@ _SUITES: dict[str, tuple[Suite, ...]] = _suites()
 PINNED_FINGERPRINTS: dict[str, str] = {
     "ShiftBench/PointNav-OOS-v0": "94b0af82926244fe",
     "ShiftBench/PointNav-IS-v0": "05d05acce7c1e1f2",
-    "ShiftBench/WheeledNav-OOS-v0": "6d3e2ab5afebea40",
-    "ShiftBench/WheeledNav-IS-v0": "8378bc67b15fe851",
-    "ShiftBench/AntNav-OOS-v0": "5eed534729d2db18",
-    "ShiftBench/AntNav-IS-v0": "47194cd9b9e3b19c",
-    "ShiftBench/DenseAntNav-IS-v0": "718c2bf96d2e1b91",
+    "ShiftBench/WheeledNav-OOS-v0": "73a8d982ef96ae7b",
+    "ShiftBench/WheeledNav-IS-v0": "666dbd0fc804800f",
+    "ShiftBench/AntNav-OOS-v0": "4467acbff7e0c5ae",
+    "ShiftBench/AntNav-IS-v0": "f9d9c01a94fc36bd",
+    "ShiftBench/DenseAntNav-IS-v0": "63734a532d136a63",
     "ShiftBench/WindNav-OOS-v0": "816a015bea9f9929",
     "ShiftBench/WindNav-IS-v0": "d86d205225e28c47",
     "ShiftBench/WindNav-OOS-v1": "e5a9e06ed0f7526f",

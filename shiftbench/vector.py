@@ -1,4 +1,5 @@
-"""The native numpy vector env of the 2-D navigation families: ``N`` copies stepped in a few array operations.
+"""The native vector env of the families with a batched physics: ``N`` copies stepped in a few array operations
+(numpy for the 2-D navigation families, ``mujoco.rollout`` on a thread pool for the MuJoCo navigation families).
 
 ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` builds it. For the same seed and
 actions it produces exactly what ``vectorization_mode="sync"`` produces (observations, rewards, flags and
@@ -17,7 +18,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from shiftbench.distributions import Distribution, check_distribution, check_draws, check_tasks, describe
-from shiftbench.envs.base import NavPhysics, check_options, check_seed, flag, sanitize_action, task_vector
+from shiftbench.envs.base import BatchedPhysics, check_options, check_seed, flag, sanitize_action, task_vector
 from shiftbench.meta_episode import MetaEpisodeTracker, check_count, check_k, meta_observation_space
 
 __all__ = ["BYTES_PER_COPY", "MAX_NUM_ENVS", "MEMORY_BUDGET", "NavVectorEnv"]
@@ -33,10 +34,13 @@ MAX_NUM_ENVS = MEMORY_BUDGET // BYTES_PER_COPY
 
 
 class NavVectorEnv(gym.vector.VectorEnv):
-    """``num_envs`` meta-episodes (or plain episodes) of a :class:`NavPhysics` family, batched.
+    """``num_envs`` meta-episodes (or plain episodes) of a family with a :class:`BatchedPhysics`, batched.
 
     Copy ``i`` owns its own generator, seeded with ``seed + i`` exactly as ``SyncVectorEnv`` seeds its
-    ``i``-th env, and draws its tasks from it; everything else is one array operation for all copies.
+    ``i``-th env, and draws its tasks from it (and, where the physics' start is random, a second generator of the
+    same seed for its start states, as the plain env keeps); everything else is one array operation for all
+    copies. Where the physics ends an episode early (:meth:`BatchedPhysics.terminated`), that inner episode ends
+    as the meta-episode wrapper ends it.
 
     Args:
         physics: the family's batched physics.
@@ -62,7 +66,7 @@ class NavVectorEnv(gym.vector.VectorEnv):
 
     def __init__(
         self,
-        physics: NavPhysics,
+        physics: BatchedPhysics,
         num_envs: int,
         task_distribution: Distribution,
         k: int,
@@ -78,8 +82,8 @@ class NavVectorEnv(gym.vector.VectorEnv):
             allowed = ", ".join(m.value for m in AutoresetMode)
             raise ValueError(f"autoreset_mode must be one of {allowed}, got {describe(autoreset_mode)}") from e
         self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
-        if not isinstance(physics, NavPhysics):
-            raise ValueError(f"physics must be a shiftbench.envs.base.NavPhysics, got {describe(physics)}")
+        if not isinstance(physics, BatchedPhysics):
+            raise ValueError(f"physics must be a shiftbench.envs.base.BatchedPhysics, got {describe(physics)}")
         self.physics = physics
         self.task_distribution = check_distribution(task_distribution)
         self.meta_episode = flag("meta_episode", meta_episode)
@@ -100,14 +104,16 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
         self._rngs: list[np.random.Generator | None] = [None] * n
+        self._start_rngs: list[np.random.Generator | None] = [None] * n
         self.tasks = np.zeros((n, 2))
-        self._state = physics.initial_state(n)
+        self._state = np.zeros((n, physics.state_dim))
         self._autoreset = np.zeros(n, dtype=bool)
         self._obs = np.zeros(self.observation_space.shape, dtype=np.float32)
         self._reward = np.zeros(n)
         self._terminated = np.zeros(n, dtype=bool)
         self._truncated = np.zeros(n, dtype=bool)
         self._success = np.zeros(n, dtype=bool)
+        self._ended = np.zeros(n, dtype=bool)  # the inner episode ended early (the physics' termination_key)
 
     # ----------------------------------------------------------------------------------------------- resets
     def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
@@ -138,16 +144,26 @@ class NavVectorEnv(gym.vector.VectorEnv):
     def _start(self, rows: np.ndarray, seeds: list[int | None], tasks: np.ndarray | None) -> None:
         """Start new (meta-)episodes for ``rows``: (re)seed, draw or set the task, reset physics and counters."""
         draws = []
+        random_start = self.physics.random_start
         for i in rows:
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
+                if random_start:
+                    self._start_rngs[i], _ = seeding.np_random(seeds[i])
             if tasks is None:
                 draws.append(self.task_distribution.sample(self._rngs[i], 1))  # each copy's own generator
         self.tasks[rows] = check_draws(self.task_distribution, draws) if tasks is None else tasks[rows]
-        self._state[rows] = self.physics.initial_state(len(rows))
+        self._state[rows] = self._initial_state(rows)
         self._tracker.start(rows)
         self._success[rows] = False
+        self._ended[rows] = False
         self.on_start(rows)
+
+    def _initial_state(self, rows: np.ndarray) -> np.ndarray:
+        """Start states of copies ``rows``, ``(len(rows), state_dim)``: random ones from each copy's start
+        generator."""
+        rngs = [self._start_rngs[i] for i in rows] if self.physics.random_start else None
+        return self.physics.initial_state(len(rows), rngs)
 
     def on_start(self, rows: np.ndarray) -> None:
         """Hook for subclasses, called once copies ``rows`` (indices) have started a new (meta-)episode, their task
@@ -171,6 +187,12 @@ class NavVectorEnv(gym.vector.VectorEnv):
         return self._obs.copy(), self._masked(self._infos(), mask)
 
     # ------------------------------------------------------------------------------------------------- step
+    def close_extras(self, **kwargs: Any) -> None:
+        """Stop the physics' threads, where it has any."""
+        close = getattr(self.physics, "close", None)
+        if close is not None:
+            close()
+
     def step(self, actions):
         n = self.num_envs
         action = sanitize_action(actions, self.single_action_space, batch=n)
@@ -181,13 +203,9 @@ class NavVectorEnv(gym.vector.VectorEnv):
 
         state, reward, success = self.transition(stepping, self._state[stepping], action[stepping])
         self._state[stepping] = state
+        ended = self.physics.terminated(state)
         next_inner, terminated, truncated = self._tracker.record(
-            action[stepping],
-            reward,
-            success,
-            np.zeros(len(stepping), dtype=bool),
-            np.zeros(len(stepping), dtype=bool),
-            rows=stepping,
+            action[stepping], reward, success, ended, ended, rows=stepping
         )
         self._reward[:] = 0.0
         self._reward[stepping] = reward
@@ -196,7 +214,9 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self._truncated[:] = False
         self._terminated[stepping] = terminated
         self._truncated[stepping] = truncated
-        self._state[stepping[next_inner]] = self.physics.initial_state(int(next_inner.sum()))
+        self._ended[:] = False
+        self._ended[stepping] = ended
+        self._state[stepping[next_inner]] = self._initial_state(stepping[next_inner])
 
         restart_rows = np.flatnonzero(restart)
         if len(restart_rows):
@@ -235,12 +255,16 @@ class NavVectorEnv(gym.vector.VectorEnv):
         if self.meta_episode:
             return self._tracker.infos(self.tasks)
         ones = np.ones(self.num_envs, dtype=bool)
-        return {
+        infos = {
             "task": self.tasks.copy(),
             "_task": ones,
             "is_success": self._success.copy(),
             "_is_success": ones.copy(),
         }
+        key = self.physics.termination_key
+        if key is not None:
+            infos[key], infos[f"_{key}"] = self._ended.copy(), ones.copy()
+        return infos
 
     @staticmethod
     def _masked(infos: dict[str, Any], mask: np.ndarray) -> dict[str, Any]:

@@ -35,6 +35,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import shiftbench
+from baselines.scripted import has_oracle
 from shiftbench.io import atomic_write, writable_dir
 
 __all__ = ["METHODS", "Plan", "Timings", "check_checkpoint_every", "check_methods", "reproduce"]
@@ -119,12 +120,10 @@ def _score_family_stage(job: tuple[str, str, int, str]) -> bool:
 
 
 def references(suite: str) -> list[str]:
-    """The reference agents scored beside the methods: the oracle where the family has one (the navigation
-    families with a native physics, :class:`baselines.scripted.Oracle`), and on PointNav the scripted searcher."""
+    """The reference agents scored beside the methods: the oracle where the family has one
+    (:func:`baselines.scripted.has_oracle`), and on PointNav the scripted searcher."""
     family = shiftbench.suite(suite).family
-    return (["oracle"] if family.physics_entry_point else []) + (
-        ["scripted-searcher"] if family.name == "PointNav" else []
-    )
+    return (["oracle"] if has_oracle(suite) else []) + (["scripted-searcher"] if family.name == "PointNav" else [])
 
 
 def _references_stage(job: tuple[str, str]) -> bool:

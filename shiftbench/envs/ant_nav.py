@@ -3,31 +3,98 @@
 from __future__ import annotations
 
 import pathlib
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import (
-    MAX_LENGTH,
-    TaskEnv,
-    check_render_mode,
-    frame_size,
-    headless_gl,
-    positive,
-    sanitize_action,
-)
+from shiftbench.envs.base import MAX_LENGTH, positive
+from shiftbench.envs.mujoco_physics import MujocoNavEnv, MujocoPhysics
 
-__all__ = ["AntNavEnv", "DenseAntNavEnv"]
+__all__ = ["AntNavEnv", "AntNavPhysics", "DenseAntNavEnv", "DenseAntNavPhysics"]
 
 #: Gymnasium's ant.xml with a drawn-only target site.
 MODEL = pathlib.Path(__file__).parent / "assets" / "ant_nav.xml"
 #: Observations are clipped to this (the simulator's state stays finite; a runaway velocity reads as the bound).
 OBS_BOUND = 1e6
+FRAME_SKIP = 5  # Gymnasium's Ant: with the model's 0.01 s timestep one env step is 0.05 s
 
 
-class AntNavEnv(TaskEnv):
+class AntNavPhysics(MujocoPhysics):
+    """AntNav's batched physics (see :class:`AntNavEnv` for the observation, reward, start and flip).
+
+    Args:
+        goal_radius: metres, in ``(0, MAX_LENGTH]``.
+        reset_noise_scale: in ``[0, 1]``.
+        num_threads: see :class:`~shiftbench.envs.mujoco_physics.MujocoPhysics`.
+    """
+
+    model_path = MODEL
+    frame_skip = FRAME_SKIP
+    obs_dim = 29
+    action_dim = 8
+    dense = False
+    random_start = True
+    termination_key = "flipped"
+
+    def __init__(self, goal_radius: float = 0.2, reset_noise_scale: float = 0.1, num_threads: int | None = None):
+        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
+        self.reset_noise_scale = positive("reset_noise_scale", reset_noise_scale, 1.0, zero=True)
+        super().__init__(num_threads)
+        self.reward_bounds = (-2 * OBS_BOUND, 0.0) if self.dense else (0.0, 1.0)
+        self.target_site = self.model.site("target").id
+        self.model.site_size[self.target_site, 0] = self.goal_radius
+
+    def initial_state(self, n: int, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+        """Gymnasium's Ant reset for copy ``i`` from ``rngs[i]``: the model's ``qpos0`` plus ``U(-s, s)`` noise on
+        every ``qpos`` entry, then ``s`` times standard normal noise on ``qvel`` (``s`` = ``reset_noise_scale``),
+        drawn in that order. Shape ``(n, state_dim)``."""
+        if rngs is None or len(rngs) != n:
+            raise ValueError(f"rngs must hold one generator per copy (n={n}), got {rngs!r}")
+        state = np.tile(self.reset_state, (n, 1))
+        scale = self.reset_noise_scale
+        for i, rng in enumerate(rngs):
+            self.qpos(state)[i] += rng.uniform(low=-scale, high=scale, size=self.nq)
+            self.qvel(state)[i] += scale * rng.standard_normal(self.nv)
+        return state
+
+    def observation_space(self) -> gym.spaces.Box:
+        return gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (29,), np.float32)
+
+    def observation(self, state: np.ndarray) -> np.ndarray:
+        """``qpos`` (15) then ``qvel`` (14), NaN read as 0, clipped to ``OBS_BOUND``: ``(n, 29)`` float32."""
+        raw = np.concatenate([self.qpos(state), self.qvel(state)], axis=1)
+        return np.clip(np.nan_to_num(raw, nan=0.0), -OBS_BOUND, OBS_BOUND).astype(np.float32)
+
+    def reward(self, state: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(reward (n,), success (n,) bool)`` for targets ``task`` ``(n, 2)``: success within ``goal_radius`` of
+        the torso's ``(x, y)`` as observed; reward 1 on success (sparse) or ``-distance`` in metres (dense)."""
+        xy = np.clip(self.qpos(state)[:, :2], -OBS_BOUND, OBS_BOUND)
+        distance = np.hypot(xy[:, 0] - task[:, 0], xy[:, 1] - task[:, 1])
+        success = distance <= self.goal_radius
+        return (-distance if self.dense else success.astype(np.float64)), success
+
+    def terminated(self, state: np.ndarray) -> np.ndarray:
+        """Flipped: the torso's up axis below the horizon (the world z component of its local z axis < 0), or a
+        state that is not finite. ``(n,)`` bool."""
+        quat = self.qpos(state)[:, 3:7]
+        quat = quat / np.maximum(np.linalg.norm(quat, axis=1, keepdims=True), 1e-12)
+        up_z = 1.0 - 2.0 * (quat[:, 1] ** 2 + quat[:, 2] ** 2)
+        finite = np.isfinite(self.qpos(state)).all(axis=1) & np.isfinite(self.qvel(state)).all(axis=1)
+        return (up_z < 0) | ~finite
+
+    def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
+        next_state = self.simulate(state, action)
+        return (next_state, *self.reward(next_state, task))
+
+
+class DenseAntNavPhysics(AntNavPhysics):
+    """DenseAntNav's batched physics: :class:`AntNavPhysics` with the dense reward ``-||xy - s_T||``."""
+
+    dense = True
+
+
+class AntNavEnv(MujocoNavEnv):
     """
     ## Description
 
@@ -90,7 +157,7 @@ class AntNavEnv(TaskEnv):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
-    dense = False
+    physics_cls: type[AntNavPhysics] = AntNavPhysics
 
     def __init__(
         self,
@@ -101,61 +168,14 @@ class AntNavEnv(TaskEnv):
         width: int = 256,
         height: int = 256,
     ) -> None:
-        super().__init__(task_distribution)
-        width, height = frame_size(width, height)
-        from gymnasium.envs.mujoco.ant_v5 import AntEnv
-
-        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
-        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
-        noise = positive("reset_noise_scale", reset_noise_scale, 1.0, zero=True)
-        headless_gl(render_mode)
-        self.ant = AntEnv(
-            xml_file=str(MODEL),
-            frame_skip=5,
-            exclude_current_positions_from_observation=False,
-            include_cfrc_ext_in_observation=False,
-            reset_noise_scale=noise,
-            terminate_when_unhealthy=False,
-            render_mode=render_mode,
-            width=width,
-            height=height,
-        )
-        self._target_site = self.ant.model.site("target").id
-        self.ant.model.site_size[self._target_site, 0] = self.goal_radius
-        self.reward_bounds = (-2 * OBS_BOUND, 0.0) if self.dense else (0.0, 1.0)
-        self.observation_space = gym.spaces.Box(-OBS_BOUND, OBS_BOUND, (29,), np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (8,), np.float32)
-
-    def _reward(self) -> tuple[float, bool]:
-        xy = np.clip(self.ant.data.qpos[:2], -OBS_BOUND, OBS_BOUND)  # as observed
-        distance = float(np.hypot(*(xy - self.task)))
-        success = distance <= self.goal_radius
-        return (-distance if self.dense else float(success)), success
+        physics = {"goal_radius": goal_radius, "reset_noise_scale": reset_noise_scale}
+        super().__init__(task_distribution, render_mode, width, height, **physics)
+        self.goal_radius = self.physics.goal_radius
+        self._ant = None  # Gymnasium's Ant, made on the first render: its camera follows the torso
 
     def flipped(self) -> bool:
-        """Whether the Ant has flipped: its up axis below the horizon, or a non-finite state."""
-        state = self.ant.state_vector()
-        _, x, y, _ = state[3:7] / max(np.linalg.norm(state[3:7]), 1e-12)
-        up_z = 1.0 - 2.0 * (x * x + y * y)  # the world z component of the torso's up axis
-        return bool(up_z < 0 or not np.isfinite(state).all())
-
-    def _obs(self, obs: np.ndarray) -> np.ndarray:
-        return np.clip(np.nan_to_num(obs, nan=0.0), -OBS_BOUND, OBS_BOUND).astype(np.float32)
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        seed = self._reset_task(seed, options)
-        self.ant.model.site_pos[self._target_site, :2] = self.task
-        obs, _ = self.ant.reset(seed=seed)
-        _, success = self._reward()
-        return self._obs(obs), {"task": self.task.copy(), "is_success": success, "flipped": False}
-
-    def step(self, action):
-        a = sanitize_action(action, self.action_space)
-        obs, _, _, _, _ = self.ant.step(a)
-        reward, success = self._reward()
-        flipped = self.flipped()
-        info = {"task": self.task.copy(), "is_success": success, "flipped": flipped}
-        return self._obs(obs), reward, flipped, False, info
+        """Whether the Ant has flipped (:meth:`AntNavPhysics.terminated`)."""
+        return bool(self.physics.terminated(self._state)[0])
 
     def render(self) -> np.ndarray | None:
         """A ``(height, width, 3)`` uint8 frame of Gymnasium's default camera following the Ant; the target is the
@@ -163,14 +183,25 @@ class AntNavEnv(TaskEnv):
         if self.render_mode is None:
             gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")
             return None
-        return self.ant.render()
+        if self._ant is None:
+            from gymnasium.envs.mujoco.ant_v5 import AntEnv
+
+            size = {"width": self.width, "height": self.height}
+            self._ant = AntEnv(xml_file=str(MODEL), frame_skip=FRAME_SKIP, render_mode=self.render_mode, **size)
+            self._ant.model.site_size[self.physics.target_site, 0] = self.goal_radius
+        self._ant.model.site_pos[self.physics.target_site, :2] = self.task
+        self.physics.set_state(self._ant.data, self._state[0], self._ant.model)
+        return self._ant.render()
 
     def close(self) -> None:
-        self.ant.close()
+        if self._ant is not None:
+            self._ant.close()
+            self._ant = None
+        super().close()
 
 
 class DenseAntNavEnv(AntNavEnv):
     """DenseAntNav: :class:`AntNavEnv` with the dense reward ``-||xy - s_T||`` (metres) on every step, appendix D;
     ``info["is_success"]`` is still being within ``goal_radius``. Everything else is :class:`AntNavEnv`'s."""
 
-    dense = True
+    physics_cls = DenseAntNavPhysics

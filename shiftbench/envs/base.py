@@ -1,7 +1,9 @@
 """What every ShiftBench env shares: the task drawn from a distribution, action sanitising, argument checks.
 
-The 2-D navigation families keep their physics in a batched numpy class (:class:`NavPhysics`) that the plain
-env steps with one row and the native vector env with ``N`` rows, so both produce the same numbers.
+A family with a native vector env keeps its physics in a batched class (:class:`BatchedPhysics`: numpy for the
+2-D navigation families, :class:`NavPhysics`; MuJoCo's batched rollouts for the MuJoCo navigation families,
+:mod:`shiftbench.envs.mujoco_physics`) that the plain env steps with one row and the native vector env with
+``N`` rows, so both produce the same numbers.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from shiftbench.distributions import (
 __all__ = [
     "MAX_FRAME",
     "MAX_LENGTH",
+    "BatchedPhysics",
     "NavEnv",
     "NavPhysics",
     "TaskEnv",
@@ -193,7 +196,49 @@ class TaskEnv(gym.Env):
         return seed
 
 
-class NavPhysics(ABC):
+class BatchedPhysics(ABC):
+    """What the native vector env (:class:`shiftbench.vector.NavVectorEnv`) steps: ``n`` copies of a family's
+    physics held as arrays, the state of copy ``i`` in row ``i`` of an ``(n, state_dim)`` float64 array, the task
+    of each copy in a row of ``(n, 2)``.
+
+    A subclass gives the start states, the observation and one step (next state, reward, success); a family whose
+    episodes can end early (the Ant flipping) also says when (:meth:`terminated`) and under which ``info`` key its
+    plain env reports it.
+    """
+
+    obs_dim: int
+    action_dim: int
+    state_dim: int
+    reward_bounds: tuple[float, float]
+    #: Whether start states are random: :meth:`initial_state` then draws each copy's from that copy's generator.
+    random_start = False
+    #: The plain env's ``info`` key that reports an early end of its episode (``"flipped"``); ``None``: never ends.
+    termination_key: str | None = None
+
+    @abstractmethod
+    def initial_state(self, n: int, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+        """Start states, shape ``(n, state_dim)``; with :attr:`random_start`, copy ``i``'s drawn from ``rngs[i]``."""
+
+    @abstractmethod
+    def observation_space(self) -> gym.spaces.Box:
+        """The single-copy observation space (float32)."""
+
+    @abstractmethod
+    def observation(self, state: np.ndarray) -> np.ndarray:
+        """The observation of each copy, shape ``(n, obs_dim)``, float32."""
+
+    @abstractmethod
+    def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
+        """``(next_state (n, state_dim), reward (n,), success (n,) bool)`` for sanitised actions
+        ``(n, action_dim)``."""
+
+    def terminated(self, state: np.ndarray) -> np.ndarray:
+        """Whether each copy's episode ended on arriving at ``state`` ``(n, state_dim)``, ``(n,)`` bool: never,
+        unless the family has a :attr:`termination_key`."""
+        return np.zeros(len(state), dtype=bool)
+
+
+class NavPhysics(BatchedPhysics):
     """Batched physics of a 2-D navigation family: ``n`` copies stepped in a few numpy operations.
 
     The state has shape ``(n, state_dim)``; its first two columns are the position, kept in the square
@@ -210,8 +255,8 @@ class NavPhysics(ABC):
     #: Largest arena half-width accepted (world units): keeps the observation bounds well inside float32.
     MAX_ARENA_HALF_WIDTH = MAX_LENGTH
 
-    def initial_state(self, n: int) -> np.ndarray:
-        """Start states: at ``(0, 0)`` and at rest, shape ``(n, state_dim)``."""
+    def initial_state(self, n: int, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+        """Start states: at ``(0, 0)`` and at rest, shape ``(n, state_dim)`` (no randomness: ``rngs`` unused)."""
         return np.zeros((n, self.state_dim))
 
     def observation_space(self) -> gym.spaces.Box:
@@ -230,10 +275,6 @@ class NavPhysics(ABC):
         return position
 
     goal_radius: float
-
-    @abstractmethod
-    def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
-        """``(next_state (n, state_dim), reward (n,), success (n,) bool)`` for sanitised actions ``(n, 2)``."""
 
     def reward(self, state: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(reward (n,), success (n,) bool)`` of arriving at ``state`` ``(n, state_dim)``: 1 when its position is

@@ -4,23 +4,15 @@ from __future__ import annotations
 
 import math
 import pathlib
-from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from shiftbench.distributions import Distribution
-from shiftbench.envs.base import (
-    MAX_LENGTH,
-    TaskEnv,
-    check_render_mode,
-    frame_size,
-    headless_gl,
-    positive,
-    sanitize_action,
-)
+from shiftbench.envs.base import MAX_LENGTH, positive
+from shiftbench.envs.mujoco_physics import MujocoNavEnv, MujocoPhysics
 
-__all__ = ["WheeledNavEnv"]
+__all__ = ["WheeledNavEnv", "WheeledNavPhysics"]
 
 MODEL = pathlib.Path(__file__).parent / "assets" / "wheeled_nav.xml"
 FRAME_SKIP = 10  # Table 1; with the model's 0.01 s timestep one env step is 0.1 s
@@ -30,12 +22,72 @@ _LOW = -_HIGH
 _LOW[2] = 0.0
 
 
-def _yaw(quat: np.ndarray) -> float:
-    w, x, y, z = quat
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+def _yaw(quat: np.ndarray) -> np.ndarray:
+    """The heading (rad) of orientation quaternions ``(n, 4)`` (``w, x, y, z``): ``(n,)``."""
+    w, x, y, z = quat.T
+    return np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
-class WheeledNavEnv(TaskEnv):
+class WheeledNavPhysics(MujocoPhysics):
+    """WheeledNav's batched physics (see :class:`WheeledNavEnv` for the robot, its observation and reward).
+
+    Args:
+        goal_radius: metres, in ``(0, MAX_LENGTH]``.
+        num_threads: see :class:`~shiftbench.envs.mujoco_physics.MujocoPhysics`.
+    """
+
+    model_path = MODEL
+    frame_skip = FRAME_SKIP
+    obs_dim = 12
+    action_dim = 2
+    reward_bounds = (0.0, 1.0)
+
+    def __init__(self, goal_radius: float = 0.2, num_threads: int | None = None) -> None:
+        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
+        super().__init__(num_threads)
+        self.target_site = self.model.site("target").id
+        self.model.site_size[self.target_site, 0] = self.goal_radius
+        self._wheels = [self.model.joint(name).dofadr[0] for name in ("left", "right")]
+
+    def observation_space(self) -> gym.spaces.Box:
+        return gym.spaces.Box(_LOW, _HIGH, dtype=np.float32)
+
+    def observation(self, state: np.ndarray) -> np.ndarray:
+        """Chassis position and quaternion, its linear velocity and yaw rate, the wheel speeds, clipped to the
+        bounds: ``(n, 12)`` float32."""
+        qpos, qvel = self.qpos(state), self.qvel(state)
+        raw = np.concatenate([qpos[:, :7], qvel[:, :2], qvel[:, 5:6], qvel[:, self._wheels]], axis=1)
+        return np.clip(np.nan_to_num(raw, nan=0.0), _LOW, _HIGH).astype(np.float32)
+
+    def reward(self, state: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(reward (n,), success (n,) bool)``: 1 where the chassis ``(x, y)`` is within ``goal_radius`` of the
+        target ``task`` ``(n, 2)``."""
+        xy = self.qpos(state)[:, :2]
+        success = np.hypot(xy[:, 0] - task[:, 0], xy[:, 1] - task[:, 1]) <= self.goal_radius
+        return success.astype(np.float64), success
+
+    def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
+        next_state = self.simulate(state, action)
+        return (next_state, *self.reward(next_state, task))
+
+    def observed_state(self, observation: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+        """What an observer reconstructs of the state from the observations ``(n, 12)``: the observation itself
+        (the pose and the velocities are observed); what :meth:`oracle_action` takes."""
+        return observation
+
+    def oracle_action(self, observed: np.ndarray, task: np.ndarray) -> np.ndarray:
+        """A controller told the task, from observations ``(n, 12)``: turn toward the target, drive at it (slower
+        when facing away or close), stop on it. Shape ``(n, 2)``."""
+        delta = task - observed[:, :2]
+        distance = np.hypot(delta[:, 0], delta[:, 1])
+        error = (np.arctan2(delta[:, 1], delta[:, 0]) - _yaw(observed[:, 3:7]) + math.pi) % (2 * math.pi) - math.pi
+        turn = np.clip(1.5 * error, -1.0, 1.0)
+        forward = np.minimum(1.0, distance / 0.2) * np.maximum(np.cos(error), 0.0)
+        action = np.clip(np.stack([forward - turn, forward + turn], axis=1), -1.0, 1.0)
+        return np.where((distance < 0.5 * self.goal_radius)[:, None], 0.0, action)
+
+
+class WheeledNavEnv(MujocoNavEnv):
     """
     ## Description
 
@@ -46,7 +98,9 @@ class WheeledNavEnv(TaskEnv):
     0.09 m per env step (0.1 s: the model's 0.01 s timestep, frame skip 10), close to PointNav's 0.1 per step;
     opposite commands spin it in place at about 6 rad/s (a half turn in 5 steps). So, as in PointNav, a circle of
     radius 0.3 m (about 25 steps with the way out) covers the train disc within the 60 steps of an inner episode,
-    while covering the 0.7 m disc takes most of them: the coverage trade-off holds.
+    while covering the 0.7 m disc takes most of them: the coverage trade-off holds. The physics is
+    :class:`WheeledNavPhysics`, stepped with one row here and with ``N`` in the native vector env (each step
+    starts MuJoCo's solver cold: :mod:`shiftbench.envs.mujoco_physics`).
 
     ## Action Space
 
@@ -88,7 +142,7 @@ class WheeledNavEnv(TaskEnv):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
-    reward_bounds = (0.0, 1.0)
+    physics_cls = WheeledNavPhysics
 
     def __init__(
         self,
@@ -98,55 +152,15 @@ class WheeledNavEnv(TaskEnv):
         width: int = 256,
         height: int = 256,
     ) -> None:
-        super().__init__(task_distribution)
-        self.width, self.height = frame_size(width, height)
-        import mujoco
-
-        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
-        self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
-        headless_gl(render_mode)
-        self._mujoco = mujoco
-        self.model = mujoco.MjModel.from_xml_path(str(MODEL))
-        self.data = mujoco.MjData(self.model)
-        self._target_site = self.model.site("target").id
-        self.model.site_size[self._target_site, 0] = self.goal_radius
-        self._wheels = [self.model.joint(name).dofadr[0] for name in ("left", "right")]
-        self.observation_space = gym.spaces.Box(_LOW, _HIGH, dtype=np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+        super().__init__(task_distribution, render_mode, width, height, goal_radius=goal_radius)
+        self.goal_radius = self.physics.goal_radius
         self._renderer = None
-
-    def _obs(self) -> np.ndarray:
-        qpos, qvel = self.data.qpos, self.data.qvel
-        raw = np.concatenate([qpos[:7], qvel[:2], qvel[5:6], qvel[self._wheels]])
-        return np.clip(np.nan_to_num(raw, nan=0.0), _LOW, _HIGH).astype(np.float32)
-
-    def _success(self) -> bool:
-        return bool(np.hypot(*(self.data.qpos[:2] - self.task)) <= self.goal_radius)
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
-        self._reset_task(seed, options)
-        self._mujoco.mj_resetData(self.model, self.data)
-        self.model.site_pos[self._target_site, :2] = self.task
-        self._mujoco.mj_forward(self.model, self.data)
-        return self._obs(), {"task": self.task.copy(), "is_success": self._success()}
-
-    def step(self, action):
-        self.data.ctrl[:] = sanitize_action(action, self.action_space)
-        self._mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
-        success = self._success()
-        return self._obs(), float(success), False, False, {"task": self.task.copy(), "is_success": success}
+        self._data = None
 
     def oracle_action(self) -> np.ndarray:
-        """A controller told the task: turn toward the target, drive at it (slower when facing away or close),
-        stop on it. Shape ``(2,)``."""
-        dx, dy = self.task - self.data.qpos[:2]
-        distance = math.hypot(dx, dy)
-        if distance < 0.5 * self.goal_radius:
-            return np.zeros(2, dtype=np.float32)
-        error = (math.atan2(dy, dx) - _yaw(self.data.qpos[3:7]) + math.pi) % (2 * math.pi) - math.pi
-        turn = float(np.clip(1.5 * error, -1.0, 1.0))
-        forward = min(1.0, distance / 0.2) * max(math.cos(error), 0.0)
-        return np.clip([forward - turn, forward + turn], -1.0, 1.0).astype(np.float32)
+        """What a controller told the task does now (:meth:`WheeledNavPhysics.oracle_action`), shape ``(2,)``."""
+        observed = self.physics.observation(self._state)
+        return self.physics.oracle_action(observed, self.task[None])[0].astype(np.float32)
 
     def render(self) -> np.ndarray | None:
         """A ``(height, width, 3)`` uint8 top-down frame (``x`` to the right, ``y`` up, +-0.9 m around the origin): the
@@ -156,13 +170,18 @@ class WheeledNavEnv(TaskEnv):
             gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")
             return None
         if self._renderer is None:  # Gymnasium's renderer: it makes the GL context MUJOCO_GL names (OSMesa here)
+            import mujoco
             from gymnasium.envs.mujoco.mujoco_rendering import MujocoRenderer
 
+            self._data = mujoco.MjData(self.model)
             size = {"width": self.width, "height": self.height}
-            self._renderer = MujocoRenderer(self.model, self.data, **size, camera_name="top")
+            self._renderer = MujocoRenderer(self.model, self._data, **size, camera_name="top")
+        self.model.site_pos[self.physics.target_site, :2] = self.task
+        self.physics.set_state(self._data, self._state[0])
         return self._renderer.render("rgb_array")
 
     def close(self) -> None:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        super().close()

@@ -9,7 +9,8 @@ from stable_baselines3.common.vec_env import VecMonitor
 import shiftbench
 from baselines.vec_env import SB3VecEnv
 
-NATIVE = [s for s in shiftbench.suites(all_versions=True) if s.family.physics_entry_point is not None]
+#: The 2-D navigation suites: their meta-episodes never end early, so every copy's ends at k * H.
+NATIVE = [s for s in shiftbench.suites(all_versions=True) if s.family.name in ("PointNav", "WindNav")]
 
 
 def native(s, num_envs, **kwargs):

@@ -15,11 +15,12 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import shiftbench
 from shiftbench import Distribution, TaskDistribution, Uniform
+from shiftbench.envs.base import NavPhysics
 
 SUITES = [s for s in shiftbench.suites(all_versions=True) if s.has_env]
 SPLITS = [(s, split) for s in SUITES for split in s.split_names]
 #: The 2-D navigation families (numpy physics, a scripted oracle, a drawn frame); the rest run on MuJoCo.
-NAV = [s for s in SUITES if s.family.physics_entry_point is not None]
+NAV = [s for s in SUITES if issubclass(load_env_creator(s.family.physics_entry_point or "builtins:object"), NavPhysics)]
 MUJOCO = [s for s in SUITES if s not in NAV]
 #: Every family with a scripted controller told the task (all but the Ant, which is owed no gait).
 ORACLE_SPLITS = [(s, split) for s, split in SPLITS if hasattr(gym.make(s.env_id).unwrapped, "oracle_action")]

@@ -218,7 +218,7 @@ def physics_names(env_id: str) -> list[str]:
 
 
 def is_mujoco(env_id: str) -> bool:
-    return env_id not in NATIVE
+    return BY_ID[env_id].family.name not in ("PointNav", "WindNav")
 
 
 def examples(env_id: str, nav: int, mujoco: int) -> int:
@@ -544,7 +544,7 @@ def test_valid_extremes_are_accepted_and_stay_finite():
     obs, reward, *_ = env.step(np.ones(8))
     assert np.isfinite(obs).all() and -2e6 <= reward <= -0.9 * MAX_TASK_NORM
     assert env.observation_space.contains(obs)
-    assert gym.make(env.spec).unwrapped.dense  # the spec still makes the same suite's env
+    assert gym.make(env.spec).unwrapped.physics.dense  # the spec still makes the same suite's env
     env = gym.make(WIND, step_size=1e6, arena_half_width=1e6, meta_episode=np.bool_(False))
     env.reset(seed=0, options={"task": [0.6 * MAX_TASK_NORM, -0.7 * MAX_TASK_NORM]})
     obs, reward, *_ = env.step(np.ones(2))

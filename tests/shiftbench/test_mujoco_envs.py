@@ -8,19 +8,18 @@ import pytest
 import shiftbench
 
 ANT = ["ShiftBench/AntNav-OOS-v0", "ShiftBench/AntNav-IS-v0", "ShiftBench/DenseAntNav-IS-v0"]
-MUJOCO = [
-    s.env_id for s in shiftbench.suites(all_versions=True) if s.family.physics_entry_point is None
-]  # every MuJoCo suite
+MUJOCO_FAMILIES = ("WheeledNav", "AntNav", "DenseAntNav", "ObjectLoc", "BlockPush")
+MUJOCO = [s.env_id for s in shiftbench.suites(all_versions=True) if s.family.name in MUJOCO_FAMILIES]
 
 
 def place(env, xy, upside_down=False):
     """Put the Ant's torso at ``xy`` (metres), at rest; upside down if asked."""
-    ant = env.unwrapped.ant
-    qpos, qvel = ant.init_qpos.copy(), np.zeros(ant.model.nv)
+    unwrapped = env.unwrapped
+    qpos, qvel = unwrapped.model.qpos0.copy(), np.zeros(unwrapped.model.nv)
     qpos[:2] = xy
     if upside_down:
         qpos[3:7] = [0.0, 1.0, 0.0, 0.0]  # half a turn about x
-    ant.set_state(qpos, qvel)
+    unwrapped.set_state(qpos, qvel)
 
 
 def test_sparse_reward_pays_within_the_goal_radius_and_dense_is_minus_the_distance():

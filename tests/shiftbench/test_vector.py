@@ -47,10 +47,16 @@ def assert_identical(a, b, where=""):
         np.testing.assert_array_equal(a, b, err_msg=where)
 
 
-def random_actions(rng, steps, num_envs):
-    actions = rng.uniform(-1.5, 1.5, (steps, num_envs, 2))
+def random_actions(rng, steps, num_envs, action_dim=2):
+    actions = rng.uniform(-1.5, 1.5, (steps, num_envs, action_dim))
     actions[rng.random((steps, num_envs)) < 0.02] = np.nan  # NaN entries are sanitised the same way
     return actions.astype(np.float32)
+
+
+def short(s):
+    """Keywords that keep a MuJoCo family's test short: one inner episode per meta-episode (the Ant's is 200
+    steps), still crossing meta-episode ends; the 2-D families keep Table 1's k."""
+    return {"k": 1} if s.family.k * s.family.horizon > 150 else {}
 
 
 @pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
@@ -58,12 +64,13 @@ def random_actions(rng, steps, num_envs):
 @pytest.mark.parametrize("s", NATIVE, ids=ids)
 def test_native_equals_sync(s, meta_episode, mode):
     num_envs = 5
-    native, sync = pair(s, num_envs, mode, split="test-3", meta_episode=meta_episode)
+    kwargs = short(s) if meta_episode else {}
+    native, sync = pair(s, num_envs, mode, split="test-3", meta_episode=meta_episode, **kwargs)
     assert native.single_observation_space == sync.single_observation_space
     assert native.single_action_space == sync.single_action_space
     assert_identical(native.reset(seed=11), sync.reset(seed=11), "reset")
-    steps = int(2.5 * s.family.k * s.family.horizon)
-    for t, action in enumerate(random_actions(np.random.default_rng(0), steps, num_envs)):
+    steps = int(2.5 * kwargs.get("k", s.family.k if meta_episode else 1) * s.family.horizon)
+    for t, action in enumerate(random_actions(np.random.default_rng(0), steps, num_envs, s.family.action_dim)):
         assert_identical(native.step(action), sync.step(action), f"step {t}")
     # A second reset with a list of seeds and one task for all copies.
     options = {"task": np.array([0.2, -0.1])}
@@ -74,11 +81,13 @@ def test_native_equals_sync(s, meta_episode, mode):
 
 @pytest.mark.parametrize("s", NATIVE, ids=ids)
 def test_native_equals_sync_with_reset_mask_when_autoreset_is_disabled(s):
-    native, sync = pair(s, 4, AutoresetMode.DISABLED)
+    kwargs = short(s)
+    native, sync = pair(s, 4, AutoresetMode.DISABLED, **kwargs)
     assert_identical(native.reset(seed=3), sync.reset(seed=3))
     rng = np.random.default_rng(1)
     mask = np.array([True, False, True, False])
-    for t, action in enumerate(random_actions(rng, s.family.k * s.family.horizon + 7, 4)):
+    steps = kwargs.get("k", s.family.k) * s.family.horizon + 7
+    for t, action in enumerate(random_actions(rng, steps, 4, s.family.action_dim)):
         if t == 5:
             assert_identical(
                 native.reset(options={"reset_mask": mask.copy()}), sync.reset(options={"reset_mask": mask.copy()})
@@ -92,6 +101,49 @@ def test_native_equals_sync_with_reset_mask_when_autoreset_is_disabled(s):
             )
     with pytest.raises(ValueError, match="reset_mask"):
         native.reset(options={"reset_mask": np.zeros(4, dtype=bool)})
+
+
+class AntFlipsEarly:
+    """The Ant's physics and plain env, ``flipped`` as soon as the torso is 2 cm from the start: an early end every
+    few steps, each followed by a fresh noisy start."""
+
+    @staticmethod
+    def classes():
+        from shiftbench.envs.ant_nav import AntNavEnv, AntNavPhysics
+
+        class Physics(AntNavPhysics):
+            def terminated(self, state):
+                return super().terminated(state) | (np.hypot(*self.qpos(state)[:, :2].T) > 0.02)
+
+        class Env(AntNavEnv):
+            physics_cls = Physics
+
+        return Physics, Env
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
+@pytest.mark.parametrize("meta_episode", [True, False], ids=["meta", "plain"])
+def test_early_ends_and_their_fresh_starts_equal_sync(meta_episode, mode):
+    from shiftbench.meta_episode import MetaEpisode
+    from shiftbench.vector import NavVectorEnv
+
+    physics_cls, env_cls = AntFlipsEarly.classes()
+    s, num_envs = shiftbench.suite("AntNav-OOS"), 3
+    dist, horizon = s.split("train"), s.family.horizon
+
+    def make():
+        env = env_cls(dist)
+        return MetaEpisode(env, k=2, horizon=horizon) if meta_episode else gym.wrappers.TimeLimit(env, horizon)
+
+    sync = gym.vector.SyncVectorEnv([make] * num_envs, autoreset_mode=mode)
+    native = NavVectorEnv(physics_cls(), num_envs, dist, 2, horizon, meta_episode, mode)
+    assert_identical(native.reset(seed=4), sync.reset(seed=4), "reset")
+    ends = 0
+    for t, action in enumerate(random_actions(np.random.default_rng(2), 60, num_envs, 8)):
+        out = native.step(action)
+        assert_identical(out, sync.step(action), f"step {t}")
+        ends += int(out[-1]["inner_episode"].sum()) if meta_episode else int(out[2].sum())  # within 60 < H steps
+    assert ends > 0  # early ends happened, and matched
 
 
 def test_one_task_per_copy_can_be_given():
