@@ -1,11 +1,17 @@
 """Env steps per second of every family with an env, side by side.
 
-    python benchmarks/env_throughput.py [--num-envs 256] [--repeats 5] [--seconds 2] [--mujoco-workers 2]
+    python benchmarks/env_throughput.py [--num-envs 256] [--mujoco-num-envs 64] [--repeats 5] [--seconds 2]
+                                        [--mujoco-workers 2] [--families PointNav,WheeledNav,...]
 
-For every family with a native vector env, each repeat times it and Gymnasium's ``SyncVectorEnv`` back to back on
-the same pre-drawn actions (so machine noise hits both alike); the table gives the median steps/s over the repeats
-and the median of the per-repeat ratios. For the MuJoCo families: one meta-episode env alone, and
-``gym.make_vec(..., vectorization_mode="async")`` with ``--mujoco-workers`` copies, timed the same way.
+2-D navigation families (numpy physics): each repeat times the native vector env and Gymnasium's
+``SyncVectorEnv`` back to back on the same pre-drawn actions (so machine noise hits both alike); the table gives
+the median steps/s over the repeats and the median of the per-repeat ratios.
+
+MuJoCo families, timed the same way within each repeat: one meta-episode env alone; ``vectorization_mode="sync"``
+and, where the family has one, the batched native vector env (``vector_entry_point``) with ``--mujoco-num-envs``
+copies; ``vectorization_mode="async"`` with ``--mujoco-workers`` processes; and the physics alone (``mj_step`` x
+frame skip on one ``MjData`` with random controls, no Python env: the limit of one core). Ratios: batched over
+async, and batched over physics alone times the batched env's thread count.
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 
 import shiftbench
+from shiftbench.envs.base import NavPhysics
 
 
 def steps_per_second(envs: gym.vector.VectorEnv, actions: np.ndarray, seconds: float) -> float:
@@ -33,17 +40,37 @@ def steps_per_second(envs: gym.vector.VectorEnv, actions: np.ndarray, seconds: f
             return steps * envs.num_envs / elapsed
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--num-envs", type=int, default=256)
-    parser.add_argument("--repeats", type=int, default=5)
-    parser.add_argument("--seconds", type=float, default=2.0, help="minimum timing window per measurement")
-    parser.add_argument("--mujoco-workers", type=int, default=2, help="copies (processes) of the async MuJoCo env")
-    args = parser.parse_args()
+def physics_alone(env_id: str, frame_skip: int, seconds: float) -> float:
+    """Env steps per second of the family's MuJoCo model alone: ``mj_step`` x ``frame_skip`` on one ``MjData``."""
+    import mujoco
 
+    env = gym.make(env_id, meta_episode=False).unwrapped
+    model, data = env.model, mujoco.MjData(env.model)
+    controls = np.random.default_rng(0).uniform(-1, 1, (256, model.nu))
+    mujoco.mj_forward(model, data)
+    steps, start = 0, time.perf_counter()
+    while True:
+        for ctrl in controls:
+            data.ctrl[:] = ctrl
+            mujoco.mj_step(model, data, nstep=frame_skip)
+        steps += len(controls)
+        elapsed = time.perf_counter() - start
+        if elapsed >= seconds:
+            env.close()
+            return steps / elapsed
+
+
+def _is_nav(s: shiftbench.Suite) -> bool:
+    from gymnasium.envs.registration import load_env_creator
+
+    entry = s.family.physics_entry_point
+    return entry is not None and issubclass(load_env_creator(entry), NavPhysics)
+
+
+def nav_table(args: argparse.Namespace, families: set[str]) -> None:
     print(f"{'suite':<14} {'num_envs':>8} {'native steps/s':>15} {'sync steps/s':>13} {'ratio':>7}")
     for s in shiftbench.suites():
-        if s.family.physics_entry_point is None or s.support != "OOS":
+        if not _is_nav(s) or s.support != "OOS" or s.family.name not in families:
             continue
         actions = np.random.default_rng(0).uniform(-1, 1, (240, args.num_envs, s.family.action_dim))
         actions = actions.astype(np.float32)
@@ -59,26 +86,64 @@ def main() -> None:
             f"{statistics.median(rates['sync']):>13,.0f} {ratio:>6.1f}x"
         )
 
-    print(f"\n{'suite':<16} {'single env steps/s':>18} {f'async x{args.mujoco_workers} steps/s':>18} {'ratio':>7}")
+
+def mujoco_table(args: argparse.Namespace, families: set[str]) -> None:
+    n, workers = args.mujoco_num_envs, args.mujoco_workers
+    header = ["single", f"sync x{n}", f"async x{workers}", f"batched x{n}", "physics", "batched/async", "b/(p*thr)"]
+    print(f"\n{'family':<12} {'threads':>7} " + " ".join(f"{h:>13}" for h in header))
     first_of_family = {}  # one suite per MuJoCo family: its splits share the physics
     for s in shiftbench.suites():
-        if s.has_env and s.family.physics_entry_point is None:
+        if s.has_env and not _is_nav(s) and s.family.name in families:
             first_of_family.setdefault(s.family.name, s)
     for s in first_of_family.values():
-        n = args.mujoco_workers
-        actions = np.random.default_rng(0).uniform(-1, 1, (200, n, s.family.action_dim)).astype(np.float32)
-        single = gym.vector.SyncVectorEnv([lambda s=s: gym.make(s.env_id)])
-        parallel = gym.make_vec(s.env_id, num_envs=n, vectorization_mode="async")
-        rates = {"single": [], "async": []}
+        dim = s.family.action_dim
+        actions = np.random.default_rng(0).uniform(-1, 1, (200, n, dim)).astype(np.float32)
+        envs = {
+            "single": (gym.vector.SyncVectorEnv([lambda s=s: gym.make(s.env_id)]), actions[:, :1]),
+            "sync": (gym.make_vec(s.env_id, num_envs=n, vectorization_mode="sync"), actions[:20]),
+            "async": (gym.make_vec(s.env_id, num_envs=workers, vectorization_mode="async"), actions[:, :workers]),
+        }
+        if s.family.physics_entry_point is not None:
+            batched = gym.make_vec(s.env_id, num_envs=n, vectorization_mode="vector_entry_point")
+            envs["batched"] = (batched, actions)
+        rates: dict[str, list[float]] = {key: [] for key in [*envs, "physics"]}
         for _ in range(args.repeats):
-            rates["single"].append(steps_per_second(single, actions[:, :1], args.seconds))
-            rates["async"].append(steps_per_second(parallel, actions, args.seconds))
-        parallel.close()
-        ratio = statistics.median(a / b for a, b in zip(rates["async"], rates["single"], strict=True))
-        print(
-            f"{s.name:<16} {statistics.median(rates['single']):>18,.0f} "
-            f"{statistics.median(rates['async']):>18,.0f} {ratio:>6.1f}x"
-        )
+            for key, (env, acts) in envs.items():
+                rates[key].append(steps_per_second(env, acts, args.seconds))
+            rates["physics"].append(physics_alone(s.env_id, s.family.frame_skip, args.seconds))
+        for env, _ in envs.values():
+            env.close()
+        median = {key: statistics.median(values) for key, values in rates.items()}
+        threads = envs["batched"][0].unwrapped.physics.num_threads if "batched" in envs else 0
+        cells = [f"{median[k]:>13,.0f}" if k in median else f"{'-':>13}" for k in ("single", "sync", "async")]
+        cells.append(f"{median['batched']:>13,.0f}" if "batched" in median else f"{'-':>13}")
+        cells.append(f"{median['physics']:>13,.0f}")
+        if "batched" in rates:
+            over_async = statistics.median(b / a for b, a in zip(rates["batched"], rates["async"], strict=True))
+            limit = statistics.median(
+                b / (p * threads) for b, p in zip(rates["batched"], rates["physics"], strict=True)
+            )
+            cells += [f"{over_async:>12.1f}x", f"{limit:>12.2f}x"]
+        else:
+            cells += [f"{'-':>13}", f"{'-':>13}"]
+        print(f"{s.family.name:<12} {threads or '-':>7} " + " ".join(cells))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--num-envs", type=int, default=256, help="copies of the 2-D navigation envs")
+    parser.add_argument("--mujoco-num-envs", type=int, default=64, help="copies of the sync and batched MuJoCo envs")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--seconds", type=float, default=2.0, help="minimum timing window per measurement")
+    parser.add_argument("--mujoco-workers", type=int, default=2, help="copies (processes) of the async MuJoCo env")
+    parser.add_argument("--families", default=None, help="comma-separated family names (default: all)")
+    args = parser.parse_args()
+    every = {s.family.name for s in shiftbench.suites() if s.has_env}
+    families = every if args.families is None else set(args.families.split(","))
+    if not families <= every:
+        parser.error(f"--families must name families of {', '.join(sorted(every))}, got {args.families}")
+    nav_table(args, families)
+    mujoco_table(args, families)
 
 
 if __name__ == "__main__":

@@ -1,10 +1,11 @@
-"""Which mujoco versions every MuJoCo family constructs and steps with: what sets pyproject's mujoco bound.
+"""Which mujoco versions every MuJoCo family constructs and steps with, and where Fetch's gripper starts (the
+origin of ObjectLoc's and BlockPush's tasks): what sets pyproject's mujoco bounds.
 
 For each version: ``pip install --no-deps --target DIR mujoco==VERSION`` (a temporary folder, nothing else
 changes), then a fresh interpreter with that folder first on its path makes one env of each MuJoCo family,
 resets it and takes a few random steps, and prints one line per version.
 
-    python benchmarks/mujoco_versions.py [3.3.7 3.4.0 3.11.0 3.12.0]
+    python benchmarks/mujoco_versions.py [3.3.7 3.6.0 3.7.0 3.11.0 3.12.0]
 """
 
 from __future__ import annotations
@@ -28,7 +29,9 @@ for family in ("WheeledNav", "AntNav", "ObjectLoc", "BlockPush"):
         for _ in range(5):
             env.step(env.action_space.sample())
         env.close()
-        results.append(f"{family} ok")
+        fetch = getattr(env.unwrapped, "fetch", None)
+        start = "" if fetch is None else f" (gripper start x {fetch.initial_gripper_xpos[0]:.3f} m)"
+        results.append(f"{family} ok{start}")
     except Exception as e:  # what fails with this version is the measurement
         results.append(f"{family} FAILS ({type(e).__name__})")
 print(f"mujoco {mujoco.__version__}: " + ", ".join(results))
@@ -46,7 +49,7 @@ def check(version: str) -> str:
 
 
 def main() -> None:
-    for version in sys.argv[1:] or ["3.3.7", "3.4.0", "3.11.0", "3.12.0"]:
+    for version in sys.argv[1:] or ["3.3.7", "3.6.0", "3.7.0", "3.11.0", "3.12.0"]:
         print(check(version), flush=True)
 
 

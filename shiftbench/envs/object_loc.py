@@ -84,9 +84,10 @@ class ObjectLocEnv(FetchTaskEnv):
     ## Shift
 
     ``D`` follows Table 2 (``U(0, 0.1)`` or ``Exp(20)`` to train, rings out to 0.2 m to test), ``t ~ U(0, 2 pi)``:
-    every test split lies on the table (at most 0.2 m from the gripper's start, which is 0.29 m from the nearest
-    table edge). ObjectLoc-IS's ``Exp(20)`` train law is unbounded: ``P(D > 0.29) = exp(-5.8) = 0.3%`` of its train
-    tasks put the cube beyond the edge, where it falls to the floor (such a task cannot be solved).
+    every test split lies on the table (at most 0.2 m from the gripper's start, which is 0.201 m from the nearest
+    table edge, at +x; 0.30 m from the -x edge, 0.35 m from the y edges; with mujoco 3.3.7-3.6, see pyproject's
+    bound). ObjectLoc-IS's ``Exp(20)`` train law is unbounded: a train task beyond 0.2 m (``P(D > 0.2) = exp(-4)
+    = 1.8%``) may put the cube over an edge, where it falls to the floor (such a task cannot be solved).
 
     ## Version History
 
