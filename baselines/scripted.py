@@ -15,7 +15,21 @@ import numpy as np
 from baselines.agent import Agent
 from shiftbench.envs.base import positive
 
-__all__ = ["Oracle", "ScriptedSearcher", "has_oracle"]
+__all__ = ["SEARCHED", "Oracle", "ScriptedSearcher", "WheeledSearcher", "has_oracle", "searcher"]
+
+#: The families with a scripted searcher (the ``scripted-searcher`` reference).
+SEARCHED = ("PointNav", "WheeledNav")
+
+
+def searcher(suite: str) -> Agent | None:
+    """The scripted searcher of ``suite``'s family, scored as the ``scripted-searcher`` reference: PointNav's
+    :class:`ScriptedSearcher`, WheeledNav's :class:`WheeledSearcher`; ``None`` for the other families."""
+    import shiftbench
+
+    name = shiftbench.suite(suite).family.name
+    if name not in SEARCHED:
+        return None
+    return ScriptedSearcher() if name == "PointNav" else WheeledSearcher()
 
 
 def has_oracle(suite: str) -> bool:
@@ -147,3 +161,49 @@ class Oracle(Agent):
 
     def act(self, obs: np.ndarray) -> np.ndarray:
         return self.physics.oracle_action(self.observe(obs), self.tasks).astype(np.float32)
+
+
+class WheeledSearcher(Agent):
+    """Circle search for WheeledNav's meta-episodes (observation ``[pose and velocities (12), prev_action (2),
+    prev_reward, flag]``): the robot drives out to a circle of ``radius`` metres about the start and follows it,
+    steering at a point ``lookahead`` metres ahead on the circle (the oracle's controller,
+    :meth:`shiftbench.envs.wheeled_nav.WheeledNavPhysics.oracle_action`, told that point); when a reward comes it
+    stops there, and later inner episodes drive straight back to the last place it came (stopping within 2.5 cm).
+
+    The default circle (0.3 m, about 2 m of driving with the way out, 25-30 of the 60 steps) passes within the 0.2 m
+    goal radius of every target of the train disc (D <= 0.5 m); the start covers D < 0.2 m at once.
+
+    Args:
+        radius: radius of the search circle, metres, in ``(0, 5]``.
+        lookahead: how far ahead on the circle the robot steers, metres, in ``(0, 1]``.
+    """
+
+    def __init__(self, radius: float = 0.3, lookahead: float = 0.15) -> None:
+        from shiftbench.envs.wheeled_nav import WheeledNavPhysics
+
+        self.radius = positive("radius", radius, 5.0)
+        self.lookahead = positive("lookahead", lookahead, 1.0)
+        self.physics = WheeledNavPhysics(goal_radius=0.05, num_threads=1)  # steers; stops within 2.5 cm of a point
+        self.reset(1)
+
+    def reset(self, n: int) -> None:
+        self.found = np.zeros(n, dtype=bool)
+        self.found_pos = np.zeros((n, 2))
+        self._last_pos = np.zeros((n, 2))
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        observed = obs[:, :12].astype(np.float64)
+        pos, prev_reward, boundary = observed[:, :2], obs[:, 14], obs[:, 15] > 0.5
+        # Where the reward came (the last such place, deepest into the goal disc the robot coasted): here, or where
+        # it last was when an inner episode just ended and put it back at the start.
+        paid = prev_reward > 0
+        self.found_pos[paid] = np.where(boundary[paid, None], self._last_pos[paid], pos[paid])
+        self.found |= paid
+        angle = np.arctan2(pos[:, 1], pos[:, 0]) + self.lookahead / self.radius
+        angle = np.where(np.hypot(pos[:, 0], pos[:, 1]) < 0.5 * self.radius, 0.0, angle)  # out along +x first
+        ahead = self.radius * np.stack([np.cos(angle), np.sin(angle)], axis=1)
+        target = np.where(self.found[:, None], self.found_pos, ahead)
+        action = self.physics.oracle_action(observed, target)
+        action[(prev_reward > 0) & ~boundary] = 0.0  # on the reward: stay
+        self._last_pos = pos
+        return action.astype(np.float32)

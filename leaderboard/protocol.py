@@ -196,14 +196,18 @@ def score_family(
 
 
 def reference_agent(name: str, suite: str) -> Agent:
-    """A reference agent of ``suite``: ``"scripted-searcher"`` (PointNav suites) or ``"oracle"``."""
-    from baselines.scripted import Oracle, ScriptedSearcher
+    """A reference agent of ``suite``: ``"scripted-searcher"`` (PointNav and WheeledNav suites,
+    :func:`baselines.scripted.searcher`) or ``"oracle"``."""
+    from baselines.scripted import Oracle, searcher
 
     s = shiftbench.suite(suite)
     if name == "scripted-searcher":
-        if s.family.name != "PointNav":
-            raise ValueError(f"the scripted searcher plays PointNav suites only, got suite {s.versioned_name!r}")
-        return ScriptedSearcher()
+        agent = searcher(s.versioned_name)
+        if agent is None:
+            raise ValueError(
+                f"the scripted searcher plays PointNav and WheeledNav suites only, got suite {s.versioned_name!r}"
+            )
+        return agent
     if name == "oracle":
         return Oracle(s.versioned_name)
     raise ValueError(f"reference must be one of scripted-searcher, oracle, got {name!r}")

@@ -35,7 +35,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import shiftbench
-from baselines.scripted import has_oracle
+from baselines.scripted import SEARCHED, has_oracle
 from shiftbench.io import atomic_write, writable_dir
 
 __all__ = ["METHODS", "Plan", "Timings", "check_checkpoint_every", "check_methods", "reproduce"]
@@ -121,9 +121,10 @@ def _score_family_stage(job: tuple[str, str, int, str]) -> bool:
 
 def references(suite: str) -> list[str]:
     """The reference agents scored beside the methods: the oracle where the family has one
-    (:func:`baselines.scripted.has_oracle`), and on PointNav the scripted searcher."""
+    (:func:`baselines.scripted.has_oracle`), and the scripted searcher where the family has one
+    (:func:`baselines.scripted.searcher`)."""
     family = shiftbench.suite(suite).family
-    return (["oracle"] if has_oracle(suite) else []) + (["scripted-searcher"] if family.name == "PointNav" else [])
+    return (["oracle"] if has_oracle(suite) else []) + (["scripted-searcher"] if family.name in SEARCHED else [])
 
 
 def _references_stage(job: tuple[str, str]) -> bool:

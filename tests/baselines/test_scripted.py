@@ -59,3 +59,31 @@ def test_the_oracle_agent_hovers_on_the_target_from_observations_alone(suite):
     assert best >= 20.0  # at most 5 of the 25 steps spent reaching the target
     for split, values in scores.items():
         assert values.mean() >= 0.9 * best, split
+
+
+def test_the_wheeled_searcher_finds_every_train_target_and_drives_straight_back_to_it():
+    from baselines.scripted import WheeledSearcher
+
+    s = shiftbench.suite("WheeledNav-OOS")
+    tasks = s.heldout_tasks("train")[:24]
+    envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode="vector_entry_point")
+    try:
+        result = run_meta_episodes(WheeledSearcher(), envs, tasks, seed=0)
+    finally:
+        envs.close()
+    first, second = result.inner_returns[:, 0], result.inner_returns[:, 1]
+    assert result.successes.all()  # reached in the last inner episode, every task
+    assert (second >= first).all() and second.mean() > first.mean() + 5  # no search the second time
+
+
+def test_the_scripted_searcher_reference_is_the_familys_and_other_families_have_none():
+    from baselines.scripted import ScriptedSearcher, WheeledSearcher, searcher
+    from leaderboard.protocol import reference_agent
+
+    assert isinstance(searcher("PointNav-IS"), ScriptedSearcher)
+    assert isinstance(reference_agent("scripted-searcher", "WheeledNav-OOS"), WheeledSearcher)
+    assert searcher("AntNav-OOS") is None
+    with pytest.raises(ValueError, match="plays PointNav and WheeledNav suites only"):
+        reference_agent("scripted-searcher", "WindNav-OOS")
+    with pytest.raises(ValueError, match="radius must be"):
+        WheeledSearcher(radius=0.0)

@@ -137,12 +137,14 @@ def test_every_stage_names_its_files_by_absolute_paths(tmp_path, monkeypatch):
 
 
 def test_a_suite_without_references_plans_none(tmp_path):
-    """The MuJoCo families have no oracle agent yet: their plan trains and scores the methods alone."""
+    """The Ant families have no oracle (no gait is scripted) and no searcher: their plan trains and scores the
+    methods alone. WheeledNav has both."""
     from baselines.scheduler import Scheduler
     from shiftbench_app.reproduce import Plan, references
 
     assert references("PointNav-OOS") == ["oracle", "scripted-searcher"] and references("WindNav-IS") == ["oracle"]
-    assert references("WheeledNav-OOS") == []
+    assert references("WheeledNav-OOS") == ["oracle", "scripted-searcher"]
+    assert references("AntNav-OOS") == []
     scheduler = Scheduler("test", workers=2)
-    Plan("WheeledNav-OOS", tmp_path, "smoke", [0], ("rl2",)).add_to(scheduler)
+    Plan("AntNav-OOS", tmp_path, "smoke", [0], ("rl2",)).add_to(scheduler)
     assert list(scheduler.stages) == ["rl2_training_seed0", "rl2_scoring_seed0"]
