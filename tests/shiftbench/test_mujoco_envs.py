@@ -1,6 +1,8 @@
 """The MuJoCo families (Ant, WheeledNav, BlockPush, ObjectLoc): rewards where the docstrings put them, what a flip does,
 vector envs, frames."""
 
+import os
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -178,3 +180,50 @@ def test_frames_have_the_width_and_height_asked_for_and_bad_sizes_are_refused(en
     for size, message in [({"width": 0}, "width must be an integer >= 1"), ({"height": 5000}, "height must be")]:
         with pytest.raises(ValueError, match=message):
             gym.make(env_id, **size)
+
+
+def test_the_batched_envs_thread_count_follows_the_machine_and_never_changes_the_numbers(monkeypatch):
+    from shiftbench.envs.mujoco_physics import default_threads
+
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert default_threads() == 1  # as Ray sets it for a one-CPU task
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    assert default_threads() == len(os.sched_getaffinity(0))
+    outputs = []
+    for threads in (1, 3):
+        envs = gym.make_vec(
+            "ShiftBench/AntNav-OOS-v0", num_envs=4, vectorization_mode="vector_entry_point", num_threads=threads
+        )
+        assert envs.unwrapped.physics.num_threads == threads
+        obs, _ = envs.reset(seed=1)
+        for action in np.random.default_rng(0).uniform(-1, 1, (30, 4, 8)):
+            obs, reward, *_ = envs.step(action)
+        outputs.append((obs, reward))
+        envs.close()
+    np.testing.assert_array_equal(outputs[0][0], outputs[1][0])
+    np.testing.assert_array_equal(outputs[0][1], outputs[1][1])
+
+
+@pytest.mark.parametrize("value", [0, 1025, 2.0, True, "2"])
+def test_a_bad_thread_count_is_refused_by_name(value):
+    with pytest.raises(ValueError, match="num_threads must be an integer >= 1"):
+        gym.make_vec(
+            "ShiftBench/WheeledNav-OOS-v0", num_envs=2, vectorization_mode="vector_entry_point", num_threads=value
+        )
+    with pytest.raises(ValueError, match="unknown keyword 'num_threads'"):  # the plain env steps on its own thread
+        gym.make("ShiftBench/WheeledNav-OOS-v0", num_threads=2)
+
+
+def test_set_state_puts_the_body_where_asked_and_refuses_a_bad_shape():
+    env = gym.make("ShiftBench/WheeledNav-OOS-v0", meta_episode=False)
+    env.reset(seed=0)
+    unwrapped = env.unwrapped
+    qpos = unwrapped.model.qpos0.copy()
+    qpos[:2] = [0.3, -0.2]
+    unwrapped.set_state(qpos, np.zeros(unwrapped.model.nv))
+    obs, *_ = env.step(np.zeros(2))
+    assert obs[:2] == pytest.approx([0.3, -0.2], abs=1e-3)
+    with pytest.raises(ValueError, match=r"qpos must be a finite array of shape \(9,\)"):
+        unwrapped.set_state(np.zeros(3), np.zeros(unwrapped.model.nv))
+    with pytest.raises(ValueError, match="qvel must be a finite array"):
+        unwrapped.set_state(qpos, np.full(unwrapped.model.nv, np.nan))
