@@ -6,7 +6,7 @@ cold (``qacc_warmstart = 0``) and takes ``frame_skip`` ``mj_step``\\ s with the 
 copy's next state is a function of its state and action alone, the plain env (one row, on the calling thread)
 and the native vector env (``N`` rows, all threads) compute the same numbers bit for bit, and the physics of
 every copy runs in C without a Python loop over the copies. A cold start changes a step's result by about
-``1e-14`` against a solver warm-started from the last step.
+``1e-14`` against a solver warm-started from the last step (docs/measurements.md#mujoco-batched).
 """
 
 from __future__ import annotations

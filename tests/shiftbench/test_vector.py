@@ -7,7 +7,14 @@ from gymnasium.vector import AutoresetMode
 
 import shiftbench
 
-NATIVE = [s for s in shiftbench.suites(all_versions=True) if s.family.physics_entry_point is not None]
+#: Every suite with a native vector env; of the MuJoCo families one suite each (their suites share the physics and
+#: differ in the task laws alone, which the 2-D families' suites already cover, and each costs seconds).
+NATIVE = [
+    s
+    for s in shiftbench.suites(all_versions=True)
+    if s.family.physics_entry_point is not None
+    and (s.family.name in ("PointNav", "WindNav") or s is next(t for t in shiftbench.suites() if t.family == s.family))
+]
 MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP]
 
 
