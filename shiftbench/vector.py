@@ -189,9 +189,7 @@ class NavVectorEnv(gym.vector.VectorEnv):
     # ------------------------------------------------------------------------------------------------- step
     def close_extras(self, **kwargs: Any) -> None:
         """Stop the physics' threads, where it has any."""
-        close = getattr(self.physics, "close", None)
-        if close is not None:
-            close()
+        self.physics.close()
 
     def step(self, actions):
         n = self.num_envs

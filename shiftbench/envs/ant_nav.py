@@ -83,10 +83,6 @@ class AntNavPhysics(MujocoPhysics):
         finite = np.isfinite(self.qpos(state)).all(axis=1) & np.isfinite(self.qvel(state)).all(axis=1)
         return (up_z < 0) | ~finite
 
-    def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
-        next_state = self.simulate(state, action)
-        return (next_state, *self.reward(next_state, task))
-
 
 class DenseAntNavPhysics(AntNavPhysics):
     """DenseAntNav's batched physics: :class:`AntNavPhysics` with the dense reward ``-||xy - s_T||``."""

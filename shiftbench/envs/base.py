@@ -237,6 +237,10 @@ class BatchedPhysics(ABC):
         unless the family has a :attr:`termination_key`."""
         return np.zeros(len(state), dtype=bool)
 
+    def close(self) -> None:
+        """Release what the physics holds (a thread pool); nothing here."""
+        return None
+
 
 class NavPhysics(BatchedPhysics):
     """Batched physics of a 2-D navigation family: ``n`` copies stepped in a few numpy operations.

@@ -132,6 +132,15 @@ class MujocoPhysics(BatchedPhysics):
         )
         return out[:, -1].copy()
 
+    def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
+        next_state = self.simulate(state, action)
+        return (next_state, *self.reward(next_state, task))
+
+    def reward(self, state: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(reward (n,), success (n,) bool)`` of arriving at ``state`` for targets ``task`` ``(n, 2)``: the
+        family's."""
+        raise NotImplementedError
+
     def close(self) -> None:
         """Stop the rollout pool's threads."""
         if self._pool is not None:

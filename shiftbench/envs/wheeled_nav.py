@@ -66,10 +66,6 @@ class WheeledNavPhysics(MujocoPhysics):
         success = np.hypot(xy[:, 0] - task[:, 0], xy[:, 1] - task[:, 1]) <= self.goal_radius
         return success.astype(np.float64), success
 
-    def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
-        next_state = self.simulate(state, action)
-        return (next_state, *self.reward(next_state, task))
-
     def observed_state(self, observation: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
         """What an observer reconstructs of the state from the observations ``(n, 12)``: the observation itself
         (the pose and the velocities are observed); what :meth:`oracle_action` takes."""
