@@ -68,6 +68,8 @@ class ImaginedNavVectorEnv(NavVectorEnv):
             meta-episodes (the adversary after each update).
         imagined: ``(num_envs,)`` bool, the copies that play imagined tasks.
         success_threshold: an imagined step counts as a success when its learned reward is at least this.
+        reward_dims: the observation entries a reward model sees (the suite's
+            :attr:`~shiftbench.suites.Family.reward_dims`).
         binary_reward: a reward model's imagined step earns ``1`` where its predicted reward is at least
             ``success_threshold`` and ``0`` elsewhere, the 0/1 form of the real rewards that appendix A.1's model
             is built for, instead of the predicted value itself, which pays little at the goal's edge and makes
@@ -86,6 +88,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         model: LatentRewardModel | LatentDynamicsModel,
         sampler: Sampler,
         imagined: np.ndarray,
+        reward_dims: tuple[int, ...] = (0, 1),
         success_threshold: float = 0.5,
         binary_reward: bool = False,
         seed: int = 0,
@@ -96,11 +99,12 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         if imagined.dtype != np.bool_ or imagined.shape != (self.num_envs,):
             raise ValueError(f"imagined must be a bool array of shape ({self.num_envs},), got {imagined!r}")
         self.model, self.sampler, self.imagined = model, sampler, imagined.copy()
+        self.reward_dims = list(reward_dims)
         self.success_threshold, self.binary_reward = float(success_threshold), bool(binary_reward)
         self.latents = np.zeros((self.num_envs, model.latent_dim), dtype=np.float32)
         self.moves = hasattr(model, "W") and hasattr(model, "dynamics")  # imagined dynamics, real reward
         self._shift = np.zeros((self.num_envs, self.physics.state_dim))  # W z of a dynamics model's imagined copies
-        self._goals = np.zeros((self.num_envs, self.physics.observation_space().shape[0]), dtype=np.float32)
+        self._goals = np.zeros((self.num_envs, len(self.reward_dims)), dtype=np.float32)  # decoded targets
         self._latent_rng = np.random.default_rng(seed)
 
     @property
@@ -142,7 +146,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
             next_state[mine] = self.physics.settle(state[mine], moved)
             reward[mine], success[mine] = self.physics.reward(next_state[mine], self.tasks[rows[mine]])
             return next_state, reward, success
-        obs = torch.as_tensor(self.physics.observation(next_state[mine]), dtype=torch.float32)
+        obs = torch.as_tensor(self.physics.observation(next_state[mine])[:, self.reward_dims], dtype=torch.float32)
         with torch.no_grad():
             if hasattr(self.model, "goal_reward"):
                 r = self.model.goal_reward(obs, torch.from_numpy(self._goals[rows[mine]]))
@@ -193,11 +197,12 @@ class ReweightedNavVectorEnv(NavVectorEnv):
 
 
 def _native(suite: str, split: str) -> NavVectorEnv:
+    """A one-copy native env of ``split``, whose physics, task law, ``k`` and ``H`` the member's env takes over:
+    it is not closed, so the physics (MuJoCo's thread pool) stays open until the env built on it closes."""
     native = gym.make_vec(
         shiftbench.suite(suite).env_id, num_envs=1, vectorization_mode="vector_entry_point", split=split
     )
     base = native.unwrapped
-    native.close()
     if not isinstance(base, NavVectorEnv):
         raise ValueError(f"DiAMetR's member envs need a native navigation env, got {suite}")
     return base
@@ -258,6 +263,7 @@ def make_imagined_envs(
         model=model,
         sampler=sampler,
         imagined=imagined,
+        reward_dims=shiftbench.suite(suite).family.reward_dims,
         binary_reward=binary_reward,
         seed=seed,
         autoreset_mode=autoreset_mode,

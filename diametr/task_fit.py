@@ -33,6 +33,7 @@ __all__ = [
     "load_task_model",
     "make_task_model",
     "resolve_variant",
+    "reward_dims",
     "task_model_state",
     "task_models_of",
     "train_task_model",
@@ -61,12 +62,21 @@ def extract_dataset(rl2_run: str | os.PathLike, path: str | os.PathLike, max_epi
     return data
 
 
-def _state_dim(suite: str) -> int:
-    return shiftbench.suite(suite).family.obs_dim
+def reward_dims(suite: str) -> tuple[int, ...]:
+    """The observation entries a reward model of ``suite`` sees (:attr:`shiftbench.suites.Family.reward_dims`);
+    a :class:`FamilyError` names a suite whose env declares none."""
+    s = shiftbench.suite(suite)
+    dims = s.family.reward_dims
+    if not dims:
+        raise FamilyError(
+            f"{s.versioned_name} declares no reward space (reward_dims of its env {s.family.entry_point}: the "
+            "observation entries its reward depends on), so no reward model can place its tasks"
+        )
+    return tuple(dims)
 
 
 def _physics(suite: str):
-    """The suite's batched physics with its defaults (:class:`shiftbench.envs.base.NavPhysics`)."""
+    """The suite's batched physics with its defaults (:class:`shiftbench.envs.base.BatchedPhysics`)."""
     return load_env_creator(shiftbench.suite(suite).family.physics_entry_point)()
 
 
@@ -92,11 +102,13 @@ def resolve_variant(suite: str, task_model: str | None, rejection_sampling: bool
     switch; a :class:`FamilyError` names what does not apply (cheap: ``shiftbench reproduce`` calls it first)."""
     s = shiftbench.suite(suite)
     entry = s.family.physics_entry_point
-    if entry is None or not issubclass(load_env_creator(entry), NavPhysics):
+    if entry is None:
         raise FamilyError(
-            f"DiAMetR families are built for the 2-D navigation suites (PointNav, WindNav; OOS and IS), whose "
-            f"imagined tasks the numpy physics plays; {s.versioned_name} has none to train members on yet"
+            f"DiAMetR's members train on a native vector env, whose batched physics plays their tasks; "
+            f"{s.versioned_name} has none yet (its env steps one simulator per copy), so it has no family"
         )
+    if s.family.shifts == "dynamics" and not issubclass(load_env_creator(entry), NavPhysics):
+        raise FamilyError(f"the dynamics VAE's imagined steps are played by a 2-D navigation physics; not {suite}")
     if rejection_sampling and not rejection.applies_to(s.versioned_name):
         raise FamilyError(
             f"Adapt-RS (rejection sampling, appendix I) is built for {rejection.APPLIES_TO}; not {s.versioned_name}"
@@ -110,9 +122,11 @@ def resolve_variant(suite: str, task_model: str | None, rejection_sampling: bool
         return REWEIGHTING
     models = task_models_of(s.versioned_name)
     if task_model is None:
-        return models[0]
+        task_model = models[0]
     if task_model not in models:
         raise FamilyError(f"task model for {s.versioned_name} must be one of {', '.join(models)}, got {task_model!r}")
+    if task_model != "dynamics":
+        reward_dims(s.versioned_name)
     return task_model
 
 
@@ -129,24 +143,24 @@ def make_task_model(kind: str, suite: str, config: DiAMetRConfig) -> TaskModel:
         )
     if kind == "structured":
         return StructuredRewardVAE(
-            _state_dim(suite), config.latent_dim, config.vae_hidden, init_log_sigma=config.init_log_sigma
+            len(reward_dims(suite)), config.latent_dim, config.vae_hidden, init_log_sigma=config.init_log_sigma
         )
     if kind == "vanilla":
-        return VanillaRewardVAE(_state_dim(suite), config.latent_dim, config.vae_hidden)
+        return VanillaRewardVAE(len(reward_dims(suite)), config.latent_dim, config.vae_hidden)
     raise FamilyError(f"task model must be one of {', '.join(TASK_MODELS)}, got {kind!r}")
 
 
 def _model_inputs(data: dict[str, np.ndarray], suite: str, kind: str) -> tuple[torch.Tensor, ...]:
     """What the task model's loss takes, one row per usable meta-episode (see :func:`train_task_model`)."""
-    d = _state_dim(suite)
     if kind == "dynamics":
-        if shiftbench.suite(suite).family.k != 1:
+        family = shiftbench.suite(suite).family
+        if family.k != 1:
             raise FamilyError(f"the dynamics VAE needs one inner episode per meta-episode; {suite} has more")
         full = data["mask"].all(1)  # whole trajectories only
-        states = torch.from_numpy(observed_states(suite, data["obs"][full, :, :d]))
+        states = torch.from_numpy(observed_states(suite, data["obs"][full, :, : family.obs_dim]))
         actions = torch.from_numpy(data["actions"][full])
         return states, torch.cat([actions, torch.zeros_like(actions[:, :1])], dim=1)
-    states = torch.from_numpy(np.ascontiguousarray(data["obs"][:, 1:, :d]))
+    states = torch.from_numpy(np.ascontiguousarray(data["obs"][:, 1:, list(reward_dims(suite))]))
     rewards = torch.from_numpy(data["rewards"] * data["mask"])
     if kind == "structured":  # eq. 11 needs a rewarded state; meta-episodes without a reward carry no h_bar
         keep = rewards.sum(1) > 0
@@ -160,10 +174,11 @@ def train_task_model(
     """Stage 2: fit the task model to the dataset's meta-episodes (eq. 11 for ``structured``, eq. 12 for
     ``dynamics``) with Adam, ``config.vae_steps`` minibatches of ``config.vae_batch``.
 
-    A reward model sees the observations after each step (``obs[:, 1:, :obs_dim]``, where the reward was earned)
-    and the rewards; the dynamics model sees every state as :func:`observed_states` reconstructs it from the
-    positions ``obs[:, :, :obs_dim]`` (``(N, T+1, state_dim)``: eq. 12's ``s`` must be Markov, which on WindNav
-    v1 needs the velocity) and the action taken in it (the last state's is a zero pad that no transition uses).
+    A reward model sees the observations' reward entries after each step (``obs[:, 1:, reward_dims]``, where the
+    reward was earned: :func:`reward_dims`) and the rewards; the dynamics model sees every state as
+    :func:`observed_states` reconstructs it from the positions ``obs[:, :, :obs_dim]`` (``(N, T+1, state_dim)``: eq.
+    12's ``s`` must be Markov, which on WindNav v1 needs the velocity) and the action taken in it (the last state's
+    is a zero pad that no transition uses).
     Its suites have one inner episode per meta-episode, so no transition crosses an inner reset.
 
     Returns:

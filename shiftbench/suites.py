@@ -8,7 +8,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import importlib
 import inspect
 import json
 import math
@@ -20,6 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from gymnasium.envs.registration import load_env_creator
 
 from shiftbench.distributions import Exponential, MagnitudeLaw, TaskDistribution, Uniform, describe
 
@@ -62,6 +62,14 @@ class Family:
     def meta_obs_dim(self) -> int:
         """Dimension of the meta-episode observation ``[obs, prev_action, prev_reward, flag]``."""
         return self.obs_dim + self.action_dim + 2
+
+    @property
+    def reward_dims(self) -> tuple[int, ...] | None:
+        """The observation entries the reward depends on, as the plain env declares them
+        (:attr:`shiftbench.envs.base.TaskEnv.reward_dims`; ``None`` without an env or a declaration)."""
+        if self.entry_point is None:
+            return None
+        return getattr(load_env_creator(self.entry_point), "reward_dims", None)
 
 
 @dataclass(frozen=True)
@@ -166,8 +174,7 @@ _NOT_PHYSICS = ("render_mode", "width", "height", "num_threads")
 
 def _keyword_defaults(entry_point: str) -> dict[str, float | int | str | bool | None]:
     """The keyword defaults of ``module:Class``'s constructor that are plain values (the physics' settings)."""
-    module, name = entry_point.split(":")
-    parameters = inspect.signature(getattr(importlib.import_module(module), name)).parameters
+    parameters = inspect.signature(load_env_creator(entry_point)).parameters
     plain = (numbers.Number, str, bool, type(None))
     return {
         k: p.default

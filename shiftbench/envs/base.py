@@ -178,6 +178,10 @@ class TaskEnv(gym.Env):
     """
 
     reward_bounds: tuple[float, float] = (-np.inf, np.inf)
+    #: The observation entries the reward depends on (the position of what must reach the target: a point, a
+    #: chassis, a torso, a gripper, a block), in the order of the target's coordinates: the state space in which
+    #: appendix A.1's structured reward VAE places a task's rewarded states. ``None``: not declared.
+    reward_dims: tuple[int, ...] | None = None
 
     def __init__(self, task_distribution: Distribution) -> None:
         self.task_distribution = check_distribution(task_distribution)
@@ -311,6 +315,7 @@ class NavEnv(TaskEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
     physics_cls: type[NavPhysics]
+    reward_dims = (0, 1)  # the observation is the position
     #: Half-width of the square the ``rgb_array`` frame shows, in world units, and its centre.
     view_half_width = 1.0
     view_centre = (0.0, 0.0)

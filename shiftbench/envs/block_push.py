@@ -75,6 +75,8 @@ class BlockPushEnv(FetchTaskEnv):
     * v0: first version.
     """
 
+    reward_dims = (6, 7)  # the block's x, y: its distance to the target is the reward
+
     def __init__(
         self,
         task_distribution: Distribution,

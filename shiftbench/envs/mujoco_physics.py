@@ -164,6 +164,7 @@ class MujocoNavEnv(TaskEnv):
 
     metadata = {"render_modes": ["rgb_array"]}
     physics_cls: type[MujocoPhysics]
+    reward_dims = (0, 1)  # the chassis' or torso's x, y: the observation's first entries
 
     def __init__(
         self, task_distribution: Distribution, render_mode: str | None, width: int, height: int, **physics: Any

@@ -94,6 +94,8 @@ class ObjectLocEnv(FetchTaskEnv):
     * v0: first version.
     """
 
+    reward_dims = (0, 1, 2)  # the gripper's position: touching the cube is the reward
+
     def __init__(
         self, task_distribution: Distribution, render_mode: str | None = None, width: int = 256, height: int = 256
     ) -> None:

@@ -60,6 +60,26 @@ def test_imagined_copies_get_the_models_reward_and_real_copies_the_envs():
     assert envs.latents[:2].any(axis=1).all() and not envs.latents[2:].any()  # real copies have no latent
 
 
+def test_imagined_copies_of_a_mujoco_suite_are_paid_on_its_reward_entries_by_the_real_physics():
+    """WheeledNav: the model's reward on the chassis' (x, y), the first 2 of 12 observed numbers, as MuJoCo moves
+    it; the physics' thread pool outlives the one-copy env the member's env is built from."""
+    envs = make_imagined_envs("WheeledNav-OOS", 2, FixedGoal(), prior_sampler(16), imagined_fraction=0.5, seed=3)
+    obs, info = envs.reset(seed=0)
+    assert obs.shape == (2, 16) and np.allclose(info["task"][0], [0.6, 0.0])
+    agent = Oracle("WheeledNav-OOS")
+    agent.tell(info["task"])
+    agent.reset(2)
+    rewards = []
+    for _ in range(59):
+        obs, reward, *_ = envs.step(agent.act(obs))
+        expected = np.exp(-((obs[0, :2] - [0.6, 0.0]) ** 2).sum() / 0.01)
+        assert reward[0] == pytest.approx(expected, abs=1e-5) and obs[0, 14] == pytest.approx(reward[0], abs=1e-5)
+        assert reward[1] in (0.0, 1.0)  # the real copy: the env's sparse reward
+        rewards.append(reward[0])
+    assert min(rewards[-10:]) > np.exp(-1)  # the oracle stops the chassis within 0.1 m of the imagined target
+    envs.close()
+
+
 def test_binary_imagined_rewards_are_the_models_reward_thresholded_at_its_success():
     envs = make_imagined_envs("PointNav-OOS", 4, FixedGoal(), prior_sampler(16), 0.5, seed=3, binary_reward=True)
     obs, info = envs.reset(seed=0)

@@ -12,6 +12,7 @@ from diametr.task_fit import (
     extract_dataset,
     load_task_model,
     resolve_variant,
+    reward_dims,
     task_models_of,
     train_task_model,
 )
@@ -27,8 +28,38 @@ def test_each_suite_resolves_to_its_task_model_and_refuses_the_others():
         resolve_variant("PointNav-OOS", "dynamics")
     with pytest.raises(FamilyError, match="Adapt-RS .* reward-shift OOS suites; not WindNav-OOS"):
         resolve_variant("WindNav-OOS", None, rejection_sampling=True)
-    with pytest.raises(FamilyError, match="ObjectLoc-OOS-v0 has none to train members on yet"):
+    with pytest.raises(FamilyError, match="ObjectLoc-OOS-v0 has none yet"):  # no batched physics to play its tasks
         resolve_variant("ObjectLoc-OOS", None)
+
+
+def test_the_mujoco_navigation_suites_resolve_as_the_2d_ones_do():
+    assert resolve_variant("WheeledNav-OOS", None) == resolve_variant("AntNav-OOS", None) == "structured"
+    assert resolve_variant("WheeledNav-OOS", "vanilla") == "vanilla"
+    assert resolve_variant("WheeledNav-IS", None) == resolve_variant("DenseAntNav-IS", None) == REWEIGHTING
+    assert reward_dims("WheeledNav-OOS") == reward_dims("AntNav-OOS") == (0, 1)  # the chassis', the torso's x, y
+
+
+def test_a_suite_that_declares_no_reward_space_gets_no_reward_model(monkeypatch):
+    from shiftbench.envs.wheeled_nav import WheeledNavEnv
+
+    monkeypatch.setattr(WheeledNavEnv, "reward_dims", None)
+    with pytest.raises(FamilyError, match=r"WheeledNav-OOS-v0 declares no reward space \(reward_dims of its env"):
+        resolve_variant("WheeledNav-OOS", None)
+    assert resolve_variant("WheeledNav-IS", None) == REWEIGHTING  # reweighting train tasks needs none
+
+
+def test_a_reward_model_sees_the_suites_reward_entries_of_the_observation():
+    """WheeledNav's observation is 12 numbers; its reward model places targets in the chassis' (x, y)."""
+    rng = np.random.default_rng(0)
+    n, steps = 64, 120
+    obs = rng.uniform(-0.5, 0.5, (n, steps + 1, 16)).astype(np.float32)  # meta-observations: 12 + 2 + 1 + 1
+    targets = rng.uniform(-0.4, 0.4, (n, 1, 2))
+    rewards = (np.linalg.norm(obs[:, 1:, :2] - targets, axis=-1) < 0.2).astype(np.float32)
+    data = {"obs": obs, "actions": np.zeros((n, steps, 2), np.float32), "rewards": rewards, "mask": np.ones_like(rewards)}
+    config = diametr_config("WheeledNav-OOS", "smoke")
+    model, losses, _ = train_task_model(data, "WheeledNav-OOS", config, "structured", seed=0)
+    assert model.encoder[0].in_features == 2 and model.decode(torch.zeros(1, config.latent_dim)).shape == (1, 2)
+    assert np.isfinite(losses).all()
 
 
 def test_the_task_model_is_fitted_to_the_rl2_runs_newest_meta_episodes(rl2_run, tmp_path):
