@@ -181,6 +181,7 @@ sys.exit(main(["train", "rl2", "PointNav-OOS", "--budget", "smoke", "--seed", "1
 """
 
 
+@pytest.mark.slow
 def test_ctrl_c_checkpoints_says_how_to_resume_and_the_resumed_run_is_exact(tmp_path):
     run = tmp_path / "run"
     proc = subprocess.Popen(

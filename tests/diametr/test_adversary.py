@@ -16,6 +16,7 @@ def test_kl_from_prior_matches_torch():
     assert float(kl_from_prior(torch.zeros(3), torch.zeros(3))) == 0.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("epsilon", [0.1, 0.4])
 def test_the_adversary_seeks_low_return_and_stops_at_the_kl_bound(epsilon):
     rng = np.random.default_rng(0)
@@ -44,6 +45,7 @@ def test_the_augmented_lagrangian_pushes_back_with_the_multiplier_at_the_current
         assert float(value.grad) == pytest.approx(slope)
 
 
+@pytest.mark.slow
 def test_the_augmented_lagrangian_holds_the_kl_closer_to_the_bound():
     def last_kls(penalty):
         rng = np.random.default_rng(0)
@@ -120,6 +122,7 @@ def test_the_reweighting_adversary_moves_mass_to_low_return_tasks_up_to_the_kl_b
         ReweightingAdversary(0, 0.1)
 
 
+@pytest.mark.slow
 def test_adapt_rs_lower_bound_raises_lambda_2_while_violated_and_keeps_kl_in_the_band():
     """Appendix I: KL in (eps_{i-1}, eps_i) = (0.3, 0.8); a strong initial lambda holds KL near 0 without the
     lower bound, and lambda_2 lifts it out."""

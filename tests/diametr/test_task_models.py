@@ -96,6 +96,7 @@ def wind_trajectories(suite="WindNav-OOS-v0", n=64, steps=25, seed=0, scale=1.0)
     return torch.from_numpy(observed_states(s.versioned_name, positions)), torch.from_numpy(actions), winds
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("suite", "steps", "scale"), [("WindNav-OOS-v0", 25, 1.0), ("WindNav-OOS-v1", 10, 0.3)])
 def test_dynamics_vae_uses_its_latent_for_the_wind(suite, steps, scale):
     """The loss falls below what any wind-agnostic model can reach (``sum_t ||w - E w||^2`` per state component

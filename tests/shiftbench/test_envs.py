@@ -26,6 +26,17 @@ MUJOCO = [s for s in SUITES if s not in NAV]
 ORACLE_SPLITS = [(s, split) for s, split in SPLITS if hasattr(gym.make(s.env_id).unwrapped, "oracle_action")]
 
 
+def by_cost(pairs):
+    """``(suite, split)`` pairs, those of a MuJoCo family between train and its farthest split marked ``slow`` (each
+    check of theirs takes about a second: the default run keeps train and the farthest split, CI runs them all)."""
+    return [
+        pytest.param(s, split, marks=pytest.mark.slow)
+        if s in MUJOCO and split not in ("train", s.split_names[-1])
+        else pytest.param(s, split)
+        for s, split in pairs
+    ]
+
+
 def ids(param):
     return param.name if isinstance(param, shiftbench.Suite) else str(param)
 
@@ -38,7 +49,7 @@ def checked_without_warnings(check, env):
     return [str(w.message) for w in caught if "different from the unwrapped version" not in str(w.message)]
 
 
-@pytest.mark.parametrize(("s", "split"), SPLITS, ids=ids)
+@pytest.mark.parametrize(("s", "split"), by_cost(SPLITS), ids=ids)
 @pytest.mark.parametrize("meta_episode", [True, False], ids=["meta", "plain"])
 def test_env_checkers_pass_without_warnings(s, split, meta_episode):
     env = gym.make(s.env_id, split=split, meta_episode=meta_episode)
@@ -94,7 +105,7 @@ def test_same_seed_same_trajectory(s):
     assert not np.array_equal(a[0][1]["task"], c[0][1]["task"])
 
 
-@pytest.mark.parametrize(("s", "split"), ORACLE_SPLITS, ids=ids)
+@pytest.mark.parametrize(("s", "split"), by_cost(ORACLE_SPLITS), ids=ids)
 def test_oracle_told_the_task_reaches_every_heldout_task(s, split):
     """Proof that every split is solvable within H steps, on the plain env."""
     env = gym.make(s.env_id, split=split, meta_episode=False)

@@ -65,6 +65,7 @@ def test_ci_runs_exactly_the_readme_test_command():
     assert ci[-1] == commands[1]
 
 
+@pytest.mark.slow
 def test_sigterm_stops_reproduce_and_every_process_it_started(tmp_path, long_smoke, processes):
     out = tmp_path / "reproduce"
     argv = processes.command("reproduce", "PointNav-OOS", "--budget", "smoke", "--methods", "rl2", "--out", str(out))
@@ -259,6 +260,7 @@ def test_an_output_path_that_is_a_file_is_refused_before_any_work(tmp_path, flag
     assert code == 2 and one_line(err) and "is not a site built by shiftbench" in err and file.read_text() == "mine"
 
 
+@pytest.mark.slow
 def test_ctrl_c_stops_reproduce_at_checkpoints_in_one_line_and_leaves_no_process(tmp_path, long_smoke, processes):
     out = tmp_path / "reproduce"
     proc = subprocess.Popen(

@@ -61,6 +61,7 @@ def test_reproduce_runs_every_stage_and_a_rerun_reuses_them(tmp_path, capsys):
     assert (zero / "actor.json").read_bytes() == (family_dir / "members" / "eps-0" / "actor.json").read_bytes()
 
 
+@pytest.mark.slow
 def test_reproduce_trains_and_scores_only_the_methods_asked_for(tmp_path, capsys):
     out = tmp_path / "repro"
     argv = ["reproduce", "PointNav-OOS", "--budget", "smoke", "--seeds", "0", "--out", str(out), "--methods"]
