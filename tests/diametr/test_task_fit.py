@@ -55,7 +55,12 @@ def test_a_reward_model_sees_the_suites_reward_entries_of_the_observation():
     obs = rng.uniform(-0.5, 0.5, (n, steps + 1, 16)).astype(np.float32)  # meta-observations: 12 + 2 + 1 + 1
     targets = rng.uniform(-0.4, 0.4, (n, 1, 2))
     rewards = (np.linalg.norm(obs[:, 1:, :2] - targets, axis=-1) < 0.2).astype(np.float32)
-    data = {"obs": obs, "actions": np.zeros((n, steps, 2), np.float32), "rewards": rewards, "mask": np.ones_like(rewards)}
+    data = {
+        "obs": obs,
+        "actions": np.zeros((n, steps, 2), np.float32),
+        "rewards": rewards,
+        "mask": np.ones_like(rewards),
+    }
     config = diametr_config("WheeledNav-OOS", "smoke")
     model, losses, _ = train_task_model(data, "WheeledNav-OOS", config, "structured", seed=0)
     assert model.encoder[0].in_features == 2 and model.decode(torch.zeros(1, config.latent_dim)).shape == (1, 2)
