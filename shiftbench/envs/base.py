@@ -179,8 +179,8 @@ class TaskEnv(gym.Env):
 
     reward_bounds: tuple[float, float] = (-np.inf, np.inf)
     #: The observation entries the reward depends on (the position of what must reach the target: a point, a
-    #: chassis, a torso, a gripper, a block), in the order of the target's coordinates: the state space in which
-    #: appendix A.1's structured reward VAE places a task's rewarded states. ``None``: not declared.
+    #: chassis, a torso, a gripper, a block; x and y first): the state space in which appendix A.1's structured
+    #: reward VAE places a task's rewarded states. ``None``: not declared.
     reward_dims: tuple[int, ...] | None = None
 
     def __init__(self, task_distribution: Distribution) -> None:
