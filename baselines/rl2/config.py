@@ -39,7 +39,7 @@ _TABLE: dict[tuple[str, str], SACConfig] = {
     ("PointNav", "default"): SACConfig(iterations=400, replay_window=1_600),
     ("WindNav", "default"): SACConfig(iterations=300),
     # WheeledNav: PointNav's row (its task units and step length are PointNav's); twice the iterations or of the
-    # updates gained 1-3 points on train at twice the time, one seed each (docs/measurements.md#wheelednav-rl2)
+    # updates gained 2-3 points on train at twice the time, what two seeds differ by (docs/measurements.md#wheelednav-rl2)
     ("WheeledNav", "default"): SACConfig(iterations=400, replay_window=1_600),
     # WindNav v1: RL2 needs about four times v0's iterations to hover on the train winds within the smaller
     # radius (docs/measurements.md#windnav-v1)
