@@ -38,8 +38,9 @@ _TABLE: dict[tuple[str, str], SACConfig] = {
     # second inner episode gains on the first (docs/measurements.md#rl2-replay-window)
     ("PointNav", "default"): SACConfig(iterations=400, replay_window=1_600),
     ("WindNav", "default"): SACConfig(iterations=300),
-    # WheeledNav: PointNav's row (its task units and step length are PointNav's); twice the iterations or of the
-    # updates gained 2-3 points on train at twice the time, what two seeds differ by (docs/measurements.md#wheelednav-rl2)
+    # WheeledNav: PointNav's row (its task units and step length are PointNav's); twice the iterations or the
+    # updates gain 2-3 points on train at twice the time, what two seeds differ by
+    # (docs/measurements.md#wheelednav-rl2)
     ("WheeledNav", "default"): SACConfig(iterations=400, replay_window=1_600),
     # WindNav v1: RL2 needs about four times v0's iterations to hover on the train winds within the smaller
     # radius (docs/measurements.md#windnav-v1)
