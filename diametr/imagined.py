@@ -88,7 +88,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         model: LatentRewardModel | LatentDynamicsModel,
         sampler: Sampler,
         imagined: np.ndarray,
-        reward_dims: tuple[int, ...] = (0, 1),
+        reward_dims: tuple[int, ...],
         success_threshold: float = 0.5,
         binary_reward: bool = False,
         seed: int = 0,
