@@ -176,7 +176,7 @@ class StopRequest:
     Inside ``with StopRequest() as stop:`` the first SIGINT only sets ``stop.requested``; a training loop checks it
     after each iteration, saves a checkpoint there (so a resumed run continues exactly) and raises
     :class:`Interrupted`. A second SIGINT interrupts at once (``KeyboardInterrupt``). In a Ray worker the
-    scheduler's cancel of the task arrives as this SIGINT (:mod:`baselines.scheduler`). Outside the main thread
+    scheduler's request to stop arrives as this SIGINT (:mod:`baselines.scheduler`). Outside the main thread
     the handler cannot be installed and ``requested`` stays false.
     """
 

@@ -13,10 +13,16 @@ job from the records it wrote), and everything is written atomically, so a retry
 and never writes a record twice. An exception a stage raises is not retried: it is reported, the stages that
 need it are skipped and the others go on.
 
-Stopping: the first Ctrl-C (SIGINT) cancels every task: the running ones get Ray's interrupt, which a training
-takes as a request to stop at its next checkpoint (:class:`~baselines.checkpoint.StopRequest`), and the queued
-ones never start; a second Ctrl-C, an exception or SIGTERM (``SystemExit`` from the command's handler) kills the
-tasks at once. Either way the cluster this scheduler started is shut down, and no process of it is left.
+Stopping: the first Ctrl-C (SIGINT) asks every task to stop: the scheduler creates a stop file that each task's
+worker watches, a running task then gets a SIGINT in its own process, which a training takes as a request to stop
+at its next checkpoint (:class:`~baselines.checkpoint.StopRequest`) and any other stage as ``KeyboardInterrupt``,
+and a queued task that starts after it stops before doing anything. Ray's own cancel is not the channel: a
+cancel that meets the end of the task it cancels (a training stopping at its checkpoint just then) can crash Ray's
+driver with a check failure inside its task manager (ray-project/ray#54846). The stop file lives in
+a temporary directory on a local cluster and in ``shared`` on another one; a cluster given without ``shared`` has
+no such channel, so there the first Ctrl-C stops the tasks at once. A second Ctrl-C, an exception or SIGTERM
+(``SystemExit`` from the command's handler) kills the tasks at once (Ray's forced cancel). Either way the cluster
+this scheduler started is shut down, and no process of it is left.
 
 Where files live: every stage reads and writes the run directories and result records under its output
 directory itself, so on a cluster that directory must be on a filesystem that every node mounts at the same
@@ -31,12 +37,15 @@ The tasks ask for one CPU each and no GPU: the learners run small networks on th
 
 from __future__ import annotations
 
+import _thread
 import dataclasses
 import os
 import pathlib
 import secrets
+import shutil
 import signal
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -116,12 +125,48 @@ def _is_ray_error(error: BaseException) -> bool:
     return type(error).__module__.startswith("ray.")
 
 
-def _execute(func: Callable[[Any], Any], arg: Any, *after: Any) -> dict[str, Any]:
-    """One stage: ``func(arg)``, with its wall time and where it ran. ``after`` holds the results of the stages
-    it needs: Ray resolves them before the task starts, which is what makes it wait for them."""
+def _execute(func: Callable[[Any], Any], arg: Any, stop_file: str | None = None, *after: Any) -> dict[str, Any]:
+    """One stage: ``func(arg)``, with its wall time and where it ran. ``stop_file``: the scheduler's stop request
+    (:class:`_StopWatch`), ``None`` in the driver's process. ``after`` holds the results of the stages it needs:
+    Ray resolves them before the task starts, which is what makes it wait for them."""
     start = time.perf_counter()
-    value = func(arg)
+    if stop_file is None:
+        value = func(arg)
+    else:
+        with _StopWatch(stop_file):
+            value = func(arg)
     return {"value": value, "seconds": time.perf_counter() - start, "node": _node_id(), "pid": os.getpid()}
+
+
+#: How often a task's worker looks for the scheduler's stop file (seconds).
+_STOP_POLL_S = 0.2
+
+
+class _StopWatch:
+    """In a Ray worker, the scheduler's request to stop (its stop file appearing) as one SIGINT to this process's
+    main thread, where the stage runs: a training's :class:`~baselines.checkpoint.StopRequest` takes it as a
+    request to stop at its next checkpoint, any other stage gets ``KeyboardInterrupt``. A stage whose stop file is
+    already there when it starts raises :class:`~baselines.checkpoint.Interrupted` before doing anything."""
+
+    def __init__(self, file: str) -> None:
+        self.file, self._done = file, threading.Event()
+        self._thread = threading.Thread(target=self._watch, name="shiftbench-stop-watch", daemon=True)
+
+    def _watch(self) -> None:
+        while not self._done.wait(_STOP_POLL_S):
+            if os.path.exists(self.file):
+                _thread.interrupt_main(signal.SIGINT)
+                return
+
+    def __enter__(self) -> _StopWatch:
+        if os.path.exists(self.file):
+            raise Interrupted("stopped before it started: the run was asked to stop")
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._done.set()
+        self._thread.join()
 
 
 def _node_id() -> str:
@@ -269,36 +314,51 @@ class Scheduler:
 
         started = self._connect()
         pending: dict[Any, str] = {}
-        cancelled = False
+        stop_file, stop_dir = self._stop_file()
         try:
             if self.address is not None and self.shared is not None:
                 self._check_shared()
             cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
             remote = ray.remote(_execute)
+            watch = None if stop_file is None else str(stop_file)
             refs: dict[str, Any] = {}
             for stage in self.stages.values():  # in the order added: a stage's dependencies are already in refs
                 options = {"name": stage.label, "num_cpus": 1, "num_gpus": 0, "max_retries": self.retries}
                 refs[stage.label] = remote.options(**options, retry_exceptions=False).remote(
-                    stage.func, stage.arg, *(refs[a] for a in stage.after)
+                    stage.func, stage.arg, watch, *(refs[a] for a in stage.after)
                 )
             pending = {ref: label for label, ref in refs.items()}
             with _Signals() as signals:
-                while pending and not signals.now:
+                while pending and not signals.now and not (signals.interrupts and stop_file is None):
                     done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
-                    if signals.interrupts and not cancelled:
-                        for ref in pending:  # running trainings stop at their checkpoints; queued tasks never start
-                            ray.cancel(ref)
-                        cancelled = outcome.interrupted = True
+                    if signals.interrupts and not outcome.interrupted:
+                        if stop_file is not None:  # running tasks stop at their checkpoints, queued ones at once
+                            stop_file.touch()
+                        outcome.interrupted = True
                     for ref in done:
                         label = pending.pop(ref)
-                        self._collect(label, ref, outcome, bar, cpus, stopping=cancelled)
+                        self._collect(label, ref, outcome, bar, cpus, stopping=outcome.interrupted)
             signals.raise_now()
         finally:
-            if pending:  # an exception, a second Ctrl-C or SIGTERM: stop what is left at once
+            if pending:  # an exception, a second Ctrl-C, SIGTERM, or Ctrl-C with no stop file: stop the rest at once
                 for ref in pending:
                     ray.cancel(ref, force=True)
+            if stop_dir is not None:
+                shutil.rmtree(stop_dir, ignore_errors=True)
+            elif stop_file is not None:
+                stop_file.unlink(missing_ok=True)
             if started:
                 ray.shutdown()
+
+    def _stop_file(self) -> tuple[pathlib.Path | None, pathlib.Path | None]:
+        """Where the stop request goes (a file every worker can see, not there yet) and the temporary directory
+        made for it (``None`` where it is in ``shared``): see the module docstring."""
+        if self.address is None:
+            folder = pathlib.Path(tempfile.mkdtemp(prefix="shiftbench-stop-"))
+            return folder / "stop", folder
+        if self.shared is not None:
+            return self.shared / f".shiftbench-stop-{secrets.token_hex(8)}", None
+        return None, None
 
     def _connect(self) -> bool:
         """Connect to the cluster or start a local one; whether this call started it (and so stops it)."""

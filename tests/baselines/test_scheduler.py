@@ -3,6 +3,7 @@ what needs it and nothing else; refusals name the argument."""
 
 import pathlib
 import sys
+import time
 
 import pytest
 
@@ -107,3 +108,28 @@ def test_a_bad_address_is_refused(address):
 @pytest.mark.parametrize("address", ["auto", "127.0.0.1:6379", "ray://head:10001", "head.local:6379"])
 def test_a_good_address_is_kept(address):
     assert check_address(address) == address
+
+
+def test_a_task_takes_the_stop_file_as_one_sigint_and_one_that_starts_after_it_does_nothing(tmp_path):
+    from baselines.checkpoint import Interrupted, StopRequest
+    from baselines.scheduler import _execute, _StopWatch
+
+    stop_file = tmp_path / "stop"
+    steps = []
+
+    def train(limit: int) -> int:  # a training loop: stops at the first step after the request
+        with StopRequest() as stop:
+            while not stop.requested and len(steps) < limit:
+                steps.append(len(steps))
+                if len(steps) == 3:
+                    stop_file.touch()  # the scheduler asks the tasks to stop while this one runs
+                time.sleep(0.01)
+            return len(steps)
+
+    result = _execute(train, 500, str(stop_file))
+    assert 3 <= result["value"] < 500  # it stopped soon after the request, by its own loop (no exception)
+    with pytest.raises(Interrupted, match="before it started"):  # a queued task that starts now does nothing
+        with _StopWatch(str(stop_file)):
+            steps.append("ran")
+    assert "ran" not in steps
+    assert _execute(len, "abc", None)["value"] == 3  # in the driver's process nothing watches
