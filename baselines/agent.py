@@ -234,7 +234,8 @@ def run_heldout(agent: Agent, suite: str, split: str, trace: bool = False) -> Me
 
     s = shiftbench.suite(suite)
     tasks = s.heldout_tasks(split)
-    mode = "vector_entry_point" if s.family.physics_entry_point else "async"
+    # one process for the copies without a batched physics: a subprocess per held-out task would not fit in memory
+    mode = "vector_entry_point" if s.family.physics_entry_point else "sync"
     envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode=mode, split=split)
     try:
         return run_meta_episodes(agent, envs, tasks, seed=0, trace=trace)

@@ -1,8 +1,9 @@
 """Scripted reference agents that anchor every leaderboard table.
 
-:class:`ScriptedSearcher` knows the train disc, not the target: it searches a circle, stays where the reward
-comes, and goes straight back there in the next inner episodes. It is what a meta-learner should at least match.
-:class:`Oracle` is told the target: the ceiling.
+The scripted searchers know the train region, not the task: :class:`ScriptedSearcher` (PointNav),
+:class:`WheeledSearcher` (WheeledNav) and :class:`TouchSearcher` (ObjectLoc) search circles about the start, keep
+the reward where it comes, and go straight back there in the next inner episodes. They are what a meta-learner
+should at least match. :class:`Oracle` is told the task: the ceiling.
 """
 
 from __future__ import annotations
@@ -10,37 +11,43 @@ from __future__ import annotations
 import numbers
 from collections.abc import Sequence
 
+import gymnasium as gym
 import numpy as np
 
 from baselines.agent import Agent
 from shiftbench.envs.base import positive
 
-__all__ = ["SEARCHED", "Oracle", "ScriptedSearcher", "WheeledSearcher", "has_oracle", "searcher"]
+__all__ = ["SEARCHED", "Oracle", "ScriptedSearcher", "TouchSearcher", "WheeledSearcher", "has_oracle", "searcher"]
 
 #: The families with a scripted searcher (the ``scripted-searcher`` reference).
-SEARCHED = ("PointNav", "WheeledNav")
+SEARCHED = ("PointNav", "WheeledNav", "ObjectLoc")
 
 
 def searcher(suite: str) -> Agent | None:
     """The scripted searcher of ``suite``'s family, scored as the ``scripted-searcher`` reference: PointNav's
-    :class:`ScriptedSearcher`, WheeledNav's :class:`WheeledSearcher`; ``None`` for the other families."""
+    :class:`ScriptedSearcher`, WheeledNav's :class:`WheeledSearcher`, ObjectLoc's :class:`TouchSearcher`; ``None``
+    for the other families."""
     import shiftbench
 
     name = shiftbench.suite(suite).family.name
-    if name not in SEARCHED:
-        return None
-    return ScriptedSearcher() if name == "PointNav" else WheeledSearcher()
+    searchers = {"PointNav": ScriptedSearcher, "WheeledNav": WheeledSearcher, "ObjectLoc": TouchSearcher}
+    return searchers[name]() if name in searchers else None
 
 
 def has_oracle(suite: str) -> bool:
-    """Whether :class:`Oracle` plays ``suite``: its family's batched physics has a controller told the task (an
-    ``oracle_action``: PointNav, WindNav, WheeledNav; the Ant families have none, no gait being scripted)."""
+    """Whether :class:`Oracle` plays ``suite``: its family has a controller told the task that acts on
+    observations, in its batched physics (an ``oracle_action``: PointNav, WindNav, WheeledNav) or in its env (an
+    ``oracle_actions``: ObjectLoc). The Ant families have none (no gait is scripted), nor BlockPush (its pusher,
+    ``BlockPushEnv.oracle_action``, reads the env's own state and has no form on observations yet)."""
     from gymnasium.envs.registration import load_env_creator
 
     import shiftbench
 
-    entry = shiftbench.suite(suite).family.physics_entry_point
-    return entry is not None and hasattr(load_env_creator(entry), "oracle_action")
+    family = shiftbench.suite(suite).family
+    physics = family.physics_entry_point
+    if physics is not None and hasattr(load_env_creator(physics), "oracle_action"):
+        return True
+    return family.entry_point is not None and hasattr(load_env_creator(family.entry_point), "oracle_actions")
 
 
 class ScriptedSearcher(Agent):
@@ -129,14 +136,17 @@ class Oracle(Agent):
 
         import shiftbench
 
-        family = shiftbench.suite(suite).family
+        s = shiftbench.suite(suite)
         if not has_oracle(suite):
             raise ValueError(
-                f"suite must be one whose physics has an oracle controller (PointNav, WindNav, WheeledNav) for the "
-                f"Oracle, got {suite!r}"
+                f"suite must be one whose family has an oracle controller (PointNav, WindNav, WheeledNav, ObjectLoc) "
+                f"for the Oracle, got {suite!r}"
             )
-        self.physics = load_env_creator(family.physics_entry_point)()
-        self.obs_dim = family.obs_dim
+        entry = s.family.physics_entry_point
+        physics = None if entry is None else load_env_creator(entry)()
+        self.physics = physics if hasattr(physics, "oracle_action") else None
+        self.env = None if self.physics is not None else gym.make(s.env_id, split="train", meta_episode=False)
+        self.obs_dim = s.family.obs_dim
         self.tasks = np.zeros((1, 2))
 
     def tell(self, tasks: np.ndarray) -> None:
@@ -160,6 +170,8 @@ class Oracle(Agent):
         return self.physics.observed_state(position, previous)
 
     def act(self, obs: np.ndarray) -> np.ndarray:
+        if self.physics is None:  # the env's controller reads its observation as it is
+            return self.env.unwrapped.oracle_actions(obs[:, : self.obs_dim], self.tasks).astype(np.float32)
         return self.physics.oracle_action(self.observe(obs), self.tasks).astype(np.float32)
 
 
@@ -207,3 +219,77 @@ class WheeledSearcher(Agent):
         action[(prev_reward > 0) & ~boundary] = 0.0  # on the reward: stay
         self._last_pos = pos
         return action.astype(np.float32)
+
+
+class TouchSearcher(Agent):
+    """Circle search for ObjectLoc's meta-episodes (observation ``[gripper position (3), quaternion (4), last
+    move (3), last turn (3), fingers (4), prev_action (6), prev_reward, flag]``): the gripper sweeps circles of
+    ``radius`` metres about its start at its start height, inside out, ``speed`` of a full move a step (a full
+    move is 5 cm), until it touches the cube; it takes the cube's centre to be ``reach`` metres ahead along the
+    move that touched it, presses on towards it with the oracle's controller
+    (:func:`~shiftbench.envs.object_loc.approach`), and later inner episodes drive straight there. A cube within
+    about 4 cm of the start is touched at once and pushed off to where the searcher does not know.
+
+    The defaults (one 5.5 cm circle, 2 cm a step) sweep the cube's side for every train place of ObjectLoc-OOS
+    (``D <= 0.1`` m; the gripper's and the cube's half-widths reach about 4 cm): docs/measurements.md#objectloc.
+
+    Args:
+        radius: the circles' radii, metres, each in ``(0, 0.5]``, increasing (one number: one circle).
+        speed: fraction of a full move per search step, in ``(0, 1]``.
+        reach: metres from the touching gripper to the cube's centre, in ``(0, 0.2]``.
+    """
+
+    def __init__(self, radius: float | Sequence[float] = 0.055, speed: float = 0.4, reach: float = 0.045) -> None:
+        values = [radius] if isinstance(radius, numbers.Real) else radius
+        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence | np.ndarray) or len(values) == 0:
+            raise ValueError(f"radius must be a number or a non-empty list of numbers, got {radius!r}")
+        self.radii = np.array([positive("radius", r, 0.5) for r in values], dtype=np.float64)
+        if np.any(np.diff(self.radii) <= 0):
+            raise ValueError(f"radius must increase from circle to circle, got {self.radii.tolist()}")
+        self.speed = positive("speed", speed, 1.0)
+        self.reach = positive("reach", reach, 0.2)
+        self.reset(1)
+
+    def reset(self, n: int) -> None:
+        self.found = np.zeros(n, dtype=bool)
+        self.centre = np.zeros((n, 2))  # where the cube's centre must be, world metres, once touched
+        self._start: np.ndarray | None = None
+        self._last = np.zeros((n, 4))  # the last step's position and move (x, y each)
+        self._ring = np.zeros(n, dtype=np.int64)
+        self._swept = np.zeros(n)
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        from shiftbench.envs.object_loc import MAX_MOVE, approach
+
+        pos, move = obs[:, 0:2].astype(np.float64), obs[:, 7:9].astype(np.float64)
+        prev_reward, boundary = obs[:, 23], obs[:, 24] > 0.5
+        if self._start is None:  # every inner episode starts from Fetch's one start pose
+            self._start = pos.copy()
+        # The touch the last step made: here, or, when an inner episode just began, where the last one ended.
+        touched_at = np.where(boundary[:, None], self._last, np.concatenate([pos, move], axis=1))
+        newly = (prev_reward > 0) & ~self.found
+        length = np.linalg.norm(touched_at[:, 2:], axis=1, keepdims=True)
+        ahead = np.divide(touched_at[:, 2:], length, out=np.zeros_like(pos), where=length > 1e-6)
+        self.centre[newly] = (touched_at[:, :2] + self.reach * ahead)[newly]
+        self.found |= newly
+        self._ring[boundary], self._swept[boundary] = 0, 0.0
+
+        step = self.speed * MAX_MOVE
+        rel = pos - self._start
+        r = np.hypot(rel[:, 0], rel[:, 1])
+        done = (self._swept >= 2 * np.pi) & (self._ring < len(self.radii) - 1)  # a full turn: the next circle
+        self._ring[done], self._swept[done] = self._ring[done] + 1, 0.0
+        radius = self.radii[self._ring]
+        on = r >= radius - 0.5 * step
+        angle = np.where(r > 1e-3, np.arctan2(rel[:, 1], rel[:, 0]), 0.0)  # out along +x from the start
+        theta = angle + np.where(on, step / radius, 0.0)
+        target = self._start + radius[:, None] * np.stack([np.cos(theta), np.sin(theta)], axis=1)
+        self._swept += np.where(on, step / radius, 0.0)
+        offset = target - pos
+        norm = np.linalg.norm(offset, axis=1, keepdims=True)
+        search = offset * np.minimum(1.0, step / np.maximum(norm, 1e-9)) / MAX_MOVE
+        action = np.zeros((len(obs), 6), dtype=np.float32)
+        action[:, :2] = search
+        action[self.found] = approach(pos[self.found], self.centre[self.found])
+        self._last = np.concatenate([pos, move], axis=1)
+        return action

@@ -196,7 +196,7 @@ def score_family(
 
 
 def reference_agent(name: str, suite: str) -> Agent:
-    """A reference agent of ``suite``: ``"scripted-searcher"`` (PointNav and WheeledNav suites,
+    """A reference agent of ``suite``: ``"scripted-searcher"`` (PointNav, WheeledNav and ObjectLoc suites,
     :func:`baselines.scripted.searcher`) or ``"oracle"``."""
     from baselines.scripted import Oracle, searcher
 
@@ -205,7 +205,8 @@ def reference_agent(name: str, suite: str) -> Agent:
         agent = searcher(s.versioned_name)
         if agent is None:
             raise ValueError(
-                f"the scripted searcher plays PointNav and WheeledNav suites only, got suite {s.versioned_name!r}"
+                f"the scripted searcher plays PointNav, WheeledNav and ObjectLoc suites only, got suite "
+                f"{s.versioned_name!r}"
             )
         return agent
     if name == "oracle":

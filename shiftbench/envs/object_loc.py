@@ -12,13 +12,28 @@ from shiftbench.distributions import Distribution
 from shiftbench.envs.base import sanitize_action
 from shiftbench.envs.fetch import FRAME_SKIP, FetchTaskEnv
 
-__all__ = ["ObjectLocEnv"]
+__all__ = ["ObjectLocEnv", "approach"]
 
 #: Largest gripper translation (m) and rotation (rad) per step at a full action.
 MAX_MOVE, MAX_TURN = 0.05, 0.1
 #: Observation bounds: positions (m), the quaternion, per-step displacements (m, rad), fingers (m, m per step).
 _HIGH = np.array([2.0, 1.5, 1.2, *[1.0] * 4, *[0.1] * 3, *[0.2] * 3, 0.06, 0.06, 0.01, 0.01], dtype=np.float32)
 _LOW = np.array([0.5, 0.0, 0.0, *[-1.0] * 4, *[-0.1] * 3, *[-0.2] * 3, -0.01, -0.01, -0.01, -0.01], dtype=np.float32)
+#: How a controller keeps touching the cube: full moves until the gripper is ``STANDOFF`` metres from the cube's
+#: centre (about where their sides meet), then ``PRESS`` of a full move a step (1 mm), which pushes the sliding cube
+#: slowly enough to stay in contact (a faster push knocks it away and ends the reward).
+STANDOFF, PRESS = 0.035, 0.02
+
+
+def approach(grip: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """Actions ``(n, 6)`` that drive grippers at world ``grip`` ``(n, 2)`` metres to touch cubes centred at
+    ``centre`` ``(n, 2)`` and stay touching (:data:`STANDOFF`, :data:`PRESS`): a translation in the table's
+    plane, no height change, no rotation."""
+    offset = np.asarray(centre, dtype=np.float64) - np.asarray(grip, dtype=np.float64)
+    distance = np.linalg.norm(offset, axis=1, keepdims=True)
+    heading = np.divide(offset, distance, out=np.zeros_like(offset), where=distance > 1e-9)
+    move = heading * np.clip((distance - STANDOFF) / MAX_MOVE, PRESS, 1.0)
+    return np.concatenate([move, np.zeros((len(offset), 4))], axis=1).astype(np.float32)
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -160,8 +175,10 @@ class ObjectLocEnv(FetchTaskEnv):
         return self._obs(), float(success), False, False, {"task": self.task.copy(), "is_success": success}
 
     def oracle_action(self) -> np.ndarray:
-        """A controller told the task: move the gripper straight at the cube at its start height, no rotation;
-        once touching, press on gently. Shape ``(6,)``."""
-        offset = self.object_start() - self.grip()[:2]
-        move = np.clip(offset / MAX_MOVE, -1.0, 1.0)
-        return np.array([*move, 0.0, 0.0, 0.0, 0.0], dtype=np.float32)
+        """A controller told the task (:func:`approach`, at the cube's start): shape ``(6,)``."""
+        return approach(self.grip()[None, :2], self.object_start()[None])[0]
+
+    def oracle_actions(self, observations: np.ndarray, tasks: np.ndarray) -> np.ndarray:
+        """The same controller from observations alone: :func:`approach` for grippers at ``observations[:, :2]``
+        (``(n, 17)``, this env's) and cubes at the places of ``tasks`` ``(n, 2)``. Shape ``(n, 6)``."""
+        return approach(observations[:, :2], self.fetch.initial_gripper_xpos[:2] + tasks)

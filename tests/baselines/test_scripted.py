@@ -77,13 +77,45 @@ def test_the_wheeled_searcher_finds_every_train_target_and_drives_straight_back_
 
 
 def test_the_scripted_searcher_reference_is_the_familys_and_other_families_have_none():
-    from baselines.scripted import ScriptedSearcher, WheeledSearcher, searcher
+    from baselines.scripted import ScriptedSearcher, TouchSearcher, WheeledSearcher, searcher
     from leaderboard.protocol import reference_agent
 
     assert isinstance(searcher("PointNav-IS"), ScriptedSearcher)
     assert isinstance(reference_agent("scripted-searcher", "WheeledNav-OOS"), WheeledSearcher)
     assert searcher("AntNav-OOS") is None
-    with pytest.raises(ValueError, match="plays PointNav and WheeledNav suites only"):
+    assert isinstance(searcher("ObjectLoc-IS"), TouchSearcher)
+    with pytest.raises(ValueError, match="plays PointNav, WheeledNav and ObjectLoc suites only"):
         reference_agent("scripted-searcher", "WindNav-OOS")
     with pytest.raises(ValueError, match="radius must be"):
         WheeledSearcher(radius=0.0)
+
+
+def test_the_touch_searcher_finds_each_train_cube_and_the_oracle_touches_it_from_observations_alone():
+    from baselines.scripted import Oracle, TouchSearcher, has_oracle
+
+    s = shiftbench.suite("ObjectLoc-OOS")
+    angles = np.linspace(0, 2 * np.pi, 6, endpoint=False)
+    tasks = np.stack([0.08 * np.cos(angles), 0.08 * np.sin(angles)], axis=1)  # beyond the 4 cm touched at the start
+    envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode="sync")
+    try:
+        searched = run_meta_episodes(TouchSearcher(), envs, tasks, seed=0)
+        told = run_meta_episodes(Oracle("ObjectLoc-OOS"), envs, tasks, seed=0)
+    finally:
+        envs.close()
+    first, second = searched.inner_returns[:, 0], searched.inner_returns[:, 1]
+    assert (first > 0).all() and second.mean() > first.mean()  # found while sweeping; straight back to it after
+    assert (told.inner_returns > 0.6 * s.family.horizon).all()  # touching for most of each inner episode
+    assert told.scores.mean() > searched.scores.mean()
+    assert has_oracle("ObjectLoc-IS") and not has_oracle("BlockPush-OOS") and not has_oracle("AntNav-OOS")
+    with pytest.raises(ValueError, match="radius must increase"):
+        TouchSearcher(radius=[0.1, 0.05])
+
+
+def test_the_object_loc_oracle_acts_on_observations_as_the_env_does_on_its_state():
+    env = gym.make("ShiftBench/ObjectLoc-OOS-v0", meta_episode=False)
+    obs, info = env.reset(seed=3)
+    for _ in range(20):
+        action = env.unwrapped.oracle_action()
+        np.testing.assert_allclose(env.unwrapped.oracle_actions(obs[None], info["task"][None])[0], action, atol=1e-4)
+        obs, *_, info = env.step(action)
+    env.close()
