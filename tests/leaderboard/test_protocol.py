@@ -25,7 +25,7 @@ def test_references_anchor_the_table(tmp_path):
     train, far = (read_record(p)["summary"] for p in searcher)
     assert 50 < train["score_mean"] < 60  # about 56 (the figure); it knows only the train disc
     assert far["score_mean"] == 0.0  # a radius-0.3 circle never reaches the 0.65-0.7 ring
-    with pytest.raises(ValueError, match="scripted searcher plays PointNav and WheeledNav suites only"):
+    with pytest.raises(ValueError, match="scripted searcher plays PointNav, WheeledNav and ObjectLoc suites only"):
         score_reference("scripted-searcher", "WindNav-OOS", tmp_path)
 
 
