@@ -9,6 +9,17 @@ reached, and for a reward model (appendix A.1) the radius quantiles of the targe
 4,000 draws ``z ~ q_phi``, with the share that falls on PointNav-OOS's test rings (radius 0.5 to 0.7) and beyond.
 With several directories, a last table gives the mean over them.
 
+For a dynamics model (appendix A.2, WindNav), the imagined task of ``z`` is the additive term ``W z`` of eq. 12,
+which has no wind units of its own. So the oracle (told the wind) first plays :data:`WIND_TASKS` fresh tasks of
+every split (seed 100), the encoder reads each trajectory (``E[z | trajectory]``), and an affine map
+``W E[z] = A w + c`` from the true wind ``w`` is fitted by least squares on the train split's trajectories; a first
+table says how the encoder reads each split's real winds through that map (the median of ``|w_hat| / |w|`` and of
+the cosine between them, and the share of the spread of ``W E[z]`` the map explains), and each member's row gives
+the winds its ``q_phi`` imagines, ``w = A^+ (W z - c)`` for 4,000 draws: the quantiles of their strength, the
+share in WindNav's test rings (0.05 to 0.09) and beyond, and the share of ``|W z - c|^2`` off the map's range (a
+push no real wind gives). The map is affine in ``w``, so it reads any smooth encoder well over winds this small:
+the first table checks the encoder, the imagined winds are the finding.
+
 ``--directions`` adds, per member and shifted split, how direction-bound it is: the largest difference of its mean
 score between two opposite half-planes of targets (over 16 orientations), and its mean score on the half-plane
 toward its final ``q_phi``'s mean target and on the one away from it (a member trained against a ``q_phi`` whose
@@ -35,6 +46,9 @@ from diametr.selection import ThompsonSampling, run_selection
 from diametr.task_fit import load_task_model
 
 RING = (0.5, 0.7)  # the radii of PointNav-OOS's test-1..4 targets (ENVIRONMENTS.md)
+WIND_RING = (0.05, 0.09)  # the wind strengths of WindNav's test-1..4 (ENVIRONMENTS.md)
+#: Tasks per split the oracle plays to read the dynamics model's latent in wind units.
+WIND_TASKS = 400
 
 
 def target_radii(model, q_phi: dict, n: int = 4000, seed: int = 0) -> np.ndarray | None:
@@ -46,6 +60,78 @@ def target_radii(model, q_phi: dict, n: int = 4000, seed: int = 0) -> np.ndarray
     with torch.no_grad():
         goals = model.latent_goal(torch.as_tensor(z, dtype=torch.float32)).numpy()
     return np.linalg.norm(goals[:, :2], axis=1)
+
+
+class WindMap:
+    """The affine map ``W E[z | trajectory] = A w + c`` from a real wind ``w`` to a dynamics model's additive term
+    (see the module docstring), fitted on the oracle's trajectories on the train split of ``suite``."""
+
+    def __init__(self, model, suite: str, seed: int = 100) -> None:
+        self.model, self.suite = model, suite
+        s = shiftbench.suite(suite)
+        splits = s.split_names
+        self.reads = {split: self._read(split, np.random.default_rng(seed + i)) for i, split in enumerate(splits)}
+        winds, shifts = self.reads["train"]
+        x = np.concatenate([winds, np.ones((len(winds), 1))], axis=1)
+        coef, *_ = np.linalg.lstsq(x, shifts, rcond=None)
+        self.A, self.c = coef[:2].T, coef[2]  # (state_dim, 2), (state_dim,)
+        self.explained = 1.0 - ((x @ coef - shifts) ** 2).sum() / ((shifts - shifts.mean(0)) ** 2).sum()
+
+    def _read(self, split: str, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+        """The true winds ``(n, 2)`` of fresh tasks of ``split`` and ``W E[z]`` ``(n, state_dim)`` of the oracle's
+        trajectories on them."""
+        import gymnasium as gym
+
+        from baselines.agent import run_meta_episodes
+        from baselines.scripted import Oracle
+        from diametr.task_fit import observed_states
+
+        s = shiftbench.suite(self.suite)
+        winds = s.split(split).sample(rng, WIND_TASKS)
+        envs = gym.make_vec(s.env_id, num_envs=len(winds), vectorization_mode="vector_entry_point", split=split)
+        try:
+            seen = run_meta_episodes(Oracle(self.suite), envs, winds, seed=0, trace=True).observations
+        finally:
+            envs.close()
+        seen = seen.transpose(1, 0, 2)  # (n, T, meta_obs_dim): position, previous action, reward, flag
+        states = observed_states(self.suite, np.ascontiguousarray(seen[:, :, :2], dtype=np.float64))
+        actions = np.concatenate([seen[:, 1:, 2:4], np.zeros_like(seen[:, :1, 2:4])], axis=1)
+        with torch.no_grad():
+            z = self.model.posterior_mean(torch.from_numpy(states), torch.from_numpy(actions))
+            return winds, self.model.W(z).double().numpy()
+
+    def winds(self, shifts: np.ndarray) -> np.ndarray:
+        """The winds ``(n, 2)`` that additive terms ``W z`` ``(n, state_dim)`` stand for: ``A^+ (W z - c)``."""
+        return (shifts - self.c) @ np.linalg.pinv(self.A).T
+
+    def imagined(self, q_phi: dict, n: int = 4000, seed: int = 0) -> tuple[np.ndarray, float]:
+        """Strengths ``|w|`` of the winds of ``n`` draws ``z ~ q_phi``, ``(n,)``, and the share of ``|W z - c|^2``
+        that no wind stands for (off the map's range: a push on the state that no real wind gives)."""
+        mu, sigma = np.asarray(q_phi["mu"]), np.asarray(q_phi["sigma"])
+        z = mu + sigma * np.random.default_rng(seed).standard_normal((n, len(mu)))
+        with torch.no_grad():
+            shifts = self.model.W(torch.as_tensor(z, dtype=torch.float32)).double().numpy()
+        winds = self.winds(shifts)
+        off = shifts - self.c - winds @ self.A.T
+        return np.linalg.norm(winds, axis=1), float((off**2).sum() / ((shifts - self.c) ** 2).sum())
+
+    def table(self) -> str:
+        """Markdown: per split, how the encoder reads the oracle's trajectories through the map."""
+        lines = [
+            f"How the dynamics model reads real winds (oracle trajectories, {WIND_TASKS} tasks a split; map fitted "
+            f"on train, explaining {self.explained:.2f} of the spread of W E[z] there):\n",
+            "| split | median true |w| | median read |w_hat| | median |w_hat| / |w| | median cosine |",
+            "|---|---|---|---|---|",
+        ]
+        for split, (winds, shifts) in self.reads.items():
+            read = self.winds(shifts)
+            true, strength = np.linalg.norm(winds, axis=1), np.linalg.norm(read, axis=1)
+            cosine = (read * winds).sum(1) / np.maximum(true * strength, 1e-12)
+            lines.append(
+                f"| {split} | {np.median(true):.3f} | {np.median(strength):.3f} | "
+                f"{np.median(strength / np.maximum(true, 1e-12)):.2f} | {np.median(cosine):.2f} |"
+            )
+        return "\n".join(lines)
 
 
 def half_plane_gap(scores: np.ndarray, tasks: np.ndarray, n: int = 16) -> tuple[float, float]:
@@ -91,6 +177,9 @@ def member_rows(
     splits = list(shiftbench.suite(family.suite).split_names)
     model = load_task_model(directory)[0] if (directory / TASK_MODEL).is_file() else None
     prior = {"mu": [0.0] * getattr(model, "latent_dim", 0), "sigma": [1.0] * getattr(model, "latent_dim", 0)}
+    wind_map = WindMap(model, family.suite) if hasattr(model, "W") else None
+    if wind_map is not None:
+        print(f"\n### {directory}: the dynamics model\n\n{wind_map.table()}")
     rows = []
     for epsilon, agent, member in zip(family.epsilons, family.agents, family.meta["members"], strict=True):
         scores = [run_heldout(agent, family.suite, split).scores for split in splits]
@@ -101,6 +190,12 @@ def member_rows(
             on_ring = np.mean((radii >= RING[0]) & (radii < RING[1]))
             extra += f"; radius q50/q90/q99 {q50:.2f}/{q90:.2f}/{q99:.2f}, on the rings {on_ring:.2f}, "
             extra += f"beyond {np.mean(radii >= RING[1]):.2f}"
+        if wind_map is not None:
+            strength, off = wind_map.imagined(member["q_phi"] or prior)
+            q50, q90, q99 = np.quantile(strength, [0.5, 0.9, 0.99])
+            on_ring = np.mean((strength >= WIND_RING[0]) & (strength < WIND_RING[1]))
+            extra += f"; wind q50/q90/q99 {q50:.3f}/{q90:.3f}/{q99:.3f}, on the rings {on_ring:.2f}, "
+            extra += f"beyond {np.mean(strength >= WIND_RING[1]):.2f}, off the winds {off:.2f}"
         if directions:
             for split, split_scores in zip(splits, scores, strict=True):
                 if split in ("test-3", "test-4"):
