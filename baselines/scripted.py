@@ -37,8 +37,7 @@ def searcher(suite: str) -> Agent | None:
 def has_oracle(suite: str) -> bool:
     """Whether :class:`Oracle` plays ``suite``: its family has a controller told the task that acts on
     observations, in its batched physics (an ``oracle_action``: PointNav, WindNav, WheeledNav) or in its env (an
-    ``oracle_actions``: ObjectLoc). The Ant families have none (no gait is scripted), nor BlockPush (its pusher,
-    ``BlockPushEnv.oracle_action``, reads the env's own state and has no form on observations yet)."""
+    ``oracle_actions``: ObjectLoc, BlockPush). The Ant families have none (no gait is scripted)."""
     from gymnasium.envs.registration import load_env_creator
 
     import shiftbench
@@ -139,8 +138,8 @@ class Oracle(Agent):
         s = shiftbench.suite(suite)
         if not has_oracle(suite):
             raise ValueError(
-                f"suite must be one whose family has an oracle controller (PointNav, WindNav, WheeledNav, ObjectLoc) "
-                f"for the Oracle, got {suite!r}"
+                f"suite must be one whose family has an oracle controller (PointNav, WindNav, WheeledNav, ObjectLoc, "
+                f"BlockPush) for the Oracle, got {suite!r}"
             )
         entry = s.family.physics_entry_point
         physics = None if entry is None else load_env_creator(entry)()

@@ -12,7 +12,7 @@ from shiftbench.distributions import Distribution
 from shiftbench.envs.base import sanitize_action
 from shiftbench.envs.fetch import FetchTaskEnv
 
-__all__ = ["BlockPushEnv"]
+__all__ = ["BlockPushEnv", "push"]
 
 #: Where the block starts (world metres, on the table's surface) and the metres one task unit spans.
 BLOCK_START = np.array([1.15, 0.60])
@@ -121,28 +121,40 @@ class BlockPushEnv(FetchTaskEnv):
         return self._obs(), float(success), False, False, self._info(success)
 
     def oracle_action(self) -> np.ndarray:
-        """A pusher told the task: go behind the block (above it when near, so as not to knock it), descend, push
-        it along the block-to-target line while steering the contact point back onto it. Shape ``(4,)``."""
-        grip, block = self.grip(), self.cube()
-        to_target = self.target() - block[:2]
-        distance = float(np.hypot(*to_target))
-        if distance < 0.3 * self.goal_radius:
-            return np.zeros(4, dtype=np.float32)
-        d = to_target / distance
-        rel = grip[:2] - block[:2]
-        along, across = float(rel @ d), float(rel[0] * -d[1] + rel[1] * d[0])
-        low = grip[2] < block[2] + 0.02
-        if along < -0.03 and abs(across) < 0.015 and low:  # in pushing position: push on, steering back on line
-            step = min(distance, 0.05)
-            goal = np.array([*(grip[:2] + step * d - across * np.array([-d[1], d[0]])), block[2]])
-        else:
-            behind = block[:2] - 0.055 * d
-            high = block[2] + 0.07
-            if np.hypot(*(grip[:2] - behind)) > 0.01:  # travel above the block, rising first when near it
-                near = np.hypot(*rel) < 0.15
-                xy = grip[:2] if near and grip[2] < block[2] + 0.05 else behind
-                goal = np.array([*xy, high])
-            else:  # behind it: come down
-                goal = np.array([*behind, block[2]])
-        move = np.clip((goal - grip) / 0.05, -1.0, 1.0)
-        return np.array([*move, 0.0], dtype=np.float32)
+        """A pusher told the task (:func:`push`), shape ``(4,)``."""
+        return push(self.grip()[None], self.cube()[None], self.target()[None], self.goal_radius)[0]
+
+    def oracle_actions(self, observations: np.ndarray, tasks: np.ndarray) -> np.ndarray:
+        """The same pusher from observations alone (``(n, 10)``, this env's: the gripper's position at ``[0:3]``,
+        the block's at ``[6:9]``) and the tasks ``(n, 2)``. Shape ``(n, 4)``."""
+        target = BLOCK_START + SCALE * np.asarray(tasks, dtype=np.float64)
+        return push(observations[:, 0:3], observations[:, 6:9], target, self.goal_radius)
+
+
+def push(grip: np.ndarray, block: np.ndarray, target: np.ndarray, goal_radius: float) -> np.ndarray:
+    """Actions ``(n, 4)`` of a pusher told the targets: go behind the block (above it when near, so as not to
+    knock it), descend, push it along the block-to-target line while steering the contact point back onto it; stop
+    once the block is within ``0.3 goal_radius`` of the target. ``grip``, ``block``: world positions ``(n, 3)``
+    metres; ``target``: world ``(x, y)`` ``(n, 2)`` metres."""
+    grip, block = np.asarray(grip, dtype=np.float64), np.asarray(block, dtype=np.float64)
+    to_target = np.asarray(target, dtype=np.float64) - block[:, :2]
+    distance = np.hypot(to_target[:, 0], to_target[:, 1])
+    d = to_target / np.maximum(distance, 1e-9)[:, None]
+    normal = np.stack([-d[:, 1], d[:, 0]], axis=1)
+    rel = grip[:, :2] - block[:, :2]
+    along, across = (rel * d).sum(1), (rel * normal).sum(1)
+    pushing = (along < -0.03) & (np.abs(across) < 0.015) & (grip[:, 2] < block[:, 2] + 0.02)
+    # in pushing position: push on, steering back on the line
+    step = np.minimum(distance, 0.05)[:, None]
+    on_line = np.concatenate([grip[:, :2] + step * d - across[:, None] * normal, block[:, 2:3]], axis=1)
+    # else: travel above the block to behind it, rising first when near it, then come down
+    behind = block[:, :2] - 0.055 * d
+    arrived = np.hypot(*(grip[:, :2] - behind).T) <= 0.01
+    rise = (np.hypot(rel[:, 0], rel[:, 1]) < 0.15) & (grip[:, 2] < block[:, 2] + 0.05)
+    xy = np.where(rise[:, None], grip[:, :2], behind)
+    travel = np.concatenate([xy, block[:, 2:3] + 0.07], axis=1)
+    descend = np.concatenate([behind, block[:, 2:3]], axis=1)
+    goal = np.where(pushing[:, None], on_line, np.where(arrived[:, None], descend, travel))
+    move = np.clip((goal - grip) / 0.05, -1.0, 1.0)
+    move[distance < 0.3 * goal_radius] = 0.0
+    return np.concatenate([move, np.zeros((len(move), 1))], axis=1).astype(np.float32)

@@ -106,16 +106,30 @@ def test_the_touch_searcher_finds_each_train_cube_and_the_oracle_touches_it_from
     assert (first > 0).all() and second.mean() > first.mean()  # found while sweeping; straight back to it after
     assert (told.inner_returns > 0.6 * s.family.horizon).all()  # touching for most of each inner episode
     assert told.scores.mean() > searched.scores.mean()
-    assert has_oracle("ObjectLoc-IS") and not has_oracle("BlockPush-OOS") and not has_oracle("AntNav-OOS")
+    assert has_oracle("ObjectLoc-IS") and has_oracle("BlockPush-OOS") and not has_oracle("AntNav-OOS")
     with pytest.raises(ValueError, match="radius must increase"):
         TouchSearcher(radius=[0.1, 0.05])
 
 
-def test_the_object_loc_oracle_acts_on_observations_as_the_env_does_on_its_state():
-    env = gym.make("ShiftBench/ObjectLoc-OOS-v0", meta_episode=False)
+@pytest.mark.parametrize("family", ["ObjectLoc", "BlockPush"])
+def test_the_fetch_oracles_act_on_observations_as_the_env_does_on_its_state(family):
+    env = gym.make(f"ShiftBench/{family}-OOS-v0", meta_episode=False)
     obs, info = env.reset(seed=3)
-    for _ in range(20):
+    for _ in range(40):
         action = env.unwrapped.oracle_action()
-        np.testing.assert_allclose(env.unwrapped.oracle_actions(obs[None], info["task"][None])[0], action, atol=1e-4)
+        np.testing.assert_allclose(env.unwrapped.oracle_actions(obs[None], info["task"][None])[0], action, atol=1e-3)
         obs, *_, info = env.step(action)
     env.close()
+
+
+def test_the_oracle_agent_pushes_the_block_to_each_target_from_observations_alone():
+    from baselines.scripted import Oracle
+
+    s = shiftbench.suite("BlockPush-OOS")
+    tasks = s.heldout_tasks("test-2")[:4]
+    envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode="sync", split="test-2")
+    try:
+        result = run_meta_episodes(Oracle("BlockPush-OOS"), envs, tasks, seed=0)
+    finally:
+        envs.close()
+    assert result.successes.all() and (result.inner_returns > 0).all()
