@@ -17,8 +17,9 @@ table says how the encoder reads each split's real winds through that map (the m
 the cosine between them, and the share of the spread of ``W E[z]`` the map explains), and each member's row gives
 the winds its ``q_phi`` imagines, ``w = A^+ (W z - c)`` for 4,000 draws: the quantiles of their strength, the
 share in WindNav's test rings (0.05 to 0.09) and beyond, and the share of ``|W z - c|^2`` off the map's range (a
-push no real wind gives). The map is affine in ``w``, so it reads any smooth encoder well over winds this small:
-the first table checks the encoder, the imagined winds are the finding.
+push no real wind gives). ``--winds`` prints only that, without scoring the members, from each finished member's
+``member.json``: it reads a family whose build is still under way. The map is affine in ``w``, so it reads any
+smooth encoder well over winds this small: the first table checks the encoder, the imagined winds are the finding.
 
 ``--directions`` adds, per member and shifted split, how direction-bound it is: the largest difference of its mean
 score between two opposite half-planes of targets (over 16 orientations), and its mean score on the half-plane
@@ -209,6 +210,32 @@ def member_rows(
     return splits, rows
 
 
+def imagined_winds(directory: pathlib.Path) -> None:
+    """``--winds``: the dynamics model's reading of real winds, and the winds each finished member's ``q_phi``
+    imagines (``member.json``), without loading the family or scoring its members."""
+    import json
+
+    model = load_task_model(directory)[0]
+    if not hasattr(model, "W"):
+        raise SystemExit(f"{directory}: its task model is not a dynamics model (appendix A.2)")
+    suite = json.loads((directory / "run.json").read_text())["suite"]
+    wind_map = WindMap(model, shiftbench.suite(suite).versioned_name)
+    print(f"\n### {directory}: the dynamics model\n\n{wind_map.table()}\n")
+    print("| epsilon | KL | wind q10 / q50 / q90 / q99 | below the rings | on the rings | beyond | off the winds |")
+    print("|---|---|---|---|---|---|---|")
+    prior = {"mu": [0.0] * model.latent_dim, "sigma": [1.0] * model.latent_dim}
+    members = [json.loads(p.read_text()) for p in (directory / "members").glob("*/member.json")]
+    for member in sorted(members, key=lambda m: m["epsilon"]):
+        strength, off = wind_map.imagined(member["q_phi"] or prior)
+        q = np.quantile(strength, [0.1, 0.5, 0.9, 0.99])
+        ring = np.mean((strength >= WIND_RING[0]) & (strength < WIND_RING[1]))
+        print(
+            f"| {member['epsilon']:g} | {member['kl']:.2f} | {' / '.join(f'{v:.3f}' for v in q)} | "
+            f"{np.mean(strength < WIND_RING[0]):.2f} | {ring:.2f} | {np.mean(strength >= WIND_RING[1]):.2f} | "
+            f"{off:.2f} |"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("families", nargs="+", type=pathlib.Path, help="family directories")
@@ -216,10 +243,15 @@ def main() -> None:
         "--thompson", type=int, default=0, metavar="R", help="also run Thompson sampling R times per split"
     )
     parser.add_argument("--directions", action="store_true", help="also how direction-bound each member is")
+    parser.add_argument("--winds", action="store_true", help="only the winds a dynamics model's members imagine")
     args = parser.parse_args()
     if args.thompson < 0:
         parser.error(f"--thompson must be >= 0, got {args.thompson}")
     torch.set_num_threads(1)
+    if args.winds:
+        for directory in args.families:
+            imagined_winds(directory)
+        return
     tables, settled = {}, {}
     for directory in args.families:
         splits, rows = member_rows(directory, args.directions)
