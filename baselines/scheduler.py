@@ -338,6 +338,7 @@ class Scheduler:
                     for ref in done:
                         label = pending.pop(ref)
                         self._collect(label, ref, outcome, bar, cpus, stopping=outcome.interrupted)
+            outcome.interrupted = outcome.interrupted or signals.interrupts > 0  # one that came after the last wait
             signals.raise_now()
         finally:
             if pending:  # an exception, a second Ctrl-C, SIGTERM, or Ctrl-C with no stop file: stop the rest at once
