@@ -8,6 +8,7 @@ should at least match. :class:`Oracle` is told the task: the ceiling.
 
 from __future__ import annotations
 
+import math
 import numbers
 from collections.abc import Sequence
 
@@ -49,6 +50,18 @@ def has_oracle(suite: str) -> bool:
     return family.entry_point is not None and hasattr(load_env_creator(family.entry_point), "oracle_actions")
 
 
+def _search_radii(radius: float | Sequence[float], at_most: float = math.inf) -> np.ndarray:
+    """A searcher's ``radius`` argument checked: one number or a non-empty increasing list, each in
+    ``(0, at_most]``. Returns the radii, ``(n,)`` float64."""
+    values = [radius] if isinstance(radius, numbers.Real) else radius
+    if isinstance(values, (str, bytes)) or not isinstance(values, Sequence | np.ndarray) or len(values) == 0:
+        raise ValueError(f"radius must be a number or a non-empty list of numbers, got {radius!r}")
+    radii = np.array([positive("radius", r, at_most) for r in values], dtype=np.float64)
+    if np.any(np.diff(radii) <= 0):
+        raise ValueError(f"radius must increase from circle to circle, got {radii.tolist()}")
+    return radii
+
+
 class ScriptedSearcher(Agent):
     """Circle search for PointNav-like meta-episodes (observation ``[x, y, prev_action (2), prev_reward, flag]``).
 
@@ -65,12 +78,7 @@ class ScriptedSearcher(Agent):
     """
 
     def __init__(self, radius: float | Sequence[float] = 0.3, step_size: float = 0.1) -> None:
-        values = [radius] if isinstance(radius, numbers.Real) else radius
-        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence | np.ndarray) or len(values) == 0:
-            raise ValueError(f"radius must be a number or a non-empty list of numbers, got {radius!r}")
-        self.radii = np.array([positive("radius", r) for r in values], dtype=np.float64)
-        if np.any(np.diff(self.radii) <= 0):
-            raise ValueError(f"radius must increase from circle to circle, got {self.radii.tolist()}")
+        self.radii = _search_radii(radius)
         self.radius = float(self.radii[0]) if len(self.radii) == 1 else self.radii.tolist()
         self.step_size = positive("step_size", step_size)
         self.reset(1)
@@ -239,12 +247,7 @@ class TouchSearcher(Agent):
     """
 
     def __init__(self, radius: float | Sequence[float] = 0.055, speed: float = 0.4, reach: float = 0.045) -> None:
-        values = [radius] if isinstance(radius, numbers.Real) else radius
-        if isinstance(values, (str, bytes)) or not isinstance(values, Sequence | np.ndarray) or len(values) == 0:
-            raise ValueError(f"radius must be a number or a non-empty list of numbers, got {radius!r}")
-        self.radii = np.array([positive("radius", r, 0.5) for r in values], dtype=np.float64)
-        if np.any(np.diff(self.radii) <= 0):
-            raise ValueError(f"radius must increase from circle to circle, got {self.radii.tolist()}")
+        self.radii = _search_radii(radius, 0.5)
         self.speed = positive("speed", speed, 1.0)
         self.reach = positive("reach", reach, 0.2)
         self.reset(1)

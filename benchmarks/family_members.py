@@ -116,6 +116,17 @@ class WindMap:
         off = shifts - self.c - winds @ self.A.T
         return np.linalg.norm(winds, axis=1), float((off**2).sum() / ((shifts - self.c) ** 2).sum())
 
+    def describe(self, q_phi: dict) -> str:
+        """One line on the winds ``q_phi`` imagines (:meth:`imagined`): their strength's quantiles, the shares below,
+        on and beyond WindNav's test rings, and the share of the push that no wind gives."""
+        strength, off = self.imagined(q_phi)
+        q = np.quantile(strength, [0.1, 0.5, 0.9, 0.99])
+        below, beyond = np.mean(strength < WIND_RING[0]), np.mean(strength >= WIND_RING[1])
+        return (
+            f"wind q10/q50/q90/q99 {'/'.join(f'{v:.3f}' for v in q)}; below the rings {below:.2f}, on them "
+            f"{1 - below - beyond:.2f}, beyond {beyond:.2f}; off the winds {off:.2f}"
+        )
+
     def table(self) -> str:
         """Markdown: per split, how the encoder reads the oracle's trajectories through the map."""
         lines = [
@@ -192,11 +203,7 @@ def member_rows(
             extra += f"; radius q50/q90/q99 {q50:.2f}/{q90:.2f}/{q99:.2f}, on the rings {on_ring:.2f}, "
             extra += f"beyond {np.mean(radii >= RING[1]):.2f}"
         if wind_map is not None:
-            strength, off = wind_map.imagined(member["q_phi"] or prior)
-            q50, q90, q99 = np.quantile(strength, [0.5, 0.9, 0.99])
-            on_ring = np.mean((strength >= WIND_RING[0]) & (strength < WIND_RING[1]))
-            extra += f"; wind q50/q90/q99 {q50:.3f}/{q90:.3f}/{q99:.3f}, on the rings {on_ring:.2f}, "
-            extra += f"beyond {np.mean(strength >= WIND_RING[1]):.2f}, off the winds {off:.2f}"
+            extra += "; " + wind_map.describe(member["q_phi"] or prior)
         if directions:
             for split, split_scores in zip(splits, scores, strict=True):
                 if split in ("test-3", "test-4"):
@@ -221,19 +228,11 @@ def imagined_winds(directory: pathlib.Path) -> None:
     suite = json.loads((directory / "run.json").read_text())["suite"]
     wind_map = WindMap(model, shiftbench.suite(suite).versioned_name)
     print(f"\n### {directory}: the dynamics model\n\n{wind_map.table()}\n")
-    print("| epsilon | KL | wind q10 / q50 / q90 / q99 | below the rings | on the rings | beyond | off the winds |")
-    print("|---|---|---|---|---|---|---|")
+    print("| epsilon | KL | imagined winds |\n|---|---|---|")
     prior = {"mu": [0.0] * model.latent_dim, "sigma": [1.0] * model.latent_dim}
     members = [json.loads(p.read_text()) for p in (directory / "members").glob("*/member.json")]
     for member in sorted(members, key=lambda m: m["epsilon"]):
-        strength, off = wind_map.imagined(member["q_phi"] or prior)
-        q = np.quantile(strength, [0.1, 0.5, 0.9, 0.99])
-        ring = np.mean((strength >= WIND_RING[0]) & (strength < WIND_RING[1]))
-        print(
-            f"| {member['epsilon']:g} | {member['kl']:.2f} | {' / '.join(f'{v:.3f}' for v in q)} | "
-            f"{np.mean(strength < WIND_RING[0]):.2f} | {ring:.2f} | {np.mean(strength >= WIND_RING[1]):.2f} | "
-            f"{off:.2f} |"
-        )
+        print(f"| {member['epsilon']:g} | {member['kl']:.2f} | {wind_map.describe(member['q_phi'] or prior)} |")
 
 
 def main() -> None:
