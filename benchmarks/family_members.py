@@ -42,9 +42,10 @@ import torch
 
 import shiftbench
 from baselines.agent import run_heldout
-from diametr.family import TASK_MODEL, load_family
+from diametr.family import DATASET, TASK_MODEL, load_family
 from diametr.selection import ThompsonSampling, run_selection
-from diametr.task_fit import load_task_model
+from diametr.task_fit import imagined_prior, latent_summary, load_task_model
+from diametr.task_models import LatentPrior
 
 RING = (0.5, 0.7)  # the radii of PointNav-OOS's test-1..4 targets (ENVIRONMENTS.md)
 WIND_RING = (0.05, 0.09)  # the wind strengths of WindNav's test-1..4 (ENVIRONMENTS.md)
@@ -52,12 +53,18 @@ WIND_RING = (0.05, 0.09)  # the wind strengths of WindNav's test-1..4 (ENVIRONME
 WIND_TASKS = 400
 
 
-def target_radii(model, q_phi: dict, n: int = 4000, seed: int = 0) -> np.ndarray | None:
-    """Radii of the targets the reward model decodes from ``n`` draws of ``q_phi``; ``None`` without a decoder."""
+def latents(q_phi: dict, prior: LatentPrior, n: int = 4000, seed: int = 0) -> np.ndarray:
+    """The task latents ``z = prior(u)`` of ``n`` draws ``u ~ q_phi`` (a member's ``q_phi``: ``mu``, ``sigma``),
+    ``(n, L)`` float32."""
+    mu, sigma = np.asarray(q_phi["mu"]), np.asarray(q_phi["sigma"])
+    return prior(mu + sigma * np.random.default_rng(seed).standard_normal((n, len(mu))))
+
+
+def target_radii(model, q_phi: dict, prior: LatentPrior) -> np.ndarray | None:
+    """Radii of the targets the reward model decodes from :func:`latents`; ``None`` without a decoder."""
     if not hasattr(model, "latent_goal") or not q_phi or "mu" not in q_phi:
         return None
-    mu, sigma = np.asarray(q_phi["mu"]), np.asarray(q_phi["sigma"])
-    z = mu + sigma * np.random.default_rng(seed).standard_normal((n, len(mu)))
+    z = latents(q_phi, prior)
     with torch.no_grad():
         goals = model.latent_goal(torch.as_tensor(z, dtype=torch.float32)).numpy()
     return np.linalg.norm(goals[:, :2], axis=1)
@@ -105,21 +112,20 @@ class WindMap:
         """The winds ``(n, 2)`` that additive terms ``W z`` ``(n, state_dim)`` stand for: ``A^+ (W z - c)``."""
         return (shifts - self.c) @ np.linalg.pinv(self.A).T
 
-    def imagined(self, q_phi: dict, n: int = 4000, seed: int = 0) -> tuple[np.ndarray, float]:
-        """Strengths ``|w|`` of the winds of ``n`` draws ``z ~ q_phi``, ``(n,)``, and the share of ``|W z - c|^2``
+    def imagined(self, q_phi: dict, prior: LatentPrior) -> tuple[np.ndarray, float]:
+        """Strengths ``|w|`` of the winds of :func:`latents` ``z``, ``(n,)``, and the share of ``|W z - c|^2``
         that no wind stands for (off the map's range: a push on the state that no real wind gives)."""
-        mu, sigma = np.asarray(q_phi["mu"]), np.asarray(q_phi["sigma"])
-        z = mu + sigma * np.random.default_rng(seed).standard_normal((n, len(mu)))
+        z = latents(q_phi, prior)
         with torch.no_grad():
             shifts = self.model.W(torch.as_tensor(z, dtype=torch.float32)).double().numpy()
         winds = self.winds(shifts)
         off = shifts - self.c - winds @ self.A.T
         return np.linalg.norm(winds, axis=1), float((off**2).sum() / ((shifts - self.c) ** 2).sum())
 
-    def describe(self, q_phi: dict) -> str:
+    def describe(self, q_phi: dict, prior: LatentPrior) -> str:
         """One line on the winds ``q_phi`` imagines (:meth:`imagined`): their strength's quantiles, the shares below,
         on and beyond WindNav's test rings, and the share of the push that no wind gives."""
-        strength, off = self.imagined(q_phi)
+        strength, off = self.imagined(q_phi, prior)
         q = np.quantile(strength, [0.1, 0.5, 0.9, 0.99])
         below, beyond = np.mean(strength < WIND_RING[0]), np.mean(strength >= WIND_RING[1])
         return (
@@ -158,12 +164,13 @@ def half_plane_gap(scores: np.ndarray, tasks: np.ndarray, n: int = 16) -> tuple[
     return best
 
 
-def toward_and_away(scores: np.ndarray, tasks: np.ndarray, model, q_phi: dict) -> tuple[float, float] | None:
+def toward_and_away(
+    scores: np.ndarray, tasks: np.ndarray, model, q_phi: dict, prior: LatentPrior
+) -> tuple[float, float] | None:
     """Mean score on the half-plane toward the mean target decoded from ``q_phi`` and on the other half."""
     if model is None or not q_phi or "mu" not in q_phi:
         return None
-    mu, sigma = np.asarray(q_phi["mu"]), np.asarray(q_phi["sigma"])
-    z = mu + sigma * np.random.default_rng(0).standard_normal((4000, len(mu)))
+    z = latents(q_phi, prior)
     with torch.no_grad():
         goal = model.latent_goal(torch.as_tensor(z, dtype=torch.float32)).numpy()[:, :2].mean(axis=0)
     toward = tasks @ goal > 0
@@ -187,15 +194,16 @@ def member_rows(
 ) -> tuple[list[str], list[tuple[float, list[np.ndarray], str]]]:
     family = load_family(directory)
     splits = list(shiftbench.suite(family.suite).split_names)
-    model = load_task_model(directory)[0] if (directory / TASK_MODEL).is_file() else None
-    prior = {"mu": [0.0] * getattr(model, "latent_dim", 0), "sigma": [1.0] * getattr(model, "latent_dim", 0)}
+    model, saved = load_task_model(directory) if (directory / TASK_MODEL).is_file() else (None, None)
+    at_prior = {"mu": [0.0] * getattr(model, "latent_dim", 0), "sigma": [1.0] * getattr(model, "latent_dim", 0)}
+    prior = None if saved is None else imagined_prior(saved)
     wind_map = WindMap(model, family.suite) if hasattr(model, "W") else None
     if wind_map is not None:
         print(f"\n### {directory}: the dynamics model\n\n{wind_map.table()}")
     rows = []
     for epsilon, agent, member in zip(family.epsilons, family.agents, family.meta["members"], strict=True):
         scores = [run_heldout(agent, family.suite, split).scores for split in splits]
-        radii = None if model is None else target_radii(model, member["q_phi"] or prior)
+        radii = None if model is None else target_radii(model, member["q_phi"] or at_prior, prior)
         extra = f"KL {member['kl']:.2f}"
         if radii is not None:
             q50, q90, q99 = np.quantile(radii, [0.5, 0.9, 0.99])
@@ -203,14 +211,14 @@ def member_rows(
             extra += f"; radius q50/q90/q99 {q50:.2f}/{q90:.2f}/{q99:.2f}, on the rings {on_ring:.2f}, "
             extra += f"beyond {np.mean(radii >= RING[1]):.2f}"
         if wind_map is not None:
-            extra += "; " + wind_map.describe(member["q_phi"] or prior)
+            extra += "; " + wind_map.describe(member["q_phi"] or at_prior, prior)
         if directions:
             for split, split_scores in zip(splits, scores, strict=True):
                 if split in ("test-3", "test-4"):
                     tasks = shiftbench.suite(family.suite).heldout_tasks(split)
                     gap, theta = half_plane_gap(split_scores, tasks)
                     extra += f"; {split}: half-plane gap {gap:.1f} at {np.degrees(theta):.0f} deg"
-                    sides = toward_and_away(split_scores, tasks, model, member["q_phi"])
+                    sides = toward_and_away(split_scores, tasks, model, member["q_phi"], prior)
                     if sides is not None:
                         extra += f", toward / away from q_phi {sides[0]:.1f} / {sides[1]:.1f}"
         rows.append((epsilon, scores, extra))
@@ -222,17 +230,22 @@ def imagined_winds(directory: pathlib.Path) -> None:
     imagines (``member.json``), without loading the family or scoring its members."""
     import json
 
-    model = load_task_model(directory)[0]
+    model, saved = load_task_model(directory)
     if not hasattr(model, "W"):
         raise SystemExit(f"{directory}: its task model is not a dynamics model (appendix A.2)")
     suite = json.loads((directory / "run.json").read_text())["suite"]
     wind_map = WindMap(model, shiftbench.suite(suite).versioned_name)
     print(f"\n### {directory}: the dynamics model\n\n{wind_map.table()}\n")
     print("| epsilon | KL | imagined winds |\n|---|---|---|")
-    prior = {"mu": [0.0] * model.latent_dim, "sigma": [1.0] * model.latent_dim}
+    at_prior, prior = {"mu": [0.0] * model.latent_dim, "sigma": [1.0] * model.latent_dim}, imagined_prior(saved)
+    if (directory / DATASET).is_file():  # what the aggregate posterior of the family's train trajectories imagines
+        with np.load(directory / DATASET) as f:
+            _, aggregate = latent_summary(model, {k: f[k] for k in f.files}, suite, "dynamics")
+        print(f"| the aggregate posterior | 0 | {wind_map.describe(at_prior, aggregate)} |")
     members = [json.loads(p.read_text()) for p in (directory / "members").glob("*/member.json")]
     for member in sorted(members, key=lambda m: m["epsilon"]):
-        print(f"| {member['epsilon']:g} | {member['kl']:.2f} | {wind_map.describe(member['q_phi'] or prior)} |")
+        winds = wind_map.describe(member["q_phi"] or at_prior, prior)
+        print(f"| {member['epsilon']:g} | {member['kl']:.2f} | {winds} |")
 
 
 def main() -> None:

@@ -38,7 +38,7 @@ from baselines.rl2.recurrent_sac import SACConfig
 from baselines.runs import hyperparameters
 from baselines.scheduler import Scheduler
 from diametr import rejection
-from diametr.config import diametr_config
+from diametr.config import DiAMetRConfig, diametr_config
 from diametr.family import (
     ACTOR,
     DATASET,
@@ -63,6 +63,16 @@ __all__ = ["FamilyBuild", "member_stage", "member_stages", "train_family"]
 def _settings(meta: dict[str, Any]) -> dict[str, Any]:
     """``meta`` (a ``run.json``) as it reads back from JSON (tuples as lists), for comparing settings."""
     return json.loads(json.dumps(meta))
+
+
+def _with_new_defaults(meta: dict[str, Any]) -> dict[str, Any]:
+    """``meta`` (a ``run.json``) with the :class:`DiAMetRConfig` fields it was written without at their defaults:
+    a field added since keeps, at its default, what the code before it did."""
+    defaults = {f.name: f.default for f in dataclasses.fields(DiAMetRConfig) if f.default is not dataclasses.MISSING}
+    config = meta.get("config")
+    if not isinstance(config, dict):
+        return meta
+    return {**meta, "config": {**{k: v for k, v in defaults.items() if k not in config}, **config}}
 
 
 def _finished_member(family_dir: pathlib.Path, epsilon: float) -> dict[str, Any] | None:
@@ -245,7 +255,7 @@ class FamilyBuild:
                 saved["suite"] = stored_suite(saved["suite"]).versioned_name
             if saved.get("suite") != self.suite:
                 raise FamilyError(f"{out} holds a family of {saved.get('suite')!r}, not of {self.suite}")
-            if _settings(saved) != _settings(self.meta):
+            if _settings(_with_new_defaults(saved)) != _settings(self.meta):
                 raise FamilyError(f"{out} was started with other settings ({meta_path}); resume it with the same ones")
         elif self.resume:
             raise FamilyError(f"{out} holds no family run (no run.json) to resume; drop --resume to start one")
@@ -263,7 +273,7 @@ class FamilyBuild:
             return
 
         def shared(meta: dict[str, Any]) -> dict[str, Any]:  # what the epsilon = 0 member's training depends on
-            settings = _settings(meta)
+            settings = _settings(_with_new_defaults(meta))
             settings["suite"] = stored_suite(settings["suite"]).versioned_name  # started before versions: v0
             return {k: v for k, v in settings.items() if k not in ("task_model", "rejection_sampling")}
 
@@ -325,8 +335,8 @@ class FamilyBuild:
             data = extract_dataset(self.rl2_run, out / DATASET, config.dataset_episodes)
             self._stage_time("dataset_s", time.perf_counter() - start)
         start = time.perf_counter()
-        model, losses, dims = train_task_model(data, self.suite, config, self.task_model, self.seed)
-        saved = task_model_state(model, self.task_model, self.suite, config, losses, dims)
+        model, losses, dims, aggregate = train_task_model(data, self.suite, config, self.task_model, self.seed)
+        saved = task_model_state(model, self.task_model, self.suite, config, losses, dims, aggregate)
         save_checkpoint(out / TASK_MODEL, saved, kind=self.task_model)
         self._stage_time("task_model_s", time.perf_counter() - start)
 

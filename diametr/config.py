@@ -16,6 +16,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from baselines.rl2 import BUDGETS
+from diametr import IMAGINED_PRIORS
 from diametr.adversary import AdversaryConfig
 from shiftbench.envs.base import positive_int
 from shiftbench.suites import N_EMPIRICAL_TRAIN
@@ -56,6 +57,10 @@ class DiAMetRConfig:
             (docs/measurements.md#dynamics-vae-noise-std).
         adversary_dims: ``"active"``: ``q_phi`` moves only the task model's active latent dims
             (:func:`diametr.task_models.active_dims`), the prior stays on the rest; ``"all"``: every dim.
+        imagined_prior: the Gaussian ``q_phi``'s KL is measured against and its draws are tasks of:
+            ``"prior"``, eq. 10's ``p_train = N(0, I)``; ``"aggregate"``, the task model's aggregate posterior
+            over the train trajectories (:meth:`diametr.task_models.LatentPrior.aggregate`), which is where
+            train tasks lie when the posteriors fill only part of ``N(0, I)``.
         rs_beta: Adapt-RS's threshold on ``log q^{i-1}(z)`` (appendix I: -45).
         n_train_tasks: in support, the empirical train tasks that ``q_phi`` reweights (appendix B; 200).
         adversary: q_phi and lambda (Table 4).
@@ -83,6 +88,7 @@ class DiAMetRConfig:
     n_train_tasks: int = N_EMPIRICAL_TRAIN
     rs_beta: float = -45.0
     adversary_dims: str = "active"
+    imagined_prior: str = "prior"
     adversary: AdversaryConfig = field(default_factory=AdversaryConfig)
     snapshots: int = 10
     snapshot_tasks: int = 200
@@ -148,4 +154,11 @@ def diametr_config(suite: str, budget: str, **overrides) -> DiAMetRConfig:
         positive_int(name, getattr(config, name))
     if config.adversary_dims not in ADVERSARY_DIMS:
         raise ValueError(f"adversary_dims must be one of {', '.join(ADVERSARY_DIMS)}, got {config.adversary_dims!r}")
+    if config.imagined_prior not in IMAGINED_PRIORS:
+        raise ValueError(f"imagined_prior must be one of {', '.join(IMAGINED_PRIORS)}, got {config.imagined_prior!r}")
+    if s.support == "IS" and config.imagined_prior != "prior":
+        raise ValueError(
+            f"imagined_prior {config.imagined_prior!r} applies out of support only: {s.versioned_name}'s members "
+            "reweight train tasks and imagine none (appendix B)"
+        )
     return config

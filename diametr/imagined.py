@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 import shiftbench
+from diametr.task_models import LatentPrior
 from shiftbench.vector import NavVectorEnv
 
 __all__ = [
@@ -67,6 +68,8 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         sampler: draws the latents of imagined meta-episodes; ``self.sampler`` may be replaced between
             meta-episodes (the adversary after each update).
         imagined: ``(num_envs,)`` bool, the copies that play imagined tasks.
+        prior: maps the sampler's draws ``u`` to the tasks' latents ``z = prior(u)``
+            (:class:`~diametr.task_models.LatentPrior`; default ``N(0, I)``: ``z = u``).
         success_threshold: an imagined step counts as a success when its learned reward is at least this.
         reward_dims: the observation entries a reward model sees (the suite's
             :attr:`~shiftbench.suites.Family.reward_dims`).
@@ -78,8 +81,9 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         **kwargs: as :class:`NavVectorEnv`.
 
     Attributes:
-        latents: the latent of each imagined copy's current meta-episode, ``(num_envs, latent_dim)`` (zeros for
-            real copies). After a meta-episode ends it keeps that meta-episode's latent until the copy restarts.
+        latents: the draw ``u`` of each imagined copy's current meta-episode, ``(num_envs, latent_dim)`` (zeros for
+            real copies). After a meta-episode ends it keeps that meta-episode's draw until the copy restarts.
+        task_latents: the task model's latents ``z = prior(u)`` of those draws, the same shape.
     """
 
     def __init__(
@@ -89,6 +93,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         sampler: Sampler,
         imagined: np.ndarray,
         reward_dims: tuple[int, ...],
+        prior: LatentPrior | None = None,
         success_threshold: float = 0.5,
         binary_reward: bool = False,
         seed: int = 0,
@@ -101,7 +106,13 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         self.model, self.sampler, self.imagined = model, sampler, imagined.copy()
         self.reward_dims = list(reward_dims)
         self.success_threshold, self.binary_reward = float(success_threshold), bool(binary_reward)
+        self.prior = LatentPrior.standard(model.latent_dim) if prior is None else prior
+        if len(self.prior.mean) != model.latent_dim:
+            raise ValueError(
+                f"prior must be over the model's {model.latent_dim} latent dims, got {len(self.prior.mean)}"
+            )
         self.latents = np.zeros((self.num_envs, model.latent_dim), dtype=np.float32)
+        self.task_latents = self.latents.copy()
         self.moves = hasattr(model, "W") and hasattr(model, "dynamics")  # imagined dynamics, real reward
         self._shift = np.zeros((self.num_envs, self.physics.state_dim))  # W z of a dynamics model's imagined copies
         self._goals = np.zeros((self.num_envs, len(self.reward_dims)), dtype=np.float32)  # decoded targets
@@ -117,10 +128,11 @@ class ImaginedNavVectorEnv(NavVectorEnv):
         copies' draws do not depend on which copies imagine) and set their ``tasks``: ``W z`` or the decoded target."""
         rows = np.asarray(rows)[self.imagined[rows]]
         if len(rows):
-            z = np.asarray(self.sampler(len(rows), self._latent_rng), dtype=np.float32)
-            if z.shape != (len(rows), self.model.latent_dim):
-                raise ValueError(f"sampler must return ({len(rows)}, {self.model.latent_dim}) latents, got {z.shape}")
-            self.latents[rows] = z
+            u = np.asarray(self.sampler(len(rows), self._latent_rng), dtype=np.float32)
+            if u.shape != (len(rows), self.model.latent_dim):
+                raise ValueError(f"sampler must return ({len(rows)}, {self.model.latent_dim}) latents, got {u.shape}")
+            self.latents[rows] = u
+            self.task_latents[rows] = z = self.prior(u)
             if self.moves:  # the imagined additive term W z (a wind, on WindNav), computed once per meta-episode
                 with torch.no_grad():
                     self._shift[rows] = self.model.W(torch.from_numpy(z)).double().numpy()
@@ -151,7 +163,7 @@ class ImaginedNavVectorEnv(NavVectorEnv):
             if hasattr(self.model, "goal_reward"):
                 r = self.model.goal_reward(obs, torch.from_numpy(self._goals[rows[mine]]))
             else:
-                r = self.model.latent_reward(obs, torch.from_numpy(self.latents[rows[mine]]))
+                r = self.model.latent_reward(obs, torch.from_numpy(self.task_latents[rows[mine]]))
         predicted = r.numpy().astype(np.float64)
         success[mine] = predicted >= self.success_threshold
         reward[mine] = success[mine].astype(np.float64) if self.binary_reward else predicted
@@ -242,10 +254,11 @@ def make_imagined_envs(
     seed: int = 0,
     binary_reward: bool = False,
     autoreset_mode: str = "NextStep",
+    prior: LatentPrior | None = None,
 ) -> ImaginedNavVectorEnv:
     """``num_envs`` copies of ``suite``'s meta-episode env, the first ``round(imagined_fraction * num_envs)``
-    playing imagined tasks, the rest real tasks of ``split`` (``binary_reward``: see :class:`ImaginedNavVectorEnv`),
-    in Gymnasium's ``autoreset_mode``.
+    playing imagined tasks, the rest real tasks of ``split`` (``binary_reward``, ``prior``: see
+    :class:`ImaginedNavVectorEnv`), in Gymnasium's ``autoreset_mode``.
 
     Raises:
         ValueError: the suite has no native navigation physics, or ``imagined_fraction`` is outside [0, 1].
@@ -264,6 +277,7 @@ def make_imagined_envs(
         sampler=sampler,
         imagined=imagined,
         reward_dims=shiftbench.suite(suite).family.reward_dims,
+        prior=prior,
         binary_reward=binary_reward,
         seed=seed,
         autoreset_mode=autoreset_mode,

@@ -39,7 +39,8 @@ from diametr.family import (
 )
 from diametr.imagined import make_imagined_envs, make_reweighted_envs
 from diametr.rejection import RejectionSampler, rs_logs
-from diametr.task_fit import load_task_model
+from diametr.task_fit import imagined_prior, load_task_model
+from diametr.task_models import LatentPrior
 from shiftbench.io import atomic_write
 
 __all__ = ["MemberJob", "imagined_returns", "train_member"]
@@ -103,6 +104,7 @@ class _Training:
     learner: Learner
     adversary: GaussianAdversary | ReweightingAdversary | None  # q_phi and lambda; None: q_phi = p_train
     model: torch.nn.Module | None  # out of support: the task model the imagined tasks come from
+    prior: LatentPrior | None  # out of support: maps q_phi's draws to the task model's latents
     train_tasks: np.ndarray | None  # in support: the empirical train tasks q_phi reweights, (n, 2)
     trace: dict[str, list[float]]  # one value per iteration of each traced quantity
     iteration: int = 0
@@ -167,8 +169,8 @@ def _set_up(job: MemberJob, checkpoint: pathlib.Path) -> _Training:
     """
     rl2 = None if checkpoint.exists() else load_rl2_learner(job.rl2_run)  # loaded first: it sets torch's RNG
     learner = make_learner(job.backbone, job.suite, job.rl2, job.member_seed)
-    adversary, model, train_tasks = _adversary(job)
-    run = _Training(learner, adversary, model, train_tasks, _new_trace(adversary, job.adapt_rs))
+    adversary, model, prior, train_tasks = _adversary(job)
+    run = _Training(learner, adversary, model, prior, train_tasks, _new_trace(adversary, job.adapt_rs))
     if rl2 is None:
         _resume(run, checkpoint)
     else:  # step 5: warm start from the RL2 policy (networks, temperature, optimisers; a fresh buffer)
@@ -179,24 +181,25 @@ def _set_up(job: MemberJob, checkpoint: pathlib.Path) -> _Training:
 
 
 def _adversary(job: MemberJob):
-    """``(q_phi with its multiplier, task model, train tasks)`` of the member's variant.
+    """``(q_phi with its multiplier, task model, latent prior, train tasks)`` of the member's variant.
 
     epsilon = 0: none (``KL(p_train || q_phi) <= 0`` leaves ``q_phi = p_train``, the real train tasks, nothing to
     learn). In support: a reweighting of the empirical train tasks (eq. 13). Out of support: a Gaussian over the
-    task model's latent (eq. 10), on its active dims with ``adversary_dims = "active"``; under Adapt-RS with the
-    lower bound ``KL > eps_{i-1}`` (appendix I).
+    task model's latent (eq. 10) relative to ``config.imagined_prior`` (:func:`~diametr.task_fit.imagined_prior`),
+    on its active dims with ``adversary_dims = "active"``; under Adapt-RS with the lower bound ``KL > eps_{i-1}``
+    (appendix I).
     """
     config, family_dir = job.config, pathlib.Path(job.family_dir)
     if job.epsilon == 0:
-        return None, None, None
+        return None, None, None, None
     if job.in_support:
         train_tasks = np.load(family_dir / TRAIN_TASKS)
-        return ReweightingAdversary(len(train_tasks), job.epsilon, config.adversary), None, train_tasks
+        return ReweightingAdversary(len(train_tasks), job.epsilon, config.adversary), None, None, train_tasks
     model, saved = load_task_model(family_dir)
     lower = job.previous_epsilon if job.adapt_rs else 0.0  # appendix I: KL in (eps_{i-1}, eps_i)
     dims = saved["active_dims"] if config.adversary_dims == "active" else None
     adversary = GaussianAdversary(config.latent_dim, job.epsilon, config.adversary, lower_epsilon=lower, dims=dims)
-    return adversary, model, None
+    return adversary, model, imagined_prior(saved), None
 
 
 def _new_trace(adversary, adapt_rs: bool) -> dict[str, list[float]]:
@@ -242,7 +245,7 @@ def _member_envs(job: MemberJob, run: _Training) -> gym.vector.VectorEnv:
     else:
         binary = config.binary_imagined_reward
         run.probe = make_imagined_envs(
-            job.suite, n_probe, run.model, adversary.sample, 1.0, seed=probe_seed, binary_reward=binary
+            job.suite, n_probe, run.model, adversary.sample, 1.0, seed=probe_seed, binary_reward=binary, prior=run.prior
         )
     run.probe.reset(seed=seed)
     return envs
@@ -267,6 +270,7 @@ def _training_envs(job: MemberJob, run: _Training, n: int, seed: int, autoreset_
         seed=seed,
         binary_reward=job.config.binary_imagined_reward,
         autoreset_mode=autoreset_mode,
+        prior=run.prior,
     )
 
 

@@ -21,7 +21,13 @@ from diametr import TASK_MODELS, rejection
 from diametr.adversary import AdversaryConfig
 from diametr.config import DiAMetRConfig
 from diametr.family import TASK_MODEL, FamilyError, load_family_checkpoint, load_rl2_learner
-from diametr.task_models import StructuredDynamicsVAE, StructuredRewardVAE, VanillaRewardVAE, active_dims
+from diametr.task_models import (
+    LatentPrior,
+    StructuredDynamicsVAE,
+    StructuredRewardVAE,
+    VanillaRewardVAE,
+    active_dims,
+)
 from shiftbench.envs.base import NavPhysics
 from shiftbench.io import atomic_write
 from shiftbench.suites import stored_suite
@@ -30,6 +36,8 @@ __all__ = [
     "REWEIGHTING",
     "TASK_MODELS",
     "extract_dataset",
+    "imagined_prior",
+    "latent_summary",
     "load_task_model",
     "make_task_model",
     "resolve_variant",
@@ -170,7 +178,7 @@ def _model_inputs(data: dict[str, np.ndarray], suite: str, kind: str) -> tuple[t
 
 def train_task_model(
     data: dict[str, np.ndarray], suite: str, config: DiAMetRConfig, kind: str = "structured", seed: int = 0
-) -> tuple[torch.nn.Module, list[float], list[int]]:
+) -> tuple[torch.nn.Module, list[float], list[int], LatentPrior]:
     """Stage 2: fit the task model to the dataset's meta-episodes (eq. 11 for ``structured``, eq. 12 for
     ``dynamics``) with Adam, ``config.vae_steps`` minibatches of ``config.vae_batch``.
 
@@ -182,9 +190,10 @@ def train_task_model(
     Its suites have one inner episode per meta-episode, so no transition crosses an inner reset.
 
     Returns:
-        The trained model (eval mode), its loss every :data:`LOSS_EVERY` steps (and the last), and its active
-        latent dims (:func:`diametr.task_models.active_dims`, over up to :data:`ACTIVE_DIMS_TRAJECTORIES` of the
-        dataset's trajectories).
+        The trained model (eval mode), its loss every :data:`LOSS_EVERY` steps (and the last), its active
+        latent dims (:func:`diametr.task_models.active_dims`) and its aggregate posterior
+        (:meth:`LatentPrior.aggregate <diametr.task_models.LatentPrior.aggregate>`), both over up to
+        :data:`ACTIVE_DIMS_TRAJECTORIES` of the dataset's trajectories.
     """
     torch.manual_seed(seed)
     inputs = _model_inputs(data, suite, kind)
@@ -207,15 +216,37 @@ def train_task_model(
         if step % LOSS_EVERY == 0 or step == config.vae_steps - 1:
             losses.append(float(loss.detach()))
     model.eval()
+    return model, losses, *_latent_summary(model, inputs)
+
+
+def _latent_summary(model: TaskModel, inputs: tuple[torch.Tensor, ...]) -> tuple[list[int], LatentPrior]:
     with torch.no_grad():
-        dims = active_dims(model.posterior_mean(*(x[:ACTIVE_DIMS_TRAJECTORIES] for x in inputs)))
-    return model, losses, dims
+        mu, log_var = model.posterior(*(x[:ACTIVE_DIMS_TRAJECTORIES] for x in inputs))
+    dims = active_dims(mu)
+    return dims, LatentPrior.aggregate(mu, log_var, dims)
+
+
+def latent_summary(
+    model: TaskModel, data: dict[str, np.ndarray], suite: str, kind: str
+) -> tuple[list[int], LatentPrior]:
+    """A fitted task model's active latent dims (:func:`diametr.task_models.active_dims`) and aggregate posterior
+    (:meth:`LatentPrior.aggregate <diametr.task_models.LatentPrior.aggregate>`) over up to
+    :data:`ACTIVE_DIMS_TRAJECTORIES` of ``data``'s meta-episodes (a family's ``dataset.npz``), as
+    :func:`train_task_model` returns them."""
+    return _latent_summary(model, _model_inputs(data, suite, kind))
 
 
 def task_model_state(
-    model: torch.nn.Module, kind: str, suite: str, config: DiAMetRConfig, losses: list[float], dims: list[int]
+    model: torch.nn.Module,
+    kind: str,
+    suite: str,
+    config: DiAMetRConfig,
+    losses: list[float],
+    dims: list[int],
+    aggregate: LatentPrior,
 ) -> dict[str, Any]:
-    """What ``task_model.json`` holds: the model's kind, suite, config and weights, its losses and active dims."""
+    """What ``task_model.json`` holds: the model's kind, suite, config and weights, its losses, active dims and
+    aggregate posterior."""
     return {
         "kind": kind,
         "suite": suite,
@@ -223,7 +254,24 @@ def task_model_state(
         "state": model.state_dict(),
         "losses": losses,
         "active_dims": dims,
+        "aggregate_posterior": aggregate.state(),
     }
+
+
+def imagined_prior(saved: dict[str, Any]) -> LatentPrior:
+    """The Gaussian the members of a family draw their imagined latents relative to (its config's
+    ``imagined_prior``, a field the family's ``task_model.json`` holds, as :func:`load_task_model` returns it):
+    ``N(0, I)``, or the aggregate posterior saved with the task model; a :class:`FamilyError` for a task model
+    saved without one."""
+    config = saved["config"]
+    if config.get("imagined_prior", "prior") == "prior":  # families written before the field: the prior
+        return LatentPrior.standard(int(config["latent_dim"]))
+    if "aggregate_posterior" not in saved:
+        raise FamilyError(
+            "imagined_prior 'aggregate' needs the aggregate posterior saved with the task model, and this family's "
+            "task model was fitted before it was saved: fit the task model again (a new family directory)"
+        )
+    return LatentPrior(**saved["aggregate_posterior"])
 
 
 def load_task_model(family_dir: pathlib.Path) -> tuple[torch.nn.Module, dict[str, Any]]:

@@ -8,12 +8,17 @@ model of the Fig. 8 ablation.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
 import torch
 from torch import nn
 
 from baselines.rl2.networks import mlp
 
 __all__ = [
+    "LatentPrior",
     "StructuredDynamicsVAE",
     "StructuredRewardVAE",
     "VanillaRewardVAE",
@@ -50,6 +55,66 @@ def active_dims(posterior_means: torch.Tensor, threshold: float = 0.01) -> list[
     variance = posterior_means.var(dim=0)
     dims = [int(j) for j in torch.nonzero(variance > threshold).flatten()]
     return dims or [int(variance.argmax())]
+
+
+@dataclass(frozen=True, eq=False)
+class LatentPrior:
+    """The Gaussian ``N(mean, scale scale^T)`` that a member's imagined latents are drawn relative to: the
+    adversary draws ``u`` (``u ~ N(0, I)`` at KL 0) and the task is ``z = mean + scale u``. KL is invariant under
+    this invertible affine map, so ``KL(q_phi(u) || N(0, I)) = KL(q_phi(z) || N(mean, scale scale^T))``: an
+    epsilon is a budget against this Gaussian.
+
+    :meth:`standard` is eq. 10's ``p_train = N(0, I)``, the prior the VAE was fitted against. :meth:`aggregate`
+    is the aggregate posterior of the train trajectories, ``q(z) = E_x q_psi(z | x)``, moment-matched: where a
+    VAE's posteriors fill only part of ``N(0, I)`` (a likelihood much sharper than the prior), ``N(0, I)``'s draws
+    are tasks unlike any train task, while the aggregate posterior's are train-like.
+
+    Attributes:
+        mean: ``(L,)``.
+        scale: ``(L, L)``, invertible.
+    """
+
+    mean: np.ndarray
+    scale: np.ndarray
+
+    def __post_init__(self) -> None:
+        mean, scale = np.asarray(self.mean, dtype=np.float64), np.asarray(self.scale, dtype=np.float64)
+        if mean.ndim != 1 or scale.shape != (len(mean), len(mean)):
+            raise ValueError(f"mean must be (L,) and scale (L, L), got {mean.shape} and {scale.shape}")
+        if not (np.isfinite(mean).all() and np.isfinite(scale).all()) or abs(np.linalg.det(scale)) == 0:
+            raise ValueError("a latent prior's mean and scale must be finite and its scale invertible")
+        object.__setattr__(self, "mean", mean)
+        object.__setattr__(self, "scale", scale)
+
+    @classmethod
+    def standard(cls, latent_dim: int) -> LatentPrior:
+        """``N(0, I)`` of ``latent_dim`` dims: ``z = u``."""
+        return cls(np.zeros(latent_dim), np.eye(latent_dim))
+
+    @classmethod
+    def aggregate(cls, mu: torch.Tensor, log_var: torch.Tensor, dims: list[int]) -> LatentPrior:
+        """The aggregate posterior of ``N`` trajectories' posteriors ``(mu, log_var)`` (each ``(N, L)``), matched in
+        its first two moments: the mean of ``mu``, and the covariance ``Cov(mu) + E[diag exp(log_var)]``, whole on
+        the active ``dims`` (Cholesky factor: the task's dims are correlated) and diagonal on the others (which
+        carry no task), so ``q_phi`` on the active dims of ``u`` moves only the active dims of ``z``."""
+        mu, var = mu.double().numpy(), log_var.double().exp().numpy()
+        if len(mu) < 2:
+            raise ValueError(f"the aggregate posterior needs at least 2 trajectories, got {len(mu)}")
+        cov = np.cov(mu, rowvar=False).reshape(mu.shape[1], mu.shape[1]) + np.diag(var.mean(0))
+        scale = np.diag(np.sqrt(np.diag(cov)))
+        active = np.asarray(sorted(dims))
+        scale[np.ix_(active, active)] = np.linalg.cholesky(cov[np.ix_(active, active)])
+        return cls(mu.mean(0), scale)
+
+    def __call__(self, u: np.ndarray) -> np.ndarray:
+        """The latents ``z = mean + scale u`` of draws ``u`` ``(n, L)``, float32 (``u`` itself under ``N(0, I)``)."""
+        if not self.mean.any() and np.array_equal(self.scale, np.eye(len(self.mean))):
+            return np.asarray(u, dtype=np.float32)
+        return (self.mean + np.asarray(u, dtype=np.float64) @ self.scale.T).astype(np.float32)
+
+    def state(self) -> dict[str, Any]:
+        """JSON-safe: ``{"mean": [...], "scale": [[...], ...]}``."""
+        return {"mean": self.mean.tolist(), "scale": self.scale.tolist()}
 
 
 def _sample(mu: torch.Tensor, log_var: torch.Tensor) -> torch.Tensor:
@@ -108,10 +173,14 @@ class StructuredRewardVAE(nn.Module):
         mu, log_var = self.encoder(h_bar).chunk(2, dim=-1)
         return mu, log_var.clamp(-10.0, 5.0)
 
+    def posterior(self, states: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mu, log_var)`` of :meth:`loss`'s inputs that earned a reward, each ``(B', latent_dim)``."""
+        h_bar, rewarded = mean_rewarded_state(states, rewards)
+        return self.encode(h_bar[rewarded])
+
     def posterior_mean(self, states: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
         """``E[z | trajectory]`` of :meth:`loss`'s inputs that earned a reward, ``(B', latent_dim)``."""
-        h_bar, rewarded = mean_rewarded_state(states, rewards)
-        return self.encode(h_bar[rewarded])[0]
+        return self.posterior(states, rewards)[0]
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
         """``h_hat = r^h_omega(z)``, ``(..., d)``."""
@@ -188,9 +257,13 @@ class StructuredDynamicsVAE(nn.Module):
         """``(mu, log_var)`` of ``q_psi(z | (s_t, a_t)_{t=1..T})`` for ``(B, T, d)`` and ``(B, T, A)``."""
         return self.encoder(torch.cat([states, actions], dim=-1))
 
+    def posterior(self, states: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mu, log_var)`` of :meth:`loss`'s inputs, each ``(B, latent_dim)``."""
+        return self.encode(states, actions)
+
     def posterior_mean(self, states: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
         """``E[z | trajectory]`` of :meth:`loss`'s inputs, ``(B, latent_dim)``."""
-        return self.encode(states, actions)[0]
+        return self.posterior(states, actions)[0]
 
     def predict(self, states: torch.Tensor, actions: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """Next states ``p_dyn(s, a) + W z``, ``(B, T, d)``, for a latent ``z`` of shape ``(B, latent_dim)``."""
@@ -223,9 +296,13 @@ class VanillaRewardVAE(nn.Module):
         """``(mu, log_var)`` of ``q_psi(z | (s_t, r_t)_t)`` for ``(B, T, d)`` and ``(B, T)``."""
         return self.encoder(torch.cat([states, rewards.unsqueeze(-1)], dim=-1))
 
+    def posterior(self, states: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(mu, log_var)`` of :meth:`loss`'s inputs, each ``(B, latent_dim)``."""
+        return self.encode(states, rewards)
+
     def posterior_mean(self, states: torch.Tensor, rewards: torch.Tensor) -> torch.Tensor:
         """``E[z | trajectory]`` of :meth:`loss`'s inputs, ``(B, latent_dim)``."""
-        return self.encode(states, rewards)[0]
+        return self.posterior(states, rewards)[0]
 
     def reward(self, states: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         """``r_hat(s, z)`` for states ``(B, T, d)`` and ``z`` ``(B, latent_dim)``, shape ``(B, T)``."""

@@ -119,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_train(sub) -> None:
     from baselines import METHODS
     from baselines.rl2 import BACKBONES, BUDGETS
-    from diametr import TASK_MODELS
+    from diametr import IMAGINED_PRIORS, TASK_MODELS
 
     p = sub.add_parser("train", help="train a method on a suite's train split")
     p.add_argument(
@@ -160,6 +160,13 @@ def _add_train(sub) -> None:
         "--rejection-sampling",
         action="store_true",
         help="diametr: the Adapt-RS variant (appendix I), members of different support trained one after another",
+    )
+    p.add_argument(
+        "--imagined-prior",
+        choices=IMAGINED_PRIORS,
+        help="diametr, out of support: what q_phi's KL is measured against and its imagined tasks are drawn "
+        "around: prior (eq. 10's N(0, I), the default) or aggregate (the task model's aggregate posterior over "
+        "the train trajectories)",
     )
     p.set_defaults(func=commands.train)
 

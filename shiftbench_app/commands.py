@@ -95,7 +95,7 @@ def train(args: argparse.Namespace) -> int:
         return train_diametr(args)
     from baselines.runs import RunError, default_run_dir, train_run
 
-    for flag in ("rl2", "task_model", "epsilons", "rejection_sampling"):
+    for flag in ("rl2", "task_model", "epsilons", "rejection_sampling", "imagined_prior"):
         if getattr(args, flag) not in (None, False):
             print(f"shiftbench train: --{flag.replace('_', '-')} applies to diametr only", file=sys.stderr)
             return 2
@@ -155,6 +155,8 @@ def train_diametr(args: argparse.Namespace) -> int:
     backbone = args.backbone or "sac"
     rl2 = args.rl2 or str(default_run_dir("runs", f"rl2-{backbone}", args.suite, args.seed))
     overrides = {} if args.epsilons is None else {"epsilons": args.epsilons}
+    if args.imagined_prior is not None:
+        overrides["imagined_prior"] = args.imagined_prior
 
     def work() -> str:
         if args.cell is not None:

@@ -67,7 +67,14 @@ def test_a_family_resumes_with_the_settings_it_started_with_and_refuses_others(r
     train_family("PointNav-OOS", rl2_run, copy, budget="smoke", resume=True, progress=False)
     assert (member_dir(copy, 0.4) / "member.json").stat().st_mtime_ns == stamp  # resumed, nothing retrained
     meta = json.loads((copy / "run.json").read_text())
-    del meta["config"]["adversary"]["penalty"]  # a setting missing from run.json is another setting
+    del meta["config"]["imagined_prior"]  # a family written before the field: it resumes at the field's default
+    (copy / "run.json").write_text(json.dumps(meta))
+    train_family("PointNav-OOS", rl2_run, copy, budget="smoke", resume=True, progress=False)
+    with pytest.raises(FamilyError, match="started with other settings"):
+        train_family(
+            "PointNav-OOS", rl2_run, copy, budget="smoke", resume=True, progress=False, imagined_prior="aggregate"
+        )
+    del meta["config"]["adversary"]["penalty"]  # a setting of q_phi missing from run.json is another setting
     (copy / "run.json").write_text(json.dumps(meta))
     for adversary in (None, AdversaryConfig(iterations=1, trajectories=4, epochs=2, penalty=1.0)):
         overrides = {} if adversary is None else {"adversary": adversary}

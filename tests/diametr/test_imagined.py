@@ -7,7 +7,7 @@ import torch
 
 from baselines.scripted import Oracle
 from diametr.imagined import make_imagined_envs, make_reweighted_envs, prior_sampler
-from diametr.task_models import StructuredRewardVAE
+from diametr.task_models import LatentPrior, StructuredRewardVAE
 
 
 def test_reweighted_copies_play_the_train_tasks_their_sampler_draws():
@@ -200,3 +200,24 @@ def test_imagined_dynamics_copies_move_by_the_model_and_earn_the_real_reward():
             break
     else:
         pytest.fail("the imagined copy never reached the target")
+
+
+def test_imagined_copies_play_the_latents_their_prior_maps_the_draws_to():
+    """A member's ``q_phi`` draws ``u``; the task is ``z = prior(u)``: its wind ``W z``, while ``draws`` (what the
+    adversary's update takes) stay ``u``."""
+    u = np.zeros((2, 16), dtype=np.float32)
+    u[:, :2] = [1.0, -1.0]
+    scale = np.eye(16)
+    scale[:2, :2] = [[0.2, 0.0], [0.1, 0.3]]
+    mean = np.zeros(16)
+    mean[:2] = [0.1, 0.2]
+    prior = LatentPrior(mean, scale)
+    envs = make_imagined_envs("WindNav-OOS-v0", 2, KnownDynamics(), lambda n, rng: u[:n], 1.0, seed=0, prior=prior)
+    _, info = envs.reset(seed=0)
+    z = mean[:2] + scale[:2, :2] @ [1.0, -1.0]  # (0.3, 0.0)
+    assert np.array_equal(envs.draws, u) and envs.task_latents[:, :2] == pytest.approx(np.tile(z, (2, 1)))
+    assert info["task"] == pytest.approx(np.tile(z / 10, (2, 1)), abs=1e-6)  # the imagined wind W z
+    obs, *_ = envs.step(np.zeros((2, 2), dtype=np.float32))
+    assert obs[:, :2] == pytest.approx(np.tile(z / 10, (2, 1)), abs=1e-6)  # and it moves the copies
+    with pytest.raises(ValueError, match="prior must be over the model's 16 latent dims, got 2"):
+        make_imagined_envs("WindNav-OOS-v0", 2, KnownDynamics(), prior_sampler(16), 1.0, prior=LatentPrior.standard(2))

@@ -10,6 +10,7 @@ from diametr.family import FamilyError
 from diametr.task_fit import (
     REWEIGHTING,
     extract_dataset,
+    imagined_prior,
     load_task_model,
     resolve_variant,
     reward_dims,
@@ -62,7 +63,7 @@ def test_a_reward_model_sees_the_suites_reward_entries_of_the_observation():
         "mask": np.ones_like(rewards),
     }
     config = diametr_config("WheeledNav-OOS", "smoke")
-    model, losses, _ = train_task_model(data, "WheeledNav-OOS", config, "structured", seed=0)
+    model, losses, *_ = train_task_model(data, "WheeledNav-OOS", config, "structured", seed=0)
     assert model.encoder[0].in_features == 2 and model.decode(torch.zeros(1, config.latent_dim)).shape == (1, 2)
     assert np.isfinite(losses).all()
 
@@ -74,10 +75,14 @@ def test_the_task_model_is_fitted_to_the_rl2_runs_newest_meta_episodes(rl2_run, 
     assert data["rewards"].shape == data["mask"].shape == (8, 120)
     with np.load(tmp_path / "dataset.npz") as saved:
         assert all(np.array_equal(saved[k], data[k]) for k in data)
-    model, losses, dims = train_task_model(data, "PointNav-OOS", config, "structured", seed=0)
+    model, losses, dims, aggregate = train_task_model(data, "PointNav-OOS", config, "structured", seed=0)
     assert isinstance(model, StructuredRewardVAE) and not model.training
     assert len(losses) == len(range(0, config.vae_steps, 50)) + 1 and np.isfinite(losses).all()  # every 50, the last
     assert dims and set(dims) <= set(range(config.latent_dim))
+    states, rewards = torch.from_numpy(data["obs"][:, 1:, :2]), torch.from_numpy(data["rewards"] * data["mask"])
+    with torch.no_grad():
+        mu, _ = model.posterior(states, rewards)
+    assert aggregate.mean == pytest.approx(mu.double().mean(0).numpy(), abs=1e-6)  # the posteriors' mean
     again = train_task_model(data, "PointNav-OOS", config, "structured", seed=0)
     assert again[1] == losses and all(
         torch.equal(a, b) for a, b in zip(model.state_dict().values(), again[0].state_dict().values(), strict=True)
@@ -89,3 +94,20 @@ def test_a_familys_task_model_loads_as_it_was_saved(family_dir):
     stored = load_checkpoint(family_dir / "task_model.json")
     assert saved["kind"] == "structured" and saved["active_dims"] == stored["active_dims"]
     assert all(torch.equal(model.state_dict()[k], stored["state"][k]) for k in stored["state"])
+    standard = imagined_prior(saved)
+    assert np.array_equal(standard.mean, np.zeros(16)) and np.array_equal(standard.scale, np.eye(16))
+    aggregate = imagined_prior({**saved, "config": {**saved["config"], "imagined_prior": "aggregate"}})
+    assert aggregate.mean.tolist() == stored["aggregate_posterior"]["mean"]
+
+
+def test_a_task_model_saved_without_its_aggregate_posterior_draws_from_the_prior_only(family_dir):
+    _, saved = load_task_model(family_dir)
+    del saved["aggregate_posterior"]  # as a family written before it was saved
+    del saved["config"]["imagined_prior"]
+    assert np.array_equal(imagined_prior(saved).scale, np.eye(16))
+    with pytest.raises(FamilyError, match="imagined_prior 'aggregate' needs the aggregate posterior"):
+        imagined_prior({**saved, "config": {**saved["config"], "imagined_prior": "aggregate"}})
+    with pytest.raises(ValueError, match="imagined_prior must be one of prior, aggregate, got 'posterior'"):
+        diametr_config("PointNav-OOS", "smoke", imagined_prior="posterior")
+    with pytest.raises(ValueError, match="imagined_prior 'aggregate' applies out of support only: PointNav-IS-v0"):
+        diametr_config("PointNav-IS", "smoke", imagined_prior="aggregate")

@@ -7,6 +7,7 @@ import torch
 
 import shiftbench
 from diametr.task_models import (
+    LatentPrior,
     StructuredDynamicsVAE,
     StructuredRewardVAE,
     VanillaRewardVAE,
@@ -128,3 +129,36 @@ def test_active_dims_are_those_whose_posterior_mean_varies_over_the_data():
     means[:, 7] = 0.05 * torch.randn(500, generator=torch.Generator().manual_seed(0))  # variance 0.0025
     assert active_dims(means) == [2, 5]
     assert active_dims(torch.zeros(10, 4)) == [0]  # none varies: the most active one still
+
+
+def test_the_aggregate_posterior_matches_the_posteriors_moments_and_its_kl_is_the_priors():
+    """``LatentPrior.aggregate``: mean of the posterior means; covariance of the means plus the mean posterior
+    variance, whole on the active dims and diagonal elsewhere; ``z = mean + scale u`` has that covariance."""
+    gen = torch.Generator().manual_seed(0)
+    n = 20_000
+    wind = torch.randn(n, 2, generator=gen) @ torch.tensor([[0.03, 0.0], [0.02, 0.01]])  # correlated active dims
+    mu = torch.zeros(n, 4)
+    mu[:, 1], mu[:, 3] = wind[:, 0], wind[:, 1]
+    mu[:, 0] = 0.5  # an inactive dim with an offset
+    log_var = torch.full((n, 4), float(np.log(1e-4)))
+    log_var[:, [0, 2]] = 0.0  # the inactive dims' posteriors are the prior's
+    prior = LatentPrior.aggregate(mu, log_var, [1, 3])
+    cov = np.cov(mu.double().numpy(), rowvar=False) + np.diag(np.exp(log_var.double().numpy()).mean(0))
+    assert prior.mean == pytest.approx(mu.double().mean(0).numpy())
+    sub = np.ix_([1, 3], [1, 3])
+    assert (prior.scale @ prior.scale.T)[sub] == pytest.approx(cov[sub])
+    assert np.diag(prior.scale)[[0, 2]] == pytest.approx(np.sqrt(np.diag(cov)[[0, 2]]))
+    assert prior.scale[np.ix_([0, 2], [1, 3])].tolist() == [[0.0, 0.0], [0.0, 0.0]]  # q_phi's dims move only theirs
+    z = prior(np.random.default_rng(0).standard_normal((50_000, 4)))
+    assert z.dtype == np.float32 and np.cov(z, rowvar=False)[sub] == pytest.approx(cov[sub], rel=0.05)
+    u = np.random.default_rng(1).standard_normal((5, 4)).astype(np.float32)
+    assert np.array_equal(LatentPrior.standard(4)(u), u)  # N(0, I): the draws themselves, bit for bit
+
+
+def test_a_latent_prior_refuses_bad_input():
+    with pytest.raises(ValueError, match=r"mean must be \(L,\) and scale \(L, L\)"):
+        LatentPrior(np.zeros(3), np.eye(2))
+    with pytest.raises(ValueError, match="scale invertible"):
+        LatentPrior(np.zeros(2), np.zeros((2, 2)))
+    with pytest.raises(ValueError, match="at least 2 trajectories"):
+        LatentPrior.aggregate(torch.zeros(1, 2), torch.zeros(1, 2), [0])

@@ -125,6 +125,16 @@ def test_a_bad_seed_is_refused_before_anything_is_written(seed):
         assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    "flag", [["--rl2", "x"], ["--task-model", "vanilla"], ["--epsilons", "0,0.2"], ["--imagined-prior", "aggregate"]]
+)
+def test_a_family_option_given_to_another_method_is_refused_before_anything_is_written(tmp_path, flag):
+    out = tmp_path / "run"
+    code, err = refused(["train", "rl2", "PointNav-OOS", "--budget", "smoke", "--out", str(out), *flag])
+    assert code == 2 and one_line(err) and f"{flag[0]} applies to diametr only" in err
+    assert not out.exists()
+
+
 LISTS = st.lists(st.sampled_from(["0", "1", "", " ", "x", "-1", "1.5", "1e25", "train", "test-9", "nan"]), max_size=4)
 
 
