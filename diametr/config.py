@@ -60,7 +60,8 @@ class DiAMetRConfig:
         imagined_prior: the Gaussian ``q_phi``'s KL is measured against and its draws are tasks of:
             ``"prior"``, eq. 10's ``p_train = N(0, I)``; ``"aggregate"``, the task model's aggregate posterior
             over the train trajectories (:meth:`diametr.task_models.LatentPrior.aggregate`), which is where
-            train tasks lie when the posteriors fill only part of ``N(0, I)``.
+            train tasks lie when the posteriors fill only part of ``N(0, I)``, as WindNav's dynamics VAE's do
+            (docs/measurements.md#aggregate-imagined-prior).
         rs_beta: Adapt-RS's threshold on ``log q^{i-1}(z)`` (appendix I: -45).
         n_train_tasks: in support, the empirical train tasks that ``q_phi`` reweights (appendix B; 200).
         adversary: q_phi and lambda (Table 4).
