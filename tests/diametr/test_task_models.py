@@ -131,7 +131,7 @@ def test_active_dims_are_those_whose_posterior_mean_varies_over_the_data():
     assert active_dims(torch.zeros(10, 4)) == [0]  # none varies: the most active one still
 
 
-def test_the_aggregate_posterior_matches_the_posteriors_moments_and_its_kl_is_the_priors():
+def test_the_aggregate_posterior_matches_the_posteriors_moments_and_the_standard_prior_is_the_draws():
     """``LatentPrior.aggregate``: mean of the posterior means; covariance of the means plus the mean posterior
     variance, whole on the active dims and diagonal elsewhere; ``z = mean + scale u`` has that covariance."""
     gen = torch.Generator().manual_seed(0)
