@@ -184,6 +184,8 @@ class AtTheBound(_Law):
         return np.tile([MAX_TASK_NORM, 0.0], (n, 1))
 
 
+#: Laws whose tasks are refused for some seeds and not others.
+SEED_DEPENDENT = (NaNForSomeSeeds, HugeForSomeSeeds)
 DISTRIBUTIONS = st.one_of(
     st.sampled_from(
         [
@@ -445,6 +447,10 @@ def test_fuzz_native_vector_env(env_id):
             st.lists(SEEDS, min_size=n, max_size=n),
             st.lists(SEEDS),
         )
+        if isinstance(kwargs.get("task_distribution"), SEED_DEPENDENT):
+            # an unseeded copy draws from fresh entropy: whether its law refuses would differ when Hypothesis
+            # replays the example, so these laws get seeds only
+            seeds = st.one_of(st.integers(0, 2**32), st.lists(st.integers(0, 100), min_size=n, max_size=n))
         seed = data.draw(seeds, label="seed")
         reset = attempt(
             "vector: reset",
