@@ -93,14 +93,15 @@ class LatentPrior:
 
     @classmethod
     def aggregate(cls, mu: torch.Tensor, log_var: torch.Tensor, dims: list[int]) -> LatentPrior:
-        """The aggregate posterior of ``N`` trajectories' posteriors ``(mu, log_var)`` (each ``(N, L)``), matched in
-        its first two moments: the mean of ``mu``, and the covariance ``Cov(mu) + E[diag exp(log_var)]``, whole on
+        """The aggregate posterior of ``N >= 1`` trajectories' posteriors ``(mu, log_var)`` (each ``(N, L)``), matched
+        in its first two moments: the mean of ``mu``, and the covariance ``Cov(mu) + E[diag exp(log_var)]``, whole on
         the active ``dims`` (Cholesky factor: the task's dims are correlated) and diagonal on the others (which
         carry no task), so ``q_phi`` on the active dims of ``u`` moves only the active dims of ``z``."""
         mu, var = mu.double().numpy(), log_var.double().exp().numpy()
-        if len(mu) < 2:
-            raise ValueError(f"the aggregate posterior needs at least 2 trajectories, got {len(mu)}")
-        cov = np.cov(mu, rowvar=False).reshape(mu.shape[1], mu.shape[1]) + np.diag(var.mean(0))
+        if len(mu) == 0:
+            raise ValueError("the aggregate posterior needs at least 1 trajectory, got none")
+        # the mixture's own moments: the means' population covariance (ddof 0) plus the mean posterior variance
+        cov = np.cov(mu, rowvar=False, ddof=0).reshape(mu.shape[1], mu.shape[1]) + np.diag(var.mean(0))
         scale = np.diag(np.sqrt(np.diag(cov)))
         active = np.asarray(sorted(dims))
         scale[np.ix_(active, active)] = np.linalg.cholesky(cov[np.ix_(active, active)])

@@ -143,7 +143,7 @@ def test_the_aggregate_posterior_matches_the_posteriors_moments_and_the_standard
     log_var = torch.full((n, 4), float(np.log(1e-4)))
     log_var[:, [0, 2]] = 0.0  # the inactive dims' posteriors are the prior's
     prior = LatentPrior.aggregate(mu, log_var, [1, 3])
-    cov = np.cov(mu.double().numpy(), rowvar=False) + np.diag(np.exp(log_var.double().numpy()).mean(0))
+    cov = np.cov(mu.double().numpy(), rowvar=False, ddof=0) + np.diag(np.exp(log_var.double().numpy()).mean(0))
     assert prior.mean == pytest.approx(mu.double().mean(0).numpy())
     sub = np.ix_([1, 3], [1, 3])
     assert (prior.scale @ prior.scale.T)[sub] == pytest.approx(cov[sub])
@@ -160,5 +160,7 @@ def test_a_latent_prior_refuses_bad_input():
         LatentPrior(np.zeros(3), np.eye(2))
     with pytest.raises(ValueError, match="scale invertible"):
         LatentPrior(np.zeros(2), np.zeros((2, 2)))
-    with pytest.raises(ValueError, match="at least 2 trajectories"):
-        LatentPrior.aggregate(torch.zeros(1, 2), torch.zeros(1, 2), [0])
+    with pytest.raises(ValueError, match="at least 1 trajectory, got none"):
+        LatentPrior.aggregate(torch.zeros(0, 2), torch.zeros(0, 2), [0])
+    one = LatentPrior.aggregate(torch.ones(1, 2), torch.zeros(1, 2), [0])  # a single trajectory: its posterior
+    assert one.mean.tolist() == [1.0, 1.0] and np.array_equal(one.scale, np.eye(2))
