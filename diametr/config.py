@@ -57,7 +57,7 @@ class DiAMetRConfig:
             (docs/measurements.md#dynamics-vae-noise-std).
         adversary_dims: ``"active"``: ``q_phi`` moves only the task model's active latent dims
             (:func:`diametr.task_models.active_dims`), the prior stays on the rest; ``"all"``: every dim.
-        imagined_prior: the Gaussian ``q_phi``'s KL is measured against and its draws are tasks of:
+        imagined_prior: the Gaussian that ``q_phi``'s KL is taken against and whose draws ``q_phi`` moves:
             ``"prior"``, eq. 10's ``p_train = N(0, I)``; ``"aggregate"``, the task model's aggregate posterior
             over the train trajectories (:meth:`diametr.task_models.LatentPrior.aggregate`), which is where
             train tasks lie when the posteriors fill only part of ``N(0, I)``, as WindNav's dynamics VAE's do

@@ -164,7 +164,7 @@ def _add_train(sub) -> None:
     p.add_argument(
         "--imagined-prior",
         choices=IMAGINED_PRIORS,
-        help="diametr, out of support: what q_phi's KL is measured against and its imagined tasks are drawn "
+        help="diametr, out of support: the Gaussian q_phi's KL is taken against and its imagined tasks are drawn "
         "around: prior (eq. 10's N(0, I), the default) or aggregate (the task model's aggregate posterior over "
         "the train trajectories)",
     )
