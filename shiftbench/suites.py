@@ -217,8 +217,19 @@ _WINDNAV_V1_CHANGES = (
     "cancelled any wind and no method fell short of the oracle"
 )
 
+#: ObjectLoc v1: the same Table 1 row on the batched Fetch physics.
+_OBJECTLOC_V1 = dataclasses.replace(
+    _FIRST_FAMILIES["ObjectLoc"],
+    entry_point="shiftbench.envs.object_loc:ObjectLocV1Env",
+    physics_entry_point="shiftbench.envs.object_loc:ObjectLocPhysics",
+)
+_OBJECTLOC_V1_CHANGES = (
+    "the batched physics (every copy in mujoco.rollout, the native vector env): each env step starts the solver "
+    "cold, the gripper's quaternion is MuJoCo's frame quaternion, and a reset reports no success"
+)
+
 #: Table 1, by family name: each family as its suites' current versions build it.
-FAMILIES: dict[str, Family] = {**_FIRST_FAMILIES, "WindNav": _WINDNAV_V1}
+FAMILIES: dict[str, Family] = {**_FIRST_FAMILIES, "WindNav": _WINDNAV_V1, "ObjectLoc": _OBJECTLOC_V1}
 
 
 def _uniforms(edges: list[float]) -> list[Uniform]:
@@ -256,10 +267,13 @@ def _suites() -> dict[str, tuple[Suite, ...]]:
             tests=tuple(TaskDistribution(law, theta_max) for law in tests),
         )
         out[s.name] = (s,)
-    for name in ("WindNav-OOS", "WindNav-IS"):
-        (v0,) = out[name]
-        v1 = dataclasses.replace(v0, family=_WINDNAV_V1, version=1, changes=_WINDNAV_V1_CHANGES)
-        out[name] = (v0, v1)
+    for names, family, changes in (
+        (("WindNav-OOS", "WindNav-IS"), _WINDNAV_V1, _WINDNAV_V1_CHANGES),
+        (("ObjectLoc-OOS", "ObjectLoc-IS"), _OBJECTLOC_V1, _OBJECTLOC_V1_CHANGES),
+    ):
+        for name in names:
+            (v0,) = out[name]
+            out[name] = (v0, dataclasses.replace(v0, family=family, version=1, changes=changes))
     return out
 
 
@@ -283,6 +297,8 @@ PINNED_FINGERPRINTS: dict[str, str] = {
     "ShiftBench/WindNav-IS-v1": "c08a88bb0fa7224e",
     "ShiftBench/ObjectLoc-OOS-v0": "b4509a60893486fe",
     "ShiftBench/ObjectLoc-IS-v0": "084728485febb895",
+    "ShiftBench/ObjectLoc-OOS-v1": "03bfd15ef26aed94",
+    "ShiftBench/ObjectLoc-IS-v1": "244b6259b8d12725",
     "ShiftBench/BlockPush-OOS-v0": "bef91119f44d43bb",
     "ShiftBench/BlockPush-IS-v0": "b57ffa7c4af865b2",
 }

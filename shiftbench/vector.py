@@ -153,21 +153,22 @@ class NavVectorEnv(gym.vector.VectorEnv):
             if tasks is None:
                 draws.append(self.task_distribution.sample(self._rngs[i], 1))  # each copy's own generator
         self.tasks[rows] = check_draws(self.task_distribution, draws) if tasks is None else tasks[rows]
+        self.on_start(rows)
         self._state[rows] = self._initial_state(rows)
         self._tracker.start(rows)
         self._success[rows] = False
         self._ended[rows] = False
-        self.on_start(rows)
 
     def _initial_state(self, rows: np.ndarray) -> np.ndarray:
         """Start states of copies ``rows``, ``(len(rows), state_dim)``: random ones from each copy's start
         generator."""
         rngs = [self._start_rngs[i] for i in rows] if self.physics.random_start else None
-        return self.physics.initial_state(len(rows), rngs)
+        return self.physics.initial_state(self.tasks[rows], rngs)
 
     def on_start(self, rows: np.ndarray) -> None:
-        """Hook for subclasses, called once copies ``rows`` (indices) have started a new (meta-)episode, their task
-        drawn (or given) and their physics reset: a subclass may replace ``self.tasks[rows]`` here."""
+        """Hook for subclasses, called once copies ``rows`` (indices) start a new (meta-)episode, their task drawn
+        (or given), before their start states are made: a subclass may replace ``self.tasks[rows]`` here (and the
+        start is then the replaced task's, where the physics places something by the task)."""
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         options = check_options(options, ("task", "reset_mask"))

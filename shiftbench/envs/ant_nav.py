@@ -45,10 +45,11 @@ class AntNavPhysics(MujocoPhysics):
         self.target_site = self.model.site("target").id
         self.model.site_size[self.target_site, 0] = self.goal_radius
 
-    def initial_state(self, n: int, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
-        """Gymnasium's Ant reset for copy ``i`` from ``rngs[i]``: the model's ``qpos0`` plus ``U(-s, s)`` noise on
-        every ``qpos`` entry, then ``s`` times standard normal noise on ``qvel`` (``s`` = ``reset_noise_scale``),
-        drawn in that order. Shape ``(n, state_dim)``."""
+    def initial_state(self, tasks: np.ndarray, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+        """Gymnasium's Ant reset for copy ``i`` of ``n = len(tasks)`` from ``rngs[i]``: the model's ``qpos0`` plus
+        ``U(-s, s)`` noise on every ``qpos`` entry, then ``s`` times standard normal noise on ``qvel`` (``s`` =
+        ``reset_noise_scale``), drawn in that order. Shape ``(n, state_dim)``."""
+        n = len(tasks)
         if rngs is None or len(rngs) != n:
             raise ValueError(f"rngs must hold one generator per copy (n={n}), got {rngs!r}")
         state = np.tile(self.reset_state, (n, 1))

@@ -216,12 +216,15 @@ class BatchedPhysics(ABC):
     reward_bounds: tuple[float, float]
     #: Whether start states are random: :meth:`initial_state` then draws each copy's from that copy's generator.
     random_start = False
+    #: Whether the start depends on the task (ObjectLoc's cube is placed where the task says).
+    task_in_start = False
     #: The plain env's ``info`` key that reports an early end of its episode (``"flipped"``); ``None``: never ends.
     termination_key: str | None = None
 
     @abstractmethod
-    def initial_state(self, n: int, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
-        """Start states, shape ``(n, state_dim)``; with :attr:`random_start`, copy ``i``'s drawn from ``rngs[i]``."""
+    def initial_state(self, tasks: np.ndarray, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+        """Start states ``(n, state_dim)`` of copies playing ``tasks`` ``(n, 2)`` (where the task places something
+        in the world: ObjectLoc's cube); with :attr:`random_start`, copy ``i``'s drawn from ``rngs[i]``."""
 
     @abstractmethod
     def observation_space(self) -> gym.spaces.Box:
@@ -263,9 +266,10 @@ class NavPhysics(BatchedPhysics):
     #: Largest arena half-width accepted (world units): keeps the observation bounds well inside float32.
     MAX_ARENA_HALF_WIDTH = MAX_LENGTH
 
-    def initial_state(self, n: int, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
-        """Start states: at ``(0, 0)`` and at rest, shape ``(n, state_dim)`` (no randomness: ``rngs`` unused)."""
-        return np.zeros((n, self.state_dim))
+    def initial_state(self, tasks: np.ndarray, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+        """Start states: at ``(0, 0)`` and at rest, shape ``(n, state_dim)`` for ``tasks`` ``(n, 2)`` (no randomness:
+        ``rngs`` unused)."""
+        return np.zeros((len(tasks), self.state_dim))
 
     def observation_space(self) -> gym.spaces.Box:
         """The single-copy observation space: positions within the arena, float32."""
@@ -327,14 +331,14 @@ class NavEnv(TaskEnv):
         self.reward_bounds = self.physics.reward_bounds
         self.observation_space = self.physics.observation_space()
         self.action_space = gym.spaces.Box(-1.0, 1.0, (self.physics.action_dim,), np.float32)
-        self._state = self.physics.initial_state(1)
+        self._state = self.physics.initial_state(self.task[None])
 
     def _info(self, success: bool) -> dict[str, Any]:
         return {"task": self.task.copy(), "is_success": success}
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         self._reset_task(seed, options)
-        self._state = self.physics.initial_state(1)
+        self._state = self.physics.initial_state(self.task[None])
         return self.physics.observation(self._state)[0], self._info(False)
 
     def step(self, action):

@@ -1,5 +1,10 @@
 """What the Fetch families (BlockPush, ObjectLoc) share: gymnasium-robotics' Fetch arm in its push scene (robot,
-table, a 5 cm cube), fingers held closed, stepped with frame skip 10 (Table 1), the cube placed by the task."""
+table, a 5 cm cube), fingers held closed, stepped with frame skip 10 (Table 1), the cube placed by the task.
+
+Two ways to step it: :class:`FetchTaskEnv`, the plain env over gymnasium-robotics' ``MujocoFetchEnv`` (one copy,
+its own ``MjData``), which the v0 suites are; and :class:`FetchPhysics`, the batched physics of the v1 suites,
+whose copies step together in ``mujoco.rollout`` (:mod:`shiftbench.envs.mujoco_physics`).
+"""
 
 from __future__ import annotations
 
@@ -10,12 +15,242 @@ import numpy as np
 
 from shiftbench.distributions import Distribution
 from shiftbench.envs.base import MAX_LENGTH, TaskEnv, check_render_mode, frame_size, headless_gl, positive
+from shiftbench.envs.mujoco_physics import MujocoPhysics
 
-__all__ = ["FRAME_SKIP", "FetchTaskEnv"]
+__all__ = [
+    "FRAME_SKIP",
+    "FetchPhysics",
+    "FetchTaskEnv",
+    "make_fetch",
+    "quat_mul",
+    "quat_to_rotation",
+    "rotation_to_quat",
+]
 
 FRAME_SKIP = 10  # Table 1; with the model's 0.002 s timestep one env step is 0.02 s
 #: The table top (world metres): x and y extent and height (gymnasium-robotics' push scene).
 TABLE_X, TABLE_Y, TABLE_Z = (1.05, 1.55), (0.40, 1.10), 0.40
+#: Fetch's start: the joints it sets before moving the gripper into place (``FetchTaskEnv``'s ``initial_qpos``).
+INITIAL_QPOS = {
+    "robot0:slide0": 0.405,
+    "robot0:slide1": 0.48,
+    "robot0:slide2": 0.0,
+    "object0:joint": [1.25, 0.53, 0.4, 1.0, 0.0, 0.0, 0.0],
+}
+#: Where Fetch's set-up drives the gripper, relative to its grip site at ``INITIAL_QPOS``, and how it turns it
+#: (``MujocoFetchEnv._env_setup`` with ``gripper_extra_height = 0``); it steps ``SETUP_STEPS`` env steps there.
+SETUP_OFFSET, SETUP_QUAT, SETUP_STEPS = np.array([-0.498, 0.005, -0.431]), np.array([1.0, 0.0, 1.0, 0.0]), 10
+
+
+def fetch_model_path() -> str:
+    """The MJCF of gymnasium-robotics' Fetch push scene."""
+    import os
+
+    from gymnasium_robotics.envs import robot_env
+    from gymnasium_robotics.envs.fetch.push import MODEL_XML_PATH
+
+    return os.path.join(os.path.dirname(robot_env.__file__), "assets", MODEL_XML_PATH)
+
+
+def quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton products ``a b`` of quaternions ``(n, 4)`` (``w, x, y, z``), as ``mju_mulQuat``: ``(n, 4)``."""
+    aw, ax, ay, az = a.T
+    bw, bx, by, bz = b.T
+    return np.stack(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ],
+        axis=1,
+    )
+
+
+def rotation_to_quat(angle: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(n, 4)`` of rotations by rotation vectors ``angle`` ``(n, 3)`` (axis times radians;
+    the identity for a zero vector)."""
+    theta = np.linalg.norm(angle, axis=1)
+    axis = np.divide(angle, theta[:, None], out=np.zeros_like(angle), where=theta[:, None] > 0)
+    half = 0.5 * theta
+    return np.concatenate([np.cos(half)[:, None], np.sin(half)[:, None] * axis], axis=1)
+
+
+def quat_to_rotation(quat: np.ndarray) -> np.ndarray:
+    """The rotation vectors ``(n, 3)`` (axis times radians, in ``[-pi, pi]``) of quaternions ``(n, 4)``, as
+    ``mju_quat2Vel`` with ``dt = 1``."""
+    sine = np.linalg.norm(quat[:, 1:], axis=1)
+    axis = np.divide(quat[:, 1:], sine[:, None], out=np.zeros_like(quat[:, 1:]), where=sine[:, None] > 1e-15)
+    axis[sine <= 1e-15, 0] = 1.0  # mju_normalize3's axis for a zero vector
+    speed = 2.0 * np.arctan2(sine, quat[:, 0])
+    speed = np.where(speed > np.pi, speed - 2.0 * np.pi, speed)
+    return axis * speed[:, None]
+
+
+class FetchPhysics(MujocoPhysics):
+    """The batched physics of a Fetch family: gymnasium-robotics' push scene stepped by ``mujoco.rollout``.
+
+    One env step does what ``MujocoFetchEnv.step`` does, for every copy at once: the mocap target starts at the
+    gripper body's current pose (``reset_mocap2body_xpos``) and the action moves it (:meth:`mocap`); ``frame_skip``
+    physics steps follow with the mocap held (rollout's mocap controls, each copy's solver started cold); then
+    the fingers are put back closed (``_step_callback``). The poses this needs and the observation reads (the
+    gripper body's, for the next mocap; the grip site's) and the contacts come from sensors added to the model,
+    read by one more physics step from the settled state whose state is dropped (MuJoCo computes a step's sensors
+    before integrating it): so no Python runs per copy. A row of the state is the MuJoCo state, then
+    ``extra_dim`` columns: the grip site's pose now and one step ago, the gripper body's pose, the fingers one step
+    ago and the family's own sensors.
+
+    The start is Fetch's: its set-up (``INITIAL_QPOS``, the gripper driven ``SETUP_STEPS`` env steps to
+    ``SETUP_OFFSET``) computed once, every copy's cube at rest at its task's place (:meth:`object_start`).
+    """
+
+    frame_skip = FRAME_SKIP
+    task_in_start = True
+    #: The family's sensors after the gripper's: ``(type, objtype, objname, reftype, refname, intprm)`` each, as
+    #: ``mujoco.MjSpec.add_sensor`` takes them; their data follow the poses in a row's extra columns.
+    family_sensors: tuple[tuple, ...] = ()
+    #: The family sensors' total size (entries of ``sensordata``).
+    family_sensor_dim = 0
+
+    def __init__(self, num_threads: int | None = None) -> None:
+        self.extra_dim = 7 + 7 + 7 + 2 + self.family_sensor_dim
+        super().__init__(num_threads)
+        mujoco = self._mujoco
+        self.control_spec = mujoco.mjtState.mjSTATE_MOCAP_POS.value | mujoco.mjtState.mjSTATE_MOCAP_QUAT.value
+
+    def _layout(self) -> None:
+        """The columns of a row: the extras after the MuJoCo state, the finger joints' and the cube's ``qpos``."""
+        p = self.physics_dim
+        self._grip, self._previous_grip = slice(p, p + 7), slice(p + 7, p + 14)
+        self._body, self._previous_fingers = slice(p + 14, p + 21), slice(p + 21, p + 23)
+        self._family = slice(p + 23, p + 23 + self.family_sensor_dim)
+        self._fingers = [1 + self.model.joint(f"robot0:{side}_gripper_finger_joint").qposadr[0] for side in "rl"]
+        self._cube = 1 + self.model.joint("object0:joint").qposadr[0]  # its x column; y, z, the quaternion follow
+
+    def load_model(self) -> Any:
+        """Fetch's push scene with the sensors added (the grip site's and the gripper body's poses, then
+        :attr:`family_sensors`) and its mocap weld reset to the identity (``reset_mocap_welds``)."""
+        mujoco = self._mujoco
+        spec = mujoco.MjSpec.from_file(fetch_model_path())
+        site, xbody = mujoco.mjtObj.mjOBJ_SITE, mujoco.mjtObj.mjOBJ_XBODY
+        gripper = [
+            (mujoco.mjtSensor.mjSENS_FRAMEPOS, site, "robot0:grip"),
+            (mujoco.mjtSensor.mjSENS_FRAMEQUAT, site, "robot0:grip"),
+            (mujoco.mjtSensor.mjSENS_FRAMEPOS, xbody, "robot0:gripper_link"),
+            (mujoco.mjtSensor.mjSENS_FRAMEQUAT, xbody, "robot0:gripper_link"),
+        ]
+        for kind, objtype, objname in gripper:
+            spec.add_sensor(type=kind, objtype=objtype, objname=objname)
+        for kind, objtype, objname, reftype, refname, intprm in self.family_sensors:
+            sensor = spec.add_sensor(type=kind, objtype=objtype, objname=objname, reftype=reftype, refname=refname)
+            sensor.intprm[: len(intprm)] = intprm
+        model = spec.compile()
+        for i in range(model.neq):
+            if model.eq_type[i] == mujoco.mjtEq.mjEQ_WELD:
+                model.eq_data[i, :7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+        return model
+
+    def start_state(self, data: Any) -> np.ndarray:
+        """Fetch's start (``MujocoFetchEnv``'s set-up, then its reset), the cube at ``INITIAL_QPOS``'s place, with
+        its extra columns (the poses of the start, and the same as the last step's): ``(state_dim,)``."""
+        self._layout()
+        mujoco, model = self._mujoco, self.model
+        mujoco.mj_resetData(model, data)
+        for name, value in INITIAL_QPOS.items():
+            address = model.joint(name).qposadr[0]
+            data.qpos[address : address + np.size(value)] = value
+        mujoco.mj_forward(model, data)
+        data.mocap_pos[0] = SETUP_OFFSET + data.site("robot0:grip").xpos
+        data.mocap_quat[0] = SETUP_QUAT
+        for _ in range(SETUP_STEPS):
+            mujoco.mj_step(model, data, nstep=self.frame_skip)
+        #: The grip site's world position at the start, ``(3,)`` metres, where tasks are measured from, as Fetch
+        #: reads it: after the set-up's last ``mj_step``, whose kinematics precede its integration.
+        self.initial_grip = data.site("robot0:grip").xpos.copy()
+        time, qpos, qvel = data.time, data.qpos.copy(), data.qvel.copy()
+        mujoco.mj_resetData(model, data)  # Fetch's reset: fresh buffers, the set-up's time and joints
+        data.time, data.qpos[:], data.qvel[:] = time, qpos, qvel
+        mujoco.mj_forward(model, data)
+        row = np.empty((1, self.state_dim))
+        row[:, : self.physics_dim] = self.get_state(data)
+        sensors = data.sensordata[None].copy()
+        row[:, self._grip] = sensors[:, :7]  # the step before the start: the start itself
+        self._fill(row, sensors, row)
+        return row[0]
+
+    def _fill(self, next_state: np.ndarray, sensors: np.ndarray, state: np.ndarray) -> None:
+        """Write the extra columns of ``next_state`` ``(n, state_dim)`` from its ``sensors`` ``(n, nsensordata)``
+        and the step's start ``state`` (its grip pose and fingers become the last step's)."""
+        next_state[:, self._previous_grip] = state[:, self._grip]
+        next_state[:, self._previous_fingers] = state[:, self._fingers]
+        next_state[:, self._grip] = sensors[:, :7]
+        next_state[:, self._body] = sensors[:, 7:14]
+        next_state[:, self._family] = sensors[:, 14 : 14 + self.family_sensor_dim]
+
+    def object_start(self, tasks: np.ndarray) -> np.ndarray:
+        """Where the cube starts for ``tasks`` ``(n, 2)``: world ``(x, y)`` metres, ``(n, 2)``."""
+        raise NotImplementedError
+
+    def initial_state(self, tasks: np.ndarray, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+        """The start of copies playing ``tasks`` ``(n, 2)``: Fetch's, each cube at rest, unrotated, at
+        :meth:`object_start`: ``(n, state_dim)``."""
+        state = np.tile(self.reset_state, (len(tasks), 1))
+        state[:, self._cube : self._cube + 2] = self.object_start(np.asarray(tasks, dtype=np.float64))
+        return state
+
+    def mocap(self, body: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The mocap target ``(n, 7)`` (position, quaternion) that actions ``(n, action_dim)`` set from the gripper
+        body's poses ``body`` ``(n, 7)``."""
+        raise NotImplementedError
+
+    def controls(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        return self.mocap(state[:, self._body], action)
+
+    def grip(self, state: np.ndarray) -> np.ndarray:
+        """The grip site's (between the fingertips) world position, ``(n, 3)`` metres."""
+        return state[:, self._grip][:, :3]
+
+    def simulate(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """One env step of every copy (see the class): the states ``(n, state_dim)`` after it."""
+        if len(state) == 0:
+            return state.copy()
+        control = self.controls(state, action)
+        settled = self.rollout(state[:, : self.physics_dim], control, self.frame_skip)[0][:, -1]
+        settled[:, self._fingers] = 0.0  # the fingers held closed
+        sensors = self.rollout(settled, control, 1)[1][:, 0]  # read at the settled state, before the dropped step
+        next_state = np.empty_like(state)
+        next_state[:, : self.physics_dim] = settled
+        self._fill(next_state, sensors, state)
+        return next_state
+
+
+def make_fetch(goal_radius: float, render_mode: str | None, width: int, height: int) -> Any:
+    """gymnasium-robotics' ``MujocoFetchEnv`` in the push scene as the Fetch families set it up: the cube on, the
+    fingers blocked, frame skip :data:`FRAME_SKIP`, the start of :data:`INITIAL_QPOS`, success within
+    ``goal_radius`` metres, frames of ``width`` x ``height``."""
+    from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
+    from gymnasium_robotics.envs.fetch.push import MODEL_XML_PATH
+
+    class Fetch(MujocoFetchEnv):  # Fetch checks render_fps against 1 / dt: 50 at frame skip 10
+        metadata = {**MujocoFetchEnv.metadata, "render_fps": round(1 / (FRAME_SKIP * 0.002))}
+
+    return Fetch(
+        model_path=MODEL_XML_PATH,
+        has_object=True,
+        block_gripper=True,
+        n_substeps=FRAME_SKIP,
+        gripper_extra_height=0.0,
+        target_in_the_air=False,
+        target_offset=0.0,
+        obj_range=0.15,
+        target_range=0.15,
+        distance_threshold=goal_radius,
+        initial_qpos=INITIAL_QPOS,
+        reward_type="sparse",
+        render_mode=render_mode,
+        width=width,
+        height=height,
+    )
 
 
 class FetchTaskEnv(TaskEnv):
@@ -30,37 +265,10 @@ class FetchTaskEnv(TaskEnv):
     ) -> None:
         super().__init__(task_distribution)
         width, height = frame_size(width, height)
-        from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
-        from gymnasium_robotics.envs.fetch.push import MODEL_XML_PATH
-
-        class Fetch(MujocoFetchEnv):  # Fetch checks render_fps against 1 / dt: 50 at frame skip 10
-            metadata = {**MujocoFetchEnv.metadata, "render_fps": round(1 / (FRAME_SKIP * 0.002))}
-
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.goal_radius = positive("goal_radius", goal_radius, MAX_LENGTH)
         headless_gl(render_mode)
-        self.fetch = Fetch(
-            model_path=MODEL_XML_PATH,
-            has_object=True,
-            block_gripper=True,
-            n_substeps=FRAME_SKIP,
-            gripper_extra_height=0.0,
-            target_in_the_air=False,
-            target_offset=0.0,
-            obj_range=0.15,
-            target_range=0.15,
-            distance_threshold=self.goal_radius,
-            initial_qpos={
-                "robot0:slide0": 0.405,
-                "robot0:slide1": 0.48,
-                "robot0:slide2": 0.0,
-                "object0:joint": [1.25, 0.53, 0.4, 1.0, 0.0, 0.0, 0.0],
-            },
-            reward_type="sparse",
-            render_mode=render_mode,
-            width=width,
-            height=height,
-        )
+        self.fetch = make_fetch(self.goal_radius, render_mode, width, height)
         self._utils, self._mujoco = self.fetch._utils, self.fetch._mujoco
         self.model, self.data = self.fetch.model, self.fetch.data
 

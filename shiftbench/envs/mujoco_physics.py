@@ -63,6 +63,9 @@ class MujocoPhysics(BatchedPhysics):
 
     model_path: pathlib.Path
     frame_skip: int
+    #: Columns a family keeps after the MuJoCo state, what its observation needs beyond ``qpos`` and ``qvel``
+    #: (ObjectLoc's poses, read by sensors); a row is ``physics_dim`` MuJoCo columns, then these.
+    extra_dim = 0
 
     def __init__(self, num_threads: int | None = None) -> None:
         import mujoco
@@ -72,30 +75,42 @@ class MujocoPhysics(BatchedPhysics):
         self.num_threads = (
             default_threads() if num_threads is None else positive_int("num_threads", num_threads, MAX_THREADS)
         )
-        self.model = mujoco.MjModel.from_xml_path(str(self.model_path))
+        self.model = self.load_model()
         self.nq, self.nv = self.model.nq, self.model.nv
         self._spec = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
-        self.state_dim = mujoco.mj_stateSize(self.model, self._spec)
+        #: What a control row sets at every physics step (a ``mjtState`` bit mask): the actuators' ``ctrl``.
+        self.control_spec = mujoco.mjtState.mjSTATE_CTRL.value
+        self.physics_dim = mujoco.mj_stateSize(self.model, self._spec)
+        self.state_dim = self.physics_dim + self.extra_dim
         self._datas = [mujoco.MjData(self.model) for _ in range(self.num_threads)]
         self._pool = rollout.Rollout(nthread=self.num_threads if self.num_threads > 1 else 0)
-        data = self._datas[0]
-        mujoco.mj_resetData(self.model, data)
-        mujoco.mj_forward(self.model, data)
-        self.reset_state = self.get_state(data)
+        self.reset_state = self.start_state(self._datas[0])
+
+    def load_model(self) -> Any:
+        """The family's ``MjModel``: its MJCF at :attr:`model_path`."""
+        return self._mujoco.MjModel.from_xml_path(str(self.model_path))
+
+    def start_state(self, data: Any) -> np.ndarray:
+        """The state every copy starts from (before a family's random start or task placement), ``(state_dim,)``:
+        the model's reset state (``mj_resetData``)."""
+        self._mujoco.mj_resetData(self.model, data)
+        self._mujoco.mj_forward(self.model, data)
+        return self.get_state(data)
 
     # ------------------------------------------------------------------------------------------------ state
     def get_state(self, data: Any) -> np.ndarray:
-        """``data``'s full physics state, shape ``(state_dim,)``."""
-        state = np.empty(self.state_dim)
+        """``data``'s full physics state, shape ``(physics_dim,)``."""
+        state = np.empty(self.physics_dim)
         self._mujoco.mj_getState(self.model, data, state, self._spec)
         return state
 
     def set_state(self, data: Any, state: np.ndarray, model: Any = None) -> None:
-        """Put one copy's ``state`` ``(state_dim,)`` into ``data`` and compute its derived quantities (what a
-        renderer draws) with ``model`` (default: this physics' own; a renderer's copy of the same model, where its
-        drawn-only sites were moved)."""
+        """Put one copy's ``state`` (its first ``physics_dim`` entries) into ``data`` and compute its derived
+        quantities (what a renderer draws) with ``model`` (default: this physics' own; a renderer's copy of the same
+        model, where its drawn-only sites were moved)."""
         model = self.model if model is None else model
-        self._mujoco.mj_setState(model, data, np.ascontiguousarray(state, dtype=np.float64), self._spec)
+        physics = np.ascontiguousarray(state[: self.physics_dim], dtype=np.float64)
+        self._mujoco.mj_setState(model, data, physics, self._spec)
         self._mujoco.mj_forward(model, data)
 
     def qpos(self, state: np.ndarray) -> np.ndarray:
@@ -106,31 +121,50 @@ class MujocoPhysics(BatchedPhysics):
         """The ``qvel`` columns of states ``(n, state_dim)``: ``(n, nv)`` (a view)."""
         return state[:, 1 + self.nq : 1 + self.nq + self.nv]
 
-    def initial_state(self, n: int, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
-        """Start states ``(n, state_dim)``: the model's reset state (``mj_resetData``), the same for every copy."""
-        return np.tile(self.reset_state, (n, 1))
+    def initial_state(self, tasks: np.ndarray, rngs: list[np.random.Generator] | None = None) -> np.ndarray:
+        """Start states ``(n, state_dim)`` of copies playing ``tasks`` ``(n, 2)``: the start state
+        (:meth:`start_state`), the same for every copy."""
+        return np.tile(self.reset_state, (len(tasks), 1))
 
     # ------------------------------------------------------------------------------------------------- step
-    def simulate(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
-        """The states ``(n, state_dim)`` one env step (``frame_skip`` physics steps, ``ctrl = action`` ``(n, nu)``)
-        after ``state``, every copy's solver started cold."""
+    def controls(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The control rows ``(n, ncontrol)`` (under :attr:`control_spec`) that actions ``(n, action_dim)`` set in
+        states ``(n, state_dim)``, held for the step's ``frame_skip`` physics steps: the actions as ``ctrl``."""
+        return action
+
+    def rollout(self, state: np.ndarray, control: np.ndarray, nstep: int) -> tuple[np.ndarray, np.ndarray]:
+        """``nstep`` physics steps of every copy from MuJoCo states ``(n, physics_dim)`` with ``control``
+        ``(n, ncontrol)`` held, each copy's solver started cold, on the thread pool.
+
+        Returns:
+            ``(states (n, nstep, physics_dim), sensordata (n, nstep, nsensordata))``; MuJoCo computes a step's
+            sensors before integrating it, so ``sensordata[:, j]`` reads the state before step ``j``.
+        """
         n = len(state)
+        out = np.empty((n, nstep, self.physics_dim))
+        sensors = np.empty((n, nstep, self.model.nsensordata))
         if n == 0:
-            return state.copy()
-        control = np.ascontiguousarray(np.repeat(action[:, None, :], self.frame_skip, axis=1), dtype=np.float64)
-        out = np.empty((n, self.frame_skip, self.state_dim))
+            return out, sensors
         self._pool.rollout(
             [self.model] * n,
             self._datas,
             np.ascontiguousarray(state, dtype=np.float64),
-            control,
-            nstep=self.frame_skip,
+            np.ascontiguousarray(np.repeat(control[:, None, :], nstep, axis=1), dtype=np.float64),
+            control_spec=self.control_spec,
+            nstep=nstep,
             initial_warmstart=None,
             state=out,
-            sensordata=np.empty((n, self.frame_skip, self.model.nsensordata)),
+            sensordata=sensors,
             skip_checks=True,
         )
-        return out[:, -1].copy()
+        return out, sensors
+
+    def simulate(self, state: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The states ``(n, state_dim)`` one env step (``frame_skip`` physics steps with :meth:`controls` held)
+        after ``state``, every copy's solver started cold."""
+        if len(state) == 0:
+            return state.copy()
+        return self.rollout(state, self.controls(state, action), self.frame_skip)[0][:, -1].copy()
 
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
         next_state = self.simulate(state, action)
@@ -192,7 +226,7 @@ class MujocoNavEnv(TaskEnv):
         seed = self._reset_task(seed, options)
         if seed is not None or self._start_rng is None:
             self._start_rng, _ = seeding.np_random(seed)
-        self._state = self.physics.initial_state(1, [self._start_rng])
+        self._state = self.physics.initial_state(self.task[None], [self._start_rng])
         self._ended = False
         return self.physics.observation(self._state)[0], self._info(False)  # success is a step's: none taken yet
 

@@ -10,9 +10,18 @@ import numpy as np
 
 from shiftbench.distributions import Distribution
 from shiftbench.envs.base import sanitize_action
-from shiftbench.envs.fetch import FRAME_SKIP, FetchTaskEnv
+from shiftbench.envs.fetch import (
+    FRAME_SKIP,
+    FetchPhysics,
+    FetchTaskEnv,
+    make_fetch,
+    quat_mul,
+    quat_to_rotation,
+    rotation_to_quat,
+)
+from shiftbench.envs.mujoco_physics import MujocoNavEnv
 
-__all__ = ["ObjectLocEnv", "approach"]
+__all__ = ["ObjectLocEnv", "ObjectLocPhysics", "ObjectLocV1Env", "approach"]
 
 #: Largest gripper translation (m) and rotation (rad) per step at a full action.
 MAX_MOVE, MAX_TURN = 0.05, 0.1
@@ -182,3 +191,164 @@ class ObjectLocEnv(FetchTaskEnv):
         """The same controller from observations alone: :func:`approach` for grippers at ``observations[:, :2]``
         (``(n, 17)``, this env's) and cubes at the places of ``tasks`` ``(n, 2)``. Shape ``(n, 6)``."""
         return approach(observations[:, :2], self.fetch.initial_gripper_xpos[:2] + tasks)
+
+
+class ObjectLocPhysics(FetchPhysics):
+    """ObjectLoc's batched physics (v1; see :class:`ObjectLocEnv` for the task, the observation and the reward):
+    :class:`~shiftbench.envs.fetch.FetchPhysics` with the gripper's full pose change as the action and a contact
+    sensor between the gripper (the subtree of its body: both fingers and the gripper link) and the cube.
+
+    Args:
+        num_threads: see :class:`~shiftbench.envs.mujoco_physics.MujocoPhysics`.
+    """
+
+    obs_dim = 17
+    action_dim = 6
+    reward_bounds = (0.0, 1.0)
+    family_sensor_dim = 1
+
+    def __init__(self, num_threads: int | None = None) -> None:
+        import mujoco
+
+        found = [1, 0, 1]  # data "found" (the number of matching contacts), no reduction, one slot
+        self.family_sensors = (
+            (
+                mujoco.mjtSensor.mjSENS_CONTACT,
+                mujoco.mjtObj.mjOBJ_XBODY,  # subtree1: the gripper link and everything it carries
+                "robot0:gripper_link",
+                mujoco.mjtObj.mjOBJ_GEOM,
+                "object0",
+                found,
+            ),
+        )
+        super().__init__(num_threads)
+
+    def observation_space(self) -> gym.spaces.Box:
+        return gym.spaces.Box(_LOW, _HIGH, dtype=np.float32)
+
+    def object_start(self, tasks: np.ndarray) -> np.ndarray:
+        return self.initial_grip[:2] + tasks
+
+    def mocap(self, body: np.ndarray, action: np.ndarray) -> np.ndarray:
+        """The gripper body's pose moved by ``MAX_MOVE`` times the first three action entries and turned by
+        ``MAX_TURN`` times the last three about the world axes: ``(n, 7)``."""
+        turn = rotation_to_quat(MAX_TURN * np.asarray(action[:, 3:6], dtype=np.float64))
+        return np.concatenate([body[:, :3] + MAX_MOVE * action[:, :3], quat_mul(turn, body[:, 3:7])], axis=1)
+
+    def observation(self, state: np.ndarray) -> np.ndarray:
+        """The grip site's position and quaternion, their change over the last step (translation, rotation about
+        the world axes), the finger joints and their change, clipped to the bounds: ``(n, 17)`` float32."""
+        pose, previous = state[:, self._grip], state[:, self._previous_grip]
+        fingers = state[:, self._fingers]
+        inverse = previous[:, 3:] * np.array([1.0, -1.0, -1.0, -1.0])
+        turn = quat_to_rotation(quat_mul(pose[:, 3:], inverse))
+        raw = np.concatenate(
+            [pose, pose[:, :3] - previous[:, :3], turn, fingers, fingers - state[:, self._previous_fingers]], axis=1
+        )
+        return np.clip(np.nan_to_num(raw, nan=0.0), _LOW, _HIGH).astype(np.float32)
+
+    def reward(self, state: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(reward (n,), success (n,) bool)``: 1 where a gripper geom touches the cube."""
+        touching = state[:, self._family][:, 0] > 0
+        return touching.astype(np.float64), touching
+
+    def observed_state(self, observation: np.ndarray, previous: np.ndarray | None) -> np.ndarray:
+        """What an observer reconstructs of the state from observations ``(n, 17)``: the observation itself (what
+        :meth:`oracle_action` takes)."""
+        return observation
+
+    def oracle_action(self, observed: np.ndarray, task: np.ndarray) -> np.ndarray:
+        """The controller told the task (:func:`approach` at the cube's start), from observations ``(n, 17)``:
+        ``(n, 6)``."""
+        return approach(observed[:, :2], self.object_start(np.asarray(task, dtype=np.float64)))
+
+
+class ObjectLocV1Env(MujocoNavEnv):
+    """
+    ## Description
+
+    ObjectLoc v1: the task of :class:`ObjectLocEnv` (v0) on its batched physics, :class:`ObjectLocPhysics`, stepped
+    with one row here and with ``N`` in the native vector env (``gym.make_vec(..., vectorization_mode=
+    "vector_entry_point")``), which equals ``sync`` step for step. The Fetch arm must find and touch a cube it
+    never observes, at ``(D cos t, D sin t)`` metres from the gripper's start ``(1.349, 0.749)`` on the table.
+
+    What differs from v0: each env step starts MuJoCo's constraint solver cold (``mujoco.rollout`` returns
+    states, not the solver's warm start; docs/measurements.md#objectloc-batched measures what that changes); the
+    gripper's orientation is the quaternion MuJoCo composes along the arm (``framequat``), not one recovered from
+    its rotation matrix; ``info["is_success"]`` at a reset is ``False`` (success is a step's), where v0 reported
+    a cube overlapping the gripper at the start.
+
+    ## Action Space
+
+    ``Box(-1, 1, (6,), float32)``: the gripper's translation ``dx, dy, dz`` (times 0.05 m per step) and rotation
+    about the world ``x, y, z`` axes (times 0.1 rad per step), through Fetch's mocap weld. Actions are clipped to
+    ``[-1, 1]`` and NaN entries are treated as 0.
+
+    ## Observation Space
+
+    ``Box(low, high, (17,), float32)`` (entries clipped to the bounds), as v0: the gripper's position (3, m), its
+    orientation quaternion (4), its translation and rotation over the last step (3 + 3; m, rad) and the two finger
+    joints' positions and per-step changes (2 + 2; m). The cube is never observed.
+
+    ## Rewards
+
+    1 on every step on which a gripper geom (either finger or the gripper body) touches the cube, else 0 (a
+    contact sensor between the gripper's subtree and the cube).
+
+    ## Starting State
+
+    Fetch's start pose, the cube at rest at its task's place: no noise, the task is the only randomness.
+
+    ## Episode End
+
+    Never terminates or truncates (``gym.make(..., meta_episode=False)`` adds ``TimeLimit(H = 50)``).
+
+    ## Arguments
+
+    ``gym.make("ShiftBench/ObjectLoc-OOS-v1", split="train", k=2, render_mode=None)``; ``render_mode="rgb_array"``
+    renders ``width`` x ``height`` (256 x 256) frames of Fetch's default camera (headless through OSMesa when no
+    display is set).
+
+    ## Shift
+
+    As v0: ``D`` follows Table 2 (``U(0, 0.1)`` or ``Exp(20)`` to train, rings out to 0.2 m to test), ``t ~ U(0, 2
+    pi)``.
+
+    ## Version History
+
+    * v1: the batched physics (this class).
+    * v0: :class:`ObjectLocEnv`, stepped by gymnasium-robotics' ``MujocoFetchEnv``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    physics_cls = ObjectLocPhysics
+    reward_dims = (0, 1, 2)  # the gripper's position: touching the cube is the reward
+
+    def __init__(
+        self, task_distribution: Distribution, render_mode: str | None = None, width: int = 256, height: int = 256
+    ) -> None:
+        super().__init__(task_distribution, render_mode, width, height)
+        self._fetch = None  # gymnasium-robotics' Fetch, made on the first render: its camera and scene
+
+    def oracle_action(self) -> np.ndarray:
+        """What the controller told the task does now (:meth:`ObjectLocPhysics.oracle_action`), shape ``(6,)``."""
+        observed = self.physics.observation(self._state)
+        return self.physics.oracle_action(observed, self.task[None])[0]
+
+    def render(self) -> np.ndarray | None:
+        """A ``(height, width, 3)`` uint8 frame of Fetch's default camera: the robot, the table, the cube."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")
+            return None
+        if self._fetch is None:
+            self._fetch = make_fetch(0.05, self.render_mode, self.width, self.height)
+            self._fetch.reset(seed=0)
+            self._fetch.goal = np.array([*self.physics.initial_grip[:2], -1.0])  # the target sphere: out of sight
+        self.physics.set_state(self._fetch.data, self._state[0], self._fetch.model)
+        return self._fetch.render()
+
+    def close(self) -> None:
+        if self._fetch is not None:
+            self._fetch.close()
+            self._fetch = None
+        super().close()

@@ -29,8 +29,13 @@ def test_each_suite_resolves_to_its_task_model_and_refuses_the_others():
         resolve_variant("PointNav-OOS", "dynamics")
     with pytest.raises(FamilyError, match="Adapt-RS .* reward-shift OOS suites; not WindNav-OOS"):
         resolve_variant("WindNav-OOS", None, rejection_sampling=True)
-    with pytest.raises(FamilyError, match="ObjectLoc-OOS-v0 has none yet"):  # no batched physics to play its tasks
+    with pytest.raises(FamilyError, match="BlockPush-OOS-v0 has none yet"):  # no batched physics to play its tasks
+        resolve_variant("BlockPush-OOS", None)
+    with pytest.raises(FamilyError, match="ObjectLoc-OOS-v1's task places an object at the start"):
         resolve_variant("ObjectLoc-OOS", None)
+    assert resolve_variant("ObjectLoc-IS", None) == REWEIGHTING  # real tasks reweighted: the cube where each says
+    with pytest.raises(FamilyError, match="ObjectLoc-OOS-v0 has none yet"):
+        resolve_variant("ObjectLoc-OOS-v0", None)
 
 
 def test_the_mujoco_navigation_suites_resolve_as_the_2d_ones_do():

@@ -169,7 +169,9 @@ def test_object_loc_pays_on_touch_and_each_inner_episode_puts_the_cube_back():
 
 
 @pytest.mark.parametrize(
-    "env_id", [f"ShiftBench/{f}-OOS-v0" for f in ("WheeledNav", "AntNav", "BlockPush", "ObjectLoc")]
+    "env_id",
+    [f"ShiftBench/{f}-OOS-v0" for f in ("WheeledNav", "AntNav", "BlockPush", "ObjectLoc")]
+    + ["ShiftBench/ObjectLoc-OOS-v1"],
 )
 def test_frames_have_the_width_and_height_asked_for_and_bad_sizes_are_refused(env_id):
     env = gym.make(env_id, render_mode="rgb_array", width=96, height=64)
@@ -227,3 +229,55 @@ def test_set_state_puts_the_body_where_asked_and_refuses_a_bad_shape():
         unwrapped.set_state(np.zeros(3), np.zeros(unwrapped.model.nv))
     with pytest.raises(ValueError, match="qvel must be a finite array"):
         unwrapped.set_state(qpos, np.full(unwrapped.model.nv, np.nan))
+
+
+def test_objectloc_v1_plays_v0s_task_on_the_batched_physics():
+    """v1 against v0 on the same tasks and actions (the oracle's, then random ones), v0's solver started cold at
+    every env step as v1's is: the same rewards, observations within 1e-4 (float32, chaotic contacts)."""
+    v0 = gym.make("ShiftBench/ObjectLoc-OOS-v0", meta_episode=False).unwrapped
+    v1 = gym.make("ShiftBench/ObjectLoc-OOS-v1", meta_episode=False).unwrapped
+    rng = np.random.default_rng(0)
+    touched = 0
+    for task in ([0.06, 0.02], [-0.03, -0.07], [0.0, 0.09]):
+        obs0, _ = v0.reset(options={"task": task})
+        obs1, info1 = v1.reset(options={"task": task})
+        np.testing.assert_allclose(obs1, obs0, atol=1e-12)  # the quaternions: composed or from the matrix
+        assert not info1["is_success"]  # a reset takes no step
+        assert v1.physics.initial_grip == pytest.approx(v0.fetch.initial_gripper_xpos, abs=0)
+        for t in range(40):
+            action = rng.uniform(-1, 1, 6).astype(np.float32)
+            if t < 25:  # the oracle's approach: contact-rich
+                action = v1.oracle_action()
+                np.testing.assert_allclose(action, v0.oracle_action(), atol=1e-4)
+            v0.data.qacc_warmstart[:] = 0.0
+            obs0, reward0, *_ = v0.step(action)
+            obs1, reward1, *_ = v1.step(action)
+            assert reward1 == reward0
+            np.testing.assert_allclose(obs1, obs0, atol=1e-4)
+            touched += reward1
+    assert touched > 30  # the oracle's approach touched the cubes: the contact sensor was exercised
+    v0.close()
+    v1.close()
+
+
+def test_the_batched_fetch_quaternion_helpers_are_mujocos():
+    import mujoco
+
+    from shiftbench.envs.fetch import quat_mul, quat_to_rotation, rotation_to_quat
+
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal((2, 20, 4))
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    b /= np.linalg.norm(b, axis=1, keepdims=True)
+    angles = rng.uniform(-1.5, 1.5, (20, 3))
+    angles[0] = 0.0  # no turn: the identity
+    for i in range(20):
+        product, velocity, turn = np.empty(4), np.empty(3), np.empty(4)
+        mujoco.mju_mulQuat(product, a[i], b[i])
+        mujoco.mju_quat2Vel(velocity, a[i], 1.0)
+        theta = np.linalg.norm(angles[i])
+        mujoco.mju_axisAngle2Quat(turn, angles[i] / theta if theta else np.array([1.0, 0, 0]), theta)
+        np.testing.assert_allclose(quat_mul(a[i : i + 1], b[i : i + 1])[0], product, atol=1e-15)
+        np.testing.assert_allclose(quat_to_rotation(a[i : i + 1])[0], velocity, atol=1e-12)
+        np.testing.assert_allclose(rotation_to_quat(angles[i : i + 1])[0], turn, atol=1e-15)
+    np.testing.assert_allclose(quat_to_rotation(rotation_to_quat(angles)), angles, atol=1e-12)

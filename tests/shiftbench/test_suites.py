@@ -54,16 +54,16 @@ def test_registry_is_table_2():
         assert str(s.train.magnitude) == train
         assert [str(t.magnitude) for t in s.tests] == tests
         assert all(d.theta_max == pytest.approx(theta_max) for d in (s.train, *s.tests))
-        assert s.env_id == f"ShiftBench/{s.name}-v{1 if s.family.name == 'WindNav' else 0}"
+        assert s.env_id == f"ShiftBench/{s.name}-v{1 if s.family.name in ('WindNav', 'ObjectLoc') else 0}"
         assert not s.superseded
 
 
-def test_windnav_has_two_versions_and_names_resolve_to_the_current_one():
+def test_windnav_and_objectloc_have_two_versions_and_names_resolve_to_the_current_one():
     from shiftbench.suites import stored_suite
 
     every = shiftbench.suites(all_versions=True)
-    assert len(every) == len(shiftbench.suites()) + 2
-    for name in ("WindNav-OOS", "WindNav-IS"):
+    assert len(every) == len(shiftbench.suites()) + 4
+    for family, name in [(f, f"{f}-{support}") for f in ("WindNav", "ObjectLoc") for support in ("OOS", "IS")]:
         v0, v1 = (s for s in every if s.name == name)
         assert (v0.version, v1.version) == (0, 1) and v0.superseded and not v1.superseded
         assert shiftbench.suite(name) is v1 is shiftbench.suite(f"{name}-v1") is shiftbench.suite(v1.env_id)
@@ -71,12 +71,12 @@ def test_windnav_has_two_versions_and_names_resolve_to_the_current_one():
         assert stored_suite(name) is v0  # a stored name without a version was written before versions existed
         assert stored_suite(f"{name}-v1") is v1
         assert v1.versioned_name == f"{name}-v1" and v1.changes and not v0.changes
-        assert v0.family.entry_point.endswith(":WindNavEnv") and v1.family.entry_point.endswith(":WindNavV1Env")
+        assert v0.family.entry_point.endswith(f":{family}Env") and v1.family.entry_point.endswith(f":{family}V1Env")
         assert all(
             (a.magnitude, a.theta_max) == (b.magnitude, b.theta_max) for a, b in zip(v0.tests, v1.tests, strict=True)
         )
         assert np.array_equal(v0.heldout_tasks("test-4"), v1.heldout_tasks("test-4"))  # Table 2 and its tasks kept
-    assert shiftbench.FAMILIES["WindNav"] is shiftbench.suite("WindNav-OOS").family
+        assert shiftbench.FAMILIES[family] is shiftbench.suite(name).family
     for bad in ("WindNav-OOS-v2", "WindNav-OOS-v01", "WindNav-OOS-v", "ShiftBench/WindNav-OOS"):
         with pytest.raises(ValueError, match="WindNav-OOS"):
             shiftbench.suite(bad)
