@@ -41,13 +41,26 @@ def steps_per_second(envs: gym.vector.VectorEnv, actions: np.ndarray, seconds: f
 
 
 def physics_alone(env_id: str, frame_skip: int, seconds: float) -> float:
-    """Env steps per second of the family's MuJoCo model alone: ``mj_step`` x ``frame_skip`` on one ``MjData``."""
+    """Env steps per second of the family's MuJoCo model alone: ``mj_step`` x ``frame_skip`` on one ``MjData``,
+    from the start state of the env's batched physics where it has one (a Fetch arm with its mocap held at the
+    gripper's start pose, where the weld holds it still)."""
     import mujoco
+
+    from shiftbench.envs.fetch import FetchPhysics
 
     env = gym.make(env_id, meta_episode=False).unwrapped
     model, data = env.model, mujoco.MjData(env.model)
     controls = np.random.default_rng(0).uniform(-1, 1, (256, model.nu))
-    mujoco.mj_forward(model, data)
+    physics = getattr(env, "physics", None)
+    if physics is None:
+        mujoco.mj_forward(model, data)
+    else:
+        start = physics.initial_state(np.zeros((1, 2)))
+        physics.set_state(data, start[0])
+        if isinstance(physics, FetchPhysics):
+            data.mocap_pos[0], data.mocap_quat[0] = np.split(
+                physics.controls(start, np.zeros((1, physics.action_dim)))[0], [3]
+            )
     steps, start = 0, time.perf_counter()
     while True:
         for ctrl in controls:

@@ -125,7 +125,9 @@ class FetchPhysics(MujocoPhysics):
         self._body, self._previous_fingers = slice(p + 14, p + 21), slice(p + 21, p + 23)
         self._family = slice(p + 23, p + 23 + self.family_sensor_dim)
         self._fingers = [1 + self.model.joint(f"robot0:{side}_gripper_finger_joint").qposadr[0] for side in "rl"]
-        self._cube = 1 + self.model.joint("object0:joint").qposadr[0]  # its x column; y, z, the quaternion follow
+        cube = self.model.joint("object0:joint")
+        self._cube = 1 + cube.qposadr[0]  # its x column; y, z, the quaternion follow
+        self._cube_velocity = 1 + self.nq + cube.dofadr[0]  # its 6 velocities' first column
 
     def load_model(self) -> Any:
         """Fetch's push scene with the sensors added (the grip site's and the gripper body's poses, then
@@ -196,6 +198,8 @@ class FetchPhysics(MujocoPhysics):
         :meth:`object_start`: ``(n, state_dim)``."""
         state = np.tile(self.reset_state, (len(tasks), 1))
         state[:, self._cube : self._cube + 2] = self.object_start(np.asarray(tasks, dtype=np.float64))
+        state[:, self._cube + 3 : self._cube + 7] = [1.0, 0.0, 0.0, 0.0]
+        state[:, self._cube_velocity : self._cube_velocity + 6] = 0.0
         return state
 
     def mocap(self, body: np.ndarray, action: np.ndarray) -> np.ndarray:

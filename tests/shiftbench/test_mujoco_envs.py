@@ -233,7 +233,7 @@ def test_set_state_puts_the_body_where_asked_and_refuses_a_bad_shape():
 
 def test_objectloc_v1_plays_v0s_task_on_the_batched_physics():
     """v1 against v0 on the same tasks and actions (the oracle's, then random ones), v0's solver started cold at
-    every env step as v1's is: the same rewards, observations within 1e-4 (float32, chaotic contacts)."""
+    every env step as v1's is: the same rewards, the same observations to 1e-6."""
     v0 = gym.make("ShiftBench/ObjectLoc-OOS-v0", meta_episode=False).unwrapped
     v1 = gym.make("ShiftBench/ObjectLoc-OOS-v1", meta_episode=False).unwrapped
     rng = np.random.default_rng(0)
@@ -253,7 +253,7 @@ def test_objectloc_v1_plays_v0s_task_on_the_batched_physics():
             obs0, reward0, *_ = v0.step(action)
             obs1, reward1, *_ = v1.step(action)
             assert reward1 == reward0
-            np.testing.assert_allclose(obs1, obs0, atol=1e-4)
+            np.testing.assert_allclose(obs1, obs0, atol=1e-6)
             touched += reward1
     assert touched > 30  # the oracle's approach touched the cubes: the contact sensor was exercised
     v0.close()
