@@ -228,8 +228,24 @@ _OBJECTLOC_V1_CHANGES = (
     "cold, the gripper's quaternion is MuJoCo's frame quaternion, and a reset reports no success"
 )
 
+#: BlockPush v1: the same Table 1 row on the batched Fetch physics.
+_BLOCKPUSH_V1 = dataclasses.replace(
+    _FIRST_FAMILIES["BlockPush"],
+    entry_point="shiftbench.envs.block_push:BlockPushV1Env",
+    physics_entry_point="shiftbench.envs.block_push:BlockPushPhysics",
+)
+_BLOCKPUSH_V1_CHANGES = (
+    "the batched physics (every copy in mujoco.rollout, the native vector env): each env step starts the solver "
+    "cold, and the gripper's displacement and the block's pose are read by MuJoCo's sensors"
+)
+
 #: Table 1, by family name: each family as its suites' current versions build it.
-FAMILIES: dict[str, Family] = {**_FIRST_FAMILIES, "WindNav": _WINDNAV_V1, "ObjectLoc": _OBJECTLOC_V1}
+FAMILIES: dict[str, Family] = {
+    **_FIRST_FAMILIES,
+    "WindNav": _WINDNAV_V1,
+    "ObjectLoc": _OBJECTLOC_V1,
+    "BlockPush": _BLOCKPUSH_V1,
+}
 
 
 def _uniforms(edges: list[float]) -> list[Uniform]:
@@ -270,6 +286,7 @@ def _suites() -> dict[str, tuple[Suite, ...]]:
     for names, family, changes in (
         (("WindNav-OOS", "WindNav-IS"), _WINDNAV_V1, _WINDNAV_V1_CHANGES),
         (("ObjectLoc-OOS", "ObjectLoc-IS"), _OBJECTLOC_V1, _OBJECTLOC_V1_CHANGES),
+        (("BlockPush-OOS", "BlockPush-IS"), _BLOCKPUSH_V1, _BLOCKPUSH_V1_CHANGES),
     ):
         for name in names:
             (v0,) = out[name]
@@ -301,6 +318,8 @@ PINNED_FINGERPRINTS: dict[str, str] = {
     "ShiftBench/ObjectLoc-IS-v1": "244b6259b8d12725",
     "ShiftBench/BlockPush-OOS-v0": "bef91119f44d43bb",
     "ShiftBench/BlockPush-IS-v0": "b57ffa7c4af865b2",
+    "ShiftBench/BlockPush-OOS-v1": "30058fa0d4f950e9",
+    "ShiftBench/BlockPush-IS-v1": "3d0e357994656814",
 }
 
 

@@ -15,10 +15,11 @@ import numpy as np
 
 from shiftbench.distributions import Distribution
 from shiftbench.envs.base import MAX_LENGTH, TaskEnv, check_render_mode, frame_size, headless_gl, positive
-from shiftbench.envs.mujoco_physics import MujocoPhysics
+from shiftbench.envs.mujoco_physics import MujocoNavEnv, MujocoPhysics
 
 __all__ = [
     "FRAME_SKIP",
+    "FetchBatchedEnv",
     "FetchPhysics",
     "FetchTaskEnv",
     "make_fetch",
@@ -105,9 +106,9 @@ class FetchPhysics(MujocoPhysics):
     """
 
     frame_skip = FRAME_SKIP
-    task_in_start = True
-    #: The family's sensors after the gripper's: ``(type, objtype, objname, reftype, refname, intprm)`` each, as
-    #: ``mujoco.MjSpec.add_sensor`` takes them; their data follow the poses in a row's extra columns.
+    #: The family's sensors after the gripper's: ``(type, objtype, objname)`` each, or ``(type, objtype, objname,
+    #: reftype, refname, intprm)`` for one that relates two objects, as ``mujoco.MjSpec`` names a sensor's fields;
+    #: their data follow the poses in a row's extra columns.
     family_sensors: tuple[tuple, ...] = ()
     #: The family sensors' total size (entries of ``sensordata``).
     family_sensor_dim = 0
@@ -143,9 +144,12 @@ class FetchPhysics(MujocoPhysics):
         ]
         for kind, objtype, objname in gripper:
             spec.add_sensor(type=kind, objtype=objtype, objname=objname)
-        for kind, objtype, objname, reftype, refname, intprm in self.family_sensors:
-            sensor = spec.add_sensor(type=kind, objtype=objtype, objname=objname, reftype=reftype, refname=refname)
-            sensor.intprm[: len(intprm)] = intprm
+        for kind, objtype, objname, *reference in self.family_sensors:
+            sensor = spec.add_sensor(type=kind, objtype=objtype, objname=objname)
+            if reference:
+                reftype, refname, intprm = reference
+                sensor.reftype, sensor.refname = reftype, refname
+                sensor.intprm[: len(intprm)] = intprm
         model = spec.compile()
         for i in range(model.neq):
             if model.eq_type[i] == mujoco.mjtEq.mjEQ_WELD:
@@ -153,8 +157,9 @@ class FetchPhysics(MujocoPhysics):
         return model
 
     def start_state(self, data: Any) -> np.ndarray:
-        """Fetch's start (``MujocoFetchEnv``'s set-up, then its reset), the cube at ``INITIAL_QPOS``'s place, with
-        its extra columns (the poses of the start, and the same as the last step's): ``(state_dim,)``."""
+        """Fetch's start (``MujocoFetchEnv``'s set-up, then its reset), the cube at rest at the place of the task
+        ``(0, 0)``, with its extra columns (the sensors there; the last step's pose is the start's):
+        ``(state_dim,)``."""
         self._layout()
         mujoco, model = self._mujoco, self.model
         mujoco.mj_resetData(model, data)
@@ -169,9 +174,15 @@ class FetchPhysics(MujocoPhysics):
         #: The grip site's world position at the start, ``(3,)`` metres, where tasks are measured from, as Fetch
         #: reads it: after the set-up's last ``mj_step``, whose kinematics precede its integration.
         self.initial_grip = data.site("robot0:grip").xpos.copy()
+        #: The cube's height at rest on the table (its centre, metres; Fetch's ``height_offset``).
+        self.object_height = float(data.site("object0").xpos[2])
         time, qpos, qvel = data.time, data.qpos.copy(), data.qvel.copy()
         mujoco.mj_resetData(model, data)  # Fetch's reset: fresh buffers, the set-up's time and joints
         data.time, data.qpos[:], data.qvel[:] = time, qpos, qvel
+        address, velocity = self._cube - 1, self._cube_velocity - 1 - self.nq
+        data.qpos[address : address + 2] = self.object_start(np.zeros((1, 2)))[0]
+        data.qpos[address + 3 : address + 7] = [1.0, 0.0, 0.0, 0.0]
+        data.qvel[velocity : velocity + 6] = 0.0
         mujoco.mj_forward(model, data)
         row = np.empty((1, self.state_dim))
         row[:, : self.physics_dim] = self.get_state(data)
@@ -314,3 +325,43 @@ class FetchTaskEnv(TaskEnv):
 
     def close(self) -> None:
         self.fetch.close()
+
+
+class FetchBatchedEnv(MujocoNavEnv):
+    """The plain env of a Fetch family's batched physics (v1): one row of its :class:`FetchPhysics` on the calling
+    thread, rendered through gymnasium-robotics' Fetch with the state copied in (its camera and scene)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
+    physics_cls: type[FetchPhysics]
+
+    def __init__(self, task_distribution: Distribution, render_mode: str | None, width: int, height: int, **physics):
+        super().__init__(task_distribution, render_mode, width, height, **physics)
+        self._fetch = None  # gymnasium-robotics' Fetch, made on the first render
+
+    def render_target(self) -> np.ndarray:
+        """Where Fetch's red target sphere is drawn, world ``(3,)`` metres: below the table (out of sight)."""
+        return np.array([*self.physics.initial_grip[:2], -1.0])
+
+    def oracle_action(self) -> np.ndarray:
+        """What the family's controller told the task does now (its physics' ``oracle_action``), ``(action_dim,)``."""
+        observed = self.physics.observation(self._state)
+        return self.physics.oracle_action(observed, self.task[None])[0]
+
+    def render(self) -> np.ndarray | None:
+        """A ``(height, width, 3)`` uint8 frame of Fetch's default camera: the robot, the table, the cube (and the
+        target sphere at :meth:`render_target`)."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")
+            return None
+        if self._fetch is None:
+            self._fetch = make_fetch(0.05, self.render_mode, self.width, self.height)
+            self._fetch.reset(seed=0)
+        self._fetch.goal = self.render_target()
+        self.physics.set_state(self._fetch.data, self._state[0], self._fetch.model)
+        return self._fetch.render()
+
+    def close(self) -> None:
+        if self._fetch is not None:
+            self._fetch.close()
+            self._fetch = None
+        super().close()

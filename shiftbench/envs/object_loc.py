@@ -12,14 +12,13 @@ from shiftbench.distributions import Distribution
 from shiftbench.envs.base import sanitize_action
 from shiftbench.envs.fetch import (
     FRAME_SKIP,
+    FetchBatchedEnv,
     FetchPhysics,
     FetchTaskEnv,
-    make_fetch,
     quat_mul,
     quat_to_rotation,
     rotation_to_quat,
 )
-from shiftbench.envs.mujoco_physics import MujocoNavEnv
 
 __all__ = ["ObjectLocEnv", "ObjectLocPhysics", "ObjectLocV1Env", "approach"]
 
@@ -205,6 +204,7 @@ class ObjectLocPhysics(FetchPhysics):
     obs_dim = 17
     action_dim = 6
     reward_bounds = (0.0, 1.0)
+    task_in_start = True
     family_sensor_dim = 1
 
     def __init__(self, num_threads: int | None = None) -> None:
@@ -263,7 +263,7 @@ class ObjectLocPhysics(FetchPhysics):
         return approach(observed[:, :2], self.object_start(np.asarray(task, dtype=np.float64)))
 
 
-class ObjectLocV1Env(MujocoNavEnv):
+class ObjectLocV1Env(FetchBatchedEnv):
     """
     ## Description
 
@@ -320,7 +320,6 @@ class ObjectLocV1Env(MujocoNavEnv):
     * v0: :class:`ObjectLocEnv`, stepped by gymnasium-robotics' ``MujocoFetchEnv``.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
     physics_cls = ObjectLocPhysics
     reward_dims = (0, 1, 2)  # the gripper's position: touching the cube is the reward
 
@@ -328,27 +327,3 @@ class ObjectLocV1Env(MujocoNavEnv):
         self, task_distribution: Distribution, render_mode: str | None = None, width: int = 256, height: int = 256
     ) -> None:
         super().__init__(task_distribution, render_mode, width, height)
-        self._fetch = None  # gymnasium-robotics' Fetch, made on the first render: its camera and scene
-
-    def oracle_action(self) -> np.ndarray:
-        """What the controller told the task does now (:meth:`ObjectLocPhysics.oracle_action`), shape ``(6,)``."""
-        observed = self.physics.observation(self._state)
-        return self.physics.oracle_action(observed, self.task[None])[0]
-
-    def render(self) -> np.ndarray | None:
-        """A ``(height, width, 3)`` uint8 frame of Fetch's default camera: the robot, the table, the cube."""
-        if self.render_mode is None:
-            gym.logger.warn("render() called without render_mode; pass render_mode='rgb_array' to make")
-            return None
-        if self._fetch is None:
-            self._fetch = make_fetch(0.05, self.render_mode, self.width, self.height)
-            self._fetch.reset(seed=0)
-            self._fetch.goal = np.array([*self.physics.initial_grip[:2], -1.0])  # the target sphere: out of sight
-        self.physics.set_state(self._fetch.data, self._state[0], self._fetch.model)
-        return self._fetch.render()
-
-    def close(self) -> None:
-        if self._fetch is not None:
-            self._fetch.close()
-            self._fetch = None
-        super().close()

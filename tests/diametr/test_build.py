@@ -99,7 +99,7 @@ def test_cli_train_diametr_refuses_bad_input(rl2_run, tmp_path, capsys):
     assert "strictly increasing" in capsys.readouterr().err
     assert main(["train", "diametr", "WindNav-OOS", "--rl2", str(rl2_run), "--out", str(tmp_path / "w")]) == 2
     assert "is a run of PointNav-OOS" in capsys.readouterr().err
-    assert main(["train", "diametr", "BlockPush-OOS", "--rl2", str(rl2_run), "--out", str(tmp_path / "o")]) == 2
+    assert main(["train", "diametr", "BlockPush-OOS-v0", "--rl2", str(rl2_run), "--out", str(tmp_path / "o")]) == 2
     assert "BlockPush-OOS-v0 has none yet" in capsys.readouterr().err
     args = ["train", "diametr", "PointNav-OOS", "--rl2", str(rl2_run), "--task-model", "dynamics"]
     assert main([*args, "--out", str(tmp_path / "d")]) == 2

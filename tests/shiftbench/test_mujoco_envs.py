@@ -231,22 +231,26 @@ def test_set_state_puts_the_body_where_asked_and_refuses_a_bad_shape():
         unwrapped.set_state(qpos, np.full(unwrapped.model.nv, np.nan))
 
 
-def test_objectloc_v1_plays_v0s_task_on_the_batched_physics():
+@pytest.mark.parametrize(
+    ("family", "tasks", "touches"),
+    [("ObjectLoc", ([0.06, 0.02], [-0.03, -0.07], [0.0, 0.09]), 30), ("BlockPush", ([0.4, 0.2], [0.1, 0.45]), 20)],
+)
+def test_the_fetch_v1_envs_play_v0s_task_on_the_batched_physics(family, tasks, touches):
     """v1 against v0 on the same tasks and actions (the oracle's, then random ones), v0's solver started cold at
     every env step as v1's is: the same rewards, the same observations to 1e-6."""
-    v0 = gym.make("ShiftBench/ObjectLoc-OOS-v0", meta_episode=False).unwrapped
-    v1 = gym.make("ShiftBench/ObjectLoc-OOS-v1", meta_episode=False).unwrapped
+    v0 = gym.make(f"ShiftBench/{family}-OOS-v0", meta_episode=False).unwrapped
+    v1 = gym.make(f"ShiftBench/{family}-OOS-v1", meta_episode=False).unwrapped
     rng = np.random.default_rng(0)
-    touched = 0
-    for task in ([0.06, 0.02], [-0.03, -0.07], [0.0, 0.09]):
+    rewarded = 0
+    for task in tasks:
         obs0, _ = v0.reset(options={"task": task})
         obs1, info1 = v1.reset(options={"task": task})
-        np.testing.assert_allclose(obs1, obs0, atol=1e-12)  # the quaternions: composed or from the matrix
+        np.testing.assert_allclose(obs1, obs0, atol=1e-12)  # ObjectLoc's quaternions: composed or from the matrix
         assert not info1["is_success"]  # a reset takes no step
         assert v1.physics.initial_grip == pytest.approx(v0.fetch.initial_gripper_xpos, abs=0)
-        for t in range(40):
-            action = rng.uniform(-1, 1, 6).astype(np.float32)
-            if t < 25:  # the oracle's approach: contact-rich
+        for t in range(60):
+            action = rng.uniform(-1, 1, v1.action_space.shape).astype(np.float32)
+            if t < 45:  # the oracle's approach and push: contact-rich
                 action = v1.oracle_action()
                 np.testing.assert_allclose(action, v0.oracle_action(), atol=1e-4)
             v0.data.qacc_warmstart[:] = 0.0
@@ -254,8 +258,8 @@ def test_objectloc_v1_plays_v0s_task_on_the_batched_physics():
             obs1, reward1, *_ = v1.step(action)
             assert reward1 == reward0
             np.testing.assert_allclose(obs1, obs0, atol=1e-6)
-            touched += reward1
-    assert touched > 30  # the oracle's approach touched the cubes: the contact sensor was exercised
+            rewarded += reward1
+    assert rewarded > touches  # the oracle touched the cubes (pushed the blocks home): the sensors were read
     v0.close()
     v1.close()
 

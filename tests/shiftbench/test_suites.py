@@ -54,16 +54,17 @@ def test_registry_is_table_2():
         assert str(s.train.magnitude) == train
         assert [str(t.magnitude) for t in s.tests] == tests
         assert all(d.theta_max == pytest.approx(theta_max) for d in (s.train, *s.tests))
-        assert s.env_id == f"ShiftBench/{s.name}-v{1 if s.family.name in ('WindNav', 'ObjectLoc') else 0}"
+        assert s.env_id == f"ShiftBench/{s.name}-v{1 if s.family.name in ('WindNav', 'ObjectLoc', 'BlockPush') else 0}"
         assert not s.superseded
 
 
-def test_windnav_and_objectloc_have_two_versions_and_names_resolve_to_the_current_one():
+def test_windnav_and_the_fetch_suites_have_two_versions_and_names_resolve_to_the_current_one():
     from shiftbench.suites import stored_suite
 
     every = shiftbench.suites(all_versions=True)
-    assert len(every) == len(shiftbench.suites()) + 4
-    for family, name in [(f, f"{f}-{support}") for f in ("WindNav", "ObjectLoc") for support in ("OOS", "IS")]:
+    assert len(every) == len(shiftbench.suites()) + 6
+    families = ("WindNav", "ObjectLoc", "BlockPush")
+    for family, name in [(f, f"{f}-{support}") for f in families for support in ("OOS", "IS")]:
         v0, v1 = (s for s in every if s.name == name)
         assert (v0.version, v1.version) == (0, 1) and v0.superseded and not v1.superseded
         assert shiftbench.suite(name) is v1 is shiftbench.suite(f"{name}-v1") is shiftbench.suite(v1.env_id)

@@ -211,7 +211,7 @@ def test_a_bad_spec_is_refused_in_one_line_naming_the_key(tmp_path, capsys, text
 
 
 def test_a_family_on_a_suite_without_one_is_refused_before_anything_runs(tmp_path, capsys):
-    spec = _spec(tmp_path, "suites: [BlockPush-OOS]\nmethods: [rl2, diametr]\nseeds: [0]\nbudgets: [smoke]")
+    spec = _spec(tmp_path, "suites: [BlockPush-OOS-v0]\nmethods: [rl2, diametr]\nseeds: [0]\nbudgets: [smoke]")
     assert main(["sweep", str(spec), "--out", str(tmp_path / "out")]) == 2
     assert "BlockPush-OOS-v0 has none yet" in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
