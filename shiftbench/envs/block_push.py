@@ -241,7 +241,7 @@ class BlockPushV1Env(FetchBatchedEnv):
     ``(1.15, 0.60)`` m to a target it never observes, at ``BLOCK_START + 0.3 * (D cos t, D sin t)``.
 
     What differs from v0: each env step starts MuJoCo's constraint solver cold (``mujoco.rollout`` returns states,
-    not the solver's warm start; docs/measurements.md#objectloc-batched measures what that changes on ObjectLoc);
+    not the solver's warm start; docs/measurements.md#fetch-batched measures what that changes on ObjectLoc);
     the gripper's displacement and the block's pose are read by MuJoCo's sensors (frame velocity, position and x
     axis) rather than by gymnasium-robotics' helpers.
 

@@ -273,7 +273,7 @@ class ObjectLocV1Env(FetchBatchedEnv):
     never observes, at ``(D cos t, D sin t)`` metres from the gripper's start ``(1.349, 0.749)`` on the table.
 
     What differs from v0: each env step starts MuJoCo's constraint solver cold (``mujoco.rollout`` returns
-    states, not the solver's warm start; docs/measurements.md#objectloc-batched measures what that changes); the
+    states, not the solver's warm start; docs/measurements.md#fetch-batched measures what that changes); the
     gripper's orientation is the quaternion MuJoCo composes along the arm (``framequat``), not one recovered from
     its rotation matrix; ``info["is_success"]`` at a reset is ``False`` (success is a step's), where v0 reported
     a cube overlapping the gripper at the start.

@@ -1,12 +1,14 @@
-"""ObjectLoc v1 (the batched physics) against v0 (gymnasium-robotics' Fetch env) on the same tasks and actions.
+"""A Fetch suite's v1 (the batched physics) against its v0 (gymnasium-robotics' Fetch env) on the same tasks and
+actions: ObjectLoc or BlockPush.
 
-For each of ``--tasks`` train tasks drawn from ``--seed`` (not the held-out ones), one inner episode of ``H = 50``
-steps of the oracle's controller then ``--random`` steps of uniform random actions, played three ways with the
+For each of ``--tasks`` train tasks drawn from ``--seed`` (not the held-out ones), one inner episode (``H`` steps)
+of the oracle's controller then ``--random`` steps of uniform random actions, played three ways with the
 same actions (those v1's oracle chose): v0 as it ships (its solver warm-started from the last step), v0 with the
-solver started cold at every env step (as v1 starts it) and v1. Prints the touching steps of each, how often each
+solver started cold at every env step (as v1 starts it) and v1. Prints the rewarded steps of each, how often each
 step's reward agrees with v0's, and the largest observation difference::
 
-    python benchmarks/objectloc_versions.py ObjectLoc-OOS --tasks 40 --seed 100
+    python benchmarks/fetch_versions.py ObjectLoc-OOS --tasks 40 --seed 100
+    python benchmarks/fetch_versions.py BlockPush-OOS --tasks 40 --seed 100
 """
 
 from __future__ import annotations
@@ -20,14 +22,14 @@ import shiftbench
 
 
 def play(suite: str, task: np.ndarray, random_steps: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Observations ``(T, 17)`` and rewards ``(T,)`` of v0 (warm), v0 (cold) and v1 on one task."""
+    """Observations ``(T, obs_dim)`` and rewards ``(T,)`` of v0 (warm), v0 (cold) and v1 on one task."""
     name = shiftbench.suite(suite).name
     v1 = gym.make(f"ShiftBench/{name}-v1", meta_episode=False).unwrapped
     v1.reset(options={"task": task})
     horizon = shiftbench.suite(suite).family.horizon
     actions = []
     for t in range(horizon + random_steps):
-        action = v1.oracle_action() if t < horizon else rng.uniform(-1, 1, 6).astype(np.float32)
+        action = v1.oracle_action() if t < horizon else rng.uniform(-1, 1, v1.action_space.shape).astype(np.float32)
         actions.append(action)
         v1.step(action)
     out = {}
@@ -49,13 +51,13 @@ def play(suite: str, task: np.ndarray, random_steps: int, rng: np.random.Generat
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("suite", help="ObjectLoc-OOS or ObjectLoc-IS")
+    parser.add_argument("suite", help="ObjectLoc-OOS, ObjectLoc-IS, BlockPush-OOS or BlockPush-IS")
     parser.add_argument("--tasks", type=int, default=40, help="train tasks to play")
     parser.add_argument("--seed", type=int, default=100, help="seeds the tasks and the random actions")
     parser.add_argument("--random", type=int, default=50, help="random-action steps after the oracle's episode")
     args = parser.parse_args()
-    if shiftbench.suite(args.suite).family.name != "ObjectLoc":
-        parser.error(f"suite must be ObjectLoc-OOS or ObjectLoc-IS, got {args.suite!r}")
+    if shiftbench.suite(args.suite).family.name not in ("ObjectLoc", "BlockPush"):
+        parser.error(f"suite must be an ObjectLoc or BlockPush suite, got {args.suite!r}")
     rng = np.random.default_rng(args.seed)
     tasks = shiftbench.suite(args.suite).train.sample(rng, args.tasks)
     touching = {label: [] for label in ("v0 warm", "v0 cold", "v1")}
@@ -70,7 +72,7 @@ def main() -> None:
                 agree[label].append(np.mean(rewards == reference_rewards))
                 worst[label] = max(worst[label], float(np.abs(obs - reference_obs).max()))
     print(f"{args.suite}: {args.tasks} train tasks of seed {args.seed}, {args.random} random steps after the oracle's")
-    print("| play | touching steps (mean) | rewards equal to v0's | largest observation difference from v0 |")
+    print("| play | rewarded steps (mean) | rewards equal to v0's | largest observation difference from v0 |")
     print("|---|---|---|---|")
     for label in touching:
         equal = f"{np.mean(agree[label]):.4f}" if label in agree else "-"
