@@ -125,7 +125,9 @@ class ImaginedNavVectorEnv(NavVectorEnv):
 
     def on_start(self, rows: np.ndarray) -> None:
         """Draw the latents of the imagined copies among ``rows`` (their real tasks were drawn first, so the real
-        copies' draws do not depend on which copies imagine) and set their ``tasks``: ``W z`` or the decoded target."""
+        copies' draws do not depend on which copies imagine) and set their ``tasks``: ``W z``, or what the physics
+        plays for an imagined reward (:meth:`~shiftbench.envs.base.BatchedPhysics.imagined_tasks`: the decoded
+        target's task on the navigation families)."""
         rows = np.asarray(rows)[self.imagined[rows]]
         if len(rows):
             u = np.asarray(self.sampler(len(rows), self._latent_rng), dtype=np.float32)
@@ -139,10 +141,13 @@ class ImaginedNavVectorEnv(NavVectorEnv):
                 self.tasks[rows] = self._shift[rows, :2]  # its push on the position: the imagined wind
                 return
             goal = getattr(self.model, "latent_goal", None)
-            if goal is not None:  # the imagined target, for infos and plots (and decoded once per meta-episode)
+            if goal is not None:  # the imagined target, decoded once per meta-episode
                 with torch.no_grad():
                     self._goals[rows] = goal(torch.from_numpy(z)).numpy()
-                self.tasks[rows] = self._goals[rows, :2]
+            # what the physics plays for it (the target's task where it has one, for infos and plots)
+            self.tasks[rows] = self.physics.imagined_tasks(
+                self.tasks[rows], None if goal is None else self._goals[rows]
+            )
 
     def transition(self, rows, state, action):
         """The real physics for real copies; for imagined ones the model's reward (0/1 with ``binary_reward``) on

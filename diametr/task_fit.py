@@ -128,12 +128,6 @@ def resolve_variant(suite: str, task_model: str | None, rejection_sampling: bool
                 f"model (appendix B), so task model {task_model!r} does not apply"
             )
         return REWEIGHTING
-    if load_env_creator(entry).task_in_start:
-        raise FamilyError(
-            f"{s.versioned_name}'s task places an object at the start (its cube), and an imagined task has no place "
-            "for it: out-of-support families are not built there yet (its in-support suite's family reweights real "
-            "tasks and works)"
-        )
     models = task_models_of(s.versioned_name)
     if task_model is None:
         task_model = models[0]

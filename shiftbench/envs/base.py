@@ -216,8 +216,6 @@ class BatchedPhysics(ABC):
     reward_bounds: tuple[float, float]
     #: Whether start states are random: :meth:`initial_state` then draws each copy's from that copy's generator.
     random_start = False
-    #: Whether the start depends on the task (ObjectLoc's cube is placed where the task says).
-    task_in_start = False
     #: The plain env's ``info`` key that reports an early end of its episode (``"flipped"``); ``None``: never ends.
     termination_key: str | None = None
 
@@ -243,6 +241,13 @@ class BatchedPhysics(ABC):
         """Whether each copy's episode ended on arriving at ``state`` ``(n, state_dim)``, ``(n,)`` bool: never,
         unless the family has a :attr:`termination_key`."""
         return np.zeros(len(state), dtype=bool)
+
+    def imagined_tasks(self, tasks: np.ndarray, goals: np.ndarray | None) -> np.ndarray:
+        """The tasks ``(n, 2)`` that copies playing imagined tasks (paid by a learned reward, DiAMetR's appendix A.1)
+        play in this physics: ``tasks`` are their real draws, ``goals`` the reward model's decoded targets in the
+        reward space (``(n, len(reward_dims))``; ``None`` for a model that decodes none). Here: the goals' first two
+        entries, where a target's position is its task (the navigation families), else the draws."""
+        return tasks if goals is None else goals[:, :2].astype(np.float64)
 
     def close(self) -> None:
         """Release what the physics holds (a thread pool); nothing here."""

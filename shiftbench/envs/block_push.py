@@ -199,6 +199,10 @@ class BlockPushPhysics(FetchPhysics):
         """The targets' world ``(x, y)`` in metres, ``(n, 2)``."""
         return BLOCK_START + SCALE * np.asarray(tasks, dtype=np.float64)
 
+    def imagined_tasks(self, tasks: np.ndarray, goals: np.ndarray | None) -> np.ndarray:
+        """The tasks of the decoded targets (the block's world ``x, y``): ``(goal - BLOCK_START) / SCALE``."""
+        return tasks if goals is None else (goals[:, :2].astype(np.float64) - BLOCK_START) / SCALE
+
     def mocap(self, body: np.ndarray, action: np.ndarray) -> np.ndarray:
         """Fetch's mocap step: the body's position plus ``0.05`` times the translation (computed in float32, as
         Fetch computes it from a float32 action), its quaternion plus ``[1, 0, 1, 0]`` (MuJoCo normalises it)."""

@@ -31,6 +31,9 @@ _LOW = np.array([0.5, 0.0, 0.0, *[-1.0] * 4, *[-0.1] * 3, *[-0.2] * 3, -0.01, -0
 #: centre (about where their sides meet), then ``PRESS`` of a full move a step (1 mm), which pushes the sliding cube
 #: slowly enough to stay in contact (a faster push knocks it away and ends the reward).
 STANDOFF, PRESS = 0.035, 0.02
+#: The task of an imagined copy (:meth:`ObjectLocPhysics.imagined_tasks`): the cube 0.5 m beyond the start in
+#: ``y``, past the table's edge (0.35 m from the start).
+PARKED = np.array([0.0, 0.5])
 
 
 def approach(grip: np.ndarray, centre: np.ndarray) -> np.ndarray:
@@ -204,7 +207,6 @@ class ObjectLocPhysics(FetchPhysics):
     obs_dim = 17
     action_dim = 6
     reward_bounds = (0.0, 1.0)
-    task_in_start = True
     family_sensor_dim = 1
 
     def __init__(self, num_threads: int | None = None) -> None:
@@ -228,6 +230,12 @@ class ObjectLocPhysics(FetchPhysics):
 
     def object_start(self, tasks: np.ndarray) -> np.ndarray:
         return self.initial_grip[:2] + tasks
+
+    def imagined_tasks(self, tasks: np.ndarray, goals: np.ndarray | None) -> np.ndarray:
+        """An imagined task's reward is the learned model's alone, and no real cube is of it: its copies play
+        :data:`PARKED`, whose cube starts beyond the table's far ``y`` edge and falls to the floor, out of the
+        gripper's reach."""
+        return np.tile(PARKED, (len(tasks), 1))
 
     def mocap(self, body: np.ndarray, action: np.ndarray) -> np.ndarray:
         """The gripper body's pose moved by ``MAX_MOVE`` times the first three action entries and turned by

@@ -80,6 +80,56 @@ def test_imagined_copies_of_a_mujoco_suite_are_paid_on_its_reward_entries_by_the
     envs.close()
 
 
+class FixedGoal3(FixedGoal):
+    """FixedGoal in a 3-D reward space (ObjectLoc's gripper position), the target 10 cm past the gripper's start."""
+
+    def latent_goal(self, z):
+        return torch.tensor([[1.449, 0.749, 0.416]]).expand(len(z), 3)
+
+
+def test_the_fetch_families_play_imagined_and_reweighted_tasks_where_their_physics_puts_them():
+    """ObjectLoc: an imagined copy is paid by the model on the gripper's position, its cube parked off the table
+    (no real cube is of an imagined task); a reweighted copy's cube starts where its drawn train task puts it, in
+    every inner episode. BlockPush: an imagined copy's task is the decoded target's."""
+    from shiftbench.envs.object_loc import PARKED
+
+    envs = make_imagined_envs("ObjectLoc-OOS", 2, FixedGoal3(), prior_sampler(16), imagined_fraction=0.5, seed=3)
+    physics = envs.physics
+    obs, info = envs.reset(seed=0)
+    assert np.allclose(info["task"][0], PARKED) and not np.allclose(info["task"][1], PARKED)
+    cube = physics.qpos(envs._state)[:, physics._cube - 1 : physics._cube + 1]
+    assert cube[0] == pytest.approx(physics.initial_grip[:2] + PARKED) and cube[0, 1] > 1.10  # past the table's edge
+    goal = np.array([1.449, 0.749, 0.416])
+    for _ in range(15):  # straight at the imagined target (10 cm in +x), slowing down on it
+        action = np.zeros((2, 6), dtype=np.float32)
+        action[0, :3] = np.clip((goal - obs[0, :3]) / 0.05, -1.0, 1.0)
+        obs, reward, *_ = envs.step(action)
+        expected = np.exp(-((obs[0, :3] - [1.449, 0.749, 0.416]) ** 2).sum() / 0.01)
+        assert reward[0] == pytest.approx(expected, abs=1e-5) and reward[1] in (0.0, 1.0)
+    assert reward[0] > 0.5  # arrived; no cube was in the way
+    envs.close()
+
+    tasks = np.array([[0.08, 0.0], [0.0, -0.09]])
+    reweighted = make_reweighted_envs("ObjectLoc-IS", 2, tasks, lambda n, rng: np.array([1, 0]), seed=0)
+    physics = reweighted.physics
+    reweighted.reset(seed=0)
+    for _ in range(2):  # the start of each inner episode
+        cube = physics.qpos(reweighted._state)[:, physics._cube - 1 : physics._cube + 1]
+        assert cube == pytest.approx(physics.initial_grip[:2] + tasks[[1, 0]])
+        for _ in range(50):
+            reweighted.step(np.zeros((2, 6), dtype=np.float32))
+    reweighted.close()
+
+    class BlockGoal(FixedGoal):
+        def latent_goal(self, z):
+            return torch.tensor([[1.30, 0.75]]).expand(len(z), 2)  # BLOCK_START + 0.3 * (0.5, 0.5)
+
+    pushes = make_imagined_envs("BlockPush-OOS", 1, BlockGoal(), prior_sampler(16), imagined_fraction=1.0, seed=0)
+    _, info = pushes.reset(seed=0)
+    assert info["task"][0] == pytest.approx([0.5, 0.5])
+    pushes.close()
+
+
 def test_binary_imagined_rewards_are_the_models_reward_thresholded_at_its_success():
     envs = make_imagined_envs("PointNav-OOS", 4, FixedGoal(), prior_sampler(16), 0.5, seed=3, binary_reward=True)
     obs, info = envs.reset(seed=0)

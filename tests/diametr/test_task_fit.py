@@ -31,9 +31,8 @@ def test_each_suite_resolves_to_its_task_model_and_refuses_the_others():
         resolve_variant("WindNav-OOS", None, rejection_sampling=True)
     with pytest.raises(FamilyError, match="BlockPush-OOS-v0 has none yet"):  # no batched physics to play its tasks
         resolve_variant("BlockPush-OOS-v0", None)
-    with pytest.raises(FamilyError, match="ObjectLoc-OOS-v1's task places an object at the start"):
-        resolve_variant("ObjectLoc-OOS", None)
-    assert resolve_variant("ObjectLoc-IS", None) == REWEIGHTING  # real tasks reweighted: the cube where each says
+    assert resolve_variant("ObjectLoc-OOS", None) == "structured"  # v1's batched physics plays its members' tasks
+    assert resolve_variant("ObjectLoc-IS", None) == REWEIGHTING
     with pytest.raises(FamilyError, match="ObjectLoc-OOS-v0 has none yet"):
         resolve_variant("ObjectLoc-OOS-v0", None)
     assert resolve_variant("BlockPush-OOS", None) == "structured"  # the block's target: not placed at the start
