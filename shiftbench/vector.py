@@ -53,7 +53,9 @@ class NavVectorEnv(gym.vector.VectorEnv):
         autoreset_mode: a ``gymnasium.vector.AutoresetMode`` (or its string value), as for ``SyncVectorEnv``.
 
     ``reset(options={"task": x})`` accepts one task ``(2,)`` for every copy (as ``SyncVectorEnv``) or one per
-    copy ``(num_envs, 2)``; with ``options["reset_mask"]``, rows of the mask.
+    copy ``(num_envs, 2)``; with ``options["reset_mask"]``, rows of the mask. Unlike ``SyncVectorEnv``, a copy's
+    first reset cannot be left out of a mask and ``step`` refuses to run before every copy was reset: a copy that
+    never started has no state (``SyncVectorEnv`` reports zeros for it, outside some observation spaces).
 
     Attributes:
         tasks: the task parameters of each copy's current (meta-)episode, ``(num_envs, 2)``.
@@ -114,6 +116,7 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self._truncated = np.zeros(n, dtype=bool)
         self._success = np.zeros(n, dtype=bool)
         self._ended = np.zeros(n, dtype=bool)  # the inner episode ended early (the physics' termination_key)
+        self._started = np.zeros(n, dtype=bool)  # the copy has a (meta-)episode: its first reset was taken
 
     # ----------------------------------------------------------------------------------------------- resets
     def _seeds(self, seed: int | list[int | None] | None) -> list[int | None]:
@@ -158,6 +161,7 @@ class NavVectorEnv(gym.vector.VectorEnv):
         self._tracker.start(rows)
         self._success[rows] = False
         self._ended[rows] = False
+        self._started[rows] = True
 
     def _initial_state(self, rows: np.ndarray) -> np.ndarray:
         """Start states of copies ``rows``, ``(len(rows), state_dim)``: random ones from each copy's start
@@ -180,6 +184,12 @@ class NavVectorEnv(gym.vector.VectorEnv):
             raise ValueError(f'options["reset_mask"] must be a bool numpy array of shape ({self.num_envs},)')
         elif not mask.any():
             raise ValueError('options["reset_mask"] must contain at least one True value')
+        never = np.flatnonzero(~mask & ~self._started)
+        if len(never):  # such a copy has no state to observe or step (ObjectLoc's would have no arm pose)
+            raise ValueError(
+                f'options["reset_mask"] must be True for every copy not yet reset (a first reset starts it), got False '
+                f"for copies {never.tolist()}"
+            )
         rows = np.flatnonzero(mask)
         self._start(rows, seeds, self._given_tasks(options))
         for array in (self._terminated, self._truncated, self._autoreset):
@@ -194,6 +204,8 @@ class NavVectorEnv(gym.vector.VectorEnv):
 
     def step(self, actions):
         n = self.num_envs
+        if not self._started.all():
+            raise gym.error.ResetNeeded("step() before reset(): reset every copy first (a first reset starts it)")
         action = sanitize_action(actions, self.single_action_space, batch=n)
         if self.autoreset_mode == AutoresetMode.DISABLED and self._autoreset.any():
             raise ValueError("autoreset_mode is DISABLED: reset the finished envs (options['reset_mask']) first")

@@ -108,6 +108,15 @@ def test_native_equals_sync_with_reset_mask_when_autoreset_is_disabled(s):
             )
     with pytest.raises(ValueError, match="reset_mask"):
         native.reset(options={"reset_mask": np.zeros(4, dtype=bool)})
+    fresh = pair(s, 4, AutoresetMode.DISABLED, **kwargs)[0]
+    with pytest.raises(gym.error.ResetNeeded, match="before reset"):
+        fresh.step(np.zeros((4, s.family.action_dim), dtype=np.float32))
+    with pytest.raises(
+        ValueError, match=r'options\["reset_mask"\] must be True for every copy not yet reset.*\[1, 3\]'
+    ):
+        fresh.reset(options={"reset_mask": mask.copy()})
+    fresh.reset(seed=0)
+    fresh.reset(options={"reset_mask": mask.copy()})  # once started, any copies may be reset
 
 
 class AntFlipsEarly:
