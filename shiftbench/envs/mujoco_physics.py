@@ -164,7 +164,9 @@ class MujocoPhysics(BatchedPhysics):
         after ``state``, every copy's solver started cold."""
         if len(state) == 0:
             return state.copy()
-        return self.rollout(state, self.controls(state, action), self.frame_skip)[0][:, -1].copy()
+        return self.rollout(state[:, : self.physics_dim], self.controls(state, action), self.frame_skip)[0][
+            :, -1
+        ].copy()
 
     def step(self, state: np.ndarray, action: np.ndarray, task: np.ndarray) -> tuple[np.ndarray, ...]:
         next_state = self.simulate(state, action)
