@@ -47,19 +47,6 @@ def approach(grip: np.ndarray, centre: np.ndarray) -> np.ndarray:
     return np.concatenate([move, np.zeros((len(offset), 4))], axis=1).astype(np.float32)
 
 
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array(
-        [
-            aw * bw - ax * bx - ay * by - az * bz,
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-        ]
-    )
-
-
 class ObjectLocEnv(FetchTaskEnv):
     """
     ## Description
@@ -179,7 +166,7 @@ class ObjectLocEnv(FetchTaskEnv):
         if theta > 0:
             half = 0.5 * theta
             turn = np.array([math.cos(half), *(math.sin(half) * angle / theta)])
-            self.data.mocap_quat[0] = _quat_mul(turn, self.data.mocap_quat[0])
+            self.data.mocap_quat[0] = quat_mul(turn[None], self.data.mocap_quat[0][None])[0]
         self._mujoco.mj_step(self.model, self.data, nstep=FRAME_SKIP)
         self.fetch._step_callback()  # the fingers stay closed
         success = self.touching()
