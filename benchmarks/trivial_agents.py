@@ -49,10 +49,13 @@ def main() -> None:
     parser.add_argument("suite")
     parser.add_argument("--splits", default="all", help="'all' or a comma-separated list of splits")
     args = parser.parse_args()
-    s = shiftbench.suite(args.suite)
-    splits = s.split_names if args.splits == "all" else tuple(args.splits.split(","))
-    for split in splits:
-        s.split(split)  # a bad name is refused before anything runs
+    try:
+        s = shiftbench.suite(args.suite)
+        splits = s.split_names if args.splits == "all" else tuple(args.splits.split(","))
+        for split in splits:
+            s.split(split)  # a bad name is refused before anything runs
+    except ValueError as e:
+        parser.error(str(e))
     print(f"{s.versioned_name}: mean score (success rate) on each split's held-out tasks")
     print("| agent | " + " | ".join(splits) + " |")
     print("|---|" + "---|" * len(splits))
