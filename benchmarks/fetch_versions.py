@@ -56,7 +56,11 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=100, help="seeds the tasks and the random actions")
     parser.add_argument("--random", type=int, default=50, help="random-action steps after the oracle's episode")
     args = parser.parse_args()
-    if shiftbench.suite(args.suite).family.name not in ("ObjectLoc", "BlockPush"):
+    try:
+        family = shiftbench.suite(args.suite).family.name
+    except ValueError as e:
+        parser.error(str(e))
+    if family not in ("ObjectLoc", "BlockPush"):
         parser.error(f"suite must be an ObjectLoc or BlockPush suite, got {args.suite!r}")
     rng = np.random.default_rng(args.seed)
     tasks = shiftbench.suite(args.suite).train.sample(rng, args.tasks)
