@@ -174,7 +174,6 @@ class BlockPushPhysics(FetchPhysics):
     obs_dim = 10
     action_dim = 4
     reward_bounds = (0.0, 1.0)
-    family_sensor_dim = 9
 
     def __init__(self, goal_radius: float = 0.05, num_threads: int | None = None) -> None:
         import mujoco

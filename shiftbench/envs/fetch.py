@@ -110,11 +110,10 @@ class FetchPhysics(MujocoPhysics):
     #: reftype, refname, intprm)`` for one that relates two objects, as ``mujoco.MjSpec`` names a sensor's fields;
     #: their data follow the poses in a row's extra columns.
     family_sensors: tuple[tuple, ...] = ()
-    #: The family sensors' total size (entries of ``sensordata``).
-    family_sensor_dim = 0
+    #: Entries of ``sensordata`` the gripper's poses take (grip site and gripper body, 7 each); the family's follow.
+    GRIPPER_SENSORS = 14
 
     def __init__(self, num_threads: int | None = None) -> None:
-        self.extra_dim = 7 + 7 + 7 + 2 + self.family_sensor_dim
         super().__init__(num_threads)
         mujoco = self._mujoco
         self.control_spec = mujoco.mjtState.mjSTATE_MOCAP_POS.value | mujoco.mjtState.mjSTATE_MOCAP_QUAT.value
@@ -124,7 +123,7 @@ class FetchPhysics(MujocoPhysics):
         p = self.physics_dim
         self._grip, self._previous_grip = slice(p, p + 7), slice(p + 7, p + 14)
         self._body, self._previous_fingers = slice(p + 14, p + 21), slice(p + 21, p + 23)
-        self._family = slice(p + 23, p + 23 + self.family_sensor_dim)
+        self._family = slice(p + 23, self.state_dim)
         self._fingers = [1 + self.model.joint(f"robot0:{side}_gripper_finger_joint").qposadr[0] for side in "rl"]
         cube = self.model.joint("object0:joint")
         self._cube = 1 + cube.qposadr[0]  # its x column; y, z, the quaternion follow
@@ -151,6 +150,8 @@ class FetchPhysics(MujocoPhysics):
                 sensor.reftype, sensor.refname = reftype, refname
                 sensor.intprm[: len(intprm)] = intprm
         model = spec.compile()
+        # the extra columns: the grip pose now and one step ago, the body pose, the fingers, the family's sensors
+        self.extra_dim = 7 + 7 + 7 + 2 + model.nsensordata - self.GRIPPER_SENSORS
         for i in range(model.neq):
             if model.eq_type[i] == mujoco.mjtEq.mjEQ_WELD:
                 model.eq_data[i, :7] = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
@@ -197,8 +198,8 @@ class FetchPhysics(MujocoPhysics):
         next_state[:, self._previous_grip] = state[:, self._grip]
         next_state[:, self._previous_fingers] = state[:, self._fingers]
         next_state[:, self._grip] = sensors[:, :7]
-        next_state[:, self._body] = sensors[:, 7:14]
-        next_state[:, self._family] = sensors[:, 14 : 14 + self.family_sensor_dim]
+        next_state[:, self._body] = sensors[:, 7 : self.GRIPPER_SENSORS]
+        next_state[:, self._family] = sensors[:, self.GRIPPER_SENSORS :]
 
     def object_start(self, tasks: np.ndarray) -> np.ndarray:
         """Where the cube starts for ``tasks`` ``(n, 2)``: world ``(x, y)`` metres, ``(n, 2)``."""

@@ -194,7 +194,6 @@ class ObjectLocPhysics(FetchPhysics):
     obs_dim = 17
     action_dim = 6
     reward_bounds = (0.0, 1.0)
-    family_sensor_dim = 1
 
     def __init__(self, num_threads: int | None = None) -> None:
         import mujoco
