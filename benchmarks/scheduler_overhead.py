@@ -2,7 +2,7 @@
 
     python benchmarks/scheduler_overhead.py startup [--repeats 5]
     python benchmarks/scheduler_overhead.py reproduce --against DIR [--suite PointNav-OOS] [--budget smoke]
-        [--seeds 0,1,2] [--methods rl2,diametr] [--workers 2] [--repeats 3]
+        [--seeds 0,1,2] [--methods rl2,diametr] [--workers 2] [--repeats 3] [--keep DIR]
 
 ``startup``: the wall time of a :class:`baselines.scheduler.Scheduler` of ``--workers`` CPUs that runs one
 trivial stage (start the local cluster, one task, shut it down), and of ``ray.init`` alone; medians.
@@ -10,14 +10,21 @@ trivial stage (start the local cluster, one task, shut it down), and of ``ray.in
 ``reproduce``: the same ``shiftbench reproduce`` command into a fresh directory, run with this checkout's code
 and with the code of ``DIR`` (another checkout, e.g. ``git worktree add DIR 5933ca2``, the process pools Ray
 replaced), alternately, ``--repeats`` times each (so machine noise hits both alike); the medians and the median
-of the per-repeat ratios (this / DIR). Each run is a subprocess with ``PYTHONPATH`` set to its checkout.
+of the per-repeat ratios (this / DIR). Each run is a subprocess with ``PYTHONPATH`` set to its checkout. Where the
+time goes: each run's stage wall times (its ``reproduce.json``, seconds measured in the stage's process) summed
+per kind of stage (``rl2_training``, ``diametr_member``, ...), and the busy fraction, the stages' seconds over
+``--workers`` x the run's wall time: a scheduler that leaves a CPU idle lowers it, a slower stage raises its kind's
+sum. ``--keep DIR`` also writes each run's ``reproduce.json`` there (``<checkout>-<repeat>.json``).
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import json
 import os
 import pathlib
+import re
 import statistics
 import subprocess
 import sys
@@ -55,32 +62,68 @@ def startup(workers: int, repeats: int) -> None:
     )
 
 
-def _reproduce(code: pathlib.Path, argv: list[str]) -> float:
+def _reproduce(code: pathlib.Path, argv: list[str]) -> tuple[float, dict[str, float]]:
+    """One ``reproduce`` with ``code``'s package: its wall time (s) and its stages' seconds by label."""
     with tempfile.TemporaryDirectory() as tmp:
         env = {**os.environ, "PYTHONPATH": str(code)}
         command = [sys.executable, "-m", "shiftbench_app.cli", "reproduce", *argv, "--out", f"{tmp}/out"]
         start = time.perf_counter()
         done = subprocess.run(command, env=env, cwd=tmp, capture_output=True, text=True)
         seconds = time.perf_counter() - start
-    if done.returncode != 0:
-        raise SystemExit(f"{code}: {' '.join(command)} failed:\n{done.stderr[-2000:]}")
-    return seconds
+        if done.returncode != 0:
+            raise SystemExit(f"{code}: {' '.join(command)} failed:\n{done.stderr[-2000:]}")
+        saved = json.loads(pathlib.Path(f"{tmp}/out/reproduce.json").read_text())
+    stages = {k: v["seconds"] if isinstance(v, dict) else v for k, v in saved.items() if k != "total_this_call"}
+    return seconds, stages
+
+
+def _by_kind(stages: dict[str, float]) -> dict[str, float]:
+    """The stages' seconds summed per kind: the label without its seed and epsilon."""
+    kinds: dict[str, float] = collections.defaultdict(float)
+    for label, seconds in stages.items():
+        kinds[re.sub(r"_seed\d+.*$", "", label)] += seconds
+    return kinds
+
+
+def _keep(keep: pathlib.Path | None, name: str, repeat: int, stages: dict[str, float]) -> None:
+    if keep is None:
+        return
+    keep.mkdir(parents=True, exist_ok=True)
+    path = keep / f"{name}-{repeat}.json"
+    partial = path.with_name(path.name + ".partial")
+    partial.write_text(json.dumps(stages, indent=1))
+    partial.replace(path)
 
 
 def reproduce(args: argparse.Namespace) -> None:
     against = pathlib.Path(args.against).resolve()
     argv = [args.suite, "--budget", args.budget, "--seeds", args.seeds, "--workers", str(args.workers)]
     argv += ["--methods", args.methods]
+    keep = pathlib.Path(args.keep).resolve() if args.keep else None
+    if keep is not None and keep.exists() and any(keep.iterdir()):
+        raise SystemExit(f"--keep: {keep} is not empty; the stage times of earlier runs are never overwritten")
     ours, theirs = [], []
+    stages: dict[pathlib.Path, list[dict[str, float]]] = {ROOT: [], against: []}
     for i in range(args.repeats):
         for code, times in ((ROOT, ours), (against, theirs))[:: 1 if i % 2 == 0 else -1]:
-            times.append(_reproduce(code, argv))
-            print(f"repeat {i}: {code.name}: {times[-1]:.1f} s", flush=True)
+            seconds, run_stages = _reproduce(code, argv)
+            times.append(seconds)
+            stages[code].append(run_stages)
+            _keep(keep, code.name, i, run_stages)
+            busy = sum(run_stages.values()) / (args.workers * seconds)
+            print(f"repeat {i}: {code.name}: {seconds:.1f} s, busy fraction {busy:.3f}", flush=True)
     ratios = [a / b for a, b in zip(ours, theirs, strict=True)]
     print(f"\nshiftbench reproduce {' '.join(argv)}, {args.repeats} repeats each, alternately:")
     print(f"  this checkout ({ROOT.name}): median {statistics.median(ours):.1f} s: {_list(ours)}")
     print(f"  {against}: median {statistics.median(theirs):.1f} s: {_list(theirs)}")
     print(f"  ratio this / that, median of the repeats: {statistics.median(ratios):.3f} ({_list(ratios, 3)})")
+    print("\nstage seconds summed per kind, median of the repeats: this / that (ratio)")
+    mine = [_by_kind(run) for run in stages[ROOT]]
+    other = [_by_kind(run) for run in stages[against]]
+    for kind in sorted(set().union(*mine, *other)):
+        a = statistics.median(run.get(kind, 0.0) for run in mine)
+        b = statistics.median(run.get(kind, 0.0) for run in other)
+        print(f"  {kind}: {a:.1f} / {b:.1f}" + (f" ({a / b:.3f})" if b else ""))
 
 
 def _list(values: list[float], digits: int = 2) -> str:
@@ -101,6 +144,7 @@ def main() -> None:
     r.add_argument("--methods", default="rl2,diametr")
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--repeats", type=int, default=3)
+    r.add_argument("--keep", help="a folder for each run's stage times (<checkout>-<repeat>.json)")
     args = parser.parse_args()
     if args.what == "startup":
         startup(args.workers, args.repeats)
