@@ -14,7 +14,11 @@ of the per-repeat ratios (this / DIR). Each run is a subprocess with ``PYTHONPAT
 time goes: each run's stage wall times (its ``reproduce.json``, seconds measured in the stage's process) summed
 per kind of stage (``rl2_training``, ``diametr_member``, ...), and the busy fraction, the stages' seconds over
 ``--workers`` x the run's wall time: a scheduler that leaves a CPU idle lowers it, a slower stage raises its kind's
-sum. ``--keep DIR`` also writes each run's ``reproduce.json`` there (``<checkout>-<repeat>.json``).
+sum. When the stages ran: each one's end is the elapsed time of its progress line (``done=LABEL``, whole seconds
+from the progress bar's start), its start that end less its seconds; from those, the seconds during which 0, 1,
+... ``--workers`` stages ran (a scheduler that hands out work late, or in an order that leaves one long stage
+alone at the end, has more seconds below ``--workers``). ``--keep DIR`` also writes each run's stage times and its
+progress output there (``<checkout>-<repeat>.json``, ``.log``).
 """
 
 from __future__ import annotations
@@ -62,8 +66,9 @@ def startup(workers: int, repeats: int) -> None:
     )
 
 
-def _reproduce(code: pathlib.Path, argv: list[str]) -> tuple[float, dict[str, float]]:
-    """One ``reproduce`` with ``code``'s package: its wall time (s) and its stages' seconds by label."""
+def _reproduce(code: pathlib.Path, argv: list[str]) -> tuple[float, dict[str, float], str]:
+    """One ``reproduce`` with ``code``'s package: its wall time (s), its stages' seconds by label and its
+    progress output (stderr)."""
     with tempfile.TemporaryDirectory() as tmp:
         env = {**os.environ, "PYTHONPATH": str(code)}
         command = [sys.executable, "-m", "shiftbench_app.cli", "reproduce", *argv, "--out", f"{tmp}/out"]
@@ -74,7 +79,31 @@ def _reproduce(code: pathlib.Path, argv: list[str]) -> tuple[float, dict[str, fl
             raise SystemExit(f"{code}: {' '.join(command)} failed:\n{done.stderr[-2000:]}")
         saved = json.loads(pathlib.Path(f"{tmp}/out/reproduce.json").read_text())
     stages = {k: v["seconds"] if isinstance(v, dict) else v for k, v in saved.items() if k != "total_this_call"}
-    return seconds, stages
+    return seconds, stages, done.stderr
+
+
+#: A progress line's elapsed time (``[h:]mm:ss``) and the stage it reports done.
+_DONE = re.compile(r"(?:(\d+):)?(\d+):(\d{2}) elapsed.*?done=([^,\s]+)")
+
+
+def concurrency(log: str, stages: dict[str, float], workers: int) -> dict[int, float]:
+    """Seconds (from the progress bar's start to the last stage's end) during which ``k`` stages ran, for ``k``
+    in ``0..workers``: each stage runs from its progress line's elapsed time less its own seconds to that time.
+    Stages with no progress line (none done in this call) are left out."""
+    ends = {}
+    for hours, minutes, secs, label in _DONE.findall(log):
+        ends[label] = int(hours or 0) * 3600 + int(minutes) * 60 + int(secs)
+    events = sorted(  # a start before an end at the same time
+        [(max(0.0, end - stages[label]), 1) for label, end in ends.items() if label in stages]
+        + [(float(end), -1) for label, end in ends.items() if label in stages],
+        key=lambda event: (event[0], -event[1]),
+    )
+    seconds = dict.fromkeys(range(workers + 1), 0.0)
+    running, now = 0, 0.0
+    for time_s, step in events:
+        seconds[min(running, workers)] += time_s - now
+        running, now = running + step, time_s
+    return seconds
 
 
 def _by_kind(stages: dict[str, float]) -> dict[str, float]:
@@ -85,14 +114,17 @@ def _by_kind(stages: dict[str, float]) -> dict[str, float]:
     return kinds
 
 
-def _keep(keep: pathlib.Path | None, name: str, repeat: int, stages: dict[str, float]) -> None:
+def _keep(keep: pathlib.Path | None, name: str, repeat: int, stages: dict[str, float], log: str) -> None:
     if keep is None:
         return
     keep.mkdir(parents=True, exist_ok=True)
-    path = keep / f"{name}-{repeat}.json"
-    partial = path.with_name(path.name + ".partial")
-    partial.write_text(json.dumps(stages, indent=1))
-    partial.replace(path)
+    for path, text in (
+        (keep / f"{name}-{repeat}.json", json.dumps(stages, indent=1)),
+        (keep / f"{name}-{repeat}.log", log),
+    ):
+        partial = path.with_name(path.name + ".partial")
+        partial.write_text(text)
+        partial.replace(path)
 
 
 def reproduce(args: argparse.Namespace) -> None:
@@ -106,12 +138,16 @@ def reproduce(args: argparse.Namespace) -> None:
     stages: dict[pathlib.Path, list[dict[str, float]]] = {ROOT: [], against: []}
     for i in range(args.repeats):
         for code, times in ((ROOT, ours), (against, theirs))[:: 1 if i % 2 == 0 else -1]:
-            seconds, run_stages = _reproduce(code, argv)
+            seconds, run_stages, log = _reproduce(code, argv)
             times.append(seconds)
             stages[code].append(run_stages)
-            _keep(keep, code.name, i, run_stages)
+            _keep(keep, code.name, i, run_stages, log)
             busy = sum(run_stages.values()) / (args.workers * seconds)
-            print(f"repeat {i}: {code.name}: {seconds:.1f} s, busy fraction {busy:.3f}", flush=True)
+            running = ", ".join(f"{k}: {v:.0f} s" for k, v in concurrency(log, run_stages, args.workers).items())
+            print(
+                f"repeat {i}: {code.name}: {seconds:.1f} s, busy fraction {busy:.3f}; stages running {running}",
+                flush=True,
+            )
     ratios = [a / b for a, b in zip(ours, theirs, strict=True)]
     print(f"\nshiftbench reproduce {' '.join(argv)}, {args.repeats} repeats each, alternately:")
     print(f"  this checkout ({ROOT.name}): median {statistics.median(ours):.1f} s: {_list(ours)}")
