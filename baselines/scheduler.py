@@ -1,6 +1,15 @@
 """Ray, the one scheduler of long work: every stage (a training, a task model, a family member, a scoring job,
-publishing) is a Ray task, and a stage that needs others takes their object references, so Ray starts it once
-they have finished.
+publishing) is a Ray task, handed to Ray once the stages it needs have finished and the cluster has a CPU free
+for it.
+
+Which ready stage goes first is the scheduler's choice, not Ray's: the one with the most long stages (trainings:
+``add(..., long=True)``) on its longest chain of stages still to run, and among those the one that became ready
+first; the short stages (scoring, a task model, publishing) fill the CPUs the trainings leave. Ray has no task
+priorities (ray-project/ray#52865) and runs the tasks it holds about in the order they became ready, so handed every
+stage at once it can leave one long training alone at the end while the scoring jobs that could have filled the
+other CPUs ran early (what the order gains, and what Ray costs against the process pools it replaced:
+docs/measurements.md#ray-scheduler). The scheduler asks for no more CPUs than the cluster has, so an autoscaling
+cluster grows to its own minimum, not to this queue.
 
 Local by default: with no address (and no ``RAY_ADDRESS``) :class:`Scheduler` starts an embedded one-machine Ray
 cluster of ``workers`` CPUs and stops it at the end; ``address`` (``"host:port"``, ``"auto"`` or a Ray Client
@@ -16,13 +25,13 @@ need it are skipped and the others go on.
 Stopping: the first Ctrl-C (SIGINT) asks every task to stop: the scheduler creates a stop file that each task's
 worker watches, a running task then gets a SIGINT in its own process, which a training takes as a request to stop
 at its next checkpoint (:class:`~baselines.checkpoint.StopRequest`) and any other stage as ``KeyboardInterrupt``,
-and a queued task that starts after it stops before doing anything. Ray's own cancel is not the channel: a
-cancel that meets the end of the task it cancels (a training stopping at its checkpoint just then) can crash Ray's
-driver with a check failure inside its task manager (ray-project/ray#54846). The stop file lives in
-a temporary directory on a local cluster and in ``shared`` on another one; a cluster given without ``shared`` has
-no such channel, so there the first Ctrl-C stops the tasks at once. A second Ctrl-C, an exception or SIGTERM
-(``SystemExit`` from the command's handler) kills the tasks at once (Ray's forced cancel). Either way the cluster
-this scheduler started is shut down, and no process of it is left.
+a task Ray still holds that starts after it stops before doing anything, and no other stage is handed to Ray.
+Ray's own cancel is not the channel: a cancel that meets the end of the task it cancels (a training stopping at
+its checkpoint just then) can crash Ray's driver with a check failure inside its task manager
+(ray-project/ray#54846). The stop file lives in a temporary directory on a local cluster and in ``shared`` on
+another one; a cluster given without ``shared`` has no such channel, so there the first Ctrl-C stops the tasks at
+once. A second Ctrl-C, an exception or SIGTERM (``SystemExit`` from the command's handler) kills the tasks at once
+(Ray's forced cancel). Either way the cluster this scheduler started is shut down, and no process of it is left.
 
 Where files live: every stage reads and writes the run directories and result records under its output
 directory itself, so on a cluster that directory must be on a filesystem that every node mounts at the same
@@ -39,6 +48,8 @@ from __future__ import annotations
 
 import _thread
 import dataclasses
+import heapq
+import itertools
 import os
 import pathlib
 import secrets
@@ -89,6 +100,7 @@ class _Stage:
     func: Callable[[Any], Any]
     arg: Any
     after: tuple[str, ...]  # labels of the stages it needs, all added before it
+    long: bool  # a training: minutes to hours
 
 
 @dataclasses.dataclass
@@ -125,10 +137,9 @@ def _is_ray_error(error: BaseException) -> bool:
     return type(error).__module__.startswith("ray.")
 
 
-def _execute(func: Callable[[Any], Any], arg: Any, stop_file: str | None = None, *after: Any) -> dict[str, Any]:
+def _execute(func: Callable[[Any], Any], arg: Any, stop_file: str | None = None) -> dict[str, Any]:
     """One stage: ``func(arg)``, with its wall time and where it ran. ``stop_file``: the scheduler's stop request
-    (:class:`_StopWatch`), ``None`` in the driver's process. ``after`` holds the results of the stages it needs:
-    Ray resolves them before the task starts, which is what makes it wait for them."""
+    (:class:`_StopWatch`), ``None`` in the driver's process."""
     start = time.perf_counter()
     if stop_file is None:
         value = func(arg)
@@ -137,6 +148,9 @@ def _execute(func: Callable[[Any], Any], arg: Any, stop_file: str | None = None,
             value = func(arg)
     return {"value": value, "seconds": time.perf_counter() - start, "node": _node_id(), "pid": os.getpid()}
 
+
+#: How often the driver counts the cluster's CPUs (seconds): nodes may join or leave while a run goes on.
+_CPUS_EVERY_S = 10.0
 
 #: How often a task's worker looks for the scheduler's stop file (seconds).
 _STOP_POLL_S = 0.2
@@ -257,15 +271,34 @@ class Scheduler:
         self.shared = None if shared is None else pathlib.Path(shared)
         self.stages: dict[str, _Stage] = {}
 
-    def add(self, label: str, func: Callable[[Any], Any], arg: Any, after: Iterable[str | None] = ()) -> str:
+    def add(
+        self, label: str, func: Callable[[Any], Any], arg: Any, after: Iterable[str | None] = (), long: bool = False
+    ) -> str:
         """Add stage ``label``: ``func(arg)`` once the stages ``after`` have finished (labels not added, or
         ``None``, are stages done before this run and need no waiting). ``func`` must be a module-level function
-        (Ray imports it by name in the worker) and ``arg`` picklable. Returns ``label``."""
+        (Ray imports it by name in the worker) and ``arg`` picklable. ``long``: a training (an RL2 run, a family
+        member), which the order of ready stages puts first (see the module docstring). Returns ``label``."""
         if label in self.stages:
             raise ValueError(f"stage {label!r} was added twice")
-        deps = tuple(a for a in after if a is not None and a in self.stages)
-        self.stages[label] = _Stage(label, func, arg, deps)
+        deps = tuple(dict.fromkeys(a for a in after if a is not None and a in self.stages))
+        self.stages[label] = _Stage(label, func, arg, deps, bool(long))
         return label
+
+    def needed_by(self) -> dict[str, list[str]]:
+        """Per stage, the stages that need it directly, in the order added."""
+        needed_by: dict[str, list[str]] = {label: [] for label in self.stages}
+        for stage in self.stages.values():
+            for a in stage.after:
+                needed_by[a].append(stage.label)
+        return needed_by
+
+    def chains(self) -> dict[str, int]:
+        """Per stage, the number of long stages on its longest chain of stages to run (itself and those that
+        need it, directly or not): the first key of the order in which ready stages are handed out."""
+        needed_by, chain = self.needed_by(), {}
+        for stage in reversed(self.stages.values()):  # a stage's dependents were added after it
+            chain[stage.label] = int(stage.long) + max((chain[d] for d in needed_by[stage.label]), default=0)
+        return chain
 
     @property
     def inline(self) -> bool:
@@ -285,13 +318,13 @@ class Scheduler:
                 self._run_ray(outcome, bar)
         finally:
             bar.close()
-        self._reclassify(outcome)
+        self._skip_dependents(outcome)
         return outcome
 
     # ------------------------------------------------------------------------------------------- in process
     def _run_inline(self, outcome: Outcome, bar: Progress) -> None:
         with StopRequest() as stop:  # Ctrl-C between stages: the next one does not start
-            for stage in self.stages.values():
+            for index, stage in enumerate(self.stages.values()):
                 if stop.requested:
                     outcome.interrupted = True
                     return
@@ -306,7 +339,7 @@ class Scheduler:
                 except Exception as e:
                     outcome.failed[stage.label] = e
                     continue
-                self._finished(stage.label, result, outcome, bar, cpus=1)
+                self._finished(stage.label, result, outcome, bar, running=int(index + 1 < len(self.stages)))
 
     # ------------------------------------------------------------------------------------------------- Ray
     def _run_ray(self, outcome: Outcome, bar: Progress) -> None:
@@ -318,26 +351,47 @@ class Scheduler:
         try:
             if self.address is not None and self.shared is not None:
                 self._check_shared()
-            cpus = max(1, int(ray.cluster_resources().get("CPU", 1)))
             remote = ray.remote(_execute)
             watch = None if stop_file is None else str(stop_file)
-            refs: dict[str, Any] = {}
-            for stage in self.stages.values():  # in the order added: a stage's dependencies are already in refs
-                options = {"name": stage.label, "num_cpus": 1, "num_gpus": 0, "max_retries": self.retries}
-                refs[stage.label] = remote.options(**options, retry_exceptions=False).remote(
-                    stage.func, stage.arg, watch, *(refs[a] for a in stage.after)
-                )
-            pending = {ref: label for label, ref in refs.items()}
+            chain, needed_by, order = self.chains(), self.needed_by(), itertools.count()
+            waiting = {label: set(stage.after) for label, stage in self.stages.items()}
+            ready: list[tuple[int, int, str]] = []  # (-chain, when it became ready, label): a heap
+
+            def make_ready(labels: Iterable[str]) -> None:
+                for label in labels:
+                    if not waiting[label]:
+                        heapq.heappush(ready, (-chain[label], next(order), label))
+
+            make_ready(self.stages)
+            cpus, counted = 1, -float("inf")
             with _Signals() as signals:
-                while pending and not signals.now and not (signals.interrupts and stop_file is None):
+                while (ready or pending) and not signals.now and not (signals.interrupts and stop_file is None):
+                    if not outcome.interrupted:
+                        if time.monotonic() - counted > _CPUS_EVERY_S:  # nodes may join or leave a cluster
+                            cpus, counted = max(1, int(ray.cluster_resources().get("CPU", 1))), time.monotonic()
+                        while ready and len(pending) < cpus:
+                            label = heapq.heappop(ready)[2]
+                            stage = self.stages[label]
+                            options = {"name": label, "num_cpus": 1, "num_gpus": 0, "max_retries": self.retries}
+                            ref = remote.options(**options, retry_exceptions=False).remote(stage.func, stage.arg, watch)
+                            pending[ref] = label
+                    if not pending:  # stopping, and nothing is running
+                        break
                     done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
                     if signals.interrupts and not outcome.interrupted:
-                        if stop_file is not None:  # running tasks stop at their checkpoints, queued ones at once
+                        if stop_file is not None:  # running tasks stop at their checkpoints, ready ones never start
                             stop_file.touch()
                         outcome.interrupted = True
                     for ref in done:
                         label = pending.pop(ref)
-                        self._collect(label, ref, outcome, bar, cpus, stopping=outcome.interrupted)
+                        result = self._collect(label, ref, outcome, stopping=outcome.interrupted)
+                        if result is None:  # failed (what needs it is skipped at the end) or stopped
+                            continue
+                        for d in needed_by[label]:
+                            waiting[d].discard(label)
+                        make_ready(needed_by[label])
+                        running = len(pending) + (0 if outcome.interrupted else len(ready))
+                        self._finished(label, result, outcome, bar, running=min(running, cpus))
             outcome.interrupted = outcome.interrupted or signals.interrupts > 0  # one that came after the last wait
             signals.raise_now()
         finally:
@@ -410,43 +464,36 @@ class Scheduler:
                 f"mounts at that path; nodes {', '.join(blind)} do not see it"
             )
 
-    def _collect(self, label: str, ref, outcome: Outcome, bar: Progress, cpus: int, stopping: bool) -> None:
-        """Take a finished task's result or error (one of a task cancelled while ``stopping`` is no failure)."""
+    def _collect(self, label: str, ref, outcome: Outcome, stopping: bool) -> dict[str, Any] | None:
+        """A finished task's result, or ``None`` with its error in ``outcome.failed`` (none for a task stopped
+        while ``stopping``)."""
         import ray
         from ray.exceptions import RayTaskError, TaskCancelledError
 
         try:
-            result = ray.get(ref)
+            return ray.get(ref)
         except TaskCancelledError:
-            return  # queued when Ctrl-C came
+            return None  # queued when Ctrl-C came
         except RayTaskError as e:
             cause = e.cause if e.cause is not None else e
-            if stopping and isinstance(cause, (Interrupted, KeyboardInterrupt, TaskCancelledError)):
-                return  # stopped at its checkpoint (a training) or interrupted (a scoring job): a rerun goes on
-            outcome.failed[label] = cause
-            return
+            if not (stopping and isinstance(cause, (Interrupted, KeyboardInterrupt, TaskCancelledError))):
+                outcome.failed[label] = cause  # else stopped at its checkpoint (a training) or interrupted
+            return None
         except ray.exceptions.RayError as e:  # its worker died more often than it was retried
             if not stopping:
                 outcome.failed[label] = e
-            return
-        self._finished(label, result, outcome, bar, cpus)
+            return None
 
     # ------------------------------------------------------------------------------------------------ both
-    def _finished(self, label: str, result: dict[str, Any], outcome: Outcome, bar: Progress, cpus: int) -> None:
+    def _finished(self, label: str, result: dict[str, Any], outcome: Outcome, bar: Progress, running: int) -> None:
         outcome.results[label] = result
         if self.on_done is not None:
             self.on_done(label, result)
-        ended = set(outcome.results) | set(outcome.failed)
-        ready = [s for s in self.stages.values() if s.label not in ended and all(a in ended for a in s.after)]
-        # the stages that can run now, as many as the cluster has CPUs for (each task takes one)
-        bar.update(1, done=label, running=min(len(ready), cpus), failed=len(outcome.failed))
+        bar.update(1, done=label, running=running, failed=len(outcome.failed))
 
-    def _reclassify(self, outcome: Outcome) -> None:
-        """A stage that failed because one it needs failed (Ray hands it that error) counts as skipped."""
-        lost = set(outcome.failed)
-        for stage in self.stages.values():  # in the order added, so a chain of dependents is followed
-            if stage.label in outcome.failed and any(a in lost for a in stage.after):
-                del outcome.failed[stage.label]
+    def _skip_dependents(self, outcome: Outcome) -> None:
+        """The stages not run because one they need failed or was skipped, as skipped, in the order added."""
+        for stage in self.stages.values():
+            lost = set(outcome.failed) | set(outcome.skipped)
+            if stage.label not in outcome.results and stage.label not in lost and any(a in lost for a in stage.after):
                 outcome.skipped.append(stage.label)
-            if stage.label in outcome.skipped:
-                lost.add(stage.label)

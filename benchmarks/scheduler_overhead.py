@@ -3,6 +3,9 @@
     python benchmarks/scheduler_overhead.py startup [--repeats 5]
     python benchmarks/scheduler_overhead.py reproduce --against DIR [--suite PointNav-OOS] [--budget smoke]
         [--seeds 0,1,2] [--methods rl2,diametr] [--workers 2] [--repeats 3] [--keep DIR]
+    python benchmarks/scheduler_overhead.py order --times reproduce.json [--suite PointNav-OOS] [--seeds 0,1,2]
+        [--methods rl2,diametr] [--workers 2]
+    python benchmarks/scheduler_overhead.py processes [--seconds 300]
 
 ``startup``: the wall time of a :class:`baselines.scheduler.Scheduler` of ``--workers`` CPUs that runs one
 trivial stage (start the local cluster, one task, shut it down), and of ``ray.init`` alone; medians.
@@ -19,6 +22,16 @@ from the progress bar's start), its start that end less its seconds; from those,
 ... ``--workers`` stages ran (a scheduler that hands out work late, or in an order that leaves one long stage
 alone at the end, has more seconds below ``--workers``). ``--keep DIR`` also writes each run's stage times and its
 progress output there (``<checkout>-<repeat>.json``, ``.log``).
+
+``order``: what the order in which ready stages are handed out is worth, with the stage times of a run that was
+made (``--times``: a ``reproduce.json``; a stage of a seed it does not have takes the mean of that stage over the
+seeds it has, e.g. ``rl2_training_seedN``) replayed on ``--workers`` CPUs, no start-up and no gaps, for the stages
+``shiftbench reproduce`` plans: in the order they became ready (what Ray does with the tasks it holds, and what
+the process pools did) and in the scheduler's (:meth:`baselines.scheduler.Scheduler.chains`).
+
+``processes``: beside a run under way (started elsewhere), the CPU seconds that each of Ray's processes (raylet,
+GCS, agents, monitors, the workers by their task names) and the driver take over ``--seconds``, from Linux's
+``/proc``: what Ray's own processes take from the stages while they run.
 """
 
 from __future__ import annotations
@@ -162,6 +175,101 @@ def reproduce(args: argparse.Namespace) -> None:
         print(f"  {kind}: {a:.1f} / {b:.1f}" + (f" ({a / b:.3f})" if b else ""))
 
 
+def replay(stages: dict, seconds: dict[str, float], workers: int, chains: dict[str, int] | None) -> float:
+    """The wall time (s) of ``stages`` (a scheduler's, with their ``after``) taking ``seconds`` each on ``workers``
+    CPUs, ready stages handed out by ``chains`` (most first) then when they became ready, or, with ``chains``
+    ``None``, by when they became ready alone."""
+    import heapq
+    import itertools
+
+    waiting = {label: set(stage.after) for label, stage in stages.items()}
+    needed_by: dict[str, list[str]] = {label: [] for label in stages}
+    for stage in stages.values():
+        for a in stage.after:
+            needed_by[a].append(stage.label)
+    order, ready, running, now = itertools.count(), [], [], 0.0
+
+    def make_ready(labels) -> None:
+        for label in labels:
+            if not waiting[label]:
+                heapq.heappush(ready, (-chains[label] if chains else 0, next(order), label))
+
+    make_ready(stages)
+    while ready or running:
+        while ready and len(running) < workers:
+            label = heapq.heappop(ready)[2]
+            heapq.heappush(running, (now + seconds[label], label))
+        now, label = heapq.heappop(running)
+        for d in needed_by[label]:
+            waiting[d].discard(label)
+        make_ready(needed_by[label])
+    return now
+
+
+def order(args: argparse.Namespace) -> None:
+    from baselines.scheduler import Scheduler
+    from shiftbench_app.reproduce import Plan, publish_stage
+
+    saved = json.loads(pathlib.Path(args.times).read_text())
+    times = {k: v["seconds"] if isinstance(v, dict) else v for k, v in saved.items() if k != "total_this_call"}
+    by_stage = collections.defaultdict(list)
+    for label, seconds in times.items():
+        by_stage[re.sub(r"seed\d+", "seedN", label)].append(seconds)
+    with tempfile.TemporaryDirectory() as tmp:  # an empty output directory: every stage is planned
+        scheduler = Scheduler("order", workers=args.workers, progress=False)
+        seeds = [int(v) for v in args.seeds.split(",")]
+        plan = Plan(args.suite, tmp, args.budget, seeds, tuple(args.methods.split(",")))
+        publish_stage(scheduler, plan.out, [args.suite], plan.add_to(scheduler), [], 1, "", "publishing")
+    seconds = {}
+    for label in scheduler.stages:
+        kind = re.sub(r"seed\d+", "seedN", label)
+        if label not in times and kind not in by_stage:
+            raise SystemExit(f"--times: {args.times} has no stage {label} nor any seed's {kind}")
+        seconds[label] = times.get(label, statistics.mean(by_stage.get(kind, [0.0])))
+    ready_order = replay(scheduler.stages, seconds, args.workers, None)
+    chain_order = replay(scheduler.stages, seconds, args.workers, scheduler.chains())
+    work = sum(seconds.values())
+    print(f"{len(seconds)} stages of reproduce {args.suite} --seeds {args.seeds} on {args.workers} CPUs, stage times")
+    print(f"from {args.times} ({work:.0f} s of work; {work / args.workers:.0f} s on {args.workers} CPUs at best):")
+    print(f"  in the order they became ready: {ready_order:.0f} s")
+    print(f"  the scheduler's order (longest chain of trainings first): {chain_order:.0f} s")
+    print(f"  ratio scheduler's / ready order: {chain_order / ready_order:.3f}")
+
+
+def _cpu_seconds() -> dict[int, tuple[str, float]]:
+    """Per process of Ray's or of a ``shiftbench`` command: its name and CPU seconds so far (user + system)."""
+    tick, found = os.sysconf("SC_CLK_TCK"), {}
+    for proc in pathlib.Path("/proc").iterdir():
+        if not proc.name.isdigit():
+            continue
+        try:
+            command = (proc / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            fields = (proc / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:  # it ended
+            continue
+        name = re.search(r"ray::\S+|\w+\.py|gcs_server|raylet|shiftbench_app\.cli|shiftbench \w+", command)
+        if name and ("ray" in command or "shiftbench" in command):
+            found[int(proc.name)] = (name.group(), (int(fields[11]) + int(fields[12])) / tick)
+    return found
+
+
+def processes(seconds: float) -> None:
+    before, start = _cpu_seconds(), time.monotonic()
+    time.sleep(seconds)
+    after, wall = _cpu_seconds(), time.monotonic() - start
+    rows = sorted(
+        ((name, cpu - before[pid][1]) for pid, (name, cpu) in after.items() if pid in before), key=lambda r: -r[1]
+    )
+    if not rows:
+        raise SystemExit("no process of Ray's or of a shiftbench command ran throughout; start a run first")
+    print(f"CPU seconds over {wall:.0f} s of wall time (share of one core):")
+    for name, cpu in rows:
+        print(f"  {name}: {cpu:.2f} s ({cpu / wall:.1%})")
+    task = [name.startswith("ray::") and name != "ray::IDLE" and not name.endswith("Agent") for name, _ in rows]
+    others = sum(cpu for (_, cpu), is_task in zip(rows, task, strict=True) if not is_task)
+    print(f"  all but the tasks (Ray's own processes, idle workers, the driver): {others:.2f} s ({others / wall:.1%})")
+
+
 def _list(values: list[float], digits: int = 2) -> str:
     return ", ".join(f"{v:.{digits}f}" for v in values)
 
@@ -181,9 +289,22 @@ def main() -> None:
     r.add_argument("--workers", type=int, default=2)
     r.add_argument("--repeats", type=int, default=3)
     r.add_argument("--keep", help="a folder for each run's stage times (<checkout>-<repeat>.json)")
+    o = sub.add_parser("order")
+    o.add_argument("--times", required=True, help="a reproduce.json (each stage's seconds)")
+    o.add_argument("--suite", default="PointNav-OOS")
+    o.add_argument("--budget", default="default")
+    o.add_argument("--seeds", default="0,1,2")
+    o.add_argument("--methods", default="rl2,diametr")
+    o.add_argument("--workers", type=int, default=2)
+    c = sub.add_parser("processes")
+    c.add_argument("--seconds", type=float, default=300.0)
     args = parser.parse_args()
-    if args.what == "startup":
+    if args.what == "processes":
+        processes(args.seconds)
+    elif args.what == "startup":
         startup(args.workers, args.repeats)
+    elif args.what == "order":
+        order(args)
     else:
         reproduce(args)
 

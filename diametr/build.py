@@ -131,7 +131,7 @@ def member_stages(
         if _finished_member(pathlib.Path(family["out"]), epsilon) is not None:
             previous = after  # its q_phi is on disk
             continue
-        stage = scheduler.add(label(epsilon), member_stage, (family, epsilon), after=[previous])
+        stage = scheduler.add(label(epsilon), member_stage, (family, epsilon), after=[previous], long=True)
         # Adapt-RS: the next member samples against this one's final q_phi; after epsilon = 0 against the prior,
         # so that one trains beside it (rejection.previous_q_phi)
         previous = stage if family.get("rejection_sampling") and epsilon != 0 else after

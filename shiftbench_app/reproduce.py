@@ -276,7 +276,7 @@ class Plan:
         trained = None
         if not ((run / CONFIG).is_file() and (run_status(run) or {}).get("finished")):
             job = (method, self.suite, str(run), seed, self.budget, self.checkpoint_every_s)
-            trained = scheduler.add(f"{self.prefix}{method}_training_seed{seed}", _train_stage, job)
+            trained = scheduler.add(f"{self.prefix}{method}_training_seed{seed}", _train_stage, job, long=True)
         if trained or _missing(self.results, self.suite, _RUN_STEMS[method], seed):
             job = (self.suite, str(run), seed, str(self.results))
             label = f"{self.prefix}{method}_scoring_seed{seed}"

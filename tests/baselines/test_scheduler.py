@@ -77,6 +77,53 @@ def test_ray_runs_each_stage_after_those_it_needs_and_skips_what_a_failure_stops
     assert not ray.is_initialized()  # the local cluster it started is stopped
 
 
+def _started(job: tuple[str, str]) -> bool:
+    """Note when this stage started (a line in ``log``), then take a moment, as a stage does."""
+    log, label = job
+    with open(log, "a") as f:
+        f.write(f"{label}\n")
+    time.sleep(0.3)
+    return True
+
+
+def test_the_longest_chain_of_trainings_goes_first():
+    """Two seeds' RL2 trainings (long), each with a scoring job and two members (long) after it, and the members'
+    scoring; the references need nothing. Ready stages go by how many trainings their longest chain holds, then
+    by when they became ready."""
+    scheduler = Scheduler("test", workers=2)
+    scheduler.add("references", _fail, "")
+    for seed in (0, 1):
+        scheduler.add(f"rl2_{seed}", _fail, "", long=True)
+        scheduler.add(f"rl2_scoring_{seed}", _fail, "", after=[f"rl2_{seed}"])
+        members = [scheduler.add(f"member_{seed}_{e}", _fail, "", after=[f"rl2_{seed}"], long=True) for e in (0, 1)]
+        scheduler.add(f"family_scoring_{seed}", _fail, "", after=members)
+    scheduler.add("publishing", _fail, "", after=["references", "rl2_scoring_0", "family_scoring_0"])
+    chains = scheduler.chains()
+    assert chains["rl2_0"] == chains["rl2_1"] == 2 and chains["member_1_0"] == 1
+    assert chains["references"] == chains["rl2_scoring_0"] == chains["family_scoring_1"] == chains["publishing"] == 0
+    assert scheduler.needed_by()["rl2_0"] == ["rl2_scoring_0", "member_0_0", "member_0_1"]
+
+
+@pytest.mark.slow
+def test_ray_hands_out_the_trainings_first_and_the_short_stages_in_between(tmp_path):
+    """On two CPUs: of the four stages ready at the start, the two trainings start first, though added last; the
+    short ones wait for a free CPU, and the one that needs a training starts after the short ones already ready."""
+    import ray.cloudpickle
+
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    log = str(tmp_path / "started")
+    scheduler = Scheduler("test", workers=2, progress=False)
+    for label in ("short_a", "short_b"):
+        scheduler.add(label, _started, (log, label))
+    for label in ("long_a", "long_b"):
+        scheduler.add(label, _started, (log, label), long=True)
+    scheduler.add("scoring_a", _started, (log, "scoring_a"), after=["long_a"])
+    outcome = scheduler.run()
+    assert len(outcome.results) == 5 and not outcome.failed
+    started = pathlib.Path(log).read_text().split()
+    assert set(started[:2]) == {"long_a", "long_b"} and started.index("scoring_a") > started.index("short_a")
+
+
 def test_nothing_to_run_starts_nothing():
     outcome = Scheduler("test", workers=2, address="127.0.0.1:1").run()  # an address nobody listens on
     assert outcome.results == {} and not outcome.failed and not outcome.interrupted
