@@ -175,26 +175,23 @@ def reproduce(args: argparse.Namespace) -> None:
         print(f"  {kind}: {a:.1f} / {b:.1f}" + (f" ({a / b:.3f})" if b else ""))
 
 
-def replay(stages: dict, seconds: dict[str, float], workers: int, chains: dict[str, int] | None) -> float:
-    """The wall time (s) of ``stages`` (a scheduler's, with their ``after``) taking ``seconds`` each on ``workers``
-    CPUs, ready stages handed out by ``chains`` (most first) then when they became ready, or, with ``chains``
-    ``None``, by when they became ready alone."""
+def replay(scheduler, seconds: dict[str, float], workers: int, chains: bool) -> float:
+    """The wall time (s) of ``scheduler``'s stages taking ``seconds`` each on ``workers`` CPUs, ready stages handed
+    out by their :meth:`~baselines.scheduler.Scheduler.chains` (most first) then when they became ready, or, with
+    ``chains`` false, by when they became ready alone."""
     import heapq
     import itertools
 
-    waiting = {label: set(stage.after) for label, stage in stages.items()}
-    needed_by: dict[str, list[str]] = {label: [] for label in stages}
-    for stage in stages.values():
-        for a in stage.after:
-            needed_by[a].append(stage.label)
+    waiting = {label: set(stage.after) for label, stage in scheduler.stages.items()}
+    needed_by, chain = scheduler.needed_by(), scheduler.chains() if chains else None
     order, ready, running, now = itertools.count(), [], [], 0.0
 
     def make_ready(labels) -> None:
         for label in labels:
             if not waiting[label]:
-                heapq.heappush(ready, (-chains[label] if chains else 0, next(order), label))
+                heapq.heappush(ready, (-chain[label] if chain else 0, next(order), label))
 
-    make_ready(stages)
+    make_ready(scheduler.stages)
     while ready or running:
         while ready and len(running) < workers:
             label = heapq.heappop(ready)[2]
@@ -226,8 +223,8 @@ def order(args: argparse.Namespace) -> None:
         if label not in times and kind not in by_stage:
             raise SystemExit(f"--times: {args.times} has no stage {label} nor any seed's {kind}")
         seconds[label] = times.get(label, statistics.mean(by_stage.get(kind, [0.0])))
-    ready_order = replay(scheduler.stages, seconds, args.workers, None)
-    chain_order = replay(scheduler.stages, seconds, args.workers, scheduler.chains())
+    ready_order = replay(scheduler, seconds, args.workers, chains=False)
+    chain_order = replay(scheduler, seconds, args.workers, chains=True)
     work = sum(seconds.values())
     print(f"{len(seconds)} stages of reproduce {args.suite} --seeds {args.seeds} on {args.workers} CPUs, stage times")
     print(f"from {args.times} ({work:.0f} s of work; {work / args.workers:.0f} s on {args.workers} CPUs at best):")
@@ -274,6 +271,15 @@ def _list(values: list[float], digits: int = 2) -> str:
     return ", ".join(f"{v:.{digits}f}" for v in values)
 
 
+def _job_arguments(parser: argparse.ArgumentParser, budget: str) -> None:
+    """The ``reproduce`` job's options."""
+    parser.add_argument("--suite", default="PointNav-OOS")
+    parser.add_argument("--budget", default=budget)
+    parser.add_argument("--seeds", default="0,1,2")
+    parser.add_argument("--methods", default="rl2,diametr")
+    parser.add_argument("--workers", type=int, default=2)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="what", required=True)
@@ -282,20 +288,14 @@ def main() -> None:
     s.add_argument("--repeats", type=int, default=5)
     r = sub.add_parser("reproduce")
     r.add_argument("--against", required=True, help="another checkout of the project")
-    r.add_argument("--suite", default="PointNav-OOS")
-    r.add_argument("--budget", default="smoke")
-    r.add_argument("--seeds", default="0,1,2")
-    r.add_argument("--methods", default="rl2,diametr")
-    r.add_argument("--workers", type=int, default=2)
+    _job_arguments(r, budget="smoke")
     r.add_argument("--repeats", type=int, default=3)
-    r.add_argument("--keep", help="a folder for each run's stage times (<checkout>-<repeat>.json)")
+    r.add_argument(
+        "--keep", help="a folder for each run's stage times and progress output (<checkout>-<repeat>.json, .log)"
+    )
     o = sub.add_parser("order")
     o.add_argument("--times", required=True, help="a reproduce.json (each stage's seconds)")
-    o.add_argument("--suite", default="PointNav-OOS")
-    o.add_argument("--budget", default="default")
-    o.add_argument("--seeds", default="0,1,2")
-    o.add_argument("--methods", default="rl2,diametr")
-    o.add_argument("--workers", type=int, default=2)
+    _job_arguments(o, budget="default")
     c = sub.add_parser("processes")
     c.add_argument("--seconds", type=float, default=300.0)
     args = parser.parse_args()
