@@ -65,7 +65,7 @@ from typing import Any
 from baselines.checkpoint import Interrupted, StopRequest
 from baselines.progress import Progress
 
-__all__ = ["RETRIES", "Outcome", "Scheduler", "check_address", "ray_address"]
+__all__ = ["RETRIES", "Outcome", "ReadyStages", "Scheduler", "check_address", "ray_address"]
 
 #: How many times a task is tried again after its worker process died (Ray's ``max_retries``, its default for
 #: tasks); what Ray costs against the process pools it replaced: docs/measurements.md#ray-scheduler.
@@ -236,6 +236,37 @@ class _Signals:
             raise KeyboardInterrupt
 
 
+class ReadyStages:
+    """The stages whose needs have finished and that were not handed out yet, in the order they go: the most long
+    stages on their chain first (:meth:`Scheduler.chains`; ``chains`` ``None``: all alike), then the first to
+    become ready. :meth:`Scheduler.ready_stages` makes one."""
+
+    def __init__(self, stages: dict[str, _Stage], needed_by: dict[str, list[str]], chains: dict[str, int] | None):
+        self._needed_by, self._chains = needed_by, chains
+        self._waiting = {label: set(stage.after) for label, stage in stages.items()}
+        self._heap: list[tuple[int, int, str]] = []  # (-chain, when it became ready, label)
+        self._order = itertools.count()
+        self._push(stages)
+
+    def _push(self, labels: Iterable[str]) -> None:
+        for label in labels:
+            if not self._waiting[label]:
+                heapq.heappush(self._heap, (-self._chains[label] if self._chains else 0, next(self._order), label))
+
+    def __len__(self) -> int:
+        return len(self._heap)
+
+    def pop(self) -> str:
+        """The next stage to hand out (it leaves the queue)."""
+        return heapq.heappop(self._heap)[2]
+
+    def finished(self, label: str) -> None:
+        """Stage ``label`` finished: each stage that needs it joins the queue once all it needs has finished."""
+        for d in self._needed_by[label]:
+            self._waiting[d].discard(label)
+        self._push(self._needed_by[label])
+
+
 class Scheduler:
     """The stages of one command, run as Ray tasks (see the module docstring).
 
@@ -300,6 +331,11 @@ class Scheduler:
             chain[stage.label] = int(stage.long) + max((chain[d] for d in needed_by[stage.label]), default=0)
         return chain
 
+    def ready_stages(self, by_chain: bool = True) -> ReadyStages:
+        """The queue of this scheduler's stages whose needs have finished, in the order they are handed out
+        (``by_chain`` false: in the order they became ready alone, what Ray does with the tasks it holds)."""
+        return ReadyStages(self.stages, self.needed_by(), self.chains() if by_chain else None)
+
     @property
     def inline(self) -> bool:
         """Whether the stages run in this process (one worker, no cluster)."""
@@ -353,16 +389,7 @@ class Scheduler:
                 self._check_shared()
             remote = ray.remote(_execute)
             watch = None if stop_file is None else str(stop_file)
-            chain, needed_by, order = self.chains(), self.needed_by(), itertools.count()
-            waiting = {label: set(stage.after) for label, stage in self.stages.items()}
-            ready: list[tuple[int, int, str]] = []  # (-chain, when it became ready, label): a heap
-
-            def make_ready(labels: Iterable[str]) -> None:
-                for label in labels:
-                    if not waiting[label]:
-                        heapq.heappush(ready, (-chain[label], next(order), label))
-
-            make_ready(self.stages)
+            ready = self.ready_stages()
             cpus, counted = 1, -float("inf")
             with _Signals() as signals:
                 while (ready or pending) and not signals.now and not (signals.interrupts and stop_file is None):
@@ -370,7 +397,7 @@ class Scheduler:
                         if time.monotonic() - counted > _CPUS_EVERY_S:  # nodes may join or leave a cluster
                             cpus, counted = max(1, int(ray.cluster_resources().get("CPU", 1))), time.monotonic()
                         while ready and len(pending) < cpus:
-                            label = heapq.heappop(ready)[2]
+                            label = ready.pop()
                             stage = self.stages[label]
                             options = {"name": label, "num_cpus": 1, "num_gpus": 0, "max_retries": self.retries}
                             ref = remote.options(**options, retry_exceptions=False).remote(stage.func, stage.arg, watch)
@@ -387,9 +414,7 @@ class Scheduler:
                         result = self._collect(label, ref, outcome, stopping=outcome.interrupted)
                         if result is None:  # failed (what needs it is skipped at the end) or stopped
                             continue
-                        for d in needed_by[label]:
-                            waiting[d].discard(label)
-                        make_ready(needed_by[label])
+                        ready.finished(label)
                         running = len(pending) + (0 if outcome.interrupted else len(ready))
                         self._finished(label, result, outcome, bar, running=min(running, cpus))
             outcome.interrupted = outcome.interrupted or signals.interrupts > 0  # one that came after the last wait

@@ -177,29 +177,17 @@ def reproduce(args: argparse.Namespace) -> None:
 
 def replay(scheduler, seconds: dict[str, float], workers: int, chains: bool) -> float:
     """The wall time (s) of ``scheduler``'s stages taking ``seconds`` each on ``workers`` CPUs, ready stages handed
-    out by their :meth:`~baselines.scheduler.Scheduler.chains` (most first) then when they became ready, or, with
-    ``chains`` false, by when they became ready alone."""
+    out in the scheduler's order (:meth:`~baselines.scheduler.Scheduler.ready_stages`), or, with ``chains``
+    false, in the order they became ready alone."""
     import heapq
-    import itertools
 
-    waiting = {label: set(stage.after) for label, stage in scheduler.stages.items()}
-    needed_by, chain = scheduler.needed_by(), scheduler.chains() if chains else None
-    order, ready, running, now = itertools.count(), [], [], 0.0
-
-    def make_ready(labels) -> None:
-        for label in labels:
-            if not waiting[label]:
-                heapq.heappush(ready, (-chain[label] if chain else 0, next(order), label))
-
-    make_ready(scheduler.stages)
+    ready, running, now = scheduler.ready_stages(by_chain=chains), [], 0.0
     while ready or running:
         while ready and len(running) < workers:
-            label = heapq.heappop(ready)[2]
+            label = ready.pop()
             heapq.heappush(running, (now + seconds[label], label))
         now, label = heapq.heappop(running)
-        for d in needed_by[label]:
-            waiting[d].discard(label)
-        make_ready(needed_by[label])
+        ready.finished(label)
     return now
 
 

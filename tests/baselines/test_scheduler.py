@@ -103,6 +103,24 @@ def test_the_longest_chain_of_trainings_goes_first():
     assert chains["references"] == chains["rl2_scoring_0"] == chains["family_scoring_1"] == chains["publishing"] == 0
     assert scheduler.needed_by()["rl2_0"] == ["rl2_scoring_0", "member_0_0", "member_0_1"]
 
+    def hand_out(ready) -> list[str]:  # hand out all that is ready, then finish the oldest running
+        handed, running = [], []
+        while len(ready) or running:
+            while len(ready):
+                running.append(ready.pop())
+                handed.append(running[-1])
+            ready.finished(running.pop(0))
+        return handed
+
+    by_chain = hand_out(scheduler.ready_stages())
+    assert by_chain[:3] == ["rl2_0", "rl2_1", "references"]
+    assert by_chain.index("member_0_0") < by_chain.index("rl2_scoring_0")  # members (long) before the scoring
+    assert by_chain.index("publishing") > by_chain.index("family_scoring_0")  # only once all it needs finished
+    assert sorted(by_chain) == sorted(scheduler.stages)  # each stage once
+    ready_order = hand_out(scheduler.ready_stages(by_chain=False))
+    assert ready_order[:3] == ["references", "rl2_0", "rl2_1"]
+    assert ready_order.index("rl2_scoring_0") < ready_order.index("member_0_0")  # as added
+
 
 @pytest.mark.slow
 def test_ray_hands_out_the_trainings_first_and_the_short_stages_in_between(tmp_path):
