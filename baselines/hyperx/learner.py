@@ -27,7 +27,7 @@ from torch import nn
 from baselines.hyperx.config import HyperXConfig
 from baselines.hyperx.rnd import RandomNetworkDistillation
 from baselines.varibad.learner import VariBADLearner, discounted_scale
-from baselines.varibad.networks import Normalizer, split_meta_obs
+from baselines.varibad.networks import Normalizer, markov_state, markov_state_dim, split_meta_obs
 
 __all__ = ["HyperXLearner"]
 
@@ -41,7 +41,7 @@ class HyperXLearner(VariBADLearner):
 
     def __init__(self, suite: str, envs: gym.vector.VectorEnv, config: HyperXConfig, seed: int = 0) -> None:
         super().__init__(suite, envs, config, seed)
-        hyperstate = self.suite.family.obs_dim + 1 + 2 * config.latent_dim
+        hyperstate = markov_state_dim(self.suite.family.obs_dim, config.state_displacement) + 2 * config.latent_dim
         self.rnd = RandomNetworkDistillation(hyperstate, config.rnd_layers, config.rnd_output, config.rnd_target_scale)
         self.rnd_opt = torch.optim.Adam(self.rnd.predictor.parameters(), lr=config.rnd_lr)
         self.hyperstate_norm, self.vae_error_norm = Normalizer(1), Normalizer(1)
@@ -67,7 +67,8 @@ class HyperXLearner(VariBADLearner):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """The raw hyper-state novelty and VAE error of every transition, each ``(N, T)`` (0 past the end)."""
         obs, mask = batch["obs"], batch["mask"]
-        state, actions, _ = split_meta_obs(obs, self.encoder.action_dim)
+        actions = split_meta_obs(obs, self.encoder.action_dim)[1]
+        state = markov_state(obs, self.encoder.action_dim, self.config.state_displacement)
         belief = torch.cat([mu, logvar], -1)
         novelty = self.rnd(torch.cat([state[:, 1:], belief[:, 1:]], -1))
         noise = torch.randn(mu[:, 1:].shape, generator=self.torch_rng)
@@ -105,7 +106,7 @@ class HyperXLearner(VariBADLearner):
         rows = torch.arange(n)
         with torch.no_grad():
             mu, logvar = self.encoder(batch["obs"])
-            state = split_meta_obs(batch["obs"][rows, t], self.encoder.action_dim)[0]
+            state = markov_state(batch["obs"], self.encoder.action_dim, self.config.state_displacement)[rows, t]
             x = torch.cat([state, mu[rows, t], logvar[rows, t]], -1)
         losses = []
         for chunk in x.chunk(self.config.rnd_updates):

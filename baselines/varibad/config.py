@@ -36,6 +36,7 @@ class VariBADConfig:
     gru_hidden: int = 128
     decoder_layers: tuple[int, ...] = (64, 32)
     decode_state: bool = False  # also decode s' (tasks that change the dynamics: WindNav)
+    state_displacement: bool = False  # the state also holds obs_t - obs_{t-1} (a velocity left unobserved)
     vae_lr: float = 1e-3
     vae_updates: int = 10  # per iteration, after the PPO update
     vae_batch: int = 32  # meta-episodes per VAE update
@@ -96,6 +97,9 @@ _TABLE: dict[tuple[str, str], VariBADConfig] = {
 
 #: Families whose tasks change the dynamics: the VAE decodes the next state too.
 DYNAMICS_FAMILIES = ("WindNav",)
+#: Suite versions ("<family>-v<N>") whose observation leaves out a velocity the dynamics carry (WindNav v1's point
+#: mass): the policy's and the decoders' state holds the last displacement too (docs/measurements.md#varibad-windnav).
+UNOBSERVED_VELOCITY = ("WindNav-v1",)
 #: The authors' training frames (env steps) of the ``paper`` budget, per method.
 PAPER_FRAMES = {"varibad": 50_000_000, "hyperx": 20_000_000}
 
@@ -109,6 +113,8 @@ def varibad_config(suite: str, budget: str, method: str = "varibad", **overrides
     config = _TABLE.get((family.name, budget), _TABLE[("*", budget)])
     if family.name in DYNAMICS_FAMILIES:
         config = replace(config, decode_state=True)
+    if f"{family.name}-v{shiftbench.suite(suite).version}" in UNOBSERVED_VELOCITY:
+        config = replace(config, state_displacement=True)
     if budget == "paper":
         steps = config.num_envs * family.k * family.horizon
         config = replace(config, iterations=math.ceil(PAPER_FRAMES[method] / steps))

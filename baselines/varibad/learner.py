@@ -22,7 +22,7 @@ from torch import nn
 from baselines.agent import Agent
 from baselines.learner import MetaEpisodeLearner, SequenceReplayBuffer
 from baselines.varibad.config import VariBADConfig
-from baselines.varibad.networks import BeliefEncoder, BeliefPolicy, Decoder, Normalizer, split_meta_obs
+from baselines.varibad.networks import BeliefEncoder, BeliefPolicy, Decoder, Normalizer, markov_state, markov_state_dim
 from baselines.varibad.vae import elbo_loss
 
 __all__ = ["VariBADAgent", "VariBADLearner", "discounted_scale"]
@@ -30,27 +30,31 @@ __all__ = ["VariBADAgent", "VariBADLearner", "discounted_scale"]
 
 class VariBADAgent(Agent):
     """A VariBAD policy as an :class:`Agent`: the encoder's belief, from the prior at :meth:`reset` on, and the
-    policy's action for the state and the belief (its mean: deterministic; else a sample, which the env clips).
+    policy's action for the state (:func:`~baselines.varibad.networks.markov_state`, with ``displacement``) and
+    the belief (its mean: deterministic; else a sample, which the env clips).
     """
 
     def __init__(
         self, encoder: BeliefEncoder, policy: BeliefPolicy, deterministic: bool = True,
-        generator: torch.Generator | None = None,
+        generator: torch.Generator | None = None, displacement: bool = False,
     ) -> None:  # fmt: skip
         self.encoder, self.policy, self.deterministic, self.generator = encoder, policy, deterministic, generator
-        self.h = None
+        self.displacement = displacement
+        self.h, self.last = None, None
 
     def reset(self, n: int) -> None:
-        self.h = None
+        self.h, self.last = None, None
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
         x = torch.as_tensor(obs, dtype=torch.float32)
         if self.h is None:  # the meta-episode's first observation: the prior
             mu, logvar, self.h = self.encoder.prior(len(x))
+            self.last = x
         else:
             mu, logvar, self.h = self.encoder.step(x, self.h)
-        state = split_meta_obs(x, self.encoder.action_dim)[0]
+        state = markov_state(torch.stack([self.last, x], 1), self.encoder.action_dim, self.displacement)[:, -1]
+        self.last = x
         mean, _ = self.policy(state, torch.cat([mu, logvar], -1))
         if self.deterministic:
             return mean.numpy()
@@ -93,7 +97,7 @@ class VariBADLearner(MetaEpisodeLearner):
         super().__init__(suite, envs, config, seed)
         family = self.suite.family
         self.encoder, self.policy = self._policy_nets(self.suite, config)
-        s, a, latent = family.obs_dim + 1, family.action_dim, config.latent_dim
+        s, a, latent = markov_state_dim(family.obs_dim, config.state_displacement), family.action_dim, config.latent_dim
         self.reward_decoder = Decoder(latent + 2 * s + a, config.decoder_layers, 1)
         self.state_decoder = None
         if config.decode_state:
@@ -109,10 +113,17 @@ class VariBADLearner(MetaEpisodeLearner):
     @staticmethod
     def _policy_nets(suite, config: VariBADConfig) -> tuple[BeliefEncoder, BeliefPolicy]:
         family = suite.family
-        s, a, latent = family.obs_dim + 1, family.action_dim, config.latent_dim
+        a, latent = family.action_dim, config.latent_dim
         encoder = BeliefEncoder(
-            s, a, latent, config.state_embed, config.action_embed, config.reward_embed, config.gru_hidden
+            family.obs_dim + 1,
+            a,
+            latent,
+            config.state_embed,
+            config.action_embed,
+            config.reward_embed,
+            config.gru_hidden,
         )
+        s = markov_state_dim(family.obs_dim, config.state_displacement)
         return encoder, BeliefPolicy(s, 2 * latent, a, config.embed_dim, config.policy_layers)
 
     def _modules(self) -> dict[str, nn.Module | torch.optim.Optimizer]:
@@ -156,7 +167,7 @@ class VariBADLearner(MetaEpisodeLearner):
         with torch.no_grad():
             mu, logvar = self.encoder(obs)
             belief = torch.cat([mu, logvar], -1)
-            state = split_meta_obs(obs, self.encoder.action_dim)[0]
+            state = markov_state(obs, self.encoder.action_dim, cfg.state_displacement)
             mean, value = self.policy(state, belief)
             logp = self.policy.distribution(mean[:, :-1]).log_prob(batch["actions"]).sum(-1)
             rewards, logs = self.policy_rewards(batch, mu, logvar)
@@ -219,7 +230,7 @@ class VariBADLearner(MetaEpisodeLearner):
         cfg = self.config
         return elbo_loss(
             self.encoder, self.reward_decoder, self.state_decoder, batch, self.torch_rng,
-            cfg.elbo_subsample, cfg.decode_subsample, cfg.kl_weight,
+            cfg.elbo_subsample, cfg.decode_subsample, cfg.kl_weight, cfg.state_displacement,
         )  # fmt: skip
 
     def _vae_update(self) -> dict[str, float]:
@@ -250,7 +261,9 @@ class VariBADLearner(MetaEpisodeLearner):
     # ------------------------------------------------------------------------------------------ the policy
     def agent(self, deterministic: bool = True) -> VariBADAgent:
         generator = None if deterministic else self.torch_rng
-        return VariBADAgent(self.encoder, self.policy, deterministic=deterministic, generator=generator)
+        return VariBADAgent(
+            self.encoder, self.policy, deterministic, generator, displacement=self.config.state_displacement
+        )
 
     def policy_state(self) -> dict[str, torch.Tensor]:
         """The encoder's and the policy's tensors (``encoder.*``, ``policy.*``): what acting needs."""
@@ -267,7 +280,7 @@ class VariBADLearner(MetaEpisodeLearner):
 
         encoder, policy = cls._policy_nets(shiftbench.suite(suite), config)
         _load_policy(state, encoder, policy)
-        return VariBADAgent(encoder.eval(), policy.eval(), deterministic=True)
+        return VariBADAgent(encoder.eval(), policy.eval(), displacement=config.state_displacement)
 
     def warm_start(self, source: VariBADLearner) -> None:
         """Continue from ``source``'s networks, statistics, optimiser states and iteration count (HyperX's

@@ -2,8 +2,8 @@
 the state and the belief.
 
 Shapes: ``B`` meta-episodes, ``T`` steps, meta observations ``[obs (D), prev_action (A), prev_reward, flag]``
-of ``D + A + 2`` dims (:mod:`shiftbench.meta_episode`), the policy's and decoders' state ``[obs, flag]`` of
-``S = D + 1`` dims, latent ``L``.
+of ``D + A + 2`` dims (:mod:`shiftbench.meta_episode`), the policy's and decoders' state (:func:`markov_state`)
+of ``S`` dims, latent ``L``.
 """
 
 from __future__ import annotations
@@ -16,7 +16,16 @@ import torch
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from torch import nn
 
-__all__ = ["BeliefEncoder", "BeliefPolicy", "Decoder", "Normalizer", "mlp", "split_meta_obs"]
+__all__ = [
+    "BeliefEncoder",
+    "BeliefPolicy",
+    "Decoder",
+    "Normalizer",
+    "markov_state",
+    "markov_state_dim",
+    "mlp",
+    "split_meta_obs",
+]
 
 
 def mlp(sizes: Sequence[int], activation: type[nn.Module] = nn.ReLU) -> nn.Sequential:
@@ -36,13 +45,32 @@ def split_meta_obs(obs: torch.Tensor, action_dim: int) -> tuple[torch.Tensor, to
     return state, obs[..., d : d + action_dim], obs[..., d + action_dim : d + action_dim + 1]
 
 
+def markov_state(obs: torch.Tensor, action_dim: int, displacement: bool = False) -> torch.Tensor:
+    """The state the policy and the decoders see at each step of meta-episodes ``obs (..., T, D+A+2)``:
+    ``[obs, flag]`` (``S = D + 1``), or with ``displacement`` ``[obs_t, obs_t - obs_{t-1}, flag]`` (``S = 2D + 1``),
+    the displacement zero at the first step and where an inner episode starts (flag 1). VariBAD takes the
+    observation for the environment's state given the task; where the observation leaves out a velocity
+    (WindNav v1's point mass) the last displacement is that velocity, and the state is Markov again."""
+    state = split_meta_obs(obs, action_dim)[0]
+    if not displacement:
+        return state
+    position, flag = state[..., :-1], state[..., -1:]
+    previous = torch.cat([position[..., :1, :], position[..., :-1, :]], dim=-2)
+    return torch.cat([position, (position - previous) * (1 - flag), flag], dim=-1)
+
+
+def markov_state_dim(obs_dim: int, displacement: bool = False) -> int:
+    """``S``, the width of :func:`markov_state` for observations of ``obs_dim`` (``D``) dims."""
+    return (2 if displacement else 1) * obs_dim + 1
+
+
 class BeliefEncoder(nn.Module):
     """The posterior ``q(m | tau_:t) = N(mu_t, exp(logvar_t))``: a GRU over the embedded transitions
     ``(a_{t-1}, r_{t-1}, s_t)`` that each meta observation carries; its hidden state lives for the whole
     meta-episode (never reset at an inner episode's end). ``t = 0`` is the prior, the heads at the zero state.
 
     Args:
-        state_dim: ``S`` (observation and flag).
+        state_dim: ``D + 1`` (observation and flag).
         action_dim: ``A``.
         latent_dim: ``L``.
         state_embed, action_embed, reward_embed: the embeddings' widths (ReLU).

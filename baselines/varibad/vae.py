@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-from baselines.varibad.networks import BeliefEncoder, Decoder, split_meta_obs
+from baselines.varibad.networks import BeliefEncoder, Decoder, markov_state, split_meta_obs
 
 __all__ = ["elbo_loss", "gaussian_kl"]
 
@@ -43,6 +43,7 @@ def elbo_loss(
     elbo_subsample: int | None = None,
     decode_subsample: int | None = None,
     kl_weight: float = 1.0,
+    displacement: bool = False,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """The negative ELBO of a batch of meta-episodes, and its parts per meta-episode.
 
@@ -50,6 +51,8 @@ def elbo_loss(
         batch: ``obs (B, T+1, D+A+2)``, ``rewards (B, T)``, ``mask (B, T)`` (a replay buffer's sample); the
             actions are read from the observations (the env's clipped actions).
         generator: draws the latent samples and the subsampled steps.
+        displacement: the decoders' state holds the last displacement
+            (:func:`~baselines.varibad.networks.markov_state`).
 
     Returns:
         ``(loss, logs)``: the loss to minimise (a scalar) and ``vae/reward_error``, ``vae/state_error``,
@@ -57,8 +60,8 @@ def elbo_loss(
     """
     obs, rewards, mask = batch["obs"], batch["rewards"], batch["mask"]
     n, horizon = rewards.shape
-    state, actions, _ = split_meta_obs(obs, encoder.action_dim)
-    actions = actions[:, 1:]  # a_j, as the observation after it shows
+    actions = split_meta_obs(obs, encoder.action_dim)[1][:, 1:]  # a_j, as the observation after it shows
+    state = markov_state(obs, encoder.action_dim, displacement)  # (B, T+1, S)
     mu, logvar = encoder(obs)  # (B, T+1, L)
     lengths = mask.sum(1, keepdim=True)  # q_t exists for t <= the meta-episode's length
     live = torch.arange(horizon + 1).unsqueeze(0) <= lengths  # (B, T+1)

@@ -10,6 +10,7 @@ import shiftbench
 from baselines.learner import make_envs
 from baselines.registry import learner_config, make_learner
 from baselines.runs import train_run
+from baselines.varibad.networks import markov_state, markov_state_dim
 
 SUITE = "PointNav-OOS"
 
@@ -65,3 +66,31 @@ def test_a_varibad_run_is_scored_with_its_inner_returns_under_its_name(tmp_path)
     assert record["extra"]["hyperparameters"]["latent_dim"] == 5
     assert len(record["adaptation"]["curve"]) == 1 and len(record["inner_returns"][0]) == 2
     assert json.loads((tmp_path / "run" / "config.json").read_text())["method"] == "varibad"
+
+
+def test_the_displacement_is_the_last_move_zero_where_an_inner_episode_starts():
+    steps = [[0.0, 0.0, 9, 9, 9, 1], [0.5, 1.0, 9, 9, 9, 0], [0.7, 1.5, 9, 9, 9, 0], [0.1, 0.1, 9, 9, 9, 1]]
+    obs = torch.tensor([steps])
+    state = markov_state(obs, action_dim=2, displacement=True)  # D = 2, A = 2: [obs, a, r, flag]
+    assert state.shape == (1, 4, markov_state_dim(2, displacement=True))
+    assert torch.allclose(state[0, :, 2:4], torch.tensor([[0.0, 0.0], [0.5, 1.0], [0.2, 0.5], [0.0, 0.0]]))
+    assert torch.equal(state[..., :2], obs[..., :2]) and torch.equal(state[..., -1], obs[..., -1])
+    assert torch.equal(markov_state(obs, action_dim=2), torch.cat([obs[..., :2], obs[..., -1:]], -1))
+
+
+def test_windnav_v1_states_hold_the_displacement_and_acting_sees_what_training_sees():
+    """The policy acting step by step and the PPO batch built from the same meta-episodes give the same action
+    means: both see the displacement (WindNav v1 hides the point mass's velocity; v0 has none to hide)."""
+    assert not learner_config("varibad", "WindNav-OOS-v0", "smoke").state_displacement
+    learner = make_learner("hyperx", "WindNav-OOS", learner_config("hyperx", "WindNav-OOS", "smoke"), seed=0)
+    assert learner.config.state_displacement
+    episodes, _ = learner.collect()
+    obs = torch.from_numpy(episodes["obs"])
+    with torch.no_grad():
+        mu, logvar = learner.encoder(obs)
+        means, _ = learner.policy(markov_state(obs, 2, displacement=True), torch.cat([mu, logvar], -1))
+    agent = learner.agent()
+    agent.reset(len(obs))
+    for t in range(obs.shape[1]):
+        assert np.allclose(agent.act(episodes["obs"][:, t]), means[:, t].numpy(), atol=1e-5)
+    learner.train_iteration()  # the VAE's and the novelty network's states are as wide as the policy's
