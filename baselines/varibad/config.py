@@ -80,10 +80,14 @@ _SMOKE = VariBADConfig(
     eval_every=2,
 )
 
-#: (family, budget) -> hyperparameters; families not listed use the "*" row.
+#: (family, budget) -> hyperparameters; a row "<family>-v<N>" is for suites of version N only (their physics
+#: changed), and families not listed use the "*" row.
 _TABLE: dict[tuple[str, str], VariBADConfig] = {
     ("*", "smoke"): _SMOKE,
     ("*", "default"): VariBADConfig(),
+    # WindNav v1: at 300 iterations the hover within the 0.03 radius comes and goes between evaluations, at 600
+    # it holds (docs/measurements.md#varibad-windnav)
+    ("WindNav-v1", "default"): VariBADConfig(iterations=600),
     ("*", "paper"): VariBADConfig(
         num_envs=16,
         minibatches=8,
@@ -110,10 +114,11 @@ def varibad_config(suite: str, budget: str, method: str = "varibad", **overrides
     if budget not in BUDGETS:
         raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
     family = shiftbench.suite(suite).family
-    config = _TABLE.get((family.name, budget), _TABLE[("*", budget)])
+    version = f"{family.name}-v{shiftbench.suite(suite).version}"
+    config = next(_TABLE[key] for key in ((version, budget), (family.name, budget), ("*", budget)) if key in _TABLE)
     if family.name in DYNAMICS_FAMILIES:
         config = replace(config, decode_state=True)
-    if f"{family.name}-v{shiftbench.suite(suite).version}" in UNOBSERVED_VELOCITY:
+    if version in UNOBSERVED_VELOCITY:
         config = replace(config, state_displacement=True)
     if budget == "paper":
         steps = config.num_envs * family.k * family.horizon
