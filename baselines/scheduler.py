@@ -48,8 +48,6 @@ from __future__ import annotations
 
 import _thread
 import dataclasses
-import heapq
-import itertools
 import os
 import pathlib
 import secrets
@@ -64,8 +62,9 @@ from typing import Any
 
 from baselines.checkpoint import Interrupted, StopRequest
 from baselines.progress import Progress
+from baselines.stages import ReadyStages, Stage, chains, needed_by
 
-__all__ = ["RETRIES", "Outcome", "ReadyStages", "Scheduler", "check_address", "ray_address"]
+__all__ = ["RETRIES", "Outcome", "Scheduler", "check_address", "ray_address"]
 
 #: How many times a task is tried again after its worker process died (Ray's ``max_retries``, its default for
 #: tasks); what Ray costs against the process pools it replaced: docs/measurements.md#ray-scheduler.
@@ -92,15 +91,6 @@ def check_address(address: str | None, name: str = "address") -> str | None:
     if not host or not port.isdigit() or not 0 < int(port) < 65536 or any(c.isspace() for c in host):
         raise ValueError(f"{name} must be 'auto', 'host:port' or 'ray://host:port', got {address!r}")
     return address
-
-
-@dataclasses.dataclass
-class _Stage:
-    label: str
-    func: Callable[[Any], Any]
-    arg: Any
-    after: tuple[str, ...]  # labels of the stages it needs, all added before it
-    long: bool  # a training: minutes to hours
 
 
 @dataclasses.dataclass
@@ -236,37 +226,6 @@ class _Signals:
             raise KeyboardInterrupt
 
 
-class ReadyStages:
-    """The stages whose needs have finished and that were not handed out yet, in the order they go: the most long
-    stages on their chain first (:meth:`Scheduler.chains`; ``chains`` ``None``: all alike), then the first to
-    become ready. :meth:`Scheduler.ready_stages` makes one."""
-
-    def __init__(self, stages: dict[str, _Stage], needed_by: dict[str, list[str]], chains: dict[str, int] | None):
-        self._needed_by, self._chains = needed_by, chains
-        self._waiting = {label: set(stage.after) for label, stage in stages.items()}
-        self._heap: list[tuple[int, int, str]] = []  # (-chain, when it became ready, label)
-        self._order = itertools.count()
-        self._push(stages)
-
-    def _push(self, labels: Iterable[str]) -> None:
-        for label in labels:
-            if not self._waiting[label]:
-                heapq.heappush(self._heap, (-self._chains[label] if self._chains else 0, next(self._order), label))
-
-    def __len__(self) -> int:
-        return len(self._heap)
-
-    def pop(self) -> str:
-        """The next stage to hand out (it leaves the queue)."""
-        return heapq.heappop(self._heap)[2]
-
-    def finished(self, label: str) -> None:
-        """Stage ``label`` finished: each stage that needs it joins the queue once all it needs has finished."""
-        for d in self._needed_by[label]:
-            self._waiting[d].discard(label)
-        self._push(self._needed_by[label])
-
-
 class Scheduler:
     """The stages of one command, run as Ray tasks (see the module docstring).
 
@@ -300,7 +259,7 @@ class Scheduler:
         self.desc, self.workers, self.address = desc, workers, ray_address(address)
         self.progress, self.unit, self.on_done, self.retries = progress, unit, on_done, retries
         self.shared = None if shared is None else pathlib.Path(shared)
-        self.stages: dict[str, _Stage] = {}
+        self.stages: dict[str, Stage] = {}
 
     def add(
         self, label: str, func: Callable[[Any], Any], arg: Any, after: Iterable[str | None] = (), long: bool = False
@@ -312,29 +271,21 @@ class Scheduler:
         if label in self.stages:
             raise ValueError(f"stage {label!r} was added twice")
         deps = tuple(dict.fromkeys(a for a in after if a is not None and a in self.stages))
-        self.stages[label] = _Stage(label, func, arg, deps, bool(long))
+        self.stages[label] = Stage(label, func, arg, deps, bool(long))
         return label
 
     def needed_by(self) -> dict[str, list[str]]:
-        """Per stage, the stages that need it directly, in the order added."""
-        needed_by: dict[str, list[str]] = {label: [] for label in self.stages}
-        for stage in self.stages.values():
-            for a in stage.after:
-                needed_by[a].append(stage.label)
-        return needed_by
+        """Per stage, the stages that need it directly (:func:`baselines.stages.needed_by`)."""
+        return needed_by(self.stages)
 
     def chains(self) -> dict[str, int]:
-        """Per stage, the number of long stages on its longest chain of stages to run (itself and those that
-        need it, directly or not): the first key of the order in which ready stages are handed out."""
-        needed_by, chain = self.needed_by(), {}
-        for stage in reversed(self.stages.values()):  # a stage's dependents were added after it
-            chain[stage.label] = int(stage.long) + max((chain[d] for d in needed_by[stage.label]), default=0)
-        return chain
+        """Per stage, the long stages on its longest chain (:func:`baselines.stages.chains`)."""
+        return chains(self.stages)
 
     def ready_stages(self, by_chain: bool = True) -> ReadyStages:
-        """The queue of this scheduler's stages whose needs have finished, in the order they are handed out
-        (``by_chain`` false: in the order they became ready alone, what Ray does with the tasks it holds)."""
-        return ReadyStages(self.stages, self.needed_by(), self.chains() if by_chain else None)
+        """The queue of the stages whose needs have finished, in the order they are handed out (``by_chain``
+        false: in the order they became ready alone, what Ray does with the tasks it holds)."""
+        return ReadyStages(self.stages, by_chain)
 
     @property
     def inline(self) -> bool:
