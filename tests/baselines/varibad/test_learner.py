@@ -94,3 +94,29 @@ def test_windnav_v1_states_hold_the_displacement_and_acting_sees_what_training_s
     for t in range(obs.shape[1]):
         assert np.allclose(agent.act(episodes["obs"][:, t]), means[:, t].numpy(), atol=1e-5)
     learner.train_iteration()  # the VAE's and the novelty network's states are as wide as the policy's
+
+
+def test_the_state_holds_the_displacement_exactly_where_the_physics_observes_more_and_as_the_physics_does():
+    """The suite rule of ``varibad_config`` agrees with the envs: on every registered navigation suite whose
+    physics reconstructs a wider state from the last two positions than it observes (WindNav v1: the velocity),
+    VariBAD's state holds the displacement, and that displacement is the physics' own reconstruction."""
+    from gymnasium.envs.registration import load_env_creator
+
+    from shiftbench.envs.base import NavPhysics
+
+    rng, checked = np.random.default_rng(0), []
+    for s in shiftbench.suites(all_versions=True):
+        entry = s.family.physics_entry_point
+        if entry is None or not issubclass(load_env_creator(entry), NavPhysics):
+            continue
+        physics, d = load_env_creator(entry)(), s.family.obs_dim
+        previous, position = rng.uniform(-1, 1, (2, 5, d))
+        observed = physics.observed_state(position, previous)
+        wider = observed.shape[1] > d
+        assert learner_config("varibad", s.versioned_name, "default").state_displacement == wider, s.versioned_name
+        steps = np.zeros((5, 2, s.family.meta_obs_dim), np.float32)
+        steps[:, 0, :d], steps[:, 1, :d] = previous, position
+        state = markov_state(torch.from_numpy(steps), s.family.action_dim, displacement=wider)[:, 1, :-1]
+        assert np.allclose(state.numpy(), observed, atol=1e-6), s.versioned_name
+        checked.append(wider)
+    assert True in checked and False in checked  # WindNav v1, and PointNav / WindNav v0
