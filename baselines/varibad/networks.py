@@ -50,7 +50,8 @@ def markov_state(obs: torch.Tensor, action_dim: int, displacement: bool = False)
     ``[obs, flag]`` (``S = D + 1``), or with ``displacement`` ``[obs_t, obs_t - obs_{t-1}, flag]`` (``S = 2D + 1``),
     the displacement zero at the first step and where an inner episode starts (flag 1). VariBAD takes the
     observation for the environment's state given the task; where the observation leaves out a velocity
-    (WindNav v1's point mass) the last displacement is that velocity, and the state is Markov again."""
+    (WindNav v1's point mass) the last displacement is that velocity, and the state is Markov again: the state its
+    physics reconstructs from the last two positions (:meth:`~shiftbench.envs.base.NavPhysics.observed_state`)."""
     state = split_meta_obs(obs, action_dim)[0]
     if not displacement:
         return state
