@@ -8,8 +8,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
-import shiftbench
-from baselines.rl2 import BACKBONES, BUDGETS
+from baselines.rl2 import BACKBONES, budget_row
 from baselines.rl2.ppo import PPOConfig
 from baselines.rl2.recurrent_sac import SACConfig
 
@@ -52,12 +51,7 @@ _TABLE: dict[tuple[str, str], SACConfig] = {
 
 def sac_config(suite: str, budget: str, **overrides) -> SACConfig:
     """The recurrent-SAC hyperparameters of ``suite`` at ``budget``, with ``overrides`` applied."""
-    if budget not in BUDGETS:
-        raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
-    s = shiftbench.suite(suite)
-    keys = [(f"{s.family.name}-v{s.version}", budget), (s.family.name, budget), ("*", budget)]
-    config = next(_TABLE[key] for key in keys if key in _TABLE)
-    return replace(config, **overrides)
+    return replace(budget_row(_TABLE, suite, budget), **overrides)
 
 
 _PPO_TABLE: dict[tuple[str, str], PPOConfig] = {
@@ -72,10 +66,7 @@ _PPO_TABLE: dict[tuple[str, str], PPOConfig] = {
 
 def ppo_config(suite: str, budget: str, **overrides) -> PPOConfig:
     """The RecurrentPPO hyperparameters of ``suite`` at ``budget``, with ``overrides`` applied."""
-    if budget not in BUDGETS:
-        raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
-    family = shiftbench.suite(suite).family.name
-    return replace(_PPO_TABLE.get((family, budget), _PPO_TABLE[("*", budget)]), **overrides)
+    return replace(budget_row(_PPO_TABLE, suite, budget), **overrides)
 
 
 def backbone_config(backbone: str, suite: str, budget: str, **overrides) -> SACConfig | PPOConfig:

@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 
 import shiftbench
 from baselines.fields import check_fields
-from baselines.rl2 import BUDGETS
+from baselines.rl2 import budget_row, family_version
 
 __all__ = ["VariBADConfig", "varibad_config"]
 
@@ -111,14 +111,10 @@ PAPER_FRAMES = {"varibad": 50_000_000, "hyperx": 20_000_000}
 def varibad_config(suite: str, budget: str, method: str = "varibad", **overrides) -> VariBADConfig:
     """VariBAD's hyperparameters of ``suite`` at ``budget``, with ``overrides`` applied (``paper``: the
     iterations of ``method``'s frame count, :data:`PAPER_FRAMES`, at one meta-episode per copy)."""
-    if budget not in BUDGETS:
-        raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
-    family = shiftbench.suite(suite).family
-    version = f"{family.name}-v{shiftbench.suite(suite).version}"
-    config = next(_TABLE[key] for key in ((version, budget), (family.name, budget), ("*", budget)) if key in _TABLE)
+    family, config = shiftbench.suite(suite).family, budget_row(_TABLE, suite, budget)
     if family.name in DYNAMICS_FAMILIES:
         config = replace(config, decode_state=True)
-    if version in UNOBSERVED_VELOCITY:
+    if family_version(suite) in UNOBSERVED_VELOCITY:
         config = replace(config, state_displacement=True)
     if budget == "paper":
         steps = config.num_envs * family.k * family.horizon

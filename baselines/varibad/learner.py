@@ -53,7 +53,8 @@ class VariBADAgent(Agent):
             self.last = x
         else:
             mu, logvar, self.h = self.encoder.step(x, self.h)
-        state = markov_state(torch.stack([self.last, x], 1), self.encoder.action_dim, self.displacement)[:, -1]
+        window = torch.stack([self.last, x], 1) if self.displacement else x.unsqueeze(1)  # (n, 2 or 1, D+A+2)
+        state = markov_state(window, self.encoder.action_dim, self.displacement)[:, -1]
         self.last = x
         mean, _ = self.policy(state, torch.cat([mu, logvar], -1))
         if self.deterministic:
