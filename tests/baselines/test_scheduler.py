@@ -77,11 +77,16 @@ def test_ray_runs_each_stage_after_those_it_needs_and_skips_what_a_failure_stops
     assert not ray.is_initialized()  # the local cluster it started is stopped
 
 
-def _started(job: tuple[str, str]) -> bool:
-    """Note when this stage started (a line in ``log``), then take a moment, as a stage does."""
-    log, label = job
+def _started(job: tuple[str, str, str]) -> bool:
+    """Note when this stage started (a line in ``log``), then take a moment, as a stage does; with ``other``, hold
+    the CPU until ``other`` has started too (at most 60 s), so that a slow worker start does not free a CPU for a
+    stage the scheduler handed out after ``other``."""
+    log, label, other = job
     with open(log, "a") as f:
         f.write(f"{label}\n")
+    deadline = time.monotonic() + 60.0
+    while other and other not in pathlib.Path(log).read_text().split() and time.monotonic() < deadline:
+        time.sleep(0.05)
     time.sleep(0.3)
     return True
 
@@ -132,10 +137,10 @@ def test_ray_hands_out_the_trainings_first_and_the_short_stages_in_between(tmp_p
     log = str(tmp_path / "started")
     scheduler = Scheduler("test", workers=2, progress=False)
     for label in ("short_a", "short_b"):
-        scheduler.add(label, _started, (log, label))
-    for label in ("long_a", "long_b"):
-        scheduler.add(label, _started, (log, label), long=True)
-    scheduler.add("scoring_a", _started, (log, "scoring_a"), after=["long_a"])
+        scheduler.add(label, _started, (log, label, ""))
+    for label, other in (("long_a", "long_b"), ("long_b", "long_a")):
+        scheduler.add(label, _started, (log, label, other), long=True)
+    scheduler.add("scoring_a", _started, (log, "scoring_a", ""), after=["long_a"])
     outcome = scheduler.run()
     assert len(outcome.results) == 5 and not outcome.failed
     started = pathlib.Path(log).read_text().split()
