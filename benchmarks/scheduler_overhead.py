@@ -6,6 +6,7 @@
     python benchmarks/scheduler_overhead.py order --times reproduce.json [--suite PointNav-OOS] [--seeds 0,1,2]
         [--methods rl2,diametr] [--workers 2]
     python benchmarks/scheduler_overhead.py processes [--seconds 300]
+    python benchmarks/scheduler_overhead.py breakdown --times reproduce.json [--log PROGRESS] [--workers 2]
 
 ``startup``: the wall time of a :class:`baselines.scheduler.Scheduler` of ``--workers`` CPUs that runs one
 trivial stage (start the local cluster, one task, shut it down), and of ``ray.init`` alone; medians.
@@ -32,6 +33,10 @@ the process pools did) and in the scheduler's (:meth:`baselines.scheduler.Schedu
 ``processes``: beside a run under way (started elsewhere), the CPU seconds that each of Ray's processes (raylet,
 GCS, agents, monitors, the workers by their task names) and the driver take over ``--seconds``, from Linux's
 ``/proc``: what Ray's own processes take from the stages while they run.
+
+``breakdown``: which stage dominates a run that was made: its stage seconds summed per kind with their share,
+the seconds of each stage, the busy fraction over the call's own wall time (``total_this_call``), and with
+``--log`` (the call's progress output, its standard error) the seconds during which 0, 1, ... stages ran.
 """
 
 from __future__ import annotations
@@ -119,11 +124,16 @@ def concurrency(log: str, stages: dict[str, float], workers: int) -> dict[int, f
     return seconds
 
 
+def _kind(label: str) -> str:
+    """A stage's kind: its label without its seed and epsilon (``rl2_training``, ``diametr_member``, ...)."""
+    return re.sub(r"_seed\d+.*$", "", label)
+
+
 def _by_kind(stages: dict[str, float]) -> dict[str, float]:
-    """The stages' seconds summed per kind: the label without its seed and epsilon."""
+    """The stages' seconds summed per kind."""
     kinds: dict[str, float] = collections.defaultdict(float)
     for label, seconds in stages.items():
-        kinds[re.sub(r"_seed\d+.*$", "", label)] += seconds
+        kinds[_kind(label)] += seconds
     return kinds
 
 
@@ -255,6 +265,24 @@ def processes(seconds: float) -> None:
     print(f"  all but the tasks (Ray's own processes, idle workers, the driver): {others:.2f} s ({others / wall:.1%})")
 
 
+def breakdown(args: argparse.Namespace) -> None:
+    saved = json.loads(pathlib.Path(args.times).read_text())
+    if "total_this_call" not in saved:
+        raise SystemExit(f"--times: {args.times} has no total_this_call (not a reproduce.json)")
+    stages = {k: v["seconds"] for k, v in saved.items() if k != "total_this_call"}
+    wall, total = saved["total_this_call"]["seconds"], sum(stages.values())
+    print(f"wall time {wall:.1f} s ({wall / 60:.1f} min); busy fraction {total / (args.workers * wall):.3f}")
+    print("stage seconds summed per kind (share of all stage seconds; the fewest and most seconds of one stage)")
+    for kind, seconds in sorted(_by_kind(stages).items(), key=lambda item: -item[1]):
+        each = [v for label, v in stages.items() if _kind(label) == kind]
+        share = 100 * seconds / total
+        print(f"  {kind:<22} {seconds:9.1f} s {share:5.1f}%  {len(each)} x {min(each):.1f}-{max(each):.1f} s")
+    if args.log:
+        log = pathlib.Path(args.log).read_text().replace("\r", "\n")
+        running = concurrency(log, stages, args.workers)
+        print("seconds with k stages running: " + ", ".join(f"{k}: {v:.1f}" for k, v in running.items()))
+
+
 def _list(values: list[float], digits: int = 2) -> str:
     return ", ".join(f"{v:.{digits}f}" for v in values)
 
@@ -286,8 +314,14 @@ def main() -> None:
     _job_arguments(o, budget="default")
     c = sub.add_parser("processes")
     c.add_argument("--seconds", type=float, default=300.0)
+    b = sub.add_parser("breakdown")
+    b.add_argument("--times", required=True, help="a reproduce.json (each stage's seconds and total_this_call)")
+    b.add_argument("--log", help="the call's progress output (its standard error), for when the stages ran")
+    b.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
-    if args.what == "processes":
+    if args.what == "breakdown":
+        breakdown(args)
+    elif args.what == "processes":
         processes(args.seconds)
     elif args.what == "startup":
         startup(args.workers, args.repeats)
