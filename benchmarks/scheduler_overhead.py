@@ -266,6 +266,7 @@ def processes(seconds: float) -> None:
 
 
 def breakdown(args: argparse.Namespace) -> None:
+    """Print where a made run's time went (``--times``, its ``reproduce.json``; ``--log``, its progress output)."""
     saved = json.loads(pathlib.Path(args.times).read_text())
     if "total_this_call" not in saved:
         raise SystemExit(f"--times: {args.times} has no total_this_call (not a reproduce.json)")
