@@ -9,7 +9,8 @@ RUN_DIR/
   checkpoints/latest.*.pt  the state, tensors only, written every few minutes and at the end; recurrent SAC,
                            VariBAD and HyperX: everything to continue exactly (networks, optimisers, buffers, RNG
                            states, counters); RecurrentPPO: sb3's parameters (policy, optimiser) and its step counter
-  logs/<session>/          progress.csv and TensorBoard events, one folder per (re)start
+  logs/<session>/          progress.csv and TensorBoard events, one folder per (re)start, and provenance.json: the
+                           code, packages and machine of that session (:func:`shiftbench.provenance.start_session`)
 """
 
 from __future__ import annotations
@@ -43,6 +44,7 @@ from baselines.progress import Progress
 from baselines.registry import learner_class, learner_config, make_learner
 from baselines.rl2 import BACKBONES
 from shiftbench.io import FileFormatError, atomic_write, read_json, writable_dir
+from shiftbench.provenance import start_session
 from shiftbench.suites import stored_path, stored_suite
 
 __all__ = [
@@ -325,8 +327,7 @@ def train_run(
         writable_dir(run_dir, "the run directory")
         atomic_write(run_dir / CONFIG, lambda f: f.write(json.dumps(config, indent=2).encode()))
     learner, _ = load_learner(run_dir, config)
-    sessions = run_dir / "logs"
-    log_dir = sessions / str(len(list(sessions.iterdir())) if sessions.exists() else 0)
+    log_dir = start_session(run_dir / "logs")
     try:
         _train(learner, config, run_dir, log_dir, checkpoint_every_s, progress)
     except Interrupted as e:

@@ -21,7 +21,9 @@ from typing import Any
 from leaderboard.records import read_record
 
 #: Record fields that say where and when a record was made, not what the method scored.
-PROVENANCE = frozenset({"schema_version", "run", "code_version", "code_commit", "code_dirty", "packages", "created"})
+PROVENANCE = frozenset(
+    {"schema_version", "run", "code_version", "code_commit", "code_dirty", "packages", "machine", "created"}
+)
 #: Fields of ``extra`` that are provenance too: the path of the family's RL2 run, the code version.
 EXTRA_PROVENANCE = frozenset({"rl2_run", "code_version"})
 

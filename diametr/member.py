@@ -42,6 +42,7 @@ from diametr.rejection import RejectionSampler, rs_logs
 from diametr.task_fit import imagined_prior, load_task_model
 from diametr.task_models import LatentPrior
 from shiftbench.io import atomic_write
+from shiftbench.provenance import start_session
 
 __all__ = ["MemberJob", "imagined_returns", "train_member"]
 
@@ -308,12 +309,11 @@ def _log_iteration(logger, run: _Training, job: MemberJob, logs: dict[str, Any])
 
 
 def _member_logger(out: pathlib.Path):
-    """sb3's CSV and TensorBoard logger in ``out/logs/<n>``, ``n`` counting the sessions (a resume starts one)."""
+    """sb3's CSV and TensorBoard logger in ``out/logs/<n>`` (:func:`~shiftbench.provenance.start_session`: ``n``
+    counts the sessions, a resume starts one, each with its provenance)."""
     from stable_baselines3.common.logger import configure
 
-    logs = out / "logs"
-    session = logs / str(len(list(logs.iterdir())) if logs.exists() else 0)
-    return configure(str(session), ["csv", "tensorboard"])
+    return configure(str(start_session(out / "logs")), ["csv", "tensorboard"])
 
 
 class _Saver:

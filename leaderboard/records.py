@@ -9,10 +9,11 @@ time, run). Summaries are recomputed from the raw scores whenever a record is re
 Schema history: 1; 2 adds ``selection``; 3 adds ``code_commit`` and ``code_dirty`` (the git commit of the code
 that made the record and whether its tracked files had changes); 4 adds ``suite_fingerprint``
 (:attr:`shiftbench.suites.Suite.fingerprint`); 5 names the suite version in ``suite`` (``"WindNav-OOS-v1"``,
-:attr:`~shiftbench.suites.Suite.versioned_name`). Records of earlier schemas are read and upgraded (``selection``,
-``code_commit``, ``code_dirty``: null; ``suite_fingerprint``: that of version 0 of their suite; ``suite``: version
-0's name: before schema 5 every suite had that one version); new records are always written in the current
-schema.
+:attr:`~shiftbench.suites.Suite.versioned_name`); 6 adds ``machine`` (:func:`shiftbench.provenance.machine`
+of the machine that scored: a seed's scores can differ from one CPU to another). Records of earlier schemas are
+read and upgraded (``selection``, ``code_commit``, ``code_dirty``, ``machine``: null; ``suite_fingerprint``: that
+of version 0 of their suite; ``suite``: version 0's name: before schema 5 every suite had that one version); new
+records are always written in the current schema.
 """
 
 from __future__ import annotations
@@ -22,24 +23,21 @@ import functools
 import math
 import os
 import pathlib
-import subprocess
 import urllib.parse
-from importlib import metadata
 from typing import Any
 
 import numpy as np
 
 import shiftbench
 from shiftbench.io import FileFormatError, read_json
+from shiftbench.provenance import code_commit, machine, packages
 from shiftbench.suites import PINNED_FINGERPRINTS, stored_suite
 
 __all__ = [
     "FIELDS",
-    "PACKAGES",
     "READABLE_VERSIONS",
     "SCHEMA_VERSION",
     "RecordError",
-    "code_commit",
     "make_record",
     "read_record",
     "record_name",
@@ -47,20 +45,9 @@ __all__ = [
     "validate_record",
 ]
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 #: Every schema version this reader knows.
-READABLE_VERSIONS = (1, 2, 3, 4, 5)
-#: The packages whose versions a record keeps (provenance).
-PACKAGES = (
-    "shiftbench",
-    "numpy",
-    "torch",
-    "gymnasium",
-    "gymnasium-robotics",
-    "mujoco",
-    "stable-baselines3",
-    "sb3-contrib",
-)
+READABLE_VERSIONS = (1, 2, 3, 4, 5, 6)
 _MAX_METHOD = 100
 
 
@@ -92,35 +79,6 @@ def score_bounds(suite: str) -> tuple[float, float]:
     finally:
         env.close()
     return s.family.horizon * float(low), s.family.horizon * float(high)
-
-
-def _packages() -> dict[str, str]:
-    out = {}
-    for name in PACKAGES:
-        try:
-            out[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            out[name] = "not installed"
-    return out
-
-
-def code_commit() -> tuple[str | None, bool | None]:
-    """``(commit, dirty)`` of the git checkout this code runs from: the ``HEAD`` commit and whether tracked files
-    differ from it; ``(None, None)`` for an installed copy that is not a git checkout (or without git)."""
-    root = pathlib.Path(shiftbench.__file__).resolve().parents[1]
-    if not (root / ".git").exists():
-        return None, None
-    try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
-        status = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-    except (OSError, subprocess.CalledProcessError):
-        return None, None
-    return head.stdout.strip(), bool(status.stdout.strip())
 
 
 def make_record(
@@ -172,7 +130,8 @@ def make_record(
         "code_version": shiftbench.__version__,
         "code_commit": commit,
         "code_dirty": dirty,
-        "packages": _packages(),
+        "packages": packages(),
+        "machine": machine(),
         "created": dt.datetime.now(dt.timezone.utc).isoformat(),
         "extra": extra or {},
     }
@@ -182,7 +141,7 @@ def make_record(
 _STR, _INT, _NUM, _BOOL = "a string", "an integer", "a number", "a boolean"
 _HEX = "0123456789abcdef"
 
-#: Schema 5: field -> what it must be. ``None`` allowed where the description says "or null".
+#: Schema 6: field -> what it must be. ``None`` allowed where the description says "or null".
 FIELDS: dict[str, str] = {
     "schema_version": _INT,
     "suite": "a string, the suite's versioned name (NAME-vN; NAME before schema 5, meaning version 0)",
@@ -202,18 +161,21 @@ FIELDS: dict[str, str] = {
     "code_commit": "a 40-digit hexadecimal git commit, or null",
     "code_dirty": "a boolean or null",
     "packages": "an object of strings",
+    "machine": "an object of strings (shiftbench.provenance.machine), or null",
     "created": "an ISO-8601 time string",
     "extra": "an object",
 }
 #: The fields of each readable schema version.
 _ADDED_IN_3 = ("code_commit", "code_dirty")
 _ADDED_IN_4 = ("suite_fingerprint",)
+_ADDED_IN_6 = ("machine",)
 _FIELDS_OF = {
-    1: [f for f in FIELDS if f != "selection" and f not in _ADDED_IN_3 + _ADDED_IN_4],
-    2: [f for f in FIELDS if f not in _ADDED_IN_3 + _ADDED_IN_4],
-    3: [f for f in FIELDS if f not in _ADDED_IN_4],
-    4: list(FIELDS),
-    5: list(FIELDS),
+    1: [f for f in FIELDS if f != "selection" and f not in _ADDED_IN_3 + _ADDED_IN_4 + _ADDED_IN_6],
+    2: [f for f in FIELDS if f not in _ADDED_IN_3 + _ADDED_IN_4 + _ADDED_IN_6],
+    3: [f for f in FIELDS if f not in _ADDED_IN_4 + _ADDED_IN_6],
+    4: [f for f in FIELDS if f not in _ADDED_IN_6],
+    5: [f for f in FIELDS if f not in _ADDED_IN_6],
+    6: list(FIELDS),
 }
 
 
@@ -261,6 +223,8 @@ def validate_record(record: Any, where: str = "record") -> dict[str, Any]:
         upgraded["suite_fingerprint"] = PINNED_FINGERPRINTS[suite.env_id]
     if version < 5:
         upgraded["suite"] = suite.versioned_name
+    if version < 6:
+        upgraded["machine"] = None
     selection = record.get("selection")
     if isinstance(selection, dict) and selection.get("selector") == "thompson":
         upgraded["selection"] = {**selection, "selector": "adapt"}  # the rule's name before it took the method's
@@ -290,6 +254,10 @@ def _check_fields(record: dict[str, Any], version: int, fail) -> None:
     for field in ("packages", "extra"):
         if not isinstance(record[field], dict):
             raise fail(field, f"must be {FIELDS[field]}")
+    if version >= 6 and record["machine"] is not None:
+        found = record["machine"]
+        if not (isinstance(found, dict) and all(_is(k, _STR) and _is(v, _STR) for k, v in found.items())):
+            raise fail("machine", f"must be {FIELDS['machine']}, got {found!r}")
     if version >= 4:
         value = record["suite_fingerprint"]
         if not (_is(value, _STR) and len(value) == 16 and set(value) <= set(_HEX)):

@@ -13,6 +13,7 @@ import torch
 
 from baselines.checkpoint import load_checkpoint
 from baselines.runs import CHECKPOINT, RunError, evaluate, load_run, run_status, train_run
+from shiftbench.provenance import PROVENANCE, code_commit, machine
 from shiftbench_app.cli import main
 
 SUITE = "PointNav-OOS"
@@ -44,6 +45,9 @@ def test_a_run_directory_has_config_checkpoint_and_logs(tmp_path):
     progress = (tmp_path / "run" / "logs" / "0" / "progress.csv").read_text().splitlines()
     assert "eval/score" in progress[0] and len(progress) == 4
     assert list((tmp_path / "run" / "logs" / "0").glob("events.out.tfevents.*"))
+    provenance = json.loads((tmp_path / "run" / "logs" / "0" / PROVENANCE).read_text())  # what trained this session
+    assert provenance["machine"] == machine() and provenance["packages"]["torch"] == torch.__version__
+    assert provenance["code_commit"] == code_commit()[0] and provenance["code_version"] == config["code_version"]
 
 
 def test_a_run_made_before_suites_had_versions_loads_as_version_0(tmp_path):
@@ -95,7 +99,8 @@ def test_sigkill_then_resume_reaches_the_budget_exactly(tmp_path, method):
     assert resumed.iteration == ITERATIONS and resumed.env_steps == ITERATIONS * 4 * 120
     assert not [p for p in run.rglob("*") if p.name.endswith(".tmp")]  # no partial files
     assert len(list((run / "checkpoints").glob("latest.*.pt"))) == 1  # earlier saves' state files removed
-    assert len(list((run / "logs").iterdir())) == 2  # one log session per start
+    assert len(list((run / "logs").iterdir())) == 2  # one log session per start, each with its provenance
+    assert all((session / PROVENANCE).is_file() for session in (run / "logs").iterdir())
     # the killed-and-resumed run equals an uninterrupted one
     straight = train_run(
         SUITE,
@@ -176,6 +181,7 @@ import dataclasses, sys
 from baselines.rl2 import config
 for key in [k for k in config._TABLE if k[1] == "smoke"]:  # a smoke run long enough to be interrupted
     config._TABLE[key] = dataclasses.replace(config._TABLE[key], iterations=100, eval_every=0)
+from shiftbench.provenance import PROVENANCE, code_commit, machine
 from shiftbench_app.cli import main
 sys.exit(main(["train", "rl2", "PointNav-OOS", "--budget", "smoke", "--seed", "1", "--out", sys.argv[1]]))
 """

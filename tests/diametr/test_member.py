@@ -14,6 +14,7 @@ from diametr.build import FamilyBuild
 from diametr.config import diametr_config
 from diametr.family import member_dir
 from diametr.member import MemberJob
+from shiftbench.provenance import PROVENANCE
 
 
 def test_members_with_epsilon_start_from_rl2_and_train_on_imagined_tasks(family_dir):
@@ -24,6 +25,8 @@ def test_members_with_epsilon_start_from_rl2_and_train_on_imagined_tasks(family_
     assert "adversary/kl" not in zero[0].split(",")  # no adversary at epsilon 0
     imagined = zero[0].split(",").index("member/imagined_copies")
     assert all(float(row.split(",")[imagined]) == 0 for row in zero[1:])  # real train tasks only
+    provenance = json.loads((logs.parent / PROVENANCE).read_text())  # the session's code and machine
+    assert provenance["machine"]["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
 
 
 def test_every_member_starts_from_rl2_and_then_trains(rl2_run, family_dir):

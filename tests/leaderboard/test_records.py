@@ -2,13 +2,15 @@
 
 import copy
 import json
+import os
 import pathlib
 
 import numpy as np
 import pytest
 
-from leaderboard.records import PACKAGES, RecordError, make_record, read_record, validate_record
+from leaderboard.records import RecordError, make_record, read_record, validate_record
 from leaderboard.store import validate_files, write_record
+from shiftbench.provenance import PACKAGES
 from shiftbench.suites import PINNED_FINGERPRINTS
 from shiftbench_app.cli import main
 
@@ -73,18 +75,24 @@ def test_a_family_record_keeps_what_the_selector_did(tmp_path):
     assert read_record(write_record(rec, tmp_path))["selection"]["chosen"] == 1
 
 
-@pytest.mark.parametrize("version", [1, 2, 3, 4])
+@pytest.mark.parametrize("version", [1, 2, 3, 4, 5])
 def test_an_older_schema_record_is_read_and_upgraded(record, tmp_path, version):
-    dropped = {"suite_fingerprint"} if version < 4 else set()
+    dropped = {"machine"} | ({"suite_fingerprint"} if version < 4 else set())
     dropped |= {"code_commit", "code_dirty"} if version < 3 else set()
     dropped |= {"selection"} if version == 1 else set()
-    # before schema 5 the suite was named without its version
-    old = {k: v for k, v in record.items() if k not in dropped} | {"schema_version": version, "suite": "PointNav-OOS"}
+    old = {k: v for k, v in record.items() if k not in dropped} | {"schema_version": version}
+    if version < 5:  # before schema 5 the suite was named without its version
+        old["suite"] = "PointNav-OOS"
     path = tmp_path / "old.json"
     path.write_text(json.dumps(old))
     upgraded = read_record(path)
-    assert upgraded["schema_version"] == 5 and upgraded["selection"] == record["selection"]
-    assert upgraded["scores"] == record["scores"]
+    assert upgraded["schema_version"] == 6 and upgraded["selection"] == record["selection"]
+    assert upgraded["scores"] == record["scores"] and upgraded["machine"] is None  # its machine is not known
+    with pytest.raises(RecordError, match=f"field 'machine' is not a field of schema {version}"):
+        validate_record(old | {"machine": None})
+    if version == 5:
+        assert upgraded["suite"] == "PointNav-OOS-v0"
+        return
     # measured before suites had versions, on version 0: its name and fingerprint are those of v0
     assert upgraded["suite"] == "PointNav-OOS-v0"
     assert upgraded["suite_fingerprint"] == PINNED_FINGERPRINTS["ShiftBench/PointNav-OOS-v0"]
@@ -104,12 +112,17 @@ def test_an_older_schema_record_is_read_and_upgraded(record, tmp_path, version):
             validate_record(old | {"selection": None})
 
 
-def test_a_record_names_the_git_commit_and_every_package_it_was_made_with(record):
+def test_a_record_names_the_git_commit_every_package_and_the_machine_it_was_made_with(record):
     import subprocess
+
+    import torch
 
     head = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout.strip()
     assert record["code_commit"] == head and isinstance(record["code_dirty"], bool)  # tests run from a checkout
     assert set(record["packages"]) == set(PACKAGES) and {"mujoco", "sb3-contrib"} <= set(record["packages"])
+    found = record["machine"]
+    assert found["cpu_capability"] == torch.backends.cpu.get_cpu_capability() and found["cpu"]
+    assert found["processors"] == str(os.cpu_count()) and found["mkl_cbwr"] == os.environ.get("MKL_CBWR", "unset")
 
 
 def mutated(record, change):
@@ -122,9 +135,11 @@ def mutated(record, change):
     ("change", "message"),
     [
         (lambda r: r.pop("scores"), "field 'scores' is missing"),
-        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 5"),
-        (lambda r: r.update(schema_version=6), "field 'schema_version' must be one of 1, 2, 3, 4, 5 .* got 6"),
-        (lambda r: r.update(schema_version="2"), "field 'schema_version' must be one of 1, 2, 3, 4, 5 .* got '2'"),
+        (lambda r: r.update(bonus=1), "field 'bonus' is not a field of schema 6"),
+        (lambda r: r.update(schema_version=7), "field 'schema_version' must be one of 1, 2, 3, 4, 5, 6 .* got 7"),
+        (lambda r: r.update(schema_version="2"), "field 'schema_version' must be one of 1, 2, 3, 4, 5, 6 .* got '2'"),
+        (lambda r: r.update(machine={"cpu": 3}), "field 'machine' must be an object of strings .* got {'cpu': 3}"),
+        (lambda r: r.update(machine="AMD"), "field 'machine' must be an object of strings .* got 'AMD'"),
         (lambda r: r.update(code_commit="abc"), "field 'code_commit' must be a 40-digit hexadecimal git commit"),
         (lambda r: r.update(code_dirty="no"), "field 'code_dirty' must be a boolean or null"),
         (lambda r: r.pop("selection"), "field 'selection' is missing"),
