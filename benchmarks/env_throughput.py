@@ -55,7 +55,7 @@ def physics_alone(env_id: str, frame_skip: int, seconds: float) -> float:
     if physics is None:
         mujoco.mj_forward(model, data)
     else:
-        start = physics.initial_state(np.zeros((1, 2)))
+        start = physics.initial_state(np.zeros((1, 2)), [np.random.default_rng(0)])  # a random start draws from it
         physics.set_state(data, start[0])
         if isinstance(physics, FetchPhysics):
             data.mocap_pos[0], data.mocap_quat[0] = np.split(
