@@ -152,9 +152,34 @@ def performance_profile(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
 
 
 def ratio_of_means(x: np.ndarray, y: np.ndarray) -> float:
-    """``mean(x) / mean(y)`` of ``(n_x, n_tasks)`` and ``(n_y, n_tasks)`` scores; NaN when ``mean(y) <= 0``."""
-    base = float(np.mean(y))
-    return float(np.mean(x)) / base if base > 0 else float("nan")
+    """``mean(x) / mean(y)`` of ``(n_x, n_tasks)`` and ``(n_y, n_tasks)`` scores.
+
+    A baseline that scores nothing (``mean(y) <= 0``) under a method that scores (``mean(x) > 0``) gives ``inf``:
+    the ratio is unbounded, not unknown. It is NaN only where neither scores (0 / 0).
+    """
+    mean, base = float(np.mean(x)), float(np.mean(y))
+    if base > 0:
+        return mean / base
+    return float("inf") if mean > 0 else float("nan")
+
+
+def _percentile_bounds(replicates: np.ndarray, confidence: float) -> np.ndarray:
+    """``(2, m)`` percentile interval of ``(reps, m)`` bootstrap replicates, NumPy's linear interpolation.
+
+    Undefined replicates (NaN, e.g. a ratio of 0 / 0) are left out of their column; ``+inf`` replicates (an
+    unbounded ratio) are the largest values, so a bound that reaches them is ``+inf``: NumPy's interpolation would
+    give NaN there (``inf - inf``), and one such replicate would erase the whole interval. Finite columns get
+    exactly NumPy's (and so arch's) percentiles. A column with no defined replicate is NaN.
+    """
+    tail = 100 * (1 - confidence) / 2
+    bounds = np.full((2, replicates.shape[1]), np.nan)
+    for j, column in enumerate(replicates.T):
+        defined = column[~np.isnan(column)]
+        if defined.size:
+            with np.errstate(invalid="ignore"):
+                low_high = np.percentile(defined, [tail, 100 - tail])
+            bounds[:, j] = np.where(np.isnan(low_high), np.inf, low_high)  # NaN only from inf - inf here
+    return bounds
 
 
 def interval(
@@ -183,8 +208,8 @@ def interval(
     if min(len(x) for x in samples) < 2:
         return point, np.full((2, point.size), np.nan)
     bootstrap = IndependentSamplesBootstrap(*samples, seed=_generator(seed, *names))
-    bounds = bootstrap.conf_int(lambda *x: np.atleast_1d(func(*x)), reps=reps, method="percentile", size=confidence)
-    return point, np.asarray(bounds, dtype=np.float64).reshape(2, -1)
+    replicates = bootstrap.apply(lambda *x: np.atleast_1d(func(*x)), reps=reps)
+    return point, _percentile_bounds(np.asarray(replicates, dtype=np.float64).reshape(reps, -1), confidence)
 
 
 def _against(scores, base, reps, seed, key, confidence) -> dict[str, float]:

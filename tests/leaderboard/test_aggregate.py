@@ -1,7 +1,10 @@
 """rliable aggregation on tiny stores whose answers are worked out by hand."""
 
+import zlib
+
 import numpy as np
 import pytest
+from arch.bootstrap import IndependentSamplesBootstrap
 from rliable import library as rly
 from rliable import metrics
 
@@ -10,7 +13,9 @@ from leaderboard.aggregate import (
     aggregate_improvement,
     aggregate_normalized,
     aggregate_overall,
+    interval,
     probability_of_improvement,
+    ratio_of_means,
 )
 
 
@@ -80,6 +85,37 @@ def test_ratio_over_the_baseline_resamples_both_methods_runs(rec):
     assert b["ratio"] == pytest.approx(2.0) and (b["ratio_low"], b["ratio_high"]) == (1.5, 3.0)
     one = row(aggregate(store[:3], reps=50), method="b")  # one seed of b: the ratio, no interval
     assert one["ratio"] == pytest.approx(2.0) and np.isnan(one["ratio_low"])
+
+
+def test_a_baseline_that_scores_nothing_in_some_resamples_leaves_the_ratio_unbounded_above(rec):
+    # RL2's seeds mean 0, 0 and 3; b's 4, 5 and 6. Resampled, RL2's mean is 0 (seed 2 never drawn) with probability
+    # (2/3)^3 = 0.30 > 2.5%: those ratios are unbounded, so the interval has no upper end, and its lower end is
+    # still the ratio's low percentile (b at 4 over RL2 at 3: 4/3 is the smallest ratio a resample can give).
+    store = [rec("rl2-sac", s, [m, m]) for s, m in enumerate((0.0, 0.0, 3.0))]
+    store += [rec("b", s, [m, m]) for s, m in enumerate((4.0, 5.0, 6.0))]
+    b = row(aggregate(store, reps=2000), method="b")
+    assert b["ratio"] == pytest.approx(5.0) and b["ratio_high"] == np.inf
+    assert 4 / 3 <= b["ratio_low"] < 5.0
+    assert not np.isnan(b["p_improve_low"])  # the other statistic of the same bootstrap keeps its interval
+    # A baseline at zero on every seed: the ratio itself is unbounded; where neither scores it is undefined.
+    zero = [rec("rl2-sac", s, [0.0, 0.0]) for s in range(2)]
+    b = row(aggregate([*zero, *(rec("b", s, [1.0, 2.0]) for s in range(2))], reps=200), method="b")
+    assert b["ratio"] == b["ratio_low"] == b["ratio_high"] == np.inf
+    c = row(aggregate([*zero, *(rec("c", s, [0.0, 0.0]) for s in range(2))], reps=200), method="c")
+    assert np.isnan(c["ratio"]) and np.isnan(c["ratio_low"]) and np.isnan(c["ratio_high"])
+
+
+def test_finite_intervals_are_archs_percentile_intervals():
+    rng = np.random.default_rng(3)
+    x, y = rng.uniform(0, 50, (4, 30)), rng.uniform(0, 50, (6, 30))
+
+    def statistics(a, b):
+        return np.array([probability_of_improvement(a, b), ratio_of_means(a, b), a.mean()])
+
+    _, bounds = interval([x, y], statistics, 300, 0, "a", "b")
+    arch = IndependentSamplesBootstrap(x, y, seed=np.random.default_rng([0, zlib.crc32(b"a/b")]))
+    expected = arch.conf_int(lambda *z: statistics(*z), reps=300, method="percentile")
+    np.testing.assert_array_equal(bounds, expected)
 
 
 def test_results_are_reproducible_and_independent_of_the_rest_of_the_store(rec):
