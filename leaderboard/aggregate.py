@@ -14,7 +14,8 @@ interval (NaN bounds; ``n_seeds`` says how many seeds stand behind each row).
   (rliable's ``aggregate_iqm``); ``success``: the mean success rate.
 - ``p_improve``: rliable's probability of improvement of the method over a baseline (default RL2) on the same
   split: the mean over tasks of ``P(X > Y) + P(X = Y) / 2`` over pairs of seeds.
-- ``ratio``: the method's mean score over the baseline's on the same split.
+- ``ratio``: the method's mean score over the baseline's on the same split (``inf`` over a baseline that scores
+  nothing; an interval reaching such resamples has no upper end).
 - :func:`aggregate_normalized`: a method's one-number summary per suite and overall, the IQM of its scores
   divided by the oracle's mean on each split and pooled over the splits; :func:`aggregate_improvement`: P(improve)
   over the baseline pooled the same way (scale-free, so not normalised).
