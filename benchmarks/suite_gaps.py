@@ -3,11 +3,12 @@
     python benchmarks/suite_gaps.py PointNav-OOS --results docs/results/pointnav-oos-ablations \
         [--methods rl2-sac,diametr-adapt]
 
-Per split, on its 100 held-out tasks (eq. 14's score): the oracle (told the task); the best scripted agent told
-the split's distribution but not the task (PointNav: the searcher circling at the radius that scores best on 100
-fresh draws of the split, radii 0.1-0.9; WindNav: a controller that infers the wind from its last step's
-displacement (v1: its velocity's response) and cancels it, which needs no distribution, and beside it the
-controller that ignores the wind); then every method's mean over seeds in ``--results``.
+Per split, on its 100 held-out tasks (eq. 14's score): the oracle (told the task); the best scripted agent told the
+split's distribution but not the task (PointNav and WheeledNav: the searcher circling at the radius that scores best
+on 100 fresh draws of the split, radii 0.1-0.9 (``ScriptedSearcher``, ``WheeledSearcher``); WindNav: a controller
+that infers the wind from its last step's displacement (v1: its velocity's response) and cancels it, which needs no
+distribution, and beside it the controller that ignores the wind); then every method's mean over seeds in
+``--results``.
 ``room`` is the oracle's score minus the scripted agent's (what no search of the split can close without
 adapting to the task), ``RL2 loss`` the oracle's minus RL2's.
 """
@@ -22,10 +23,12 @@ import numpy as np
 
 import shiftbench
 from baselines.agent import run_heldout, run_meta_episodes
-from baselines.scripted import Oracle, ScriptedSearcher
+from baselines.scripted import Oracle, ScriptedSearcher, WheeledSearcher
 from leaderboard.store import read_store
 
 RADII = np.round(np.arange(0.1, 0.95, 0.05), 2)
+#: The circle searcher of each family that has one, by radius (units of the family's task).
+SEARCHERS = {"PointNav": ScriptedSearcher, "WheeledNav": WheeledSearcher}
 
 
 class WindBlind(Oracle):
@@ -61,14 +64,15 @@ class WindInference(Oracle):
 
 def best_searcher(s: shiftbench.Suite, split: str, seed: int = 0) -> tuple[float, float]:
     """``(radius, held-out score)`` of the searcher whose radius scores best on 100 fresh draws of ``split``."""
+    searcher = SEARCHERS[s.family.name]
     tasks = s.split(split).sample(np.random.default_rng(seed), 100)
     envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode="vector_entry_point", split=split)
     try:
-        fresh = [run_meta_episodes(ScriptedSearcher(r), envs, tasks, seed=seed).scores.mean() for r in RADII]
+        fresh = [run_meta_episodes(searcher(r), envs, tasks, seed=seed).scores.mean() for r in RADII]
     finally:
         envs.close()
     radius = float(RADII[int(np.argmax(fresh))])
-    return radius, float(run_heldout(ScriptedSearcher(radius), s.versioned_name, split).scores.mean())
+    return radius, float(run_heldout(searcher(radius), s.versioned_name, split).scores.mean())
 
 
 def main() -> None:
@@ -78,9 +82,10 @@ def main() -> None:
     parser.add_argument("--methods", help="comma-separated methods to list (default: every one with records)")
     args = parser.parse_args()
     s = shiftbench.suite(args.suite)
-    if s.family.name not in ("PointNav", "WindNav"):
+    if s.family.name not in ("WindNav", *SEARCHERS):
         raise SystemExit(
-            f"suite must be a PointNav or WindNav suite (scripted agents exist for them), got {s.versioned_name}"
+            f"suite must be a PointNav, WheeledNav or WindNav suite (scripted agents exist for them), "
+            f"got {s.versioned_name}"
         )
     records = [r for d in args.results for r in read_store(pathlib.Path(d)) if r["suite"] == s.versioned_name]
     methods = sorted({r["method"] for r in records} - {"oracle", "scripted-searcher"})
