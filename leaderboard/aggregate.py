@@ -14,8 +14,7 @@ interval (NaN bounds; ``n_seeds`` says how many seeds stand behind each row).
   (rliable's ``aggregate_iqm``); ``success``: the mean success rate.
 - ``p_improve``: rliable's probability of improvement of the method over a baseline (default RL2) on the same
   split: the mean over tasks of ``P(X > Y) + P(X = Y) / 2`` over pairs of seeds.
-- ``ratio``: the method's mean score over the baseline's on the same split (``inf`` over a baseline that scores
-  nothing; an interval reaching such resamples has no upper end).
+- ``ratio``: the method's mean score over the baseline's on the same split (``inf`` over a baseline scoring 0).
 - :func:`aggregate_normalized`: a method's one-number summary per suite and overall, the IQM of its scores
   divided by the oracle's mean on each split and pooled over the splits; :func:`aggregate_improvement`: P(improve)
   over the baseline pooled the same way (scale-free, so not normalised).
@@ -153,33 +152,23 @@ def performance_profile(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
 
 
 def ratio_of_means(x: np.ndarray, y: np.ndarray) -> float:
-    """``mean(x) / mean(y)`` of ``(n_x, n_tasks)`` and ``(n_y, n_tasks)`` scores.
-
-    A baseline that scores nothing (``mean(y) <= 0``) under a method that scores (``mean(x) > 0``) gives ``inf``:
-    the ratio is unbounded, not unknown. It is NaN only where neither scores (0 / 0).
-    """
+    """``mean(x) / mean(y)`` of ``(n_x, n_tasks)`` and ``(n_y, n_tasks)`` scores: ``inf`` (unbounded, not unknown)
+    over a baseline that scores nothing (``mean(y) <= 0``) under a method that scores; NaN where neither does."""
     mean, base = float(np.mean(x)), float(np.mean(y))
-    if base > 0:
-        return mean / base
-    return float("inf") if mean > 0 else float("nan")
+    return mean / base if base > 0 else float("inf") if mean > 0 else float("nan")
 
 
 def _percentile_bounds(replicates: np.ndarray, confidence: float) -> np.ndarray:
-    """``(2, m)`` percentile interval of ``(reps, m)`` bootstrap replicates, NumPy's linear interpolation.
+    """``(2, m)`` percentile interval of ``(reps, m)`` bootstrap replicates (NumPy's, and so arch's, linear one).
 
-    Undefined replicates (NaN, e.g. a ratio of 0 / 0) are left out of their column; ``+inf`` replicates (an
-    unbounded ratio) are the largest values, so a bound that reaches them is ``+inf``: NumPy's interpolation would
-    give NaN there (``inf - inf``), and one such replicate would erase the whole interval. Finite columns get
-    exactly NumPy's (and so arch's) percentiles. A column with no defined replicate is NaN.
-    """
-    tail = 100 * (1 - confidence) / 2
-    bounds = np.full((2, replicates.shape[1]), np.nan)
+    NaN replicates (a ratio of 0 / 0) are left out of their column; ``+inf`` ones (an unbounded ratio) are the
+    largest, so a bound reaching them is ``+inf``, where NumPy's interpolation gives NaN (``inf - inf``)."""
+    tail, bounds = 50 * (1 - confidence), np.full((2, replicates.shape[1]), np.nan)
     for j, column in enumerate(replicates.T):
-        defined = column[~np.isnan(column)]
-        if defined.size:
+        if (defined := column[~np.isnan(column)]).size:
             with np.errstate(invalid="ignore"):
                 low_high = np.percentile(defined, [tail, 100 - tail])
-            bounds[:, j] = np.where(np.isnan(low_high), np.inf, low_high)  # NaN only from inf - inf here
+            bounds[:, j] = np.where(np.isnan(low_high), np.inf, low_high)
     return bounds
 
 
