@@ -4,8 +4,11 @@
 
 For each method in ``--results``: score and success per split (mean and spread over seeds), the inner-episode
 returns on the train split (does episode 2 exploit what episode 1 found? the last episode's gain over the first,
-with its 95% bootstrap interval over seeds), and, from each run's logs, the wall time
-of training and the wall time at which the train-split evaluation first reached ``--threshold``.
+with its 95% bootstrap interval over seeds; then, over the held-out tasks of all seeds, the share paid in episode
+1, the mean return of the last episode on those tasks against the first's, and on the others the last episode's
+mean return and the share it pays: a method that returns to what it found keeps the first figure; one that plays
+other paths in the last episode loses some of it and finds some of the rest), and, from each run's logs, the wall
+time of training and the wall time at which the train-split evaluation first reached ``--threshold``.
 """
 
 from __future__ import annotations
@@ -30,6 +33,20 @@ def run_times(run_dir: pathlib.Path, threshold: float) -> tuple[float, float | N
     reached = evals[evals["eval/score"] >= threshold]
     first = float(reached["time/wall_s"].iloc[0]) if len(reached) else None
     return wall, first, float(evals["eval/score"].iloc[-1])
+
+
+def found_then(inner_returns: np.ndarray) -> str:
+    """What the last inner episode does after the first was paid or not, over ``(n_tasks, episodes)`` returns."""
+    paid = inner_returns[:, 0] > 0
+    text = f"paid in episode 1 on {paid.mean():.0%} of {len(paid)} tasks"
+    if paid.any():
+        text += (
+            f"; there the last episode {inner_returns[paid, -1].mean():.1f} against {inner_returns[paid, 0].mean():.1f}"
+        )
+    if (~paid).any():
+        rest = inner_returns[~paid, -1]
+        text += f"; elsewhere the last episode {rest.mean():.1f}, paid on {(rest > 0).mean():.0%}"
+    return text
 
 
 def main() -> None:
@@ -75,6 +92,8 @@ def main() -> None:
                     low, high = np.percentile(means, [2.5, 97.5])
                     line += f"; gain {gain.mean():+.1f} [{low:+.1f}, {high:+.1f}] over {len(gain)} seeds"
                 print(line)
+                if per_seed.shape[1] > 1:
+                    print(f"    {found_then(np.concatenate([r['inner_returns'] for r in records]))}")
     for run in args.runs:
         run = pathlib.Path(run)
         config = json.loads((run / "config.json").read_text())
