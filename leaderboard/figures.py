@@ -28,6 +28,7 @@ import pathlib
 from collections.abc import Iterable, Mapping
 from typing import Any
 
+import matplotlib
 import numpy as np
 import pandas as pd
 from matplotlib.axes import Axes
@@ -64,13 +65,23 @@ ROW_HEIGHT = 0.42
 
 
 def save(fig: Figure, stem: str | os.PathLike) -> list[pathlib.Path]:
-    """Write ``fig`` to ``<stem>.png`` and ``<stem>.svg`` (each atomically); returns the two paths."""
+    """Write ``fig`` to ``<stem>.png`` and ``<stem>.svg`` (each atomically); returns the two paths.
+
+    The same figure gives the same bytes: the SVG carries no date, and its element ids are salted by the file's
+    name instead of at random, so a rebuilt site differs from the last only where a figure did."""
     stem = pathlib.Path(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     paths = []
     for fmt in FORMATS:
         path = stem.with_name(f"{stem.name}.{fmt}")
-        paths.append(atomic_write(path, lambda f, fmt=fmt: fig.savefig(f, format=fmt, dpi=120, bbox_inches="tight")))
+        metadata = {"Date": None} if fmt == "svg" else None
+        with matplotlib.rc_context({"svg.hashsalt": path.name}):
+            paths.append(
+                atomic_write(
+                    path,
+                    lambda f, fmt=fmt, m=metadata: fig.savefig(f, format=fmt, dpi=120, bbox_inches="tight", metadata=m),
+                )
+            )
     return paths
 
 

@@ -35,6 +35,15 @@ def test_each_figure_writes_png_and_svg_with_its_labels(store, tmp_path):
         figures.chosen_epsilon(records, "WindNav-OOS")
 
 
+def test_the_same_figure_saves_to_the_same_bytes(store, tmp_path):
+    frame = aggregate(read_store(store), reps=50)
+    first = figures.save(figures.score_vs_shift(frame, "PointNav-OOS"), tmp_path / "a" / "score")
+    again = figures.save(figures.score_vs_shift(frame, "PointNav-OOS"), tmp_path / "b" / "score")
+    for one, other in zip(first, again, strict=True):
+        assert one.read_bytes() == other.read_bytes()
+    assert "<dc:date>" not in first[1].read_text()
+
+
 def test_chosen_epsilon_reads_the_member_each_selection_chose(store, tmp_path):
     records = [r for r in read_store(store) if r["selection"] is not None]
     chosen = {(r["split"], r["seed"]): r["selection"]["epsilons"][r["selection"]["chosen"]] for r in records}
