@@ -1,7 +1,5 @@
 """rliable aggregation on tiny stores whose answers are worked out by hand."""
 
-import zlib
-
 import numpy as np
 import pytest
 from arch.bootstrap import IndependentSamplesBootstrap
@@ -9,6 +7,7 @@ from rliable import library as rly
 from rliable import metrics
 
 from leaderboard.aggregate import (
+    _generator,
     aggregate,
     aggregate_improvement,
     aggregate_normalized,
@@ -113,7 +112,7 @@ def test_finite_intervals_are_archs_percentile_intervals():
         return np.array([probability_of_improvement(a, b), ratio_of_means(a, b), a.mean()])
 
     _, bounds = interval([x, y], statistics, 300, 0, "a", "b")
-    arch = IndependentSamplesBootstrap(x, y, seed=np.random.default_rng([0, zlib.crc32(b"a/b")]))
+    arch = IndependentSamplesBootstrap(x, y, seed=_generator(0, "a", "b"))
     expected = arch.conf_int(lambda *z: statistics(*z), reps=300, method="percentile")
     np.testing.assert_array_equal(bounds, expected)
 
