@@ -41,8 +41,10 @@ _TABLE: dict[tuple[str, str], SACConfig] = {
     # updates gain 2-3 points on train at twice the time, what two seeds differ by
     # (docs/measurements.md#wheelednav-rl2)
     ("WheeledNav", "default"): SACConfig(iterations=400, replay_window=1_600),
-    # ObjectLoc: no row yet; the default and PointNav's rows learn nothing beyond standing still there, and a
-    # lower initial entropy temperature only starts to (docs/measurements.md#objectloc-rl2)
+    # ObjectLoc: PointNav's row, 600 iterations and an initial entropy temperature of 0.01: at the default's 0.1
+    # the entropy bonus outweighs the sparse touch reward and the policy stays near uniform
+    # (docs/measurements.md#objectloc-rl2)
+    ("ObjectLoc", "default"): SACConfig(iterations=600, replay_window=1_600, init_alpha=0.01),
     # WindNav v1: RL2 needs about four times v0's iterations to hover on the train winds within the smaller
     # radius (docs/measurements.md#windnav-v1)
     ("WindNav-v1", "default"): SACConfig(iterations=1200),
