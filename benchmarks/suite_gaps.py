@@ -5,7 +5,8 @@
 
 Per split, on its 100 held-out tasks (eq. 14's score): the oracle (told the task); the best scripted agent told the
 split's distribution but not the task (PointNav and WheeledNav: the searcher circling at the radius that scores best
-on 100 fresh draws of the split, radii 0.1-0.9 (``ScriptedSearcher``, ``WheeledSearcher``); WindNav: a controller
+on 100 fresh draws of the split, radii 0.1-0.9 (``ScriptedSearcher``, ``WheeledSearcher``); ObjectLoc: the gripper
+sweeping one circle, radii 0.02-0.2 m (``TouchSearcher``); WindNav: a controller
 that infers the wind from its last step's displacement (v1: its velocity's response) and cancels it, which needs no
 distribution, and beside it the controller that ignores the wind); then every method's mean over seeds in
 ``--results``.
@@ -23,12 +24,15 @@ import numpy as np
 
 import shiftbench
 from baselines.agent import run_heldout, run_meta_episodes
-from baselines.scripted import Oracle, ScriptedSearcher, WheeledSearcher
+from baselines.scripted import Oracle, ScriptedSearcher, TouchSearcher, WheeledSearcher
 from leaderboard.store import read_store
 
-RADII = np.round(np.arange(0.1, 0.95, 0.05), 2)
-#: The circle searcher of each family that has one, by radius (units of the family's task).
-SEARCHERS = {"PointNav": ScriptedSearcher, "WheeledNav": WheeledSearcher}
+#: The circle searcher of each family that has one and the radii it is tried at (units of the family's task).
+SEARCHERS = {
+    "PointNav": (ScriptedSearcher, np.round(np.arange(0.1, 0.95, 0.05), 2)),
+    "WheeledNav": (WheeledSearcher, np.round(np.arange(0.1, 0.95, 0.05), 2)),
+    "ObjectLoc": (TouchSearcher, np.round(np.arange(0.02, 0.205, 0.01), 2)),
+}
 
 
 class WindBlind(Oracle):
@@ -64,14 +68,14 @@ class WindInference(Oracle):
 
 def best_searcher(s: shiftbench.Suite, split: str, seed: int = 0) -> tuple[float, float]:
     """``(radius, held-out score)`` of the searcher whose radius scores best on 100 fresh draws of ``split``."""
-    searcher = SEARCHERS[s.family.name]
+    searcher, radii = SEARCHERS[s.family.name]
     tasks = s.split(split).sample(np.random.default_rng(seed), 100)
     envs = gym.make_vec(s.env_id, num_envs=len(tasks), vectorization_mode="vector_entry_point", split=split)
     try:
-        fresh = [run_meta_episodes(searcher(r), envs, tasks, seed=seed).scores.mean() for r in RADII]
+        fresh = [run_meta_episodes(searcher(r), envs, tasks, seed=seed).scores.mean() for r in radii]
     finally:
         envs.close()
-    radius = float(RADII[int(np.argmax(fresh))])
+    radius = float(radii[int(np.argmax(fresh))])
     return radius, float(run_heldout(searcher(radius), s.versioned_name, split).scores.mean())
 
 
@@ -84,7 +88,7 @@ def main() -> None:
     s = shiftbench.suite(args.suite)
     if s.family.name not in ("WindNav", *SEARCHERS):
         raise SystemExit(
-            f"suite must be a PointNav, WheeledNav or WindNav suite (scripted agents exist for them), "
+            f"suite must be a PointNav, WheeledNav, ObjectLoc or WindNav suite (scripted agents exist for them), "
             f"got {s.versioned_name}"
         )
     records = [r for d in args.results for r in read_store(pathlib.Path(d)) if r["suite"] == s.versioned_name]
