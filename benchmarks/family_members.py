@@ -6,8 +6,8 @@ For each family directory this prints one row per member (epsilon): the member's
 split's 100 held-out tasks, deterministic and without test-time selection (so the rows show what Thompson sampling
 chooses between, and whether the members trade train performance for robustness, Fig. 9), the KL its adversary
 reached, and for a reward model (appendix A.1) the radius quantiles of the targets ``r^h_omega(z)`` decoded from
-4,000 draws ``z ~ q_phi``, as tasks (the target's offset from the start, in the suite's task units: ObjectLoc's
-from the gripper's start, BlockPush's scaled as its physics scales them), with the share that falls on the suite's
+4,000 draws ``z ~ q_phi``, as tasks (the physics' ``goal_tasks``: the target's offset from the start in the
+suite's task units, ObjectLoc's from the gripper's start, BlockPush's scaled), with the share that falls on the suite's
 test rings (test-1's lowest radius to the last split's highest; PointNav-OOS: 0.5 to 0.7) and beyond.
 With several directories, a last table gives the mean over them.
 
@@ -49,7 +49,6 @@ from diametr.family import DATASET, TASK_MODEL, load_family
 from diametr.selection import ThompsonSampling, run_selection
 from diametr.task_fit import imagined_prior, latent_summary, load_task_model
 from diametr.task_models import LatentPrior
-from shiftbench.envs.object_loc import ObjectLocPhysics
 
 WIND_RING = (0.05, 0.09)  # the wind strengths of WindNav's test-1..4 (ENVIRONMENTS.md)
 #: Tasks per split the oracle plays to read the dynamics model's latent in wind units.
@@ -69,29 +68,15 @@ def test_rings(suite: str) -> tuple[float, float]:
     return s.split("test-1").magnitude.lo, s.split(s.split_names[-1]).magnitude.hi
 
 
-def goal_tasks(suite: str, goals: np.ndarray) -> np.ndarray:
-    """The tasks ``(n, 2)`` of decoded targets ``goals`` ``(n, len(reward_dims))`` in ``suite``'s reward space: the
-    physics' own map (:meth:`~shiftbench.envs.base.BatchedPhysics.imagined_tasks`), except ObjectLoc's, whose
-    imagined copies park their cube and whose task is the target's offset from the gripper's start."""
-    envs = gym.make_vec(shiftbench.suite(suite).env_id, num_envs=1, vectorization_mode="vector_entry_point")
-    try:
-        physics = envs.physics
-        if isinstance(physics, ObjectLocPhysics):
-            return goals[:, :2].astype(np.float64) - physics.initial_grip[:2]
-        return physics.imagined_tasks(np.zeros((len(goals), 2)), goals)
-    finally:
-        envs.close()
-
-
-def target_radii(model, q_phi: dict, prior: LatentPrior, suite: str) -> np.ndarray | None:
-    """Radii (task units) of the tasks of the targets the reward model decodes from :func:`latents`; ``None``
-    without a decoder."""
+def target_radii(model, q_phi: dict, prior: LatentPrior, physics) -> np.ndarray | None:
+    """Radii (task units) of the tasks (``physics.goal_tasks``) of the targets the reward model decodes from
+    :func:`latents`; ``None`` without a decoder."""
     if not hasattr(model, "latent_goal") or not q_phi or "mu" not in q_phi:
         return None
     z = latents(q_phi, prior)
     with torch.no_grad():
         goals = model.latent_goal(torch.as_tensor(z, dtype=torch.float32)).numpy()
-    return np.linalg.norm(goal_tasks(suite, goals), axis=1)
+    return np.linalg.norm(physics.goal_tasks(goals), axis=1)
 
 
 class WindMap:
@@ -224,14 +209,17 @@ def member_rows(
     wind_map = WindMap(model, family.suite) if hasattr(model, "W") else None
     if wind_map is not None:
         print(f"\n### {directory}: the dynamics model\n\n{wind_map.table()}")
+    ring = test_rings(family.suite)
+    envs = gym.make_vec(shiftbench.suite(family.suite).env_id, num_envs=1, vectorization_mode="vector_entry_point")
+    physics = envs.physics
+    envs.close()
     rows = []
     for epsilon, agent, member in zip(family.epsilons, family.agents, family.meta["members"], strict=True):
         scores = [run_heldout(agent, family.suite, split).scores for split in splits]
-        radii = None if model is None else target_radii(model, member["q_phi"] or at_prior, prior, family.suite)
+        radii = None if model is None else target_radii(model, member["q_phi"] or at_prior, prior, physics)
         extra = f"KL {member['kl']:.2f}"
         if radii is not None:
             q50, q90, q99 = np.quantile(radii, [0.5, 0.9, 0.99])
-            ring = test_rings(family.suite)
             on_ring = np.mean((radii >= ring[0]) & (radii < ring[1]))
             extra += f"; radius q50/q90/q99 {q50:.2f}/{q90:.2f}/{q99:.2f}, on the rings {on_ring:.2f}, "
             extra += f"beyond {np.mean(radii >= ring[1]):.2f}"

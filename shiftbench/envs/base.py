@@ -242,12 +242,17 @@ class BatchedPhysics(ABC):
         unless the family has a :attr:`termination_key`."""
         return np.zeros(len(state), dtype=bool)
 
+    def goal_tasks(self, goals: np.ndarray) -> np.ndarray:
+        """The tasks ``(n, 2)`` whose targets are ``goals``, points of the reward space ``(n, len(reward_dims))``.
+        Here: their first two entries, where a target's position is its task (the navigation families)."""
+        return np.asarray(goals)[:, :2].astype(np.float64)
+
     def imagined_tasks(self, tasks: np.ndarray, goals: np.ndarray | None) -> np.ndarray:
         """The tasks ``(n, 2)`` that copies playing imagined tasks (paid by a learned reward, DiAMetR's appendix A.1)
         play in this physics: ``tasks`` are their real draws, ``goals`` the reward model's decoded targets in the
-        reward space (``(n, len(reward_dims))``; ``None`` for a model that decodes none). Here: the goals' first two
-        entries, where a target's position is its task (the navigation families), else the draws."""
-        return tasks if goals is None else goals[:, :2].astype(np.float64)
+        reward space (``(n, len(reward_dims))``; ``None`` for a model that decodes none). Here: the goals' tasks
+        (:meth:`goal_tasks`), else the draws."""
+        return tasks if goals is None else self.goal_tasks(goals)
 
     def close(self) -> None:
         """Release what the physics holds (a thread pool); nothing here."""

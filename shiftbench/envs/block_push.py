@@ -198,9 +198,9 @@ class BlockPushPhysics(FetchPhysics):
         """The targets' world ``(x, y)`` in metres, ``(n, 2)``."""
         return BLOCK_START + SCALE * np.asarray(tasks, dtype=np.float64)
 
-    def imagined_tasks(self, tasks: np.ndarray, goals: np.ndarray | None) -> np.ndarray:
-        """The tasks of the decoded targets (the block's world ``x, y``): ``(goal - BLOCK_START) / SCALE``."""
-        return tasks if goals is None else (goals[:, :2].astype(np.float64) - BLOCK_START) / SCALE
+    def goal_tasks(self, goals: np.ndarray) -> np.ndarray:
+        """The tasks of targets of the block's world ``x, y``: ``(goal - BLOCK_START) / SCALE``, ``(n, 2)``."""
+        return (np.asarray(goals)[:, :2].astype(np.float64) - BLOCK_START) / SCALE
 
     def mocap(self, body: np.ndarray, action: np.ndarray) -> np.ndarray:
         """Fetch's mocap step: the body's position plus ``0.05`` times the translation (computed in float32, as

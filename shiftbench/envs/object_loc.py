@@ -217,6 +217,10 @@ class ObjectLocPhysics(FetchPhysics):
     def object_start(self, tasks: np.ndarray) -> np.ndarray:
         return self.initial_grip[:2] + tasks
 
+    def goal_tasks(self, goals: np.ndarray) -> np.ndarray:
+        """The tasks of targets of the gripper's world position: their ``x, y`` offset from its start, ``(n, 2)``."""
+        return np.asarray(goals)[:, :2].astype(np.float64) - self.initial_grip[:2]
+
     def imagined_tasks(self, tasks: np.ndarray, goals: np.ndarray | None) -> np.ndarray:
         """An imagined task's reward is the learned model's alone, and no real cube is of it: its copies play
         :data:`PARKED`, whose cube starts beyond the table's far ``y`` edge and falls to the floor, out of the

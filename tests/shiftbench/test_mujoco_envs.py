@@ -264,6 +264,24 @@ def test_the_fetch_v1_envs_play_v0s_task_on_the_batched_physics(family, tasks, t
     v1.close()
 
 
+@pytest.mark.parametrize("family", ["WheeledNav", "ObjectLoc", "BlockPush"])
+def test_a_target_in_the_reward_space_maps_back_to_its_task(family):
+    """``goal_tasks`` inverts where each physics puts a task's target in the space its reward reads: the chassis'
+    x, y (the task itself), the cube's place beside the gripper's start (any height), the block's scaled target."""
+    tasks = np.array([[0.06, 0.02], [-0.03, -0.07], [0.4, 0.2]])
+    envs = gym.make_vec(shiftbench.suite(f"{family}-OOS").env_id, num_envs=1, vectorization_mode="vector_entry_point")
+    physics = envs.physics
+    envs.close()
+    if family == "ObjectLoc":
+        goals = np.concatenate([physics.object_start(tasks), np.full((3, 1), 0.42)], axis=1)
+    elif family == "BlockPush":
+        goals = physics.target(tasks)
+    else:
+        goals = tasks
+    np.testing.assert_allclose(physics.goal_tasks(goals), tasks, atol=1e-12)
+    assert np.allclose(physics.imagined_tasks(tasks[::-1], goals), tasks) == (family != "ObjectLoc")
+
+
 def test_the_batched_fetch_quaternion_helpers_are_mujocos():
     import mujoco
 
