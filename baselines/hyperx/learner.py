@@ -26,8 +26,9 @@ from torch import nn
 
 from baselines.hyperx.config import HyperXConfig
 from baselines.hyperx.rnd import RandomNetworkDistillation
+from baselines.normalizer import Normalizer
 from baselines.varibad.learner import VariBADLearner, discounted_scale
-from baselines.varibad.networks import Normalizer, markov_state, markov_state_dim, split_meta_obs
+from baselines.varibad.networks import markov_state, markov_state_dim, split_meta_obs
 
 __all__ = ["HyperXLearner"]
 

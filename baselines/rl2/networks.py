@@ -3,7 +3,8 @@
 Inputs are meta-episode observations ``x_t = [obs_t, prev_action, prev_reward, flag]``; the RNN state carries
 everything seen since the meta-episode began, across inner-episode boundaries. The cell is an LSTM by default, the
 faster of the two on CPU (docs/measurements.md#rl2-cell). ``cell=None`` is the memoryless positive control, which
-sees only ``x_t``.
+sees only ``x_t``. With ``normalized = D`` the first ``D`` entries of ``x_t`` (the env's observation) are
+standardised by running statistics before anything sees them; the rest (action, reward, flag) are in ``[-1, 1]``.
 """
 
 from __future__ import annotations
@@ -12,6 +13,8 @@ import math
 
 import torch
 from torch import nn
+
+from baselines.normalizer import Normalizer
 
 __all__ = ["RecurrentActor", "RecurrentCritic", "mlp"]
 
@@ -61,6 +64,7 @@ class _RecurrentNet(nn.Module):
         hidden: RNN state size.
         layers: sizes of the heads' hidden layers.
         cell: "lstm", "gru" or None (memoryless).
+        normalized: how many leading entries of ``x_t`` are standardised (:meth:`inputs`); 0: none.
     """
 
     def __init__(
@@ -70,10 +74,21 @@ class _RecurrentNet(nn.Module):
         hidden: int = 64,
         layers: tuple[int, ...] = (64, 64),
         cell: str | None = "lstm",
+        normalized: int = 0,
     ) -> None:
         super().__init__()
+        if not 0 <= normalized <= obs_dim:
+            raise ValueError(f"normalized must be in [0, obs_dim={obs_dim}], got {normalized!r}")
         self.memory = _Memory(obs_dim, hidden, cell)
         self.obs_dim, self.action_dim, self.hidden, self.layers = obs_dim, action_dim, hidden, tuple(layers)
+        self.normalizer = Normalizer(normalized) if normalized else None
+
+    def inputs(self, x: torch.Tensor) -> torch.Tensor:
+        """``x (..., obs_dim)`` with its first ``normalized`` entries standardised and clipped (the rest as given)."""
+        if self.normalizer is None:
+            return x
+        d = self.normalizer.mean.shape[0]
+        return torch.cat([self.normalizer(x[..., :d]), x[..., d:]], dim=-1)
 
 
 class RecurrentActor(_RecurrentNet):
@@ -86,6 +101,7 @@ class RecurrentActor(_RecurrentNet):
 
     def forward(self, x: torch.Tensor, state=None) -> tuple:
         """``(mean, log_std, state_T)`` for ``x`` of shape ``(B, T, obs_dim)``; mean, log_std are ``(B, T, A)``."""
+        x = self.inputs(x)
         out, h = self.memory(x, state)
         mean, log_std = self.head(torch.cat([out, x], dim=-1)).chunk(2, dim=-1)
         return mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX), h
@@ -113,9 +129,9 @@ class RecurrentCritic(_RecurrentNet):
 
     def encode(self, x: torch.Tensor) -> torch.Tensor:
         """RNN outputs ``(B, T, hidden)`` for ``x`` of shape ``(B, T, obs_dim)``."""
-        return self.memory(x)[0]
+        return self.memory(self.inputs(x))[0]
 
     def heads(self, h: torch.Tensor, x: torch.Tensor, a: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(Q1, Q2)``, each ``(B, T)``."""
-        z = torch.cat([h, x, a], dim=-1)
+        z = torch.cat([h, self.inputs(x), a], dim=-1)
         return self.q1(z).squeeze(-1), self.q2(z).squeeze(-1)

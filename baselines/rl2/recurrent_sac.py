@@ -47,6 +47,7 @@ class SACConfig:
     eval_every: int = 10  # iterations between evaluations on the train split's held-out tasks (0: never)
     torch_threads: int = 1  # small recurrent nets: one thread is as fast; run seeds in parallel instead
     cell: str | None = "lstm"  # "lstm", "gru", or None: the memoryless control (sees only the current observation)
+    normalize_obs: bool = False  # standardise the env's observation by running statistics (sb3's VecNormalize)
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -125,16 +126,22 @@ class RecurrentSAC(MetaEpisodeLearner):
     @staticmethod
     def _net_args(suite, config: SACConfig) -> tuple:
         family = suite.family
-        return family.meta_obs_dim, family.action_dim, config.hidden, tuple(config.layers), config.cell
+        normalized = family.obs_dim if config.normalize_obs else 0
+        return family.meta_obs_dim, family.action_dim, config.hidden, tuple(config.layers), config.cell, normalized
 
     # ----------------------------------------------------------------------------------------------- collect
     def collect(self) -> dict[str, float]:
-        """One meta-episode per copy with the current actor (uniform actions during warm-up); fills the buffer."""
+        """One meta-episode per copy with the current actor (uniform actions during warm-up); fills the buffer
+        and, with ``normalize_obs``, adds the observations of its valid steps to the networks' statistics."""
         if self.iteration < self.config.warmup_iterations:
             agent: Agent = _UniformAgent(self.rng, self.buffer.data["actions"].shape[-1])
         else:
             agent = RL2Agent(self.actor, deterministic=False, generator=self.torch_rng)
-        _, result = self.collect_episodes(agent)
+        episodes, result = self.collect_episodes(agent)
+        if self.config.normalize_obs:
+            seen = torch.from_numpy(episodes["obs"][:, :-1][episodes["mask"] > 0])  # (steps, meta_obs_dim)
+            for net in (self.actor, self.critic, self.critic_target):
+                net.normalizer.update(seen[:, : net.normalizer.mean.shape[0]])
         return {"rollout/score": float(result.scores.mean())}
 
     # -------------------------------------------------------------------------------------------------- update

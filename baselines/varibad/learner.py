@@ -21,8 +21,9 @@ from torch import nn
 
 from baselines.agent import Agent
 from baselines.learner import MetaEpisodeLearner, SequenceReplayBuffer
+from baselines.normalizer import Normalizer
 from baselines.varibad.config import VariBADConfig
-from baselines.varibad.networks import BeliefEncoder, BeliefPolicy, Decoder, Normalizer, markov_state, markov_state_dim
+from baselines.varibad.networks import BeliefEncoder, BeliefPolicy, Decoder, markov_state, markov_state_dim
 from baselines.varibad.vae import elbo_loss
 
 __all__ = ["VariBADAgent", "VariBADLearner", "discounted_scale"]

@@ -11,16 +11,15 @@ from __future__ import annotations
 import itertools
 from collections.abc import Sequence
 
-import numpy as np
 import torch
-from stable_baselines3.common.running_mean_std import RunningMeanStd
 from torch import nn
+
+from baselines.normalizer import Normalizer
 
 __all__ = [
     "BeliefEncoder",
     "BeliefPolicy",
     "Decoder",
-    "Normalizer",
     "markov_state",
     "markov_state_dim",
     "mlp",
@@ -124,33 +123,6 @@ class Decoder(nn.Module):
 
     def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat(inputs, dim=-1))
-
-
-class Normalizer(nn.Module):
-    """Running mean and variance of inputs ``(..., dim)`` (sb3's ``RunningMeanStd``), kept as buffers so that a
-    policy's ``state_dict`` carries them; :meth:`forward` standardises and clips to ``[-clip, clip]``."""
-
-    def __init__(self, dim: int, clip: float = 10.0) -> None:
-        super().__init__()
-        self.clip = clip
-        self.register_buffer("mean", torch.zeros(dim, dtype=torch.float64))
-        self.register_buffer("var", torch.ones(dim, dtype=torch.float64))
-        self.register_buffer("count", torch.tensor(1e-4, dtype=torch.float64))
-
-    @torch.no_grad()
-    def update(self, x: torch.Tensor) -> None:
-        rms = RunningMeanStd(shape=tuple(self.mean.shape))
-        rms.mean, rms.var, rms.count = self.mean.numpy().copy(), self.var.numpy().copy(), float(self.count)
-        rms.update(x.detach().reshape(-1, self.mean.shape[0]).double().numpy())
-        self.mean.copy_(torch.from_numpy(np.asarray(rms.mean)))
-        self.var.copy_(torch.from_numpy(np.asarray(rms.var)))
-        self.count.fill_(rms.count)
-
-    def std(self) -> torch.Tensor:
-        return torch.sqrt(self.var + 1e-8).float()
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.clamp((x - self.mean.float()) / self.std(), -self.clip, self.clip)
 
 
 class BeliefPolicy(nn.Module):

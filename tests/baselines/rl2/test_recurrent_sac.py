@@ -77,3 +77,27 @@ def test_fine_tuning_continues_on_the_trained_replay_buffer_and_leaves_the_run_u
     for name in SequenceReplayBuffer.FIELDS:  # the trained run's buffer is untouched
         assert np.array_equal(learner.buffer.state_dict()[name], stored[name])
     tuned.close()
+
+
+def test_normalize_obs_standardises_the_observation_by_what_was_collected_and_the_policy_carries_it(tmp_path):
+    learner = train_run(SUITE, tmp_path / "run", seed=3, budget="smoke", progress=False, normalize_obs=True)
+    stored = learner.buffer.newest(learner.buffer.size)
+    d = learner.suite.family.obs_dim
+    seen = stored["obs"][:, :-1][stored["mask"] > 0][:, :d]  # every valid step collected (the buffer keeps all)
+    for net in (learner.actor, learner.critic, learner.critic_target):
+        np.testing.assert_allclose(net.normalizer.mean.numpy(), seen.mean(0), rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(net.normalizer.var.numpy(), seen.var(0), rtol=1e-4, atol=1e-6)
+    x = torch.from_numpy(stored["obs"])
+    standardised = learner.actor.inputs(x)
+    np.testing.assert_allclose(standardised[:, :-1][torch.from_numpy(stored["mask"]) > 0][:, :d].mean(0), 0, atol=1e-4)
+    assert torch.equal(standardised[..., d:], x[..., d:])  # action, reward and flag as given
+    loaded, finished = load_learner(tmp_path / "run", load_run(tmp_path / "run", SUITE))
+    assert finished and torch.equal(loaded.actor.normalizer.mean, learner.actor.normalizer.mean)
+    obs = x[:5, 0].numpy()
+    agent = learner.agent()
+    agent.reset(5)
+    np.testing.assert_array_equal(loaded.agent().act(obs), agent.act(obs))
+    plain = make_learner("sac", SUITE, sac_config(SUITE, "smoke"), seed=3)
+    assert plain.actor.normalizer is None and not any("normalizer" in k for k in plain.actor.state_dict())
+    for each in (learner, loaded, plain):
+        each.close()
