@@ -4,7 +4,8 @@
 ``default`` is what a 2-core laptop runs: five OOS epsilons spanning Table 3's range (0, 0.2, 0.4, 0.6, 0.8; Mid
 is 0.4 as in the paper), 180 iterations per member (epsilon = 0 too) warm-started from the RL2 policy: as many as
 one ``shiftbench reproduce`` of PointNav-OOS fits in its 45 minutes (see
-docs/results/pointnav-oos-ablations/README.md). The RL2 hyperparameters of a member are its RL2 run's.
+docs/results/pointnav-oos-ablations/README.md); a family's own row changes what its physics makes too costly.
+The RL2 hyperparameters of a member are its RL2 run's.
 Every budget trains the members with epsilon > 0 on imagined tasks only, paid 0/1, with an isotropic ``q_phi`` on
 the task model's active latent dims (the fields' notes say why).
 """
@@ -15,7 +16,7 @@ import itertools
 import math
 from dataclasses import dataclass, field, replace
 
-from baselines.rl2 import BUDGETS
+from baselines.rl2 import budget_row
 from diametr import IMAGINED_PRIORS
 from diametr.adversary import AdversaryConfig
 from shiftbench.envs.base import positive_int
@@ -96,8 +97,12 @@ class DiAMetRConfig:
     workers: int = 2
 
 
-_TABLE = {
-    "smoke": DiAMetRConfig(
+_DEFAULT = DiAMetRConfig(epsilons=(0.0, 0.2, 0.4, 0.6, 0.8), member_iterations=180)
+
+#: (family, budget) -> hyperparameters, as :mod:`baselines.rl2.config`'s table: a row "<family>-v<N>" is for suites
+#: of version N only, and families not listed use the "*" row.
+_TABLE: dict[tuple[str, str], DiAMetRConfig] = {
+    ("*", "smoke"): DiAMetRConfig(
         epsilons=(0.0, 0.4),
         member_iterations=2,
         vae_hidden=(16,),
@@ -110,8 +115,12 @@ _TABLE = {
         snapshot_tasks=4,
         workers=1,
     ),
-    "default": DiAMetRConfig(epsilons=(0.0, 0.2, 0.4, 0.6, 0.8), member_iterations=180),
-    "paper": DiAMetRConfig(
+    ("*", "default"): _DEFAULT,
+    # ObjectLoc: most of an epsilon > 0 member's time is MuJoCo stepping the Fetch arm through the adversary's
+    # 3 x 100 imagined meta-episodes per iteration (Table 4); 32 per PPO iteration, the learner's own number of
+    # copies, cut the member's cost about threefold (docs/measurements.md#objectloc-family-cost)
+    ("ObjectLoc", "default"): replace(_DEFAULT, adversary=AdversaryConfig(trajectories=32)),
+    ("*", "paper"): DiAMetRConfig(
         epsilons=OOS_EPSILONS, member_iterations=1500, vae_steps=20_000, dataset_episodes=1_000_000 // 60
     ),
 }
@@ -140,9 +149,7 @@ def diametr_config(suite: str, budget: str, **overrides) -> DiAMetRConfig:
     dynamics-shift suites keep half the copies on real train tasks (:data:`DYNAMICS_IMAGINED_FRACTION`)."""
     import shiftbench
 
-    if budget not in BUDGETS:
-        raise ValueError(f"budget must be one of {', '.join(BUDGETS)}, got {budget!r}")
-    config = _TABLE[budget]
+    config = budget_row(_TABLE, suite, budget)
     s = shiftbench.suite(suite)
     if s.support == "IS" and budget != "smoke":
         scale = 0.5  # Table 3: the IS epsilons are half the OOS ones

@@ -36,3 +36,19 @@ def test_a_bad_adversary_dims_is_refused():
 def test_a_bad_member_budget_or_snapshot_setting_is_refused(name, value):
     with pytest.raises(ValueError, match=f"{name} must be an integer >= 1, got {value!r}"):
         diametr_config("PointNav-OOS", "smoke", **{name: value})
+
+
+def test_a_familys_own_row_applies_to_its_suites_only_and_overrides_still_win():
+    from diametr.adversary import AdversaryConfig
+
+    assert diametr_config("ObjectLoc-OOS", "default").adversary.trajectories == 32  # the Fetch physics' row
+    assert diametr_config("ObjectLoc-IS", "default").epsilons == (0.0, 0.1, 0.2, 0.3, 0.4)  # still halved in support
+    assert diametr_config("WheeledNav-OOS", "default").adversary.trajectories == 100  # Table 4 elsewhere
+    assert diametr_config("ObjectLoc-OOS", "paper").adversary.trajectories == 100  # the paper's row is the paper's
+    override = AdversaryConfig(trajectories=64)
+    assert diametr_config("ObjectLoc-OOS", "default", adversary=override).adversary == override
+
+
+def test_an_unknown_budget_is_refused_naming_the_allowed_ones():
+    with pytest.raises(ValueError, match="budget must be one of smoke, default, paper, got 'big'"):
+        diametr_config("PointNav-OOS", "big")
