@@ -117,8 +117,8 @@ _TABLE: dict[tuple[str, str], DiAMetRConfig] = {
     ),
     ("*", "default"): _DEFAULT,
     # ObjectLoc: most of an epsilon > 0 member's time is MuJoCo stepping the Fetch arm through the adversary's
-    # 3 x 100 imagined meta-episodes per iteration (Table 4); 32 per PPO iteration, the learner's own number of
-    # copies, cut the member's cost about threefold (docs/measurements.md#objectloc-family-cost)
+    # 3 x 100 imagined meta-episodes per iteration (Table 4); it plays 32 per PPO iteration, the learner's own
+    # number of copies (what that changes: docs/measurements.md#objectloc-family-cost)
     ("ObjectLoc", "default"): replace(_DEFAULT, adversary=AdversaryConfig(trajectories=32)),
     ("*", "paper"): DiAMetRConfig(
         epsilons=OOS_EPSILONS, member_iterations=1500, vae_steps=20_000, dataset_episodes=1_000_000 // 60
