@@ -15,6 +15,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import pink
 import torch
 from stable_baselines3.common.utils import polyak_update
 
@@ -48,6 +49,9 @@ class SACConfig:
     torch_threads: int = 1  # small recurrent nets: one thread is as fast; run seeds in parallel instead
     cell: str | None = "lstm"  # "lstm", "gru", or None: the memoryless control (sees only the current observation)
     normalize_obs: bool = False  # standardise the env's observation by running statistics (sb3's VecNormalize)
+    # exponent of the collection's action-noise spectrum, 1/f**noise_beta (0: white, independent per step, as
+    # SAC; 1: pink, Eberhard et al. 2023): correlated noise moves a robot along curved paths instead of jittering
+    noise_beta: float = 0.0
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -56,18 +60,32 @@ class SACConfig:
 class RL2Agent(Agent):
     """A trained recurrent actor as an :class:`Agent`: its GRU state lives from :meth:`reset` to the next reset.
 
+    Sampled actions are ``tanh(mean + std * noise)``, the noise standard normal at every step: white (from
+    ``generator``) or, given ``colored``, temporally correlated with a ``1/f**beta`` spectrum over the meta-episode
+    (``pink.ColoredNoiseProcess``), which keeps SAC's per-step marginal and so its off-policy losses.
+
     Args:
         actor: the recurrent actor.
         deterministic: act with ``tanh(mean)`` (scoring) instead of sampling (collection).
-        generator: torch generator for sampled actions.
+        generator: torch generator for white noise.
+        colored: ``(beta, horizon, rng)``: the spectrum's exponent (> 0), the steps of one meta-episode and the
+            NumPy generator the noise is drawn from; one process per copy is drawn at each :meth:`reset`.
     """
 
-    def __init__(self, actor: RecurrentActor, deterministic: bool = True, generator: torch.Generator | None = None):
-        self.actor, self.deterministic, self.generator = actor, deterministic, generator
-        self.state = None
+    def __init__(
+        self,
+        actor: RecurrentActor,
+        deterministic: bool = True,
+        generator: torch.Generator | None = None,
+        colored: tuple[float, int, np.random.Generator] | None = None,
+    ):
+        self.actor, self.deterministic, self.generator, self.colored = actor, deterministic, generator, colored
+        self.state = self.noise = None
+        self.n = 0
 
     def reset(self, n: int) -> None:
-        self.state = None  # the RNN's zero state
+        self.state = self.noise = None  # the RNN's zero state; a fresh noise series
+        self.n = n
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -75,7 +93,13 @@ class RL2Agent(Agent):
         mean, log_std = mean[:, 0], log_std[:, 0]
         if self.deterministic:
             return torch.tanh(mean).numpy()
-        noise = torch.randn(mean.shape, generator=self.generator)
+        if self.colored is None:
+            noise = torch.randn(mean.shape, generator=self.generator)
+        else:
+            if self.noise is None:
+                beta, horizon, rng = self.colored
+                self.noise = pink.ColoredNoiseProcess(beta, (self.n, mean.shape[-1], horizon), rng=rng)
+            noise = torch.as_tensor(self.noise.sample(), dtype=torch.float32)  # (n, action_dim)
         return torch.tanh(mean + log_std.exp() * noise).numpy()
 
 
@@ -136,7 +160,7 @@ class RecurrentSAC(MetaEpisodeLearner):
         if self.iteration < self.config.warmup_iterations:
             agent: Agent = _UniformAgent(self.rng, self.buffer.data["actions"].shape[-1])
         else:
-            agent = RL2Agent(self.actor, deterministic=False, generator=self.torch_rng)
+            agent = self.agent(deterministic=False)
         episodes, result = self.collect_episodes(agent)
         if self.config.normalize_obs:
             seen = torch.from_numpy(episodes["obs"][:, :-1][episodes["mask"] > 0])  # (steps, meta_obs_dim)
@@ -219,8 +243,12 @@ class RecurrentSAC(MetaEpisodeLearner):
         self.iteration = self.config.warmup_iterations
 
     def agent(self, deterministic: bool = True) -> RL2Agent:
-        """The current actor as an agent (deterministic: the scoring agent)."""
-        return RL2Agent(self.actor, deterministic=deterministic, generator=None if deterministic else self.torch_rng)
+        """The current actor as an agent (deterministic: the scoring agent; else :attr:`config`'s noise)."""
+        if deterministic:
+            return RL2Agent(self.actor)
+        beta = self.config.noise_beta
+        colored = (beta, self.horizon, self.rng) if beta > 0 else None
+        return RL2Agent(self.actor, deterministic=False, generator=self.torch_rng, colored=colored)
 
     def policy_state(self) -> dict[str, torch.Tensor]:
         return {k: v.clone() for k, v in self.actor.state_dict().items()}

@@ -101,3 +101,23 @@ def test_normalize_obs_standardises_the_observation_by_what_was_collected_and_th
     assert plain.actor.normalizer is None and not any("normalizer" in k for k in plain.actor.state_dict())
     for each in (learner, loaded, plain):
         each.close()
+
+
+@pytest.mark.parametrize("beta", [0.0, 2.0])
+def test_colored_noise_correlates_the_collections_noise_over_time_and_keeps_it_standard_normal(beta):
+    config = sac_config(SUITE, "smoke", num_envs=16, warmup_iterations=0, noise_beta=beta)
+    learner = make_learner("sac", SUITE, config, seed=5)
+    learner.collect()  # one meta-episode per copy with the initial actor, which no update has moved yet
+    stored = learner.buffer.newest(16)
+    with torch.no_grad():
+        mean, log_std, _ = learner.actor(torch.from_numpy(stored["obs"]))
+    a = np.clip(stored["actions"], -1 + 1e-6, 1 - 1e-6)
+    noise = (np.arctanh(a) - mean[:, :-1].numpy()) / log_std[:, :-1].exp().numpy()  # (copies, steps, action_dim)
+    valid = noise[stored["mask"] > 0]
+    assert abs(valid.mean()) < 0.3 and 0.8 < valid.std() < 1.3  # SAC's per-step marginal either way
+    lag1 = np.mean([np.corrcoef(ep[:-1, d], ep[1:, d])[0, 1] for ep in noise for d in range(noise.shape[-1])])
+    if beta == 0:
+        assert abs(lag1) < 0.1  # white: independent steps
+    else:
+        assert lag1 > 0.8  # red noise: a step's noise is mostly the last one's
+    learner.close()
