@@ -81,11 +81,9 @@ class RL2Agent(Agent):
     ):
         self.actor, self.deterministic, self.generator, self.colored = actor, deterministic, generator, colored
         self.state = self.noise = None
-        self.n = 0
 
     def reset(self, n: int) -> None:
         self.state = self.noise = None  # the RNN's zero state; a fresh noise series
-        self.n = n
 
     @torch.no_grad()
     def act(self, obs: np.ndarray) -> np.ndarray:
@@ -98,7 +96,7 @@ class RL2Agent(Agent):
         else:
             if self.noise is None:
                 beta, horizon, rng = self.colored
-                self.noise = pink.ColoredNoiseProcess(beta, (self.n, mean.shape[-1], horizon), rng=rng)
+                self.noise = pink.ColoredNoiseProcess(beta, (*mean.shape, horizon), rng=rng)
             noise = torch.as_tensor(self.noise.sample(), dtype=torch.float32)  # (n, action_dim)
         return torch.tanh(mean + log_std.exp() * noise).numpy()
 
