@@ -51,6 +51,10 @@ class DiAMetRConfig:
         latent_dim, vae_hidden: Table 3 (16; 256, 256, 256).
         init_log_sigma: initial log sigma of the reward model. Table 3 says -5; on PointNav's positions that
             leaves the reward term flat, so log 0.15 is used (docs/measurements.md#reward-vae-init-log-sigma).
+        standardise_reward_space: the structured reward VAE measures its states from the train trajectories'
+            rewarded means, in units of their spread (:meth:`diametr.task_models.StructuredRewardVAE.standardise`),
+            rather than in the env's units; on for ObjectLoc, whose targets spread over centimetres
+            (docs/measurements.md#objectloc-reward-space).
         vae_steps, vae_batch, vae_lr: Adam steps on the dataset's rewarded meta-episodes.
         dataset_episodes: meta-episodes kept from the RL2 replay buffer (appendix L keeps 1e6 / H).
         dynamics_noise_std: the dynamics VAE's likelihood scale (``StructuredDynamicsVAE``): eq. 12 as printed
@@ -82,6 +86,7 @@ class DiAMetRConfig:
     latent_dim: int = 16
     vae_hidden: tuple[int, ...] = (256, 256, 256)
     init_log_sigma: float = math.log(0.15)
+    standardise_reward_space: bool = False
     vae_steps: int = 1500
     vae_batch: int = 128
     vae_lr: float = 1e-3
@@ -98,6 +103,9 @@ class DiAMetRConfig:
 
 
 _DEFAULT = DiAMetRConfig(epsilons=(0.0, 0.2, 0.4, 0.6, 0.8), member_iterations=180)
+_PAPER = DiAMetRConfig(
+    epsilons=OOS_EPSILONS, member_iterations=1500, vae_steps=20_000, dataset_episodes=1_000_000 // 60
+)
 
 #: (family, budget) -> hyperparameters, as :mod:`baselines.rl2.config`'s table: a row "<family>-v<N>" is for suites
 #: of version N only, and families not listed use the "*" row.
@@ -119,10 +127,11 @@ _TABLE: dict[tuple[str, str], DiAMetRConfig] = {
     # ObjectLoc: most of an epsilon > 0 member's time is MuJoCo stepping the Fetch arm through the adversary's
     # 3 x 100 imagined meta-episodes per iteration (Table 4); it plays 32 per PPO iteration, the learner's own
     # number of copies (what that changes: docs/measurements.md#objectloc-family-cost)
-    ("ObjectLoc", "default"): replace(_DEFAULT, adversary=AdversaryConfig(trajectories=32)),
-    ("*", "paper"): DiAMetRConfig(
-        epsilons=OOS_EPSILONS, member_iterations=1500, vae_steps=20_000, dataset_episodes=1_000_000 // 60
+    ("ObjectLoc", "default"): replace(
+        _DEFAULT, adversary=AdversaryConfig(trajectories=32), standardise_reward_space=True
     ),
+    ("*", "paper"): _PAPER,
+    ("ObjectLoc", "paper"): replace(_PAPER, standardise_reward_space=True),
 }
 
 

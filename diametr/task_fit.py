@@ -27,6 +27,7 @@ from diametr.task_models import (
     StructuredRewardVAE,
     VanillaRewardVAE,
     active_dims,
+    mean_rewarded_state,
 )
 from shiftbench.envs.base import NavPhysics
 from shiftbench.io import atomic_write
@@ -204,6 +205,8 @@ def train_task_model(
             "whole): it cannot be fitted"
         )
     model = make_task_model(kind, suite, config)
+    if kind == "structured" and config.standardise_reward_space:
+        model.standardise(mean_rewarded_state(*inputs)[0])
     opt = torch.optim.Adam(model.parameters(), lr=config.vae_lr)
     gen = torch.Generator().manual_seed(seed)
     losses = []
@@ -279,5 +282,6 @@ def load_task_model(family_dir: pathlib.Path) -> tuple[torch.nn.Module, dict[str
     saved = load_family_checkpoint(pathlib.Path(family_dir) / TASK_MODEL)
     config = DiAMetRConfig(**{**saved["config"], "adversary": AdversaryConfig(**saved["config"]["adversary"])})
     model = make_task_model(saved["kind"], stored_suite(saved["suite"]).versioned_name, config)
-    model.load_state_dict(saved["state"])
+    # a reward VAE saved before its reward space was measured has no offset or scale: the env's units
+    model.load_state_dict({**model.state_dict(), **saved["state"]})
     return model.eval(), saved

@@ -140,7 +140,7 @@ def mean_rewarded_state(states: torch.Tensor, rewards: torch.Tensor) -> tuple[to
 
 class StructuredRewardVAE(nn.Module):
     """Appendix A.1: encoder ``q_psi(z | h_bar)``, latent decoder ``h_hat = r^h_omega(z)`` and the reward predictor
-    ``r^rew(s, h_hat) = exp(-||M * (s - h_hat)||^2 / sigma^2)`` with a learned ``sigma``.
+    ``r^rew(s, h_hat) = exp(-||M * (s - h_hat) / scale||^2 / sigma^2)`` with a learned ``sigma``.
 
     Args:
         state_dim: dimension ``d`` of the states whose rewarded mean is encoded (PointNav: the 2-D position).
@@ -149,6 +149,11 @@ class StructuredRewardVAE(nn.Module):
         mask: ``M``, shape ``(d,)`` (default all ones).
         init_log_sigma: initial ``log sigma`` (Table 3: -5, far below PointNav's 0.2 goal radius: the predicted
             reward stays 0, docs/measurements.md#reward-vae-init-log-sigma); pass one that suits your state scale.
+
+    The model works in the reward space's units measured from ``offset`` by ``scale`` (buffers; 0 and 1, the
+    states as given, until :meth:`standardise` sets them): the encoder reads ``(h_bar - offset) / scale``, the
+    decoder's output is mapped back by ``h_hat = scale * r^h_omega(z) + offset``, and ``sigma`` and eq. 11's
+    reconstruction term are in units of ``scale``. Every method takes and returns states in the env's own units.
     """
 
     def __init__(
@@ -168,10 +173,24 @@ class StructuredRewardVAE(nn.Module):
         if mask.shape != (state_dim,):
             raise ValueError(f"mask must have shape ({state_dim},), got {tuple(mask.shape)}")
         self.register_buffer("mask", mask)
+        self.register_buffer("offset", torch.zeros(state_dim))
+        self.register_buffer("scale", torch.ones(()))
+
+    def standardise(self, h_bar: torch.Tensor) -> None:
+        """Measure the reward space from the rewarded means ``h_bar`` ``(B, d)`` of the train trajectories:
+        ``offset`` their mean, ``scale`` the root mean square over dims of their standard deviations, one number
+        so that the reward kernel stays isotropic. Eq. 11 adds the reconstruction error in the state's units
+        squared to a KL in nats: where the train targets spread over centimetres (ObjectLoc's metres), the KL
+        outweighs it and ``q_psi`` stops reading ``h_bar``; in units of their spread the reconstruction weighs the
+        same whatever the env's units. Call before training."""
+        if h_bar.ndim != 2 or h_bar.shape[1] != len(self.offset) or len(h_bar) < 2:
+            raise ValueError(f"h_bar must have shape (B >= 2, {len(self.offset)}), got {tuple(h_bar.shape)}")
+        self.offset.copy_(h_bar.mean(0))
+        self.scale.copy_(h_bar.var(0).mean().sqrt().clamp_min(1e-6))
 
     def encode(self, h_bar: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """``(mu, log_var)`` of ``q_psi(z | h_bar)``, each ``(B, latent_dim)``."""
-        mu, log_var = self.encoder(h_bar).chunk(2, dim=-1)
+        mu, log_var = self.encoder((h_bar - self.offset) / self.scale).chunk(2, dim=-1)
         return mu, log_var.clamp(-10.0, 5.0)
 
     def posterior(self, states: torch.Tensor, rewards: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -184,12 +203,12 @@ class StructuredRewardVAE(nn.Module):
         return self.posterior(states, rewards)[0]
 
     def decode(self, z: torch.Tensor) -> torch.Tensor:
-        """``h_hat = r^h_omega(z)``, ``(..., d)``."""
-        return self.decoder(z)
+        """``h_hat = scale * r^h_omega(z) + offset``, ``(..., d)``, in the states' units."""
+        return self.decoder(z) * self.scale + self.offset
 
     def reward(self, states: torch.Tensor, h_hat: torch.Tensor) -> torch.Tensor:
-        """``exp(-||M * (s - h_hat)||^2 / sigma^2)`` for states ``(..., T, d)`` and ``h_hat`` ``(..., d)``."""
-        diff = self.mask * (states - h_hat.unsqueeze(-2))
+        """``exp(-||M * (s - h_hat) / scale||^2 / sigma^2)`` for states ``(..., T, d)`` and ``h_hat`` ``(..., d)``."""
+        diff = self.mask * (states - h_hat.unsqueeze(-2)) / self.scale
         return torch.exp(-(diff**2).sum(-1) / torch.exp(2 * self.log_sigma))
 
     def latent_reward(self, states: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
@@ -207,7 +226,7 @@ class StructuredRewardVAE(nn.Module):
         return self.reward(states.unsqueeze(-2), goals).squeeze(-1)
 
     def loss(self, states: torch.Tensor, rewards: torch.Tensor) -> dict[str, torch.Tensor]:
-        """Eq. 11 on a batch of trajectories that earned a reward: ``||h_bar - h_hat||^2 +
+        """Eq. 11 on a batch of trajectories that earned a reward: ``||(h_bar - h_hat) / scale||^2 +
         sum_t (r^rew(s_t, h_hat) - r_t)^2 + KL(q_psi(z | h_bar) || N(0, I))``, averaged over trajectories.
 
         Args:
@@ -220,7 +239,7 @@ class StructuredRewardVAE(nn.Module):
         states, rewards, h_bar = states[rewarded], rewards[rewarded], h_bar[rewarded]
         mu, log_var = self.encode(h_bar)
         h_hat = self.decode(_sample(mu, log_var))
-        reconstruction = ((h_bar - h_hat) ** 2).sum(-1).mean()
+        reconstruction = (((h_bar - h_hat) / self.scale) ** 2).sum(-1).mean()
         reward = ((self.reward(states, h_hat) - rewards) ** 2).sum(-1).mean()
         kl = gaussian_kl(mu, log_var).mean()
         return {"loss": reconstruction + reward + kl, "reconstruction": reconstruction, "reward": reward, "kl": kl}

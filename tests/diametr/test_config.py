@@ -45,6 +45,11 @@ def test_a_familys_own_row_applies_to_its_suites_only_and_overrides_still_win():
     assert diametr_config("ObjectLoc-IS", "default").epsilons == (0.0, 0.1, 0.2, 0.3, 0.4)  # still halved in support
     assert diametr_config("WheeledNav-OOS", "default").adversary.trajectories == 100  # Table 4 elsewhere
     assert diametr_config("ObjectLoc-OOS", "paper").adversary.trajectories == 100  # the paper's row is the paper's
+    # the reward space in units of the targets' spread, on every ObjectLoc budget but the smoke one; not elsewhere
+    assert diametr_config("ObjectLoc-OOS", "default").standardise_reward_space
+    assert diametr_config("ObjectLoc-OOS", "paper").standardise_reward_space
+    assert not diametr_config("PointNav-OOS", "default").standardise_reward_space
+    assert not diametr_config("WheeledNav-OOS", "paper").standardise_reward_space
     override = AdversaryConfig(trajectories=64)
     assert diametr_config("ObjectLoc-OOS", "default", adversary=override).adversary == override
 

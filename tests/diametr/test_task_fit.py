@@ -1,10 +1,13 @@
 """Stages 1-2 out of support: the RL2 dataset, the task model fitted to it, and which task model a family learns."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import torch
 
 from baselines.checkpoint import load_checkpoint
+from diametr import task_fit
 from diametr.config import diametr_config
 from diametr.family import FamilyError
 from diametr.task_fit import (
@@ -17,7 +20,7 @@ from diametr.task_fit import (
     task_models_of,
     train_task_model,
 )
-from diametr.task_models import StructuredRewardVAE
+from diametr.task_models import StructuredRewardVAE, mean_rewarded_state
 
 
 def test_each_suite_resolves_to_its_task_model_and_refuses_the_others():
@@ -55,23 +58,47 @@ def test_a_suite_that_declares_no_reward_space_gets_no_reward_model(monkeypatch)
     assert resolve_variant("WheeledNav-IS", None) == REWEIGHTING  # reweighting train tasks needs none
 
 
-def test_a_reward_model_sees_the_suites_reward_entries_of_the_observation():
-    """WheeledNav's observation is 12 numbers; its reward model places targets in the chassis' (x, y)."""
-    rng = np.random.default_rng(0)
-    n, steps = 64, 120
+def wheeled_dataset(n=64, steps=120, seed=0):
+    """A WheeledNav RL2 dataset of random chassis positions, paid within 0.2 of each meta-episode's target."""
+    rng = np.random.default_rng(seed)
     obs = rng.uniform(-0.5, 0.5, (n, steps + 1, 16)).astype(np.float32)  # meta-observations: 12 + 2 + 1 + 1
     targets = rng.uniform(-0.4, 0.4, (n, 1, 2))
     rewards = (np.linalg.norm(obs[:, 1:, :2] - targets, axis=-1) < 0.2).astype(np.float32)
-    data = {
+    return {
         "obs": obs,
         "actions": np.zeros((n, steps, 2), np.float32),
         "rewards": rewards,
         "mask": np.ones_like(rewards),
     }
+
+
+def test_a_reward_model_sees_the_suites_reward_entries_of_the_observation():
+    """WheeledNav's observation is 12 numbers; its reward model places targets in the chassis' (x, y)."""
+    data = wheeled_dataset()
     config = diametr_config("WheeledNav-OOS", "smoke")
     model, losses, *_ = train_task_model(data, "WheeledNav-OOS", config, "structured", seed=0)
     assert model.encoder[0].in_features == 2 and model.decode(torch.zeros(1, config.latent_dim)).shape == (1, 2)
     assert np.isfinite(losses).all()
+
+
+def test_the_reward_space_is_measured_from_the_rewarded_means_where_the_config_says(monkeypatch, tmp_path):
+    data = wheeled_dataset()
+    states, rewards = torch.from_numpy(data["obs"][:, 1:, :2]), torch.from_numpy(data["rewards"])
+    h_bar, rewarded = mean_rewarded_state(states, rewards)
+    config = diametr_config("WheeledNav-OOS", "smoke", standardise_reward_space=True)
+    model = train_task_model(data, "WheeledNav-OOS", config, "structured", seed=0)[0]
+    assert torch.allclose(model.offset, h_bar[rewarded].mean(0))
+    assert torch.allclose(model.scale, h_bar[rewarded].var(0).mean().sqrt())
+    with torch.no_grad():  # states go in and targets come out in the env's units
+        assert model.decode(torch.zeros(1, config.latent_dim)).abs().max() < 1.0
+    raw = train_task_model(data, "WheeledNav-OOS", diametr_config("WheeledNav-OOS", "smoke"), "structured")[0]
+    assert raw.offset.tolist() == [0.0, 0.0] and float(raw.scale) == 1.0
+    # a task model saved before the reward space was measured loads in the env's units
+    saved = {"kind": "structured", "suite": "WheeledNav-OOS-v0", "config": dataclasses.asdict(config)}
+    state = {k: v for k, v in model.state_dict().items() if k not in ("offset", "scale")}
+    monkeypatch.setattr(task_fit, "load_family_checkpoint", lambda path: {**saved, "state": state})
+    loaded, _ = load_task_model(tmp_path)
+    assert float(loaded.scale) == 1.0 and torch.equal(loaded.decoder[0].weight, model.decoder[0].weight)
 
 
 def test_the_task_model_is_fitted_to_the_rl2_runs_newest_meta_episodes(rl2_run, tmp_path):

@@ -71,11 +71,37 @@ def test_vae_losses_fall_and_the_decoded_reward_lands_on_the_target():
     assert np.linalg.norm(goal[0].numpy() - h_bar[0].numpy()) < 0.1
 
 
+def test_a_standardised_vae_reads_targets_that_spread_over_centimetres():
+    """PointNav's trajectories shrunk to a tenth, about the gripper's start: ObjectLoc's scale, in metres."""
+    states, rewards, _ = oracle_trajectories()
+    states = 0.1 * states + torch.tensor([1.35, 0.75])
+    h_bar, _ = mean_rewarded_state(states, rewards)
+    errors = {}
+    for standardised in (False, True):
+        torch.manual_seed(0)
+        vae = StructuredRewardVAE(hidden=(64, 64), init_log_sigma=np.log(0.015))
+        if standardised:
+            vae.standardise(h_bar)
+            assert torch.allclose(vae.offset, h_bar.mean(0)) and vae.scale == h_bar.var(0).mean().sqrt()
+            vae.log_sigma.data -= torch.log(vae.scale)  # the same sigma in metres at the start
+        fit(vae, lambda m: m.loss(states, rewards), 300)
+        with torch.no_grad():
+            goals = vae.decode(vae.encode(h_bar)[0])  # in metres, whatever the model's own units
+            errors[standardised] = float((goals - h_bar).norm(dim=1).median())
+            probe = torch.stack([goals[0], goals[0] + torch.tensor([0.06, 0.0])]).unsqueeze(0)
+            reward = vae.reward(probe, goals[:1])[0]
+    # in metres the KL outweighs a centimetre's squared error and q_psi stops reading h_bar
+    assert errors[True] < 0.01 < errors[False]
+    assert reward[0] > 0.9 and reward[1] < 0.05  # the standardised model's kernel, in metres
+
+
 def test_vae_refuses_bad_input():
     with pytest.raises(ValueError, match=r"mask must have shape \(2,\)"):
         StructuredRewardVAE(mask=torch.ones(3))
     with pytest.raises(ValueError, match="at least one trajectory with a reward"):
         StructuredRewardVAE(hidden=(8,)).loss(torch.zeros(2, 5, 2), torch.zeros(2, 5))
+    with pytest.raises(ValueError, match=r"h_bar must have shape \(B >= 2, 2\), got \(1, 2\)"):
+        StructuredRewardVAE(hidden=(8,)).standardise(torch.zeros(1, 2))
 
 
 def wind_trajectories(suite="WindNav-OOS-v0", n=64, steps=25, seed=0, scale=1.0):
