@@ -28,6 +28,13 @@ score between two opposite half-planes of targets (over 16 orientations), and it
 toward its final ``q_phi``'s mean target and on the one away from it (a member trained against a ``q_phi`` whose
 mean moved learns some directions better than others).
 
+``--touches`` adds, per member, how its first inner episode earns its 0/1 reward on the train split's held-out
+tasks (ObjectLoc: touching the cube): the share of tasks paid at all, and on those the median step of the first
+paid step, the mean paid steps and the mean number of separate paid runs (a run that ends before the episode does
+is contact lost: on ObjectLoc a cube pushed away), and where the reward space has a third entry (ObjectLoc's
+gripper height) the median over steps of its rise above the start. The last step's reward is not in the trace and
+is not counted.
+
 ``--thompson R`` adds, per split, the epsilon that Thompson sampling settles on when it is run ``R`` times with
 the appendix's budget (10 x 25 meta-episodes) over these members, each pull's score drawn (with replacement) from
 the chosen member's held-out scores: what the selection would choose in expectation over its own randomness,
@@ -47,7 +54,7 @@ import shiftbench
 from baselines.agent import run_heldout
 from diametr.family import DATASET, TASK_MODEL, load_family
 from diametr.selection import ThompsonSampling, run_selection
-from diametr.task_fit import imagined_prior, latent_summary, load_task_model
+from diametr.task_fit import imagined_prior, latent_summary, load_task_model, reward_dims
 from diametr.task_models import LatentPrior
 
 WIND_RING = (0.05, 0.09)  # the wind strengths of WindNav's test-1..4 (ENVIRONMENTS.md)
@@ -198,8 +205,30 @@ def settled_epsilons(epsilons: list[float], scores: list[np.ndarray], repeats: i
     return np.asarray(epsilons)[chosen]
 
 
+def first_episode_touches(agent, suite: str) -> str:
+    """``--touches``' summary of ``agent``'s first inner episode on ``suite``'s held-out train tasks (see the module
+    docstring), from the rewards its meta-observations carry (``prev_reward``, the entry before the flag)."""
+    s = shiftbench.suite(suite)
+    seen = run_heldout(agent, suite, "train", trace=True).observations  # (T, n, meta_obs_dim)
+    paid = seen[1 : s.family.horizon, :, -2].T > 0  # (n, H - 1): the reward of steps 0 .. H - 2
+    touched = paid.any(axis=1)
+    if not touched.any():
+        return "train ep 1: never paid"
+    first = paid[touched].argmax(axis=1)
+    runs = (np.diff(paid[touched].astype(int), axis=1, prepend=0) == 1).sum(axis=1)
+    summary = (
+        f"train ep 1: paid on {touched.mean():.2f}, first paid step (median) {np.median(first):.0f}, "
+        f"paid steps {paid[touched].sum(axis=1).mean():.1f}, paid runs {runs.mean():.2f}"
+    )
+    dims = reward_dims(s.versioned_name)
+    if len(dims) == 3:  # a reward space with a height (ObjectLoc's gripper): how far above its start it moves
+        rise = np.median(seen[: s.family.horizon, :, dims[2]] - seen[0, :, dims[2]])
+        summary += f", height above the start (median over steps) {100 * rise:.1f} cm"
+    return summary
+
+
 def member_rows(
-    directory: pathlib.Path, directions: bool = False
+    directory: pathlib.Path, directions: bool = False, touches: bool = False
 ) -> tuple[list[str], list[tuple[float, list[np.ndarray], str]]]:
     family = load_family(directory)
     splits = list(shiftbench.suite(family.suite).split_names)
@@ -225,6 +254,8 @@ def member_rows(
             extra += f"beyond {np.mean(radii >= ring[1]):.2f}"
         if wind_map is not None:
             extra += "; " + wind_map.describe(member["q_phi"] or at_prior, prior)
+        if touches:
+            extra += "; " + first_episode_touches(agent, family.suite)
         if directions:
             for split, split_scores in zip(splits, scores, strict=True):
                 if split in ("test-3", "test-4"):
@@ -269,6 +300,7 @@ def main() -> None:
     )
     parser.add_argument("--directions", action="store_true", help="also how direction-bound each member is")
     parser.add_argument("--winds", action="store_true", help="only the winds a dynamics model's members imagine")
+    parser.add_argument("--touches", action="store_true", help="also how each member's first episode is paid")
     args = parser.parse_args()
     if args.thompson < 0:
         parser.error(f"--thompson must be >= 0, got {args.thompson}")
@@ -279,7 +311,7 @@ def main() -> None:
         return
     tables, settled = {}, {}
     for directory in args.families:
-        splits, rows = member_rows(directory, args.directions)
+        splits, rows = member_rows(directory, args.directions, args.touches)
         tables[directory] = rows
         print(
             f"\n### {directory}\n\n| epsilon | "
