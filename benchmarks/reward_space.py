@@ -4,14 +4,14 @@
 
 For each family directory (a reward-shift out-of-support family, ``shiftbench train diametr``'s output) this fits
 the structured reward VAE (appendix A.1, eq. 11) to the family's own ``dataset.npz`` twice with its ``run.json``
-config and seed: with its states in the env's units (``standardise_reward_space=False``) and measured from the
-rewarded means' spread (``True``, :meth:`diametr.task_models.StructuredRewardVAE.standardise`). Per fit, one row:
-its ``scale`` and learned ``sigma`` (env units), its active latent dims, the error of ``h_hat = r^h_omega(E[z |
-h_bar])`` against each rewarded trajectory's ``h_bar`` (median and 90th percentile), and the tasks (the physics'
-``goal_tasks``, in task units) of the targets decoded from 4,000 draws of the prior ``z ~ N(0, I)``: their median
-radius, the share within the train split's largest radius, on the test rings, and beyond; the first row of each
-family gives the same for the ``h_bar`` themselves, what the decoded targets should look like. The fits leave the
-family directory as it was.
+config and seed: with its states in the env's units (``standardise_reward_space=False``) and in units of the
+rewarded means' spread about their mean (``True``, :meth:`diametr.task_models.StructuredRewardVAE.standardise`). Per
+fit, one row: its ``scale`` and learned ``sigma`` (env units), its active latent dims, the error of ``h_hat =
+r^h_omega(E[z | h_bar])`` against each rewarded trajectory's ``h_bar`` (median and 90th percentile), and the tasks
+(the physics' ``goal_tasks``, in task units) of the targets decoded from 4,000 draws of the prior ``z ~ N(0, I)``:
+their median radius, the share within the train split's largest radius, on the test rings, and beyond; the first row
+of each family gives the same for the ``h_bar`` themselves, what the decoded targets should look like. The fits
+leave the family directory as it was.
 """
 
 from __future__ import annotations
@@ -26,10 +26,9 @@ import torch
 from gymnasium.envs.registration import load_env_creator
 
 import shiftbench
-from diametr.adversary import AdversaryConfig
-from diametr.config import DiAMetRConfig
+from diametr.config import stored_config
 from diametr.family import DATASET
-from diametr.task_fit import reward_dims, train_task_model
+from diametr.task_fit import model_inputs, train_task_model
 from diametr.task_models import mean_rewarded_state
 
 DRAWS = 4000
@@ -52,14 +51,12 @@ def report(family: pathlib.Path) -> str:
     physics = load_env_creator(suite.family.physics_entry_point)()
     with np.load(family / DATASET) as saved:
         data = {k: saved[k] for k in saved.files}
-    states = torch.from_numpy(np.ascontiguousarray(data["obs"][:, 1:, list(reward_dims(suite.versioned_name))]))
-    h_bar, rewarded = mean_rewarded_state(states, torch.from_numpy(data["rewards"] * data["mask"]))
-    h_bar = h_bar[rewarded]
+    h_bar = mean_rewarded_state(*model_inputs(data, suite.versioned_name, "structured"))[0]
     train_hi = suite.split("train").magnitude.hi
     rings = suite.split("test-1").magnitude.lo, suite.split(suite.split_names[-1]).magnitude.hi
-    saved = DiAMetRConfig(**{**run["config"], "adversary": AdversaryConfig(**run["config"]["adversary"])})
+    saved = stored_config(run["config"])
     lines = [
-        f"{family} ({suite.versioned_name}, seed {run['seed']}; {len(h_bar)} of {len(rewarded)} meta-episodes "
+        f"{family} ({suite.versioned_name}, seed {run['seed']}; {len(h_bar)} of {len(data['rewards'])} meta-episodes "
         f"rewarded; train radius <= {train_hi}, test rings {rings[0]}-{rings[1]}):\n",
         "| fit | scale | sigma | active dims | error median | error q90 | target radius median | within train "
         "| on the rings | beyond |",

@@ -22,7 +22,7 @@ from diametr.adversary import AdversaryConfig
 from shiftbench.envs.base import positive_int
 from shiftbench.suites import N_EMPIRICAL_TRAIN
 
-__all__ = ["IS_EPSILONS", "OOS_EPSILONS", "DiAMetRConfig", "check_epsilons", "diametr_config"]
+__all__ = ["IS_EPSILONS", "OOS_EPSILONS", "DiAMetRConfig", "check_epsilons", "diametr_config", "stored_config"]
 
 ADVERSARY_DIMS = ("active", "all")
 #: ``imagined_fraction`` where tasks differ in dynamics (WindNav): the dynamics VAE is not accurate enough to train
@@ -151,6 +151,12 @@ def check_epsilons(epsilons) -> tuple[float, ...]:
     if values[0] != 0.0:
         raise ValueError(f"epsilons must start at 0 (the RL2 member), got {list(values)}")
     return values
+
+
+def stored_config(fields: dict) -> DiAMetRConfig:
+    """The config a family saved as a dict (``run.json``, ``task_model.json``: :func:`dataclasses.asdict`); fields
+    it predates take their defaults."""
+    return DiAMetRConfig(**{**fields, "adversary": AdversaryConfig(**fields["adversary"])})
 
 
 def diametr_config(suite: str, budget: str, **overrides) -> DiAMetRConfig:

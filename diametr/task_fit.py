@@ -18,8 +18,7 @@ from gymnasium.envs.registration import load_env_creator
 
 import shiftbench
 from diametr import TASK_MODELS, rejection
-from diametr.adversary import AdversaryConfig
-from diametr.config import DiAMetRConfig
+from diametr.config import DiAMetRConfig, stored_config
 from diametr.family import TASK_MODEL, FamilyError, load_family_checkpoint, load_rl2_learner
 from diametr.task_models import (
     LatentPrior,
@@ -41,6 +40,7 @@ __all__ = [
     "latent_summary",
     "load_task_model",
     "make_task_model",
+    "model_inputs",
     "resolve_variant",
     "reward_dims",
     "task_model_state",
@@ -159,8 +159,10 @@ def make_task_model(kind: str, suite: str, config: DiAMetRConfig) -> TaskModel:
     raise FamilyError(f"task model must be one of {', '.join(TASK_MODELS)}, got {kind!r}")
 
 
-def _model_inputs(data: dict[str, np.ndarray], suite: str, kind: str) -> tuple[torch.Tensor, ...]:
-    """What the task model's loss takes, one row per usable meta-episode (see :func:`train_task_model`)."""
+def model_inputs(data: dict[str, np.ndarray], suite: str, kind: str) -> tuple[torch.Tensor, ...]:
+    """What a task model of ``kind`` fits to in ``data`` (a family's dataset), one row per usable meta-episode (see
+    :func:`train_task_model`): a reward model's ``(states (B, T, d), rewards (B, T))``, the structured one's only
+    of meta-episodes that earned a reward; the dynamics model's ``(states (B, T+1, state_dim), actions)``."""
     if kind == "dynamics":
         family = shiftbench.suite(suite).family
         if family.k != 1:
@@ -197,7 +199,7 @@ def train_task_model(
         :data:`ACTIVE_DIMS_TRAJECTORIES` of the dataset's trajectories.
     """
     torch.manual_seed(seed)
-    inputs = _model_inputs(data, suite, kind)
+    inputs = model_inputs(data, suite, kind)
     n = len(inputs[0])
     if n == 0:
         raise FamilyError(
@@ -236,7 +238,7 @@ def latent_summary(
     (:meth:`LatentPrior.aggregate <diametr.task_models.LatentPrior.aggregate>`) over up to
     :data:`ACTIVE_DIMS_TRAJECTORIES` of ``data``'s meta-episodes (a family's ``dataset.npz``), as
     :func:`train_task_model` returns them."""
-    return _latent_summary(model, _model_inputs(data, suite, kind))
+    return _latent_summary(model, model_inputs(data, suite, kind))
 
 
 def task_model_state(
@@ -280,8 +282,9 @@ def imagined_prior(saved: dict[str, Any]) -> LatentPrior:
 def load_task_model(family_dir: pathlib.Path) -> tuple[torch.nn.Module, dict[str, Any]]:
     """A family's fitted task model (eval mode) and what ``task_model.json`` holds beside it (``active_dims`` ...)."""
     saved = load_family_checkpoint(pathlib.Path(family_dir) / TASK_MODEL)
-    config = DiAMetRConfig(**{**saved["config"], "adversary": AdversaryConfig(**saved["config"]["adversary"])})
+    config = stored_config(saved["config"])
     model = make_task_model(saved["kind"], stored_suite(saved["suite"]).versioned_name, config)
-    # a reward VAE saved before its reward space was measured has no offset or scale: the env's units
-    model.load_state_dict({**model.state_dict(), **saved["state"]})
+    # a reward VAE's state without ``offset`` and ``scale`` is in the env's units: their defaults, 0 and 1
+    defaults = {k: v for k, v in model.state_dict().items() if k in ("offset", "scale")}
+    model.load_state_dict({**defaults, **saved["state"]})
     return model.eval(), saved

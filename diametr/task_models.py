@@ -150,10 +150,10 @@ class StructuredRewardVAE(nn.Module):
         init_log_sigma: initial ``log sigma`` (Table 3: -5, far below PointNav's 0.2 goal radius: the predicted
             reward stays 0, docs/measurements.md#reward-vae-init-log-sigma); pass one that suits your state scale.
 
-    The model works in the reward space's units measured from ``offset`` by ``scale`` (buffers; 0 and 1, the
-    states as given, until :meth:`standardise` sets them): the encoder reads ``(h_bar - offset) / scale``, the
-    decoder's output is mapped back by ``h_hat = scale * r^h_omega(z) + offset``, and ``sigma`` and eq. 11's
-    reconstruction term are in units of ``scale``. Every method takes and returns states in the env's own units.
+    Inside, the model works with ``(s - offset) / scale`` (buffers; 0 and 1, the states as given, until
+    :meth:`standardise` sets them): the encoder reads ``(h_bar - offset) / scale``, the decoder's output is mapped
+    back by ``h_hat = scale * r^h_omega(z) + offset``, and ``sigma`` and eq. 11's reconstruction term are in units
+    of ``scale``. Every method takes and returns states in the env's own units.
     """
 
     def __init__(

@@ -93,7 +93,7 @@ def test_the_reward_space_is_measured_from_the_rewarded_means_where_the_config_s
         assert model.decode(torch.zeros(1, config.latent_dim)).abs().max() < 1.0
     raw = train_task_model(data, "WheeledNav-OOS", diametr_config("WheeledNav-OOS", "smoke"), "structured")[0]
     assert raw.offset.tolist() == [0.0, 0.0] and float(raw.scale) == 1.0
-    # a task model saved before the reward space was measured loads in the env's units
+    # a task model whose state has no offset or scale loads in the env's units
     saved = {"kind": "structured", "suite": "WheeledNav-OOS-v0", "config": dataclasses.asdict(config)}
     state = {k: v for k, v in model.state_dict().items() if k not in ("offset", "scale")}
     monkeypatch.setattr(task_fit, "load_family_checkpoint", lambda path: {**saved, "state": state})
